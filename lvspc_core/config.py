@@ -1,0 +1,231 @@
+"""Run configuration: pydantic models, the ``paper`` / ``quick`` / ``smoke`` presets, TOML and CLI overrides.
+
+Resolution order (later wins): the preset's values → a TOML file (``--config FILE``) → command-line options.
+Every section is its own model so a stage receives only what it needs. An invalid value is a
+:class:`ConfigError` that names the field (dotted path), the value, and what is allowed.
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+Variant = Literal["full", "no-gp", "gp-mean"]
+Device = Literal["cpu", "cuda", "auto"]
+DType = Literal["float32", "float64"]
+PresetName = Literal["paper", "quick", "smoke"]
+VARIANTS: tuple[str, ...] = ("full", "no-gp", "gp-mean")
+
+
+class ConfigError(ValueError):
+    """An invalid configuration: the message names each bad field, its value and what is allowed."""
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class PerceptionConfig(_Section):
+    """Offline data collection and the probabilistic CNN ensemble (paper: Simple Model Data, Architectures)."""
+
+    trajectories: int = Field(5000, ge=1, description="simple-model rollouts with random actions")
+    steps: int = Field(20, ge=1, description="time steps per rollout (frames = trajectories * steps)")
+    chunk_size: int = Field(2000, ge=1, description="frames per compressed dataset chunk")
+    members: int = Field(10, ge=1, description="ensemble size M")
+    conv_channels: tuple[int, int, int, int] = Field((32, 64, 128, 256), description="4 conv layers, 3x3 stride 2")
+    hidden: int = Field(2048, ge=1, description="fully connected units after a single stream's convs")
+    stream_hidden: int = Field(512, ge=1, description="units after each stream's convs (multi-stream images)")
+    merge_hidden: int = Field(1024, ge=1, description="units after merging the streams (multi-stream images)")
+    epochs: int = Field(20, ge=1, description="upper bound on training epochs")
+    patience: int = Field(3, ge=1, description="early stopping: epochs without validation improvement")
+    batch_size: int = Field(64, ge=1, description="images per member per optimiser step")
+    lr: float = Field(1e-3, gt=0, description="Adam learning rate (paper: 1e-3)")
+    val_fraction: float = Field(0.1, gt=0, lt=1, description="share of trajectories held out for validation")
+    min_std: float = Field(1e-3, gt=0, description="floor on each member's predicted standard deviation")
+
+
+class FilterConfig(_Section):
+    """GP-UKF (scaled unscented transform of Wan & van der Merwe: λ = α²(n+κ) − n)."""
+
+    alpha: float = Field(1.0, gt=0, le=1, description="sigma-point spread")
+    beta: float = Field(2.0, ge=0, description="prior-knowledge weight (2 is optimal for Gaussians)")
+    kappa: float = Field(0.0, description="secondary scaling")
+    process_noise_floor: float = Field(1e-4, ge=0, description="variance added to Q for numerical safety")
+    sample_observation: bool = Field(True, description="Algorithm 2: feed y ~ N(μʸ, σʸ) (False: μʸ)")
+
+
+class MPPIConfig(_Section):
+    """Model Predictive Path Integral control (paper: K = 1000, T = 40, no control cost)."""
+
+    samples: int = Field(1000, ge=1, description="K sampled control sequences per command")
+    horizon: int = Field(40, ge=1, description="T steps per sampled sequence")
+    temperature: float = Field(1.0, gt=0, description="λ of the path-integral weights")
+    noise_std: float = Field(0.5, gt=0, description="exploration std as a fraction of each control's half-range")
+    iterations: int = Field(1, ge=1, description="MPPI refinement iterations per command")
+
+
+class SysIdConfig(_Section):
+    """Maximum-likelihood system identification on high-certainty windows (paper: System Identification)."""
+
+    window: int = Field(10, ge=2, description="sub-trajectory length L (< episode length)")
+    uncertainty_threshold: float = Field(0.05, gt=0, description="α: drop windows whose mean σʸ exceeds it")
+    max_iterations: int = Field(200, ge=1, description="optimiser iterations")
+    max_windows: int = Field(200, ge=1, description="most recent high-certainty windows used")
+
+
+class GPConfig(_Section):
+    """The PPGP transition-uncertainty GP (paper: 200 inducing points, RBF-ARD, lr 1e-2)."""
+
+    inducing_points: int = Field(200, ge=1)
+    lr: float = Field(1e-2, gt=0)
+    iterations: int = Field(300, ge=1, description="optimiser steps per fit (after each episode)")
+    observation_samples: int = Field(4, ge=1, description="reparameterised samples of y per ELBO evaluation")
+    fast_variance: Literal["exact", "lowrank"] = Field("exact", description="predictive-variance path in MPPI")
+    lowrank_rank: int = Field(32, ge=1, description="rank of the low-rank variance path")
+
+
+class RunConfig(BaseModel):
+    """Everything one ``lvspc run`` needs; stored resolved in the run directory."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    model: str = "cartpole"
+    env: str = "tether"
+    variant: Variant = "full"
+    preset: PresetName = "quick"
+    episodes: int = Field(20, ge=1)
+    seed: int = Field(0, ge=0)
+    device: Device = "auto"
+    dtype: DType = "float32"
+    eval_every: int = Field(5, ge=1, description="evaluate on the env's test tasks every N episodes")
+    eval_tasks: int | None = Field(None, ge=1, description="first N test tasks per evaluation (None: all)")
+    max_steps: int | None = Field(None, ge=1, description="episode time limit (None: the env's)")
+    beta_max: float | None = Field(None, ge=0, description="final uncertainty weight (None: the cost's)")
+    beta_ramp_episodes: int = Field(10, ge=0, description="β rises linearly from 0 to β_max over these")
+    perception: PerceptionConfig = PerceptionConfig()
+    filter: FilterConfig = FilterConfig()
+    mppi: MPPIConfig = MPPIConfig()
+    sysid: SysIdConfig = SysIdConfig()
+    gp: GPConfig = GPConfig()
+
+    @model_validator(mode="after")
+    def _window_fits(self) -> RunConfig:
+        if self.max_steps is not None and self.sysid.window >= self.max_steps:
+            raise ValueError(f"sysid.window ({self.sysid.window}) must be below max_steps ({self.max_steps})")
+        return self
+
+
+#: Preset overrides of the defaults above (the defaults are the paper's values where the paper gives one).
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {"episodes": 20},
+    "quick": {
+        "episodes": 10,
+        "perception": {
+            "trajectories": 1500,
+            "steps": 20,
+            "members": 5,
+            "conv_channels": (16, 32, 32, 64),
+            "hidden": 256,
+            "stream_hidden": 128,
+            "merge_hidden": 256,
+            "epochs": 6,
+            "patience": 2,
+        },
+        "mppi": {"samples": 1000, "horizon": 40},
+        "gp": {"iterations": 150},
+        "sysid": {"max_iterations": 100},
+    },
+    "smoke": {
+        "episodes": 2,
+        "eval_every": 2,
+        "eval_tasks": 2,
+        "max_steps": 25,
+        "beta_ramp_episodes": 2,
+        "perception": {
+            "trajectories": 40,
+            "steps": 10,
+            "chunk_size": 100,
+            "members": 2,
+            "conv_channels": (4, 8, 8, 8),
+            "hidden": 16,
+            "stream_hidden": 16,
+            "merge_hidden": 16,
+            "epochs": 1,
+        },
+        "mppi": {"samples": 64, "horizon": 10},
+        "sysid": {"window": 5, "max_iterations": 10},
+        "gp": {"inducing_points": 16, "iterations": 10, "observation_samples": 1},
+    },
+}
+
+
+def _merge(base: dict[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
+    out = copy.deepcopy(base)
+    for key, value in override.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _nest(dotted: Mapping[str, Any]) -> dict[str, Any]:
+    """``{"mppi.samples": 10}`` → ``{"mppi": {"samples": 10}}``."""
+    out: dict[str, Any] = {}
+    for key, value in dotted.items():
+        node = out
+        *parents, leaf = key.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return out
+
+
+def _format_error(err: ValidationError) -> str:
+    lines = []
+    for e in err.errors():
+        where = ".".join(str(p) for p in e["loc"]) or "(config)"
+        value = e.get("input")
+        lines.append(f"  {where} = {value!r}: {e['msg']}")
+    return "invalid configuration:\n" + "\n".join(lines)
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError as exc:
+        raise ConfigError(f"config file {str(path)!r} does not exist") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {str(path)!r} is not valid TOML: {exc}") from exc
+
+
+def resolve_config(
+    preset: str | None = None,
+    file: str | Path | None = None,
+    overrides: Mapping[str, Any] | None = None,
+) -> RunConfig:
+    """Preset → TOML file → overrides (dotted keys allowed, ``None`` values ignored) → validated RunConfig."""
+    from_file = load_toml(file) if file is not None else {}
+    given = {k: v for k, v in (overrides or {}).items() if v is not None}
+    chosen = given.get("preset") or preset or from_file.get("preset") or "quick"
+    if chosen not in PRESETS:
+        raise ConfigError(f"  preset = {chosen!r}: unknown preset; choose one of {sorted(PRESETS)}")
+    data = _merge(PRESETS[chosen], from_file)
+    data = _merge(data, _nest(given))
+    data["preset"] = chosen
+    try:
+        return RunConfig.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(_format_error(exc)) from None
+
+
+def config_to_dict(config: RunConfig) -> dict[str, Any]:
+    """JSON-able form (what the run directory stores and ``--config`` accepts back)."""
+    return config.model_dump(mode="json")

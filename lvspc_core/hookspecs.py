@@ -1,0 +1,66 @@
+"""The public plugin contract of lvspc.
+
+A plugin is a module (or object) with functions marked ``@lvspc_core.hookimpl`` whose names are the hooks
+below, exposed through an entry point in the group ``lvspc``::
+
+    [project.entry-points.lvspc]
+    cartpole = "lvspc_cartpole.plugin"
+
+Every hook is a *registration* hook: it takes no arguments and returns a list of typed spec objects
+(:mod:`lvspc_core.specs`). The plugin manager validates each returned object when the plugin is loaded; a
+wrong type is a :class:`~lvspc_core.plugins.PluginLoadError` that names the plugin and the hook. A plugin
+implements only the hooks it needs. The framework's own plugins use exactly these hooks; nothing is wired
+by name.
+
+``docs/hooks.md`` documents every hook with its exact signature; a test keeps the two in step.
+"""
+
+from __future__ import annotations
+
+import pluggy
+
+from lvspc_core.specs import EnvSpec, RendererSpec, SimpleModel, TaskCostSpec
+
+PROJECT_NAME = "lvspc"
+
+hookspec = pluggy.HookspecMarker(PROJECT_NAME)
+hookimpl = pluggy.HookimplMarker(PROJECT_NAME)
+
+
+@hookspec
+def lvspc_register_models() -> list[SimpleModel]:
+    """Simple models this plugin provides.
+
+    Return a list of :class:`~lvspc_core.specs.SimpleModel`: state, observation ``y = z[:m]``, control
+    bounds, parameters ρ with nominal values and bounds, control period ``dt``, and the dynamics
+    ``z' = f̂(z, u, ρ)`` written once with CasADi expressions. Names are unique across installed plugins.
+    """
+
+
+@hookspec
+def lvspc_register_renderers() -> list[RendererSpec]:
+    """Renderers this plugin provides.
+
+    Return a list of :class:`~lvspc_core.specs.RendererSpec`: which simple model it draws, from which named
+    camera, at which :class:`~lvspc_core.specs.ImageSpec`, and a factory for the
+    :class:`~lvspc_core.specs.Renderer` (appearance sampling for domain randomization, batched rendering).
+    """
+
+
+@hookspec
+def lvspc_register_envs() -> list[EnvSpec]:
+    """Complex environments this plugin provides.
+
+    Return a list of :class:`~lvspc_core.specs.EnvSpec`: the camera and image spec of its observations, the
+    control dimension, the episode time limit, and a factory for the Gymnasium-style
+    :class:`~lvspc_core.specs.ComplexEnv`.
+    """
+
+
+@hookspec
+def lvspc_register_costs() -> list[TaskCostSpec]:
+    """Task costs this plugin provides, one per (environment, simple model) pair.
+
+    Return a list of :class:`~lvspc_core.specs.TaskCostSpec`: the pair it serves, the final uncertainty
+    weight β_max, and a factory that builds the batched trajectory cost c(z, σᶻ, u) for one task.
+    """

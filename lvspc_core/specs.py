@@ -1,0 +1,433 @@
+"""The typed values plugins hand to the framework.
+
+Registration hooks (see :mod:`lvspc_core.hookspecs`) return these objects. Each one validates itself in
+``__post_init__`` so that a malformed registration fails *at registration*, with a message that says which
+field is wrong, instead of as a ``KeyError`` deep inside a run. The plugin manager adds the plugin's name to
+that message (:class:`lvspc_core.plugins.PluginLoadError`).
+
+Conventions shared by every component:
+
+* simple-model states are ``z[..., n]``, controls ``u[..., k]``, parameters ``rho[..., p]``;
+  the latent observation is ``y = C z = z[..., :m]`` (the paper's ``C = [I_m 0]``);
+* images are ``float32`` arrays ``[..., C, H, W]`` with values in ``[0, 1]`` (channels first, as torch wants);
+* world coordinates of a simple model and of the complex environment it approximates are the same frame, so
+  a goal expressed by the environment can be used directly by the task cost on ``z``.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    import casadi
+    import torch
+
+_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
+
+
+class SpecError(ValueError):
+    """A registered spec is malformed; the message names the field and what is allowed."""
+
+
+def _require(condition: bool, spec: str, name: str, message: str) -> None:
+    if not condition:
+        raise SpecError(f"{spec} {name!r}: {message}")
+
+
+def _check_name(spec: str, name: object) -> None:
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise SpecError(
+            f"{spec} name {name!r} is invalid: use lower-case letters, digits and '_', starting with a letter"
+        )
+
+
+def _check_callable(spec: str, name: str, fieldname: str, value: object) -> None:
+    _require(callable(value), spec, name, f"field {fieldname!r} must be callable, got {type(value).__name__}")
+
+
+# --------------------------------------------------------------------------------------------- values
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One physical parameter of a simple model (an entry of ρ), with the box system identification keeps."""
+
+    name: str
+    nominal: float
+    lower: float
+    upper: float
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        ok = all(math.isfinite(v) for v in (self.nominal, self.lower, self.upper))
+        _require(ok, "Parameter", self.name, "nominal, lower and upper must be finite numbers")
+        _require(
+            self.lower <= self.nominal <= self.upper,
+            "Parameter",
+            self.name,
+            f"needs lower <= nominal <= upper, got {self.lower} <= {self.nominal} <= {self.upper}",
+        )
+
+
+@dataclass(frozen=True)
+class ImageSpec:
+    """Shape and meaning of an image observation.
+
+    ``streams`` splits the channels into modalities that the perception network processes with separate
+    convolutional modules (the paper's rope CNN has an RGB and a depth module): ``(1,)`` is one grayscale
+    stream, ``(3, 1)`` is RGB then depth. Values are ``float32`` in ``[low, high]``.
+    """
+
+    height: int
+    width: int
+    streams: tuple[int, ...] = (1,)
+    stream_names: tuple[str, ...] = ("gray",)
+    low: float = 0.0
+    high: float = 1.0
+
+    def __post_init__(self) -> None:
+        _require(self.height > 0 and self.width > 0, "ImageSpec", f"{self.height}x{self.width}", "H, W > 0")
+        _require(
+            len(self.streams) > 0 and all(c > 0 for c in self.streams),
+            "ImageSpec",
+            str(self.streams),
+            "streams must be a non-empty tuple of positive channel counts",
+        )
+        _require(
+            len(self.stream_names) == len(self.streams),
+            "ImageSpec",
+            str(self.stream_names),
+            "one name per stream",
+        )
+        _require(self.low < self.high, "ImageSpec", f"[{self.low}, {self.high}]", "low must be below high")
+
+    @property
+    def channels(self) -> int:
+        return sum(self.streams)
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """(C, H, W) of one image."""
+        return (self.channels, self.height, self.width)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "height": self.height,
+            "width": self.width,
+            "streams": list(self.streams),
+            "stream_names": list(self.stream_names),
+            "low": self.low,
+            "high": self.high,
+        }
+
+
+# --------------------------------------------------------------------------------------------- simple model
+
+
+DynamicsFn = Callable[["casadi.SX", "casadi.SX", "casadi.SX"], "casadi.SX"]
+
+
+@dataclass(frozen=True)
+class SimpleModel:
+    """A simple model: its state, observation, controls, parameters and discrete dynamics.
+
+    ``dynamics(z, u, rho)`` receives CasADi ``SX`` column vectors of sizes n, k, p and returns the next state
+    ``z'`` (an ``SX`` of size n) one control period ``dt`` later, integrator included. It is written once;
+    :mod:`lvspc_core.symbolic` derives the ``casadi.Function`` (for system identification) and the batched
+    torch function (for the filter, MPPI and the GP) from it.
+
+    ``sample_states(rng, count)`` draws states the model is meant to visit (contract checks and filter tests
+    use them); ``sample_rollout_inputs(rng, count, steps)`` draws initial states ``[count, n]`` and random
+    action sequences ``[count, steps, k]`` for offline data collection, covering what the paired task visits.
+    """
+
+    name: str
+    state_names: tuple[str, ...]
+    observation_dim: int
+    control_names: tuple[str, ...]
+    control_lower: tuple[float, ...]
+    control_upper: tuple[float, ...]
+    parameters: tuple[Parameter, ...]
+    dt: float
+    dynamics: DynamicsFn
+    sample_states: Callable[[np.random.Generator, int], np.ndarray]
+    sample_rollout_inputs: Callable[[np.random.Generator, int, int], tuple[np.ndarray, np.ndarray]]
+    unobserved_initial_std: float = 1.0
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        _check_name("SimpleModel", self.name)
+        n, k = len(self.state_names), len(self.control_names)
+        _require(n > 0, "SimpleModel", self.name, "state_names must not be empty")
+        _require(
+            0 < self.observation_dim <= n,
+            "SimpleModel",
+            self.name,
+            f"observation_dim must be in 1..{n} (y = z[:m]), got {self.observation_dim}",
+        )
+        _require(k > 0, "SimpleModel", self.name, "control_names must not be empty")
+        _require(
+            len(self.control_lower) == k and len(self.control_upper) == k,
+            "SimpleModel",
+            self.name,
+            f"control_lower/control_upper need {k} entries (one per control)",
+        )
+        _require(
+            all(lo < hi for lo, hi in zip(self.control_lower, self.control_upper)),
+            "SimpleModel",
+            self.name,
+            "each control_lower must be below its control_upper",
+        )
+        _require(
+            all(isinstance(p, Parameter) for p in self.parameters),
+            "SimpleModel",
+            self.name,
+            "parameters must be a tuple of lvspc_core.specs.Parameter",
+        )
+        names = [p.name for p in self.parameters]
+        _require(len(set(names)) == len(names), "SimpleModel", self.name, f"duplicate parameter names {names}")
+        _require(self.dt > 0 and math.isfinite(self.dt), "SimpleModel", self.name, f"dt must be > 0, got {self.dt}")
+        _require(self.unobserved_initial_std > 0, "SimpleModel", self.name, "unobserved_initial_std must be > 0")
+        for fieldname in ("dynamics", "sample_states", "sample_rollout_inputs"):
+            _check_callable("SimpleModel", self.name, fieldname, getattr(self, fieldname))
+
+    @property
+    def state_dim(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def control_dim(self) -> int:
+        return len(self.control_names)
+
+    @property
+    def parameter_dim(self) -> int:
+        return len(self.parameters)
+
+    @property
+    def nominal_parameters(self) -> np.ndarray:
+        return np.array([p.nominal for p in self.parameters], dtype=np.float64)
+
+    @property
+    def parameter_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        lo = np.array([p.lower for p in self.parameters], dtype=np.float64)
+        hi = np.array([p.upper for p in self.parameters], dtype=np.float64)
+        return lo, hi
+
+    @property
+    def observation_matrix(self) -> np.ndarray:
+        """C = [I_m 0]: y = C z."""
+        c = np.zeros((self.observation_dim, self.state_dim))
+        c[:, : self.observation_dim] = np.eye(self.observation_dim)
+        return c
+
+
+# --------------------------------------------------------------------------------------------- renderer
+
+
+@runtime_checkable
+class Renderer(Protocol):
+    """Renders simple-model states under a randomized appearance (domain randomization).
+
+    Appearance and state are separate inputs so that "the same states under the same appearance" is a
+    well-defined, testable thing: ``render(states, sample_appearance(rng, B))`` is deterministic given the
+    rng's seed, and rendering a batch equals rendering its rows one at a time.
+    """
+
+    image_spec: ImageSpec
+
+    def sample_appearance(self, rng: np.random.Generator, count: int) -> Mapping[str, np.ndarray]:
+        """``count`` independent appearances: a mapping of arrays whose first axis has length ``count``."""
+        ...
+
+    def render(self, states: np.ndarray, appearance: Mapping[str, np.ndarray]) -> np.ndarray:
+        """Images ``float32 [B, C, H, W]`` of ``states [B, n]``, row i drawn with appearance row i."""
+        ...
+
+
+@dataclass(frozen=True)
+class RendererSpec:
+    """A renderer for one simple model, drawn from one named camera.
+
+    A renderer is paired with an environment when their ``camera`` names and ``image_spec`` agree: the
+    camera name says the renderer reproduces that environment's viewpoint (the same world-to-pixel map).
+    """
+
+    name: str
+    model: str
+    camera: str
+    image_spec: ImageSpec
+    factory: Callable[[], Renderer]
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        _check_name("RendererSpec", self.name)
+        _check_name("RendererSpec.model", self.model)
+        _require(isinstance(self.image_spec, ImageSpec), "RendererSpec", self.name, "image_spec must be an ImageSpec")
+        _require(bool(self.camera), "RendererSpec", self.name, "camera must be a non-empty string")
+        _check_callable("RendererSpec", self.name, "factory", self.factory)
+
+
+# --------------------------------------------------------------------------------------------- environment
+
+#: ``info`` keys every environment step (and reset) must provide.
+REQUIRED_INFO_KEYS: tuple[str, ...] = (
+    "goal_reached",  # bool: the task's goal is reached at this step
+    "failed",  # bool: a failure event ended the episode (e.g. tether touched the target)
+    "failure_reason",  # str | None: which failure event, for metrics
+    "events",  # dict[str, bool]: every task event of this step, by name
+    "true_state",  # np.ndarray: the simulator's true state, for evaluation only
+    "env_cost",  # float: the environment cost c_env(x_t) used by baselines
+    "task",  # dict: the task of this episode (goal, etc.), as JSON-able values
+)
+
+
+@runtime_checkable
+class ComplexEnv(Protocol):
+    """A Gymnasium-style complex system observed through images.
+
+    ``reset(seed=..., options={"task": task})`` starts an episode on a given task (one of ``test_tasks()``,
+    or a task drawn from ``seed`` when none is given) and returns ``(observation, info)``.
+    ``step(action)`` returns ``(observation, reward, terminated, truncated, info)`` with
+    ``reward = -info["env_cost"]``; actions outside ``[action_low, action_high]`` are clipped.
+    Observations are ``float32 [C, H, W]`` following ``image_spec``.
+    """
+
+    image_spec: ImageSpec
+    action_low: np.ndarray
+    action_high: np.ndarray
+    max_steps: int
+
+    def reset(
+        self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]: ...
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]: ...
+
+    def test_tasks(self) -> list[dict[str, Any]]:
+        """The fixed, seeded tasks every evaluation uses (same list on every call and machine)."""
+        ...
+
+    def close(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """A complex environment.
+
+    ``max_steps`` is the episode time limit; ``camera``/``image_spec`` say which renderers can train a
+    perception model for it. ``models`` lists the simple models the plugin author intends it for.
+    """
+
+    name: str
+    camera: str
+    image_spec: ImageSpec
+    control_dim: int
+    max_steps: int
+    factory: Callable[[], ComplexEnv]
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        _check_name("EnvSpec", self.name)
+        _require(isinstance(self.image_spec, ImageSpec), "EnvSpec", self.name, "image_spec must be an ImageSpec")
+        _require(bool(self.camera), "EnvSpec", self.name, "camera must be a non-empty string")
+        _require(self.control_dim > 0, "EnvSpec", self.name, "control_dim must be > 0")
+        _require(self.max_steps > 0, "EnvSpec", self.name, "max_steps must be > 0")
+        _check_callable("EnvSpec", self.name, "factory", self.factory)
+
+
+# --------------------------------------------------------------------------------------------- task cost
+
+
+class TrajectoryCost(Protocol):
+    """The LVSPC cost c(z, σᶻ, u) of a batch of predicted trajectories for one task.
+
+    ``terms(z, sigma, u, beta)`` takes ``z [K, T, n]`` (mean states), ``sigma [K, T, n]`` (one-step standard
+    deviations from the GP; zeros when there is no GP), ``u [K, T, k]`` and the uncertainty weight β, and
+    returns named per-step terms ``[K, T]``; their sum over names is the per-step cost. It is not memoryless:
+    the goal term of step t is multiplied by δ_g, which is 0 once the goal was reached at an earlier step of
+    the same trajectory, and the term named ``"uncertainty"`` is β·(something non-decreasing in σ).
+    ``__call__`` returns the total ``[K]`` (sum over steps and terms).
+    """
+
+    def terms(
+        self, z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float
+    ) -> dict[str, torch.Tensor]: ...
+
+    def __call__(self, z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float) -> torch.Tensor: ...
+
+    def reached(self, z: torch.Tensor) -> torch.Tensor:
+        """Bool ``[K, T]``: state z_t is inside the goal region."""
+        ...
+
+    def goal_state(self) -> torch.Tensor:
+        """A state ``[n]`` inside the goal region (lets the contract suite check δ_g)."""
+        ...
+
+
+@dataclass(frozen=True)
+class TaskCostSpec:
+    """The cost for one (environment, simple model) pair.
+
+    ``factory(task, device, dtype)`` builds the cost for one episode's task (``info["task"]`` of the env).
+    ``beta_max`` is the paper's final uncertainty weight for this pair (2.0 tether, 1000 rope), reached by
+    the runner's linear ramp over the first episodes.
+    """
+
+    env: str
+    model: str
+    factory: Callable[[Mapping[str, Any], "torch.device", "torch.dtype"], TrajectoryCost]
+    beta_max: float
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        _check_name("TaskCostSpec.env", self.env)
+        _check_name("TaskCostSpec.model", self.model)
+        _require(
+            self.beta_max >= 0 and math.isfinite(self.beta_max),
+            "TaskCostSpec",
+            f"{self.env}/{self.model}",
+            "beta_max must be finite and >= 0",
+        )
+        _check_callable("TaskCostSpec", f"{self.env}/{self.model}", "factory", self.factory)
+
+    @property
+    def name(self) -> str:
+        return f"{self.env}/{self.model}"
+
+
+#: The four component kinds, as the CLI and the contract suite name them.
+KINDS: tuple[str, ...] = ("model", "renderer", "env", "cost")
+
+Spec = SimpleModel | RendererSpec | EnvSpec | TaskCostSpec
+
+SPEC_TYPES: Mapping[str, type] = {
+    "model": SimpleModel,
+    "renderer": RendererSpec,
+    "env": EnvSpec,
+    "cost": TaskCostSpec,
+}
+
+
+def kind_of(spec: object) -> str:
+    for kind, cls in SPEC_TYPES.items():
+        if isinstance(spec, cls):
+            return kind
+    raise SpecError(f"{type(spec).__name__} is not one of the spec types {sorted(t.__name__ for t in SPEC_TYPES.values())}")
+
+
+@dataclass(frozen=True)
+class Pairing:
+    """The components the runner wires for ``--model M --env E``."""
+
+    model: SimpleModel
+    renderer: RendererSpec
+    env: EnvSpec
+    cost: TaskCostSpec
+    providers: Mapping[str, str] = field(default_factory=dict)
+
