@@ -1,0 +1,159 @@
+"""The generated torch dynamics equal CasADi's own evaluation, values and derivatives."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from lvspc_core.specs import Parameter, SimpleModel
+from lvspc_core.symbolic import SymbolicDynamics, UnsupportedOperation, generate_torch_source
+
+
+def _pendulum_on_cart(z, u, rho):
+    """A nonlinear RK4-integrated model using many operations (sin, cos, atan2, pow, fmax, sqrt, if_else)."""
+    dt = 0.05
+
+    def f(x):
+        theta, omega = x[1], x[3]
+        length = ca.fmax(ca.sqrt(x[0] ** 2 + 1.0), 0.5)
+        accel = (u[0] * rho[0] - rho[1] * omega) / length - ca.sin(theta) * ca.cos(theta)
+        bump = ca.if_else(x[0] > 0.3, 0.1 * ca.atan2(x[0], 2.0), 0.0)
+        return ca.vertcat(x[2], omega, u[0] + bump, accel + ca.tanh(x[2]) ** 3)
+
+    k1 = f(z)
+    k2 = f(z + dt / 2 * k1)
+    k3 = f(z + dt / 2 * k2)
+    k4 = f(z + dt * k3)
+    return z + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def _model(dynamics=_pendulum_on_cart, parameters=(Parameter("gain", 1.0, 0.1, 2.0), Parameter("damping", 0.2, 0.0, 1.0))):
+    return SimpleModel(
+        name="test_pendulum",
+        state_names=("x", "theta", "v", "omega"),
+        observation_dim=2,
+        control_names=("force",),
+        control_lower=(-1.0,),
+        control_upper=(1.0,),
+        parameters=tuple(parameters),
+        dt=0.05,
+        dynamics=dynamics,
+        sample_states=lambda rng, count: rng.normal(size=(count, 4)),
+        sample_rollout_inputs=lambda rng, count, steps: (
+            rng.normal(size=(count, 4)),
+            rng.uniform(-1, 1, size=(count, steps, 1)),
+        ),
+    )
+
+
+def _casadi_eval(dyn: SymbolicDynamics, z: np.ndarray, u: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    return np.stack([np.asarray(dyn.function(z[i], u[i], rho)).ravel() for i in range(z.shape[0])])
+
+
+finite = st.floats(-3.0, 3.0, allow_nan=False, width=64)
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    z=arrays(np.float64, (6, 4), elements=finite),
+    u=arrays(np.float64, (6, 1), elements=finite),
+    rho=arrays(np.float64, (2,), elements=st.floats(0.1, 2.0, width=64)),
+)
+def test_torch_matches_casadi_float64(z, u, rho):
+    dyn = SymbolicDynamics.from_model(_model())
+    out = dyn(torch.from_numpy(z), torch.from_numpy(u), torch.from_numpy(rho)).numpy()
+    np.testing.assert_allclose(out, _casadi_eval(dyn, z, u, rho), rtol=1e-12, atol=1e-12)
+
+
+def test_per_sample_parameters_and_leading_dims():
+    dyn = SymbolicDynamics.from_model(_model())
+    rng = np.random.default_rng(0)
+    z = torch.from_numpy(rng.normal(size=(3, 5, 4)))
+    u = torch.from_numpy(rng.normal(size=(3, 5, 1)))
+    rho = torch.from_numpy(rng.uniform(0.2, 1.5, size=(3, 5, 2)))
+    out = dyn(z, u, rho)
+    assert out.shape == (3, 5, 4)
+    for i in range(3):
+        ref = _casadi_eval(dyn, z[i].numpy(), u[i].numpy(), rho[i, 0].numpy())
+        row0 = out[i, 0].numpy()
+        np.testing.assert_allclose(row0, ref[0], rtol=1e-12)
+
+
+def test_gradients_equal_casadi_jacobian():
+    dyn = SymbolicDynamics.from_model(_model())
+    rng = np.random.default_rng(1)
+    z = rng.normal(size=4)
+    u = rng.normal(size=1)
+    rho = np.array([0.9, 0.3])
+    jz, ju, jr = torch.autograd.functional.jacobian(
+        lambda a, b, c: dyn(a, b, c), (torch.from_numpy(z), torch.from_numpy(u), torch.from_numpy(rho))
+    )
+    dz, du, drho = (np.asarray(m) for m in dyn.jacobian_function(z, u, rho))
+    np.testing.assert_allclose(jz.numpy(), dz, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(ju.numpy(), du, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(jr.numpy(), drho, rtol=1e-10, atol=1e-12)
+
+
+def test_float32_close_to_float64():
+    dyn = SymbolicDynamics.from_model(_model())
+    rng = np.random.default_rng(2)
+    z, u, rho = rng.normal(size=(50, 4)), rng.normal(size=(50, 1)), np.array([1.1, 0.4])
+    out32 = dyn(*(torch.tensor(a, dtype=torch.float32) for a in (z, u, rho)))
+    assert out32.dtype == torch.float32
+    np.testing.assert_allclose(out32.numpy(), _casadi_eval(dyn, z, u, rho), rtol=1e-4, atol=1e-5)
+
+
+def test_model_without_parameters_and_constant_outputs():
+    def drift(z, u, rho):
+        assert rho.numel() == 0
+        return ca.vertcat(z[0] + 0.1 * u[0], 3.0)  # second entry is a constant
+
+    model = SimpleModel(
+        name="no_params",
+        state_names=("x", "c"),
+        observation_dim=1,
+        control_names=("u",),
+        control_lower=(-1.0,),
+        control_upper=(1.0,),
+        parameters=(),
+        dt=0.1,
+        dynamics=drift,
+        sample_states=lambda rng, count: rng.normal(size=(count, 2)),
+        sample_rollout_inputs=lambda rng, count, steps: (rng.normal(size=(count, 2)), rng.normal(size=(count, steps, 1))),
+    )
+    dyn = SymbolicDynamics.from_model(model)
+    out = dyn(torch.ones(4, 2, dtype=torch.float64), torch.full((4, 1), 2.0, dtype=torch.float64), torch.zeros(0))
+    np.testing.assert_allclose(out.numpy(), [[1.2, 3.0]] * 4)
+    np.testing.assert_allclose(np.asarray(dyn.function([1.0, 0.0], [2.0], [])).ravel(), [1.2, 3.0])
+
+
+def test_rollout_matches_repeated_steps():
+    dyn = SymbolicDynamics.from_model(_model())
+    rng = np.random.default_rng(3)
+    z0 = torch.from_numpy(rng.normal(size=(5, 4)))
+    us = torch.from_numpy(rng.uniform(-1, 1, size=(5, 7, 1)))
+    rho = torch.tensor([1.0, 0.2], dtype=torch.float64)
+    traj = dyn.rollout(z0, us, rho)
+    assert traj.shape == (5, 8, 4)
+    z = z0
+    for t in range(7):
+        z = dyn(z, us[:, t], rho)
+    torch.testing.assert_close(traj[:, -1], z)
+
+
+def test_wrong_shapes_are_named():
+    dyn = SymbolicDynamics.from_model(_model())
+    with pytest.raises(ValueError, match=r"expected z\[\.\.\., 4\]"):
+        dyn(torch.zeros(3, 5), torch.zeros(3, 1), torch.zeros(2))
+
+
+def test_unsupported_operation_is_named():
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("f", [x], [ca.remainder(x[0], x[1])])
+    with pytest.raises(UnsupportedOperation, match="OP_REMAINDER"):
+        generate_torch_source(f)
