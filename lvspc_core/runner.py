@@ -1,0 +1,464 @@
+"""Algorithm 1 (the LVSPC loop) and Algorithm 2 (one rollout) of the paper, wiring the plugins' components.
+
+Per run: offline perception (a cached, compatible ensemble is reused), then for k = 1..K training episodes:
+roll out with the current transition distribution p_z, add the episode to D, identify ρ, fit the GP; β rises
+linearly from 0 to β_max over the first episodes; every ``eval_every`` episodes (and before the first) the
+current controller is evaluated on the environment's fixed test tasks, without learning from them.
+
+After every training episode the whole learned state (ρ, the GP, D, RNG states, metrics) is saved atomically,
+so ``resume=True`` continues from the last completed episode and every episode appears once in the metrics.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from lvspc_core.config import RunConfig, config_to_dict
+from lvspc_core.control.mppi import MPPI
+from lvspc_core.devices import resolve_device, resolve_dtype
+from lvspc_core.filtering.gpukf import GPUKF
+from lvspc_core.learning.gp import TransitionGP
+from lvspc_core.learning.sysid import identify
+from lvspc_core.perception.data import collect_dataset
+from lvspc_core.perception.ensemble import Ensemble, load_ensemble
+from lvspc_core.perception.training import train_ensemble
+from lvspc_core.plugins import Registry
+from lvspc_core.results import RunDirectory, atomic_write_json, plot_success
+from lvspc_core.specs import ComplexEnv, Pairing
+from lvspc_core.symbolic import SymbolicDynamics
+from lvspc_core.trajectory import Trajectory
+
+
+class RunError(RuntimeError):
+    """A run cannot start or continue; the message says why and what to do."""
+
+
+@dataclass
+class EpisodeResult:
+    """What one rollout produced: the data for D and the numbers for the metrics."""
+
+    trajectory: Trajectory
+    success: bool
+    steps: int
+    env_cost: float
+    events: dict[str, int]
+    failure_reason: str | None
+    wall_time_s: float
+    step_time_s: float
+    frames: list[dict[str, Any]] = field(default_factory=list)
+
+
+def beta_for_episode(episode: int, beta_max: float, ramp_episodes: int) -> float:
+    """β for training episode ``episode`` (1-based): 0 at the first, β_max from episode ``ramp_episodes`` on."""
+    if ramp_episodes <= 1:
+        return beta_max
+    return beta_max * min(1.0, max(0, episode - 1) / (ramp_episodes - 1))
+
+
+def default_cache_dir() -> Path:
+    return Path(os.environ.get("LVSPC_CACHE", Path.home() / ".cache" / "lvspc"))
+
+
+# ------------------------------------------------------------------------------------------- perception
+
+
+def perception_key(pairing: Pairing, config: RunConfig, versions: Mapping[str, str]) -> str:
+    """Digest of everything that determines the trained ensemble; equal keys can share one checkpoint."""
+    material = {
+        "model": pairing.model.name,
+        "renderer": pairing.renderer.name,
+        "image": pairing.renderer.image_spec.to_dict(),
+        "versions": dict(sorted(versions.items())),
+        "perception": config.perception.model_dump(mode="json"),
+        "seed": config.perception_seed,
+    }
+    return hashlib.sha256(json.dumps(material, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def ensure_perception(
+    pairing: Pairing,
+    config: RunConfig,
+    versions: Mapping[str, str],
+    device: torch.device,
+    progress: bool,
+    log: Callable[[str], None],
+) -> Path:
+    """The ensemble checkpoint for this run: given, cached, or collected and trained now."""
+    if config.perception_checkpoint:
+        path = Path(config.perception_checkpoint)
+        if not path.exists():
+            raise RunError(f"perception_checkpoint {str(path)!r} does not exist")
+        return path
+    cache = Path(config.cache_dir) if config.cache_dir else default_cache_dir()
+    folder = cache / "perception" / f"{pairing.model.name}-{pairing.renderer.name}-{perception_key(pairing, config, versions)}"
+    ready = folder / "ready.json"
+    if ready.exists():
+        checkpoint = folder / json.loads(ready.read_text())["checkpoint"]
+        log(f"perception: reusing {checkpoint}")
+        return checkpoint
+    log(f"perception: collecting simple-model data and training the ensemble in {folder}")
+    data = collect_dataset(
+        pairing.model, pairing.renderer, config.perception, folder / "data", config.perception_seed, progress=progress
+    )
+    checkpoint = train_ensemble(
+        data,
+        pairing.model,
+        pairing.renderer.image_spec,
+        config.perception,
+        folder,
+        config.perception_seed,
+        device,
+        progress=progress,
+    )
+    atomic_write_json(ready, {"checkpoint": Path(checkpoint).relative_to(folder).as_posix()})
+    return Path(checkpoint)
+
+
+# ------------------------------------------------------------------------------------------- the loop
+
+
+class Controller:
+    """The online part of LVSPC for one (model, env) pairing: ensemble → GP-UKF → MPPI, plus learning."""
+
+    def __init__(self, pairing: Pairing, config: RunConfig, ensemble: Ensemble, device: torch.device, dtype: torch.dtype):
+        self.pairing = pairing
+        self.config = config
+        self.ensemble = ensemble
+        self.device = device
+        self.dtype = dtype
+        self.model = pairing.model
+        self.dyn = SymbolicDynamics.from_model(self.model)
+        self.rho = self.model.nominal_parameters.copy()
+        self.gp: TransitionGP | None = None
+        self.generator = torch.Generator(device="cpu").manual_seed(config.seed)
+        self.cost_spec = pairing.cost
+        self.beta_max = config.beta_max if config.beta_max is not None else pairing.cost.beta_max
+        self.lower = torch.tensor(self.model.control_lower, dtype=dtype, device=device)
+        self.upper = torch.tensor(self.model.control_upper, dtype=dtype, device=device)
+
+    # the current transition distribution p_z ------------------------------------------------------
+    def dynamics(self) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+        rho = torch.as_tensor(self.rho, dtype=self.dtype, device=self.device)
+        dyn = self.dyn
+        return lambda z, u: dyn(z, u, rho)
+
+    def rollout(self, env: ComplexEnv, task: Mapping[str, Any] | None, seed: int, beta: float, max_steps: int, record: bool = False) -> EpisodeResult:
+        """Algorithm 2: act until the goal, a failure, or the time limit; return the episode's data."""
+        cfg = self.config
+        started = time.perf_counter()
+        options = {"task": dict(task)} if task is not None else None
+        obs, info = env.reset(seed=seed, options=options)
+        cost = self.cost_spec.factory(info["task"], self.device, self.dtype)
+        dynamics = self.dynamics()
+        ukf = GPUKF(dynamics, self.model.observation_dim, cfg.filter, transition=self.gp)
+        mppi = MPPI(
+            dynamics,
+            self.model.control_lower,
+            self.model.control_upper,
+            cfg.mppi,
+            generator=self.generator,
+            device=self.device,
+            dtype=self.dtype,
+            transition=self.gp,
+        )
+        mppi.reset()
+        belief = None
+        u_prev: torch.Tensor | None = None
+        mu_ys, var_ys, us = [], [], []
+        events: dict[str, int] = {}
+        env_cost = 0.0
+        success, failure = False, None
+        frames: list[dict[str, Any]] = []
+        control_time = 0.0
+        steps = 0
+        for steps in range(1, max_steps + 1):
+            tick = time.perf_counter()
+            image = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
+            with torch.inference_mode():
+                mu, var = self.ensemble.predict(image)
+            mu = mu[0].to(self.dtype)
+            var = var[0].to(self.dtype)
+            if cfg.filter.sample_observation:
+                noise = torch.randn(mu.shape, generator=self.generator, dtype=self.dtype).to(self.device)
+                y = mu + var.sqrt() * noise
+            else:
+                y = mu
+            if belief is None:
+                belief = ukf.initial_belief(y, var, self.model.unobserved_initial_std)
+            else:
+                belief = ukf.step(belief, u_prev, y, var)
+            u = mppi.command(belief.mean, cost, beta)
+            control_time += time.perf_counter() - tick
+            if not (torch.isfinite(belief.mean).all() and torch.isfinite(belief.cov).all() and torch.isfinite(u).all()):
+                failure = "non-finite value in filtering or control"
+                break
+            mu_ys.append(mu.detach().cpu().numpy())
+            var_ys.append(var.detach().cpu().numpy())
+            us.append(u.detach().cpu().numpy())
+            if record:
+                frames.append(
+                    {
+                        "image": obs.copy(),
+                        "mu_y": mu_ys[-1],
+                        "sigma_y": np.sqrt(var_ys[-1]),
+                        "belief": belief.mean.detach().cpu().numpy(),
+                        "plan": mppi.last_rollout.detach().cpu().numpy() if mppi.last_rollout is not None else None,
+                    }
+                )
+            obs, _, terminated, truncated, info = env.step(u.detach().cpu().numpy().astype(np.float64))
+            u_prev = u
+            env_cost += float(info["env_cost"])
+            for name, happened in info["events"].items():
+                events[name] = events.get(name, 0) + int(bool(happened))
+            if info["goal_reached"]:
+                success = True
+                break
+            if info["failed"]:
+                failure = info.get("failure_reason") or "failed"
+                break
+            if terminated or truncated:
+                failure = "terminated by the environment"
+                break
+        else:
+            failure = "time limit"
+        m, k = self.model.observation_dim, self.model.control_dim
+        trajectory = Trajectory(
+            np.asarray(mu_ys, dtype=np.float64).reshape(-1, m),
+            np.asarray(var_ys, dtype=np.float64).reshape(-1, m),
+            np.asarray(us, dtype=np.float64).reshape(-1, k),
+        )
+        return EpisodeResult(
+            trajectory,
+            success,
+            steps,
+            env_cost,
+            events,
+            None if success else failure,
+            time.perf_counter() - started,
+            control_time / max(1, len(us)),
+            frames,
+        )
+
+    def learn(self, data: list[Trajectory], progress: bool) -> dict[str, Any]:
+        """After an episode: system identification of ρ, then the GP fit (unless the variant has none)."""
+        cfg = self.config
+        stats: dict[str, Any] = {}
+        usable = [t for t in data if len(t) > cfg.sysid.window]
+        tick = time.perf_counter()
+        if self.model.parameter_dim > 0 and usable:
+            result = identify(self.model, usable, cfg.sysid, self.rho, progress=progress)
+            self.rho = np.asarray(result.rho, dtype=np.float64)
+            stats["sysid"] = {
+                "windows_used": result.windows_used,
+                "windows_dropped": result.windows_dropped,
+                "nll_before": result.nll_before,
+                "nll_after": result.nll_after,
+            }
+        stats["sysid_time_s"] = time.perf_counter() - tick
+        tick = time.perf_counter()
+        if cfg.variant != "no-gp" and any(len(t) > 1 for t in data):
+            if self.gp is None:
+                self.gp = TransitionGP.create(
+                    self.model.state_dim,
+                    self.model.control_dim,
+                    cfg.gp,
+                    free_mean=cfg.variant == "gp-mean",
+                    device=self.device,
+                    dtype=self.dtype,
+                )
+            fit = self.gp.fit(
+                [t for t in data if len(t) > 1],
+                self.dynamics(),
+                cfg.filter,
+                self.model.unobserved_initial_std,
+                generator=self.generator,
+                progress=progress,
+            )
+            stats["gp"] = {k: v for k, v in fit.items() if isinstance(v, (int, float, str))}
+        stats["gp_time_s"] = time.perf_counter() - tick
+        return stats
+
+    # state for checkpoints ------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "rho": self.rho.copy(),
+            "gp": self.gp.state_dict() if self.gp is not None else None,
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        self.rho = np.asarray(state["rho"], dtype=np.float64)
+        self.generator.set_state(state["generator"])
+        if state["gp"] is not None:
+            self.gp = TransitionGP.create(
+                self.model.state_dim,
+                self.model.control_dim,
+                self.config.gp,
+                free_mean=self.config.variant == "gp-mean",
+                device=self.device,
+                dtype=self.dtype,
+            )
+            self.gp.load_state_dict(state["gp"])
+
+
+def _episode_seed(run_seed: int, episode: int) -> int:
+    return run_seed * 100_003 + episode
+
+
+def _evaluation_seed(task_index: int) -> int:
+    """Evaluations use the same reset seed per test task in every run, so runs compare like for like."""
+    return 1_000_000 + task_index
+
+
+def evaluate(controller: Controller, env: ComplexEnv, tasks: list[dict[str, Any]], beta: float, max_steps: int) -> dict[str, Any]:
+    """Success rate of the current controller on the fixed test tasks (nothing is learned from them)."""
+    outcomes = []
+    for i, task in enumerate(tasks):
+        result = controller.rollout(env, task, _evaluation_seed(i), beta, max_steps)
+        outcomes.append({"task": i, "success": result.success, "steps": result.steps, "failure_reason": result.failure_reason})
+    rate = sum(o["success"] for o in outcomes) / max(1, len(outcomes))
+    return {"success_rate": rate, "tasks": outcomes}
+
+
+def run(config: RunConfig, out: Path, registry: Registry, resume: bool = False, progress: bool = True) -> dict[str, Any]:
+    """Run LVSPC (Algorithm 1) and write the run directory ``out``; returns the summary."""
+    out = Path(out)
+    rundir = RunDirectory(out)
+    log = (lambda msg: tqdm.write(msg)) if progress else (lambda msg: None)
+    if resume:
+        if not rundir.exists():
+            raise RunError(f"--resume: {out} holds no run (no config.json); start one with --out {out}")
+        stored = json.loads(rundir.config.read_text())
+        config = RunConfig.model_validate(stored)
+    elif rundir.exists() and (rundir.metrics.exists() or rundir.state.exists()):
+        raise RunError(
+            f"{out} already holds a run; continue it with `lvspc run --resume {out}` or choose another --out"
+        )
+    torch.manual_seed(config.seed)
+    device = resolve_device(config.device)
+    dtype = resolve_dtype(config.dtype)
+    pairing = registry.pairing(config.model, config.env)
+    versions = registry.versions()
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(rundir.config, config_to_dict(config))
+    atomic_write_json(rundir.plugins, {"providers": dict(pairing.providers), "versions": versions})
+
+    timings: dict[str, float] = {"perception_s": 0.0, "rollout_s": 0.0, "sysid_s": 0.0, "gp_s": 0.0, "evaluation_s": 0.0}
+    tick = time.perf_counter()
+    checkpoint = ensure_perception(pairing, config, versions, device, progress, log)
+    ensemble = load_ensemble(checkpoint, pairing.model, pairing.renderer.image_spec, device)
+    timings["perception_s"] += time.perf_counter() - tick
+
+    controller = Controller(pairing, config, ensemble, device, dtype)
+    env = pairing.env.factory()
+    max_steps = config.max_steps or pairing.env.max_steps
+    tasks = env.test_tasks()[: config.eval_tasks] if config.eval_tasks else env.test_tasks()
+
+    data: list[Trajectory] = []
+    metrics: list[dict[str, Any]] = []
+    evaluations: list[dict[str, Any]] = []
+    start_episode = 1
+    state = rundir.load_state() if resume else None
+    if state is not None:
+        controller.load_state_dict(state["controller"])
+        data = [Trajectory.from_dict(t) for t in state["data"]]
+        metrics = list(state["metrics"])
+        evaluations = list(state["evaluations"])
+        timings = dict(state["timings"])
+        start_episode = int(state["episode"]) + 1
+        log(f"resuming {out} after episode {state['episode']}")
+    try:
+        if not evaluations:
+            tick = time.perf_counter()
+            ev = evaluate(controller, env, tasks, beta_for_episode(1, controller.beta_max, config.beta_ramp_episodes), max_steps)
+            timings["evaluation_s"] += time.perf_counter() - tick
+            evaluations.append({"episode": 0, **ev})
+            log(f"evaluation before training: success {ev['success_rate']:.0%} on {len(tasks)} test tasks")
+        episodes = range(start_episode, config.episodes + 1)
+        bar = tqdm(episodes, desc=f"{config.model}/{config.env} {config.variant}", disable=not progress, initial=start_episode - 1, total=config.episodes)
+        for episode in bar:
+            beta = beta_for_episode(episode, controller.beta_max, config.beta_ramp_episodes)
+            result = controller.rollout(env, None, _episode_seed(config.seed, episode), beta, max_steps)
+            timings["rollout_s"] += result.wall_time_s
+            if len(result.trajectory) > 0:
+                data.append(result.trajectory)
+            stats = controller.learn(data, progress=False)
+            timings["sysid_s"] += stats.pop("sysid_time_s")
+            timings["gp_s"] += stats.pop("gp_time_s")
+            row = {
+                "episode": episode,
+                "success": result.success,
+                "steps": result.steps,
+                "env_cost": result.env_cost,
+                "events": result.events,
+                "failure_reason": result.failure_reason,
+                "time_s": result.wall_time_s,
+                "control_step_s": result.step_time_s,
+                "beta": beta,
+                "rho": controller.rho.tolist(),
+                **stats,
+            }
+            metrics.append(row)
+            line = (
+                f"episode {episode:3d}: {'success' if result.success else 'fail   '} in {result.steps:3d} steps"
+                f" ({result.failure_reason or 'goal'}), β={beta:.2f}, ρ={np.array2string(controller.rho, precision=3)}"
+                f", {1000 * result.step_time_s:.0f} ms/step"
+            )
+            log(line)
+            if episode % config.eval_every == 0 or episode == config.episodes:
+                tick = time.perf_counter()
+                ev = evaluate(controller, env, tasks, beta_for_episode(episode + 1, controller.beta_max, config.beta_ramp_episodes), max_steps)
+                timings["evaluation_s"] += time.perf_counter() - tick
+                evaluations.append({"episode": episode, **ev})
+                log(f"evaluation after {episode} episodes: success {ev['success_rate']:.0%}")
+            _save(rundir, controller, data, metrics, evaluations, timings, episode, config)
+    finally:
+        env.close()
+    summary = _write_summary(rundir, config, metrics, evaluations, timings, controller, checkpoint)
+    return summary
+
+
+def _save(rundir: RunDirectory, controller: Controller, data, metrics, evaluations, timings, episode: int, config: RunConfig) -> None:
+    """Checkpoint, then the human-readable files (all atomic; the checkpoint is the source of truth)."""
+    rundir.save_state(
+        {
+            "episode": episode,
+            "controller": controller.state_dict(),
+            "data": [t.to_dict() for t in data],
+            "metrics": metrics,
+            "evaluations": evaluations,
+            "timings": timings,
+        }
+    )
+    rundir.write_lines(rundir.metrics, metrics)
+    rundir.write_lines(rundir.evaluations, evaluations)
+    plot_success(evaluations, rundir.plot, f"{config.model}/{config.env} {config.variant} seed {config.seed}")
+
+
+def _write_summary(rundir, config: RunConfig, metrics, evaluations, timings, controller: Controller, checkpoint: Path) -> dict[str, Any]:
+    summary = {
+        "model": config.model,
+        "env": config.env,
+        "variant": config.variant,
+        "seed": config.seed,
+        "episodes": len(metrics),
+        "evaluations": [{"episode": e["episode"], "success_rate": e["success_rate"]} for e in evaluations],
+        "training_success_rate": (sum(m["success"] for m in metrics) / len(metrics)) if metrics else math.nan,
+        "final_rho": controller.rho.tolist(),
+        "timings": timings,
+        "perception_checkpoint": str(checkpoint),
+    }
+    atomic_write_json(rundir.summary, summary)
+    return summary
