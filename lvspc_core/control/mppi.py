@@ -1,0 +1,176 @@
+"""MPPI (Williams et al.) over the simple model, with a cost that sees the GP's one-step uncertainty.
+
+The paper (Sec. "Model Predictive Control") does not compute an *expected* cost: the GP variance says how far
+the simple model can be trusted, not how spread the state is. So each sampled control sequence is rolled out
+by propagating the mean, ``z_{t+1} = f̂(z_t, u_t) + μ_f(z_t, u_t)``, and the one-step standard deviation
+``σᶻ_{t+1} = sqrt(diag Q(z_t, u_t))`` of every transition is recorded beside it. The cost receives the whole
+``(μᶻ, σᶻ, u)`` trajectory at once because it is not memoryless (δ_g switches the goal term off once the goal
+was reached earlier in the same trajectory).
+
+Indexing: the cost sees the states *after* each action, ``z[:, t] = z_{t+1}`` for ``t = 0..T-1``, and
+``sigma[:, t]`` is the uncertainty of the transition that produced ``z[:, t]``, i.e. evaluated at
+``(z_t, u_t)``. ``u[:, t]`` is the action applied at ``z_t``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Protocol
+
+import torch
+from torch import Tensor
+
+from lvspc_core.config import MPPIConfig
+from lvspc_core.specs import TrajectoryCost
+
+Dynamics = Callable[[Tensor, Tensor], Tensor]
+
+
+class TransitionModel(Protocol):
+    """The learned part of ``p_z(z' | z, u) = N(f̂(z, u) + μ_f(z, u), Q(z, u))`` (see learning/gp.py)."""
+
+    def mean_correction(self, z: Tensor, u: Tensor) -> Tensor:
+        """μ_f at ``z [N, n], u [N, k]`` → ``[N, n]`` (identically zero in the paper's full variant)."""
+        ...
+
+    def variance(self, z: Tensor, u: Tensor) -> Tensor:
+        """diag Q at ``z [N, n], u [N, k]`` → ``[N, n]``."""
+        ...
+
+
+def _bound(values: Sequence[float] | Tensor, device: torch.device, dtype: torch.dtype) -> Tensor:
+    return torch.as_tensor(values, device=device, dtype=dtype).reshape(-1).clone()
+
+
+class MPPI:
+    """Sampling-based MPC: K perturbed control sequences around a nominal plan, weighted by exp(−S/λ).
+
+    Per command (``cfg.iterations`` times): draw ``K − 1`` Gaussian perturbations with std
+    ``cfg.noise_std × half-range`` of each control, clamp the perturbed sequences to the control bounds (so the
+    cost is evaluated on actions that can actually be executed), keep the nominal plan itself as sample 0 (MPPI
+    then never does worse than its warm start on the model), roll everything out, and replace the plan by the
+    importance-weighted mean of the samples with weights ``softmax(−(S − min S)/λ)``. A convex combination of
+    in-bound sequences is in bounds, so the plan is too. There is no control cost (paper).
+
+    Warm start: the executed first action is dropped and the plan is shifted left by one step, the freed last
+    step taking the reset action. The shift happens at the start of the next ``command`` so that, between
+    commands, ``plan`` and ``last_rollout`` show the optimised plan (for videos).
+
+    ``generator`` must live on ``device``; with the same seed, the same sequence of commands is reproduced
+    exactly (all randomness is drawn from it).
+    """
+
+    def __init__(
+        self,
+        dynamics: Dynamics,
+        control_lower: Sequence[float] | Tensor,
+        control_upper: Sequence[float] | Tensor,
+        cfg: MPPIConfig,
+        generator: torch.Generator,
+        device: torch.device | str,
+        dtype: torch.dtype,
+        transition: TransitionModel | None = None,
+    ) -> None:
+        self.dynamics = dynamics
+        self.cfg = cfg
+        self.generator = generator
+        self.device = torch.device(device)
+        self.dtype = dtype
+        self.transition = transition
+        self.lower = _bound(control_lower, self.device, dtype)
+        self.upper = _bound(control_upper, self.device, dtype)
+        if self.lower.shape != self.upper.shape or not bool(torch.all(self.lower < self.upper)):
+            raise ValueError(f"control bounds must have equal sizes and lower < upper, got {self.lower} / {self.upper}")
+        self.control_dim = int(self.lower.numel())
+        self.noise_scale = cfg.noise_std * 0.5 * (self.upper - self.lower)
+        # The "do nothing" action where the bounds allow it, else the nearest bound.
+        self.default_action = torch.clamp(torch.zeros_like(self.lower), self.lower, self.upper)
+        self.plan: Tensor = torch.empty(0)
+        self.last_rollout: Tensor = torch.empty(0)
+        self.last_sigma: Tensor = torch.empty(0)
+        self.last_cost: float = float("nan")
+        self._shift_pending = False
+        self.reset()
+
+    @property
+    def horizon(self) -> int:
+        return self.cfg.horizon
+
+    @property
+    def samples(self) -> int:
+        return self.cfg.samples
+
+    def reset(self) -> None:
+        """New episode: the nominal plan is the default action at every step; nothing is carried over."""
+        self.plan = self.default_action.expand(self.cfg.horizon, self.control_dim).clone()
+        self.last_rollout = torch.empty(0, device=self.device, dtype=self.dtype)
+        self.last_sigma = torch.empty(0, device=self.device, dtype=self.dtype)
+        self.last_cost = float("nan")
+        self._shift_pending = False
+
+    def warm_start(self) -> Tensor:
+        """The nominal plan the next ``command`` starts from (the current plan shifted once a command ran)."""
+        if not self._shift_pending:
+            return self.plan.clone()
+        return torch.cat([self.plan[1:], self.default_action.unsqueeze(0)], dim=0)
+
+    def rollout(self, z0: Tensor, u: Tensor) -> tuple[Tensor, Tensor]:
+        """Mean states after each action ``[K, T, n]`` and their one-step std ``[K, T, n]`` for ``u [K, T, k]``.
+
+        The variance does not change the mean, so it is evaluated once on all ``K·T`` flat (state, action)
+        pairs after the mean rollout instead of step by step.
+        """
+        samples, steps, _ = u.shape
+        z = z0.to(device=self.device, dtype=self.dtype).reshape(1, -1).expand(samples, -1)
+        states = []
+        for t in range(steps):
+            u_t = u[:, t]
+            nxt = self.dynamics(z, u_t)
+            if self.transition is not None:
+                nxt = nxt + self.transition.mean_correction(z, u_t)
+            states.append(nxt)
+            z = nxt
+        after = torch.stack(states, dim=1)
+        if self.transition is None:
+            return after, torch.zeros_like(after)
+        before = torch.cat([z0.to(after).reshape(1, 1, -1).expand(samples, 1, -1), after[:, :-1]], dim=1)
+        n = after.shape[-1]
+        var = self.transition.variance(before.reshape(-1, n), u.reshape(-1, self.control_dim))
+        sigma = torch.sqrt(torch.clamp(var, min=0.0)).reshape(samples, steps, n)
+        return after, sigma
+
+    def _sample(self, nominal: Tensor) -> Tensor:
+        k, t, c = self.cfg.samples, self.cfg.horizon, self.control_dim
+        noise = torch.randn((k - 1, t, c), generator=self.generator, device=self.device, dtype=self.dtype)
+        perturbed = torch.clamp(nominal.unsqueeze(0) + noise * self.noise_scale, self.lower, self.upper)
+        return torch.cat([nominal.unsqueeze(0), perturbed], dim=0)
+
+    @staticmethod
+    def weights(costs: Tensor, temperature: float) -> Tensor:
+        """``softmax(−(S − min S)/λ)``; non-finite costs get weight 0 (uniform if every cost is non-finite)."""
+        finite = torch.isfinite(costs)
+        if not bool(finite.any()):
+            return torch.full_like(costs, 1.0 / costs.numel())
+        shifted = torch.where(finite, costs - costs[finite].min(), torch.full_like(costs, float("inf")))
+        return torch.softmax(-shifted / temperature, dim=0)
+
+    def command(self, z0: Tensor, cost: TrajectoryCost, beta: float) -> Tensor:
+        """One action ``[k]`` for the current mean state ``z0 [n]``; the plan is shifted at the next call."""
+        with torch.inference_mode():
+            nominal = self.warm_start()
+            for _ in range(self.cfg.iterations):
+                u = self._sample(nominal)
+                z, sigma = self.rollout(z0, u)
+                costs = cost(z, sigma, u, beta)
+                w = self.weights(costs, self.cfg.temperature)
+                nominal = torch.einsum("s,stc->tc", w, u)
+            z, sigma = self.rollout(z0, nominal.unsqueeze(0))
+            plan_cost = cost(z, sigma, nominal.unsqueeze(0), beta)[0]
+            rollout = torch.cat([z0.to(z).reshape(1, -1), z[0]], dim=0)
+        # Cloned outside inference mode: plain tensors that callers may use anywhere (autograd included).
+        self.plan = nominal.clone()
+        self.last_rollout = rollout.clone()
+        self.last_sigma = sigma[0].clone()
+        self.last_cost = float(plan_cost)
+        self._shift_pending = True
+        return self.plan[0].clone()

@@ -1,0 +1,290 @@
+"""MPPI against problems whose answer is known independently (LQR, symmetry, a two-stage task)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from lvspc_core.config import MPPIConfig
+from lvspc_core.control import MPPI
+
+DT = 0.1
+DTYPE = torch.float64
+
+
+def double_integrator(z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    p, v = z[..., 0], z[..., 1]
+    return torch.stack([p + DT * v, v + DT * u[..., 0]], dim=-1)
+
+
+def single_integrator(z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    return z + DT * u
+
+
+class QuadraticCost:
+    """Σ_t z_tᵀ Q z_t + r u_t²: the finite-horizon LQR objective on the states after each action."""
+
+    def __init__(self, q: tuple[float, float], r: float) -> None:
+        self.q = torch.tensor(q, dtype=DTYPE)
+        self.r = r
+
+    def __call__(self, z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float) -> torch.Tensor:
+        return (z**2 * self.q).sum(dim=(-1, -2)) + self.r * (u**2).sum(dim=(-1, -2))
+
+
+def lqr_plan(z0: np.ndarray, horizon: int, q: tuple[float, float], r: float) -> tuple[np.ndarray, float]:
+    """Exact finite-horizon optimum by least squares on the stacked linear dynamics z = G z0 + H U."""
+    a = np.array([[1.0, DT], [0.0, 1.0]])
+    b = np.array([[0.0], [DT]])
+    g = np.zeros((horizon * 2, 2))
+    h = np.zeros((horizon * 2, horizon))
+    power = np.eye(2)
+    for t in range(horizon):
+        power = a @ power
+        g[2 * t : 2 * t + 2] = power
+        for s in range(t + 1):
+            h[2 * t : 2 * t + 2, s : s + 1] = np.linalg.matrix_power(a, t - s) @ b
+    w = np.sqrt(np.tile(q, horizon))
+    lhs = np.vstack([w[:, None] * h, np.sqrt(r) * np.eye(horizon)])
+    rhs = np.concatenate([-(w * (g @ z0)), np.zeros(horizon)])
+    plan, *_ = np.linalg.lstsq(lhs, rhs, rcond=None)
+    z = g @ z0 + h @ plan
+    cost = float(np.sum(np.tile(q, horizon) * z**2) + r * np.sum(plan**2))
+    return plan, cost
+
+
+def make(cfg: MPPIConfig, dynamics=double_integrator, lower=(-3.0,), upper=(3.0,), seed: int = 0, transition=None) -> MPPI:
+    gen = torch.Generator().manual_seed(seed)
+    return MPPI(dynamics, lower, upper, cfg, gen, "cpu", DTYPE, transition=transition)
+
+
+def test_reaches_lqr_optimum_on_double_integrator() -> None:
+    q, r, horizon = (1.0, 0.1), 0.2, 20
+    z0 = np.array([1.0, 0.0])
+    plan_star, cost_star = lqr_plan(z0, horizon, q, r)
+    assert np.abs(plan_star).max() < 3.0  # the unconstrained optimum is feasible, so LQR is the true optimum
+    cfg = MPPIConfig(samples=1000, horizon=horizon, temperature=0.05, noise_std=0.1, iterations=30)
+    mppi = make(cfg)
+    cost = QuadraticCost(q, r)
+    action = mppi.command(torch.tensor(z0, dtype=DTYPE), cost, beta=0.0)
+    assert mppi.last_cost >= cost_star - 1e-9
+    assert mppi.last_cost <= 1.03 * cost_star
+    assert float(action[0]) == pytest.approx(plan_star[0], abs=0.05 * abs(plan_star[0]))
+    # The plan's recorded cost is the cost of its own mean rollout.
+    z = mppi.last_rollout[1:].unsqueeze(0)
+    assert float(cost(z, torch.zeros_like(z), mppi.plan.unsqueeze(0), 0.0)[0]) == pytest.approx(mppi.last_cost)
+
+
+def test_closed_loop_matches_lqr_cost_to_go() -> None:
+    """Receding horizon with warm start: each command's plan cost stays within a few % of LQR's from there."""
+    q, r, horizon = (1.0, 0.1), 0.2, 20
+    cfg = MPPIConfig(samples=1000, horizon=horizon, temperature=0.05, noise_std=0.1, iterations=5)
+    mppi = make(cfg, seed=3)
+    cost = QuadraticCost(q, r)
+    z = torch.tensor([1.0, 0.0], dtype=DTYPE)
+    for step in range(8):
+        u = mppi.command(z, cost, 0.0)
+        _, cost_star = lqr_plan(z.numpy(), horizon, q, r)
+        if step >= 2:  # after a couple of warm-started commands
+            assert mppi.last_cost <= 1.05 * cost_star
+        z = double_integrator(z, u)
+
+
+def test_samples_respect_bounds_and_cost_sees_states_after_each_action() -> None:
+    seen: dict[str, torch.Tensor] = {}
+
+    def recording(z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float) -> torch.Tensor:
+        seen.update(z=z.clone(), sigma=sigma.clone(), u=u.clone())
+        return (z[..., 0] - 5.0).abs().sum(-1)
+
+    cfg = MPPIConfig(samples=64, horizon=7, temperature=1.0, noise_std=2.0)  # noise far beyond the bounds
+    mppi = make(cfg, lower=(-0.5,), upper=(1.5,))
+    z0 = torch.tensor([0.3, -0.2], dtype=DTYPE)
+    action = mppi.command(z0, recording, 0.0)
+    assert seen["u"].shape == (1, 7, 1)  # the last call is the plan's own evaluation
+    mppi.reset()
+    seen.clear()
+    sampled: list[torch.Tensor] = []
+
+    def keep_first(z, sigma, u, beta):
+        if not sampled:
+            sampled.extend([z.clone(), sigma.clone(), u.clone()])
+        return recording(z, sigma, u, beta)
+
+    action = mppi.command(z0, keep_first, 0.0)
+    z, sigma, u = sampled
+    assert z.shape == (64, 7, 2) and u.shape == (64, 7, 1)
+    assert float(u.min()) >= -0.5 and float(u.max()) <= 1.5
+    assert float(u.min()) == -0.5 and float(u.max()) == 1.5  # the clamp was active
+    assert torch.all(u[0] == 0.0)  # sample 0 is the nominal plan (zeros after reset)
+    assert torch.all(sigma == 0.0)  # no transition model → σ = 0
+    # z[:, t] is the state after applying u[:, 0..t], computed independently here.
+    state = z0.expand(64, 2)
+    for t in range(7):
+        state = double_integrator(state, u[:, t])
+        torch.testing.assert_close(z[:, t], state)
+    assert -0.5 <= float(action) <= 1.5
+    assert float(mppi.plan.min()) >= -0.5 and float(mppi.plan.max()) <= 1.5
+    assert mppi.last_rollout.shape == (8, 2)
+    torch.testing.assert_close(mppi.last_rollout[0], z0)
+
+
+def test_warm_start_shifts_the_plan() -> None:
+    cfg = MPPIConfig(samples=1, horizon=5)  # only the nominal sample: the plan is just shifted
+    mppi = make(cfg)
+    torch.testing.assert_close(mppi.plan, torch.zeros(5, 1, dtype=DTYPE))
+    mppi.plan = torch.arange(1.0, 6.0, dtype=DTYPE).reshape(5, 1) / 10
+    cost = QuadraticCost((1.0, 0.0), 0.0)
+    z = torch.zeros(2, dtype=DTYPE)
+    actions = [float(mppi.command(z, cost, 0.0)) for _ in range(6)]
+    assert actions == pytest.approx([0.1, 0.2, 0.3, 0.4, 0.5, 0.0])
+    # With many samples, the next nominal plan is the optimised one shifted, padded with the reset action.
+    cfg = MPPIConfig(samples=200, horizon=5)
+    mppi = make(cfg)
+    mppi.command(torch.tensor([1.0, 0.0], dtype=DTYPE), cost, 0.0)
+    expected = torch.cat([mppi.plan[1:], torch.zeros(1, 1, dtype=DTYPE)])
+    torch.testing.assert_close(mppi.warm_start(), expected)
+    mppi.reset()
+    torch.testing.assert_close(mppi.warm_start(), torch.zeros(5, 1, dtype=DTYPE))
+
+
+def test_reset_action_is_zero_or_nearest_bound() -> None:
+    mppi = make(MPPIConfig(samples=4, horizon=3), lower=(0.5,), upper=(2.0,))
+    torch.testing.assert_close(mppi.plan, torch.full((3, 1), 0.5, dtype=DTYPE))
+
+
+def test_same_seed_same_commands_other_seed_differs() -> None:
+    cfg = MPPIConfig(samples=100, horizon=10)
+    cost = QuadraticCost((1.0, 0.1), 0.01)
+
+    def run(seed: int) -> list[float]:
+        mppi = make(cfg, seed=seed)
+        z = torch.tensor([1.0, 0.0], dtype=DTYPE)
+        out = []
+        for _ in range(4):
+            u = mppi.command(z, cost, 0.0)
+            out.append(float(u))
+            z = double_integrator(z, u)
+        return out
+
+    assert run(7) == run(7)
+    assert run(7) != run(8)
+
+
+class SideVariance:
+    """A fake GP: large variance on one side of x = 0, none on the other; zero mean correction."""
+
+    def __init__(self, side: float) -> None:
+        self.side = side
+        self.calls: list[int] = []
+
+    def mean_correction(self, z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        return torch.zeros_like(z)
+
+    def variance(self, z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        self.calls.append(z.shape[0])
+        return torch.where(z * self.side > 0, 4.0, 0.0).to(z)
+
+
+class TwoGoals:
+    """Symmetric goals at x = ±1 plus β·Σσ: only the uncertainty term breaks the tie."""
+
+    def __call__(self, z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float) -> torch.Tensor:
+        x = z[..., 0]
+        goal = torch.minimum((x - 1.0) ** 2, (x + 1.0) ** 2)
+        return (goal + beta * sigma[..., 0]).sum(-1)
+
+
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_uncertainty_penalty_steers_away_from_high_variance(side: float) -> None:
+    cfg = MPPIConfig(samples=500, horizon=15, temperature=0.5, noise_std=0.5, iterations=3)
+    transition = SideVariance(side)
+    mppi = make(cfg, dynamics=single_integrator, lower=(-2.0,), upper=(2.0,), transition=transition)
+    z = torch.tensor([0.05 * side], dtype=DTYPE)  # start slightly on the risky side
+    action = mppi.command(z, TwoGoals(), beta=2.0)
+    assert float(action) * side < -0.5  # heads firmly for the goal on the safe side
+    assert float(mppi.last_rollout[-1, 0]) * side == pytest.approx(-1.0, abs=0.2)
+    assert float(mppi.last_sigma[0, 0]) == pytest.approx(2.0)  # the first transition leaves the risky side …
+    assert float(mppi.last_sigma[2:].abs().max()) == 0.0  # … and the plan never returns to it
+    # The variance is evaluated once per rollout on all K·T flat points, not step by step.
+    assert transition.calls[:3] == [500 * 15] * 3
+    # Without the penalty, the state starting on the "risky" side simply takes the nearer goal.
+    mppi = make(cfg, dynamics=single_integrator, lower=(-2.0,), upper=(2.0,), transition=SideVariance(side))
+    assert float(mppi.command(z, TwoGoals(), beta=0.0)) * side > 0.5
+
+
+class QuadraticVariance:
+    """variance = z², mean correction = a constant drift: both checkable by hand."""
+
+    def __init__(self, drift: float) -> None:
+        self.drift = drift
+
+    def mean_correction(self, z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        return torch.full_like(z, self.drift)
+
+    def variance(self, z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        return z**2
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    z0=st.floats(-2, 2),
+    drift=st.floats(-0.5, 0.5),
+    actions=st.lists(st.floats(-1, 1), min_size=1, max_size=6),
+)
+def test_rollout_adds_mean_correction_and_records_one_step_std(z0: float, drift: float, actions: list[float]) -> None:
+    steps = len(actions)
+    mppi = make(MPPIConfig(samples=2, horizon=steps), dynamics=single_integrator, transition=QuadraticVariance(drift))
+    u = torch.tensor(actions, dtype=DTYPE).reshape(1, steps, 1)
+    z, sigma = mppi.rollout(torch.tensor([z0], dtype=DTYPE), u)
+    state, states, stds = z0, [], []
+    for a in actions:
+        stds.append(abs(state))  # σ of the transition out of the state *before* the action
+        state = state + DT * a + drift
+        states.append(state)
+    np.testing.assert_allclose(z[0, :, 0].numpy(), states, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(sigma[0, :, 0].numpy(), stds, rtol=1e-12, atol=1e-12)
+
+
+class VisitThenReturn:
+    """Goal memory δ_g: pay 1 + |x − A| per step until A was reached at an earlier step, then ½|x − B|.
+
+    No memoryless cost can express "visit A, then go to B"; MPPI must hand the cost whole trajectories.
+    """
+
+    a, b, radius = 1.0, -0.5, 0.05
+
+    def __call__(self, z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float) -> torch.Tensor:
+        x = z[..., 0]
+        reached = (x - self.a).abs() < self.radius
+        before = torch.cumsum(reached.to(x.dtype), dim=-1) - reached.to(x.dtype)  # reached at an earlier step
+        delta_g = (before == 0).to(x.dtype)
+        return (delta_g * (1.0 + (x - self.a).abs()) + (1 - delta_g) * 0.5 * (x - self.b).abs()).sum(-1)
+
+
+def test_non_memoryless_goal_cost_visits_then_returns() -> None:
+    cfg = MPPIConfig(samples=1000, horizon=30, temperature=0.1, noise_std=0.5, iterations=8)
+    mppi = make(cfg, dynamics=single_integrator, lower=(-2.0,), upper=(2.0,))
+    mppi.command(torch.zeros(1, dtype=DTYPE), VisitThenReturn(), 0.0)
+    x = mppi.last_rollout[:, 0]
+    first = int(torch.nonzero((x - 1.0).abs() < 0.05)[0])  # the plan does visit A, at full speed …
+    assert first <= 7
+    tail = x[-10:]  # … then heads to B and stays around it (MPPI's averaged plan is a little noisy)
+    assert float(tail.mean()) == pytest.approx(-0.5, abs=0.1)
+    assert float((tail + 0.5).abs().max()) < 0.25
+
+
+def test_weights_are_softmax_and_ignore_non_finite_costs() -> None:
+    costs = torch.tensor([3.0, 1.0, float("nan"), 2.0, float("inf")], dtype=DTYPE)
+    w = MPPI.weights(costs, temperature=0.5)
+    ref = np.exp(-np.array([3.0, 1.0, 2.0]) / 0.5)
+    ref /= ref.sum()
+    np.testing.assert_allclose(w[[0, 1, 3]].numpy(), ref, rtol=1e-12)
+    assert float(w[2]) == 0.0 and float(w[4]) == 0.0
+    torch.testing.assert_close(MPPI.weights(torch.full((4,), float("nan"), dtype=DTYPE), 1.0), torch.full((4,), 0.25, dtype=DTYPE))
+    # Shifting by min S keeps huge costs from underflowing every weight to zero.
+    big = MPPI.weights(torch.tensor([1e6, 1e6 + 1.0], dtype=DTYPE), 1.0)
+    np.testing.assert_allclose(big.numpy(), [1 / (1 + np.exp(-1.0)), np.exp(-1.0) / (1 + np.exp(-1.0))])
