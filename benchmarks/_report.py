@@ -1,0 +1,47 @@
+"""Shared by the benchmarks: describe the machine and replace one section of a docs/ markdown file."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import platform
+import re
+from pathlib import Path
+
+import torch
+
+DOCS = Path(__file__).resolve().parent.parent / "docs"
+
+
+def cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def machine_line() -> str:
+    gpu = f", GPU {torch.cuda.get_device_name(0)}" if torch.cuda.is_available() else ", no GPU"
+    return (
+        f"Machine: {cpu_name()}, {os.cpu_count()} cores{gpu}; torch {torch.__version__} "
+        f"({torch.get_num_threads()} threads); Python {platform.python_version()}; "
+        f"{_dt.date.today().isoformat()}."
+    )
+
+
+def write_section(title: str, body: str, file: str = "performance.md") -> Path:
+    """Replace (or append) the ``## title`` section of docs/<file>, leaving the other sections alone."""
+    path = DOCS / file
+    text = path.read_text() if path.exists() else f"# {file.removesuffix('.md').capitalize()}\n"
+    block = f"## {title}\n\n{body.strip()}\n"
+    pattern = re.compile(rf"^## {re.escape(title)}\n.*?(?=^## |\Z)", re.S | re.M)
+    if pattern.search(text):
+        text = pattern.sub(lambda _m: block + "\n", text, count=1)
+    else:
+        text = text.rstrip() + "\n\n" + block
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text.rstrip() + "\n")
+    return path

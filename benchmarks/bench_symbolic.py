@@ -1,0 +1,131 @@
+"""Generated torch dynamics versus the same cart-pole written by hand in torch: a 1000 × 40 rollout.
+
+    ./dev python benchmarks/bench_symbolic.py [--samples 1000] [--horizon 40] [--repeats 30] [--write]
+
+The hand-written version below follows the cart-pole plugin's equations (RK4, 4 substeps, rotation of the
+cart-to-mass vector), so both compute the same numbers (checked before timing). ``--write`` records the
+result in docs/performance.md (section "Symbolic dynamics").
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import machine_line, write_section  # noqa: E402
+
+from lvspc_core.plugins import load_plugins  # noqa: E402
+from lvspc_core.symbolic import SymbolicDynamics  # noqa: E402
+
+FORCE_SCALE, GRAVITY, MIN_LENGTH, SMOOTH, EPS, SUBSTEPS, DT = 20.0, 9.81, 0.05, 1e-3, 1e-6, 4, 0.05
+
+
+def cartpole_by_hand(z: torch.Tensor, u: torch.Tensor, rho: torch.Tensor) -> torch.Tensor:
+    """The cart-pole step as a person would write it in torch (same maths as lvspc_cartpole.dynamics)."""
+    x_cart, x_mass, y_mass, v, w = z.unbind(-1)
+    force = FORCE_SCALE * u[..., 0]
+    m_cart, m_pole, damping = rho.unbind(-1)
+    dx, dy = x_mass - x_cart, y_mass
+    radius = torch.sqrt(dx * dx + dy * dy + EPS * EPS)
+    length = 0.5 * (radius + MIN_LENGTH + torch.sqrt((radius - MIN_LENGTH) ** 2 + SMOOTH * SMOOTH))
+    sin0, cos0 = dx / radius, -dy / radius
+
+    def derivative(phi, v, w):
+        cp, sp = torch.cos(phi), torch.sin(phi)
+        s = sin0 * cp + cos0 * sp
+        c = cos0 * cp - sin0 * sp
+        acc = (force + m_pole * s * (length * w * w + GRAVITY * c) + damping * c * w / length) / (m_cart + m_pole * s * s)
+        alpha = -(c * acc + GRAVITY * s) / length - damping * w / (m_pole * length * length)
+        return v, w, acc, alpha
+
+    h = DT / SUBSTEPS
+    x, phi = x_cart, torch.zeros_like(x_cart)
+    for _ in range(SUBSTEPS):
+        k1 = derivative(phi, v, w)
+        k2 = derivative(phi + 0.5 * h * k1[1], v + 0.5 * h * k1[2], w + 0.5 * h * k1[3])
+        k3 = derivative(phi + 0.5 * h * k2[1], v + 0.5 * h * k2[2], w + 0.5 * h * k2[3])
+        k4 = derivative(phi + h * k3[1], v + h * k3[2], w + h * k3[3])
+        x = x + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+        phi = phi + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+        v = v + h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+        w = w + h / 6 * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3])
+    cp, sp = torch.cos(phi), torch.sin(phi)
+    return torch.stack([x, x + dx * cp - dy * sp, dx * sp + dy * cp, v, w], -1)
+
+
+def rollout(step, z0, controls, rho) -> torch.Tensor:
+    z = z0
+    for t in range(controls.shape[1]):
+        z = step(z, controls[:, t], rho)
+    return z
+
+
+def time_it(fn, repeats: int) -> float:
+    fn()  # warm-up
+    samples = []
+    for _ in range(repeats):
+        tick = time.perf_counter()
+        fn()
+        samples.append(time.perf_counter() - tick)
+    return statistics.median(samples)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--samples", type=int, default=1000)
+    parser.add_argument("--horizon", type=int, default=40)
+    parser.add_argument("--repeats", type=int, default=30)
+    parser.add_argument("--write", action="store_true", help="record the result in docs/performance.md")
+    args = parser.parse_args()
+
+    model = load_plugins(strict=True).model("cartpole")
+    dyn = SymbolicDynamics.from_model(model)
+    gen = torch.Generator().manual_seed(0)
+    rows = []
+    for dtype in (torch.float32, torch.float64):
+        z0 = torch.tensor([0.0, 0.3, -0.95, 0.0, 0.0], dtype=dtype).repeat(args.samples, 1)
+        z0 = z0 + 0.1 * torch.randn(z0.shape, generator=gen, dtype=dtype)
+        controls = torch.rand((args.samples, args.horizon, 1), generator=gen, dtype=dtype) * 2 - 1
+        rho = torch.as_tensor(model.nominal_parameters, dtype=dtype)
+        generated = rollout(dyn, z0, controls, rho)
+        by_hand = rollout(cartpole_by_hand, z0, controls, rho)
+        err = (generated - by_hand).abs().max().item()
+        tol = 1e-9 if dtype == torch.float64 else 1e-3
+        if not err <= tol:
+            raise SystemExit(f"generated and hand-written dynamics disagree by {err:g} in {dtype}")
+        with torch.inference_mode():
+            t_gen = time_it(lambda: rollout(dyn, z0, controls, rho), args.repeats)
+            t_hand = time_it(lambda: rollout(cartpole_by_hand, z0, controls, rho), args.repeats)
+        zg = z0.clone().requires_grad_(True)
+        t_grad = time_it(lambda: rollout(dyn, zg, controls, rho).sum().backward(), max(5, args.repeats // 3))
+        rows.append((str(dtype).replace("torch.", ""), t_gen, t_hand, t_gen / t_hand, t_grad, err))
+
+    instructions = dyn.function.n_instructions()
+    lines = [
+        f"Command: `./dev python benchmarks/bench_symbolic.py --samples {args.samples} --horizon {args.horizon} --repeats {args.repeats} --write`",
+        "",
+        machine_line(),
+        "",
+        f"Rollout of the `cartpole` model, {args.samples} samples × {args.horizon} steps (RK4, 4 substeps per step; "
+        f"CasADi SX function of {instructions} instructions), median of {args.repeats} runs, under `torch.inference_mode()`.",
+        "",
+        "| dtype | generated from CasADi (ms) | hand-written torch (ms) | ratio | generated, forward+backward (ms) | max abs difference |",
+        "|---|---|---|---|---|---|",
+    ]
+    lines += [f"| {d} | {1e3 * g:.1f} | {1e3 * h:.1f} | {r:.2f}× | {1e3 * b:.1f} | {e:.1e} |" for d, g, h, r, b, e in rows]
+    text = "\n".join(lines)
+    print(text)
+    if args.write:
+        write_section("Symbolic dynamics (CasADi → torch)", text)
+
+
+if __name__ == "__main__":
+    main()
