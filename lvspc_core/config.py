@@ -46,7 +46,16 @@ class PerceptionConfig(_Section):
     batch_size: int = Field(64, ge=1, description="images per member per optimiser step")
     lr: float = Field(1e-3, gt=0, description="Adam learning rate (paper: 1e-3)")
     val_fraction: float = Field(0.1, gt=0, lt=1, description="share of trajectories held out for validation")
-    min_std: float = Field(1e-3, gt=0, description="floor on each member's predicted standard deviation")
+    min_std: float = Field(
+        1e-3, gt=0, description="floor on each member's predicted standard deviation (in label-std units)"
+    )
+    randomize_parameters: bool = Field(
+        True, description="collection: draw rho uniformly within its bounds per trajectory (else nominal rho)"
+    )
+    train_backend: Literal["auto", "loop", "grouped"] = Field(
+        "auto", description="training form: member loop, grouped convolutions, or auto (loop on CPU, grouped on GPU)"
+    )
+    shuffle_buffer_chunks: int = Field(4, ge=1, description="dataset chunks decompressed and shuffled together")
 
 
 class FilterConfig(_Section):
