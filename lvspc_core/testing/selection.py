@@ -1,0 +1,119 @@
+"""Checking components found in a :class:`~lvspc_core.plugins.Registry`: by name, with their pairings.
+
+``lvspc check NAME...`` and ``check_plugin(plugin_object)`` go through here: a name is looked up across the
+four kinds (a model and a renderer may share a name; a cost is named ``env/model``), each component is checked
+with the companions the registry provides (a renderer's model, a cost's model and env), and two checks are
+added that only a registry can answer: an env has a renderer with its camera and image spec, and a model and
+env given together can be paired (renderer, cost, control size).
+"""
+
+from __future__ import annotations
+
+import difflib
+import time
+import traceback
+from collections.abc import Callable, Iterable, Mapping
+
+from lvspc_core.plugins import LookupFailed, Registry
+from lvspc_core.specs import KINDS, EnvSpec, RendererSpec, Spec, TaskCostSpec
+from lvspc_core.testing.suite import CheckResult, Subject, run_checks
+
+
+def resolve(registry: Registry, name: str) -> list[tuple[str, Spec]]:
+    """(kind, spec) of every component called ``name``; LookupFailed (with suggestions) if there is none."""
+    found = [(kind, registry.get(kind, name).spec) for kind in KINDS if name in registry.components[kind]]
+    if found:
+        return found
+    everything = sorted({n for kind in KINDS for n in registry.names(kind)})
+    best = difflib.get_close_matches(name, everything, n=1)
+    kind = next((k for k in KINDS if best and best[0] in registry.components[k]), "model")
+    raise LookupFailed(f"{_lookup_message(registry, kind, name)}\nInstalled components of every kind: {', '.join(everything) or 'none'}")
+
+
+def _lookup_message(registry: Registry, kind: str, name: str) -> str:
+    """The registry's own "not installed, did you mean" message for ``name`` looked up as ``kind``."""
+    try:
+        registry.get(kind, name)
+    except LookupFailed as exc:
+        return str(exc)
+    return f"{kind} {name!r} is installed"
+
+
+def subject_from_registry(registry: Registry, spec: Spec, task: Mapping | None = None) -> Subject:
+    """The spec with the companions its checks need, taken from the registry (missing ones stay None)."""
+    model = env = None
+    if isinstance(spec, (RendererSpec, TaskCostSpec)) and spec.model in registry.components["model"]:
+        model = registry.model(spec.model)
+    if isinstance(spec, TaskCostSpec) and spec.env in registry.components["env"]:
+        env = registry.env(spec.env)
+    return Subject(spec, model=model, env=env, task=task)
+
+
+def _registry_check(component: str, kind: str, name: str, body: Callable[[], str]) -> CheckResult:
+    start = time.perf_counter()
+    try:
+        message, status, details = body(), "PASS", ""
+    except (AssertionError, LookupFailed) as exc:
+        message, status, details = str(exc), "FAIL", traceback.format_exc()
+    return CheckResult(component, kind, name, status, message, details, time.perf_counter() - start)  # type: ignore[arg-type]
+
+
+def check_env_has_renderer(registry: Registry, env: str) -> CheckResult:
+    """Some installed renderer shares the env's camera and image spec (so a perception model can be trained)."""
+
+    def body() -> str:
+        spec: EnvSpec = registry.env(env)
+        matches = sorted(
+            c.spec.name
+            for c in registry.components["renderer"].values()
+            if c.spec.camera == spec.camera and c.spec.image_spec == spec.image_spec
+        )
+        if not matches:
+            raise AssertionError(
+                f"no installed renderer has camera {spec.camera!r} and image shape {spec.image_spec.shape}"
+            )
+        return "renderers: " + ", ".join(matches)
+
+    return _registry_check(env, "env", "check_env_has_renderer", body)
+
+
+def check_pairing(registry: Registry, model: str, env: str) -> CheckResult:
+    """``--model M --env E`` can be wired: a matching renderer, a cost for the pair, the same control size."""
+
+    def body() -> str:
+        pairing = registry.pairing(model, env)
+        return f"renderer {pairing.renderer.name}, cost {pairing.cost.name}"
+
+    return _registry_check(f"{env}/{model}", "pairing", "check_pairing", body)
+
+
+def check_registry(
+    registry: Registry,
+    names: Iterable[str] | None = None,
+    xfail: Mapping[str, str] | None = None,
+    task: Mapping | None = None,
+    select: str | None = None,
+) -> list[CheckResult]:
+    """Check the named components (all of them when ``names`` is None), plus env and pairing checks."""
+    if names is None:
+        chosen = [(kind, registry.get(kind, n).spec) for kind in KINDS for n in registry.names(kind)]
+    else:
+        chosen = [found for name in names for found in resolve(registry, name)]
+    results: list[CheckResult] = []
+    seen: set[tuple[str, str]] = set()
+    for kind, spec in chosen:
+        if (kind, spec.name) in seen:
+            continue
+        seen.add((kind, spec.name))
+        results += run_checks(subject_from_registry(registry, spec, task), xfail=xfail, select=select)
+        if kind == "env" and (select is None or select in "check_env_has_renderer"):
+            results.append(check_env_has_renderer(registry, spec.name))
+    models = [spec.name for kind, spec in chosen if kind == "model"]
+    envs = [spec.name for kind, spec in chosen if kind == "env"]
+    if select is None or select in "check_pairing":
+        for env in envs:
+            for model in models:
+                if names is None and f"{env}/{model}" not in registry.components["cost"]:
+                    continue  # checking everything: only pairs a cost was written for
+                results.append(check_pairing(registry, model, env))
+    return results
