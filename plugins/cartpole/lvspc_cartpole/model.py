@@ -1,0 +1,35 @@
+"""The cart-pole :class:`~lvspc_core.specs.SimpleModel` of the tethered-mass experiment (paper, Sec. V-A)."""
+
+from __future__ import annotations
+
+from lvspc_core.specs import SimpleModel
+
+from lvspc_cartpole.dynamics import CONTROL_NAMES, DT, PARAMETERS, STATE_NAMES, cartpole_dynamics
+from lvspc_cartpole.sampling import sample_rollout_inputs, sample_states
+
+
+def make_model() -> SimpleModel:
+    """The ``cartpole`` model: y = [p_x_cart, p_x_mass, p_y_mass], normalised force u ∈ [−1, 1]."""
+    return SimpleModel(
+        name="cartpole",
+        state_names=STATE_NAMES,
+        observation_dim=3,
+        control_names=CONTROL_NAMES,
+        control_lower=(-1.0,),
+        control_upper=(1.0,),
+        parameters=PARAMETERS,
+        dt=DT,
+        dynamics=cartpole_dynamics,
+        sample_states=sample_states,
+        sample_rollout_inputs=sample_rollout_inputs,
+        # Velocities are unobserved at the first frame; the env starts near rest, swings reach ~±4 rad/s.
+        unobserved_initial_std=1.0,
+        description=(
+            "cart-pole with a point mass on a massless pole whose length is carried by the state; "
+            "RK4 over the 0.05 s control period; force = 20 N · u"
+        ),
+    )
+
+
+#: One instance, so SymbolicDynamics' per-model cache is hit by everyone who asks for "cartpole".
+CARTPOLE_MODEL = make_model()
