@@ -1,0 +1,139 @@
+"""The tether task's costs: c_env on the true state (baselines, metrics) and c(z, σᶻ) for the cart-pole.
+
+Paper (Sec. V-B): ``c(z_t, σᶻ_t) = δ_g·distToGoal + OffScreen(z_t) + 10·checkCollision(z_t) + β·σᶻ_t`` and
+``c_env(x_t)`` the same without the β term, where δ_g is 0 if the goal was reached *before* t and 1 otherwise.
+
+How the terms are read here (and why):
+
+* ``distance``: δ_g[t]·‖mass_t − goal‖. δ_g is exclusive: the step that reaches the goal still pays its
+  (small, < GOAL_TOLERANCE) distance, the steps after it pay nothing, because the task is to *hit* the target,
+  not to stay there.
+* ``collision``: 10·[the pole touched the target at or before t]. The env ends the episode at the first
+  touch, so a predicted trajectory that touches is failed from then on; a memory (instead of the paper's
+  per-step indicator) stops MPPI from trading one 10-cost step for a shorter path *through* the target:
+  a touch costs 10 at every later step until the goal (if reached at all).
+* ``off_screen``: 1 while the mass or the cart is outside the camera's view (0/1; MPPI ranks samples and
+  needs no gradient, and the perception cannot see what is off screen, so a hard edge is the honest cost).
+* distance, collision and off-screen all stop once the goal is reached: the real episode ends there, so
+  nothing predicted after it can cost (a mass swinging through the target is followed by its tether).
+* ``uncertainty``: β·‖σᶻ[..., :3]‖₂, the norm of the one-step standard deviation over the position
+  entries (cart x, mass x, mass y). They are in metres, the unit of the distance term, so β weighs an expected
+  prediction error against distance to the goal directly; velocities (m/s, rad/s) would mix units, and their
+  errors show up in the positions one step later anyway.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import torch
+
+from lvspc_tether import geometry as g
+from lvspc_tether import shapes
+from lvspc_tether.tasks import Task
+
+#: Index of each cart-pole state entry: z = [x_cart, x_mass, y_mass, ẋ_cart, θ̇] (the paper's order).
+CART_X, MASS_X, MASS_Y, CART_VX, THETA_DOT = range(5)
+CARTPOLE_STATE_DIM = 5
+#: Entries of σᶻ the uncertainty term uses (the position entries).
+POSITION_ENTRIES = (CART_X, MASS_X, MASS_Y)
+
+
+def env_cost(
+    mass: np.ndarray,
+    cart: np.ndarray,
+    tether_points: np.ndarray,
+    task: Task,
+    reached_before: bool,
+) -> float:
+    """c_env of one true state: δ_g·dist + OffScreen + 10·collision, from true world positions.
+
+    ``tether_points [P, 2]`` is the real tether's polyline (pivot … mass surface); ``reached_before`` is the
+    goal memory (the env ends at the goal, so within an episode it is False at every step it prices).
+    """
+    goal = np.asarray(task.goal, dtype=float)
+    delta = 0.0 if reached_before else 1.0
+    dist = float(shapes.distance_to_goal(np.asarray(mass, float), goal))
+    off = bool(shapes.off_screen(np.asarray(mass, float)) | shapes.off_screen(np.asarray(cart, float)))
+    hit = bool(shapes.tether_hits_target(np.asarray(tether_points, float), goal, task.radius))
+    return delta * (dist + g.OFF_SCREEN_WEIGHT * off + g.COLLISION_WEIGHT * hit)
+
+
+def _exclusive_any(flags: torch.Tensor) -> torch.Tensor:
+    """``out[..., t]`` = any(flags[..., :t]) (False at t = 0): "happened before t"."""
+    before = torch.cummax(flags.to(torch.uint8), dim=-1).values
+    return torch.cat([torch.zeros_like(before[..., :1]), before[..., :-1]], dim=-1).bool()
+
+
+class CartpoleTetherCost:
+    """The tether task cost on cart-pole trajectories ``z [K, T, 5]`` (any leading shape ``[..., T, 5]``)."""
+
+    def __init__(self, task: Task, device: torch.device | str = "cpu", dtype: torch.dtype = torch.float32):
+        self.task = task
+        self.device = torch.device(device)
+        self.dtype = dtype
+        self.goal = torch.tensor(task.goal, device=self.device, dtype=dtype)
+        self.radius = float(task.radius)
+
+    @classmethod
+    def from_task(cls, task: Mapping[str, Any], device: torch.device | str, dtype: torch.dtype) -> CartpoleTetherCost:
+        return cls(Task.from_dict(task), device, dtype)
+
+    # ------------------------------------------------------------------------------------ geometry
+    def _positions(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        if z.shape[-1] != CARTPOLE_STATE_DIM:
+            raise ValueError(f"cart-pole states have {CARTPOLE_STATE_DIM} entries, got z of shape {tuple(z.shape)}")
+        cart = torch.stack([z[..., CART_X], torch.full_like(z[..., CART_X], g.RAIL_Y)], dim=-1)
+        return cart, z[..., MASS_X : MASS_Y + 1]
+
+    def reached(self, z: torch.Tensor) -> torch.Tensor:
+        """Bool ``[..., T]``: the mass disk overlaps the target disk."""
+        _, mass = self._positions(z)
+        return shapes.goal_reached(mass, self.goal, self.radius)
+
+    def collides(self, z: torch.Tensor) -> torch.Tensor:
+        """Bool ``[..., T]``: the pole (cart pivot to mass surface) overlaps the target disk."""
+        cart, mass = self._positions(z)
+        return shapes.pole_hits_target(cart, mass, self.goal, self.radius)
+
+    def goal_memory(self, z: torch.Tensor) -> torch.Tensor:
+        """δ_g ``[..., T]``: 0 where the goal was reached at an earlier step of the trajectory, else 1."""
+        return (~_exclusive_any(self.reached(z))).to(z.dtype)
+
+    # ------------------------------------------------------------------------------------ cost
+    def terms(self, z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float) -> dict[str, torch.Tensor]:
+        cart, mass = self._positions(z)
+        delta = self.goal_memory(z)
+        touched = torch.cummax(self.collides(z).to(torch.uint8), dim=-1).values.to(z.dtype)
+        off = (shapes.off_screen(mass) | shapes.off_screen(cart)).to(z.dtype)
+        std = sigma[..., list(POSITION_ENTRIES)]
+        return {
+            "distance": delta * shapes.distance_to_goal(mass, self.goal),
+            "off_screen": delta * (g.OFF_SCREEN_WEIGHT * off),
+            "collision": delta * (g.COLLISION_WEIGHT * touched),
+            "uncertainty": float(beta) * torch.linalg.vector_norm(std, dim=-1),
+        }
+
+    def __call__(self, z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float) -> torch.Tensor:
+        """Total cost ``[...]``: every term summed over the horizon."""
+        per_step = torch.stack(list(self.terms(z, sigma, u, beta).values())).sum(dim=0)
+        return per_step.sum(dim=-1)
+
+    def goal_state(self) -> torch.Tensor:
+        """A resting cart-pole state ``[5]`` whose mass overlaps the target while the pole stays clear of it.
+
+        The mass sits on the line from the cart pivot to the target centre, half the goal tolerance short of
+        the centre: its disk overlaps the target, and the pole ends on the mass surface on the far side.
+        """
+        gx, gy = self.task.goal
+        reach = g.TETHER_LENGTH + 0.5 * (self.radius + g.MASS_RADIUS)
+        side = -1.0 if gx >= 0 else 1.0  # put the cart on the side with more rail
+        dx = float(np.sqrt(max(reach * reach - (gy - g.RAIL_Y) ** 2, 0.0)))
+        cart = np.array([gx + side * dx, g.RAIL_Y])
+        goal = np.array([gx, gy])
+        unit = (goal - cart) / np.linalg.norm(goal - cart)
+        mass = goal - 0.5 * (self.radius + g.MASS_RADIUS) * unit
+        z = [cart[0], mass[0], mass[1], 0.0, 0.0]
+        return torch.tensor(z, device=self.device, dtype=self.dtype)
