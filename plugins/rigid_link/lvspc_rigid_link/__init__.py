@@ -1,0 +1,1 @@
+"""lvspc-rigid-link: the rope treated as a rigid link between two grippers."""

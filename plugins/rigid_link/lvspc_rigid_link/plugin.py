@@ -1,0 +1,1 @@
+"""The lvspc hooks of lvspc-rigid-link."""

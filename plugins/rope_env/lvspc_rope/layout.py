@@ -1,0 +1,106 @@
+"""The fixed geometry of the rope task: table, obstacles, protrusions, goal, rope and workspace.
+
+Everything is in the lvspc world frame shared with the rigid-link model: x right, y up, z horizontal (toward
+the robots' near side, the bottom of the overhead image). Units are metres. The layout is fixed across
+trials (paper: "the goal and obstacle configuration for the task remain fixed"); only the grippers' start
+positions vary. The rigid-link renderer randomizes obstacles around these same numbers, copied rather than
+imported so that the two plugins stay independent.
+
+Layout (top view, camera looking down −y)::
+
+        z = -0.16 ┌──────── back block ────────┐        gap: z ∈ [-0.04, 0.04], open at both x ends,
+                  └───────────────▄────────────┘  ← protrusion on the back block's inner face (x = +0.06)
+        z =  0    ·  ·  ·  goal (0, 0.09, 0)  ·  ·
+                  ┌──────▀─────────────────────┐  ← protrusion on the front block's inner face (x = -0.06)
+        z = +0.16 └──────── front block ───────┘
+                  x = -0.12                 x = 0.12
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned box: what PyBullet builds, what the collision check and the distance field block."""
+
+    name: str
+    centre: tuple[float, float, float]
+    half_extents: tuple[float, float, float]
+    snag: bool = False  # a protrusion: rope contact with it counts as snagging
+
+    @property
+    def lower(self) -> np.ndarray:
+        return np.asarray(self.centre) - np.asarray(self.half_extents)
+
+    @property
+    def upper(self) -> np.ndarray:
+        return np.asarray(self.centre) + np.asarray(self.half_extents)
+
+
+TABLE_TOP = 0.0
+
+#: Two blocks forming a narrow slot along x, and one small protrusion on each inner face near the top of the
+#: slot, staggered in x: a rope lowered at an angle, or sagging, catches on them.
+OBSTACLES: tuple[Box, ...] = (
+    Box("front_block", (0.0, 0.10, 0.10), (0.12, 0.10, 0.06)),
+    Box("back_block", (0.0, 0.10, -0.10), (0.12, 0.10, 0.06)),
+    Box("front_protrusion", (-0.06, 0.18, 0.03), (0.02, 0.02, 0.01), snag=True),
+    Box("back_protrusion", (0.06, 0.18, -0.03), (0.02, 0.02, 0.01), snag=True),
+)
+
+#: The table, as a box whose top face is the floor of the workspace (collision check and distance field).
+TABLE = Box("table", (0.0, TABLE_TOP - 0.05, 0.0), (1.2, 0.05, 1.2))
+
+#: Centre of the gap: the rope's centre must come within GOAL_RADIUS of it.
+GOAL: tuple[float, float, float] = (0.0, 0.09, 0.0)
+#: 5 cm: a taut rope still sags ~4.5 cm below its ends, so the rope centre is inside the radius when the
+#: grippers' midpoint is at the goal (the rigid-link picture), and the gap's walls bound it in z anyway.
+GOAL_RADIUS = 0.05
+
+ROPE_LENGTH = 0.5
+ROPE_RADIUS = 0.01
+ROPE_SEGMENTS = 18
+
+#: Where the grippers may go (the env clips its gripper targets to this box; the arms reach all of it).
+WORKSPACE_LOWER: tuple[float, float, float] = (-0.45, 0.04, -0.30)
+WORKSPACE_UPPER: tuple[float, float, float] = (0.45, 0.50, 0.40)
+
+#: The grippers cannot pull the rope longer than itself: targets are pulled in symmetrically past this.
+MAX_GRIPPER_DISTANCE = ROPE_LENGTH
+
+#: Largest gripper displacement per 0.1 s control step (m): 0.3 m/s keeps the rope's swing small.
+MAX_STEP = 0.03
+
+#: Bounding box of the distance field (a margin around the workspace so rope centres outside it stay finite).
+FIELD_LOWER: tuple[float, float, float] = (-0.50, 0.0, -0.36)
+FIELD_UPPER: tuple[float, float, float] = (0.50, 0.56, 0.46)
+FIELD_RESOLUTION = 0.02
+
+
+def start_distribution(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """One start (p_L, p_R): the rope nearly taut, above and in front of the near (front) block.
+
+    Gripper distance 93–99 % of the rope length, so the rope sags 5–8 cm (the rigid-link
+    approximation is fair but not exact); the link is roughly along x with a few centimetres of skew.
+    """
+    centre = np.array(
+        [rng.uniform(-0.06, 0.06), rng.uniform(0.26, 0.38), rng.uniform(0.20, 0.30)], dtype=np.float64
+    )
+    half = 0.5 * ROPE_LENGTH * rng.uniform(0.93, 0.99)
+    skew = np.array([0.0, rng.uniform(-0.03, 0.03), rng.uniform(-0.05, 0.05)])
+    direction = np.array([1.0, 0.0, 0.0]) * half + 0.5 * skew
+    direction *= half / np.linalg.norm(direction)
+    return centre - direction, centre + direction
+
+
+TEST_TASK_SEED = 20210406
+
+
+def test_starts(count: int = 10) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The fixed, seeded set of evaluation starts (identical on every call and machine)."""
+    rng = np.random.default_rng(TEST_TASK_SEED)
+    return [start_distribution(rng) for _ in range(count)]
