@@ -110,8 +110,13 @@ class TetherEnv:
         self._task = task
         self._steps = 0
         self._done = False
-        events = {name: False for name in EVENT_NAMES}
-        events["off_screen"] = bool(shapes.off_screen(self._mass()))
+        # the sampler never starts in an event; a hand-made task may, and info says so truthfully
+        goal = np.asarray(task.goal)
+        events = {
+            "goal_reached": bool(shapes.goal_reached(self._mass(), goal, task.radius)),
+            COLLISION: bool(shapes.tether_hits_target(self._tether_points(), goal, task.radius)),
+            "off_screen": bool(shapes.off_screen(self._mass())),
+        }
         return self._observe(), self._info(events)
 
     def step(self, action: np.ndarray | float) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:

@@ -1,0 +1,118 @@
+"""The task cost and c_env on hand-built trajectories whose every term is known in closed form."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from lvspc_tether import geometry as g
+from lvspc_tether import tasks
+from lvspc_tether.costs import CartpoleTetherCost, env_cost
+from lvspc_tether.env import TetherEnv
+
+TASK = {"goal": [0.3, -0.5], "radius": g.TARGET_RADIUS}
+F64 = torch.float64
+
+
+def _cost(task=TASK, dtype=F64) -> CartpoleTetherCost:
+    return CartpoleTetherCost.from_task(task, "cpu", dtype)
+
+
+def _state(cart_x: float, mass: tuple[float, float]) -> list[float]:
+    return [cart_x, mass[0], mass[1], 0.0, 0.0]
+
+
+AWAY = _state(-0.5, (-0.5, -1.0))  # hanging, far from the goal, pole clear of the target
+TOUCH = _state(0.3, (0.3, -1.0))  # hanging straight through the target
+
+
+def test_goal_memory_is_exclusive_and_switches_off_every_task_term() -> None:
+    """δ_g[t] = 0 iff the goal was reached at some t' < t: the reaching step still pays its distance."""
+    cost = _cost()
+    goal = cost.goal_state()
+    z = torch.tensor([AWAY, AWAY, goal.tolist(), AWAY, TOUCH, AWAY], dtype=F64)[None]
+    terms = cost.terms(z, torch.zeros_like(z), torch.zeros(1, 6, 1, dtype=F64), 0.0)
+    assert cost.goal_memory(z)[0].tolist() == [1, 1, 1, 0, 0, 0]
+    d_away = float(np.hypot(-0.5 - 0.3, -1.0 + 0.5))
+    d_goal = float(torch.linalg.vector_norm(goal[1:3] - torch.tensor(TASK["goal"], dtype=F64)))
+    assert torch.allclose(terms["distance"][0], torch.tensor([d_away, d_away, d_goal, 0, 0, 0], dtype=F64))
+    assert 0 < d_goal < g.GOAL_TOLERANCE
+    assert terms["collision"].abs().sum() == 0  # the touch at t=4 comes after the goal: the episode was over
+    assert terms["off_screen"].abs().sum() == 0
+
+
+def test_a_touch_costs_ten_at_every_later_step() -> None:
+    cost = _cost()
+    z = torch.tensor([AWAY, TOUCH, AWAY, AWAY], dtype=F64)[None]
+    terms = cost.terms(z, torch.zeros_like(z), torch.zeros(1, 4, 1, dtype=F64), 1.0)
+    assert cost.collides(z)[0].tolist() == [False, True, False, False]
+    assert terms["collision"][0].tolist() == [0.0, 10.0, 10.0, 10.0]
+
+
+def test_off_screen_counts_the_mass_and_the_cart() -> None:
+    cost = _cost()
+    z = torch.tensor(
+        [AWAY, _state(-0.5, (-1.65, -0.7)), _state(1.2, (1.2, -1.0)), _state(-0.5, (-0.5, -1.45))], dtype=F64
+    )[None]
+    terms = cost.terms(z, torch.zeros_like(z), torch.zeros(1, 4, 1, dtype=F64), 0.0)
+    assert terms["off_screen"][0].tolist() == [0.0, 1.0, 0.0, 1.0]
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(0.0, 3.0), min_size=5, max_size=5), st.floats(0.0, 5.0))
+def test_uncertainty_is_beta_times_the_norm_of_the_position_std(sigma: list[float], beta: float) -> None:
+    cost = _cost()
+    z = torch.tensor([[AWAY]], dtype=F64)
+    s = torch.tensor([[sigma]], dtype=F64)
+    term = cost.terms(z, s, torch.zeros(1, 1, 1, dtype=F64), beta)["uncertainty"]
+    assert term.item() == pytest.approx(beta * float(np.linalg.norm(sigma[:3])), rel=1e-12, abs=1e-12)
+
+
+def test_goal_state_of_every_test_task_reaches_without_touching() -> None:
+    for task in tasks.test_tasks():
+        cost = _cost(task)
+        z = cost.goal_state()
+        assert cost.reached(z[None, None]).item() and not cost.collides(z[None, None]).item()
+        assert float(torch.hypot(z[1] - z[0], z[2])) == pytest.approx(g.TETHER_LENGTH)
+        assert g.SLIDER_RANGE[0] <= float(z[0]) <= g.SLIDER_RANGE[1]
+
+
+def test_float32_and_unbatched_inputs() -> None:
+    cost = _cost(dtype=torch.float32)
+    z = torch.tensor([AWAY, TOUCH], dtype=torch.float32)
+    total = cost(z, torch.zeros_like(z), torch.zeros(2, 1), 2.0)
+    assert total.dtype == torch.float32 and total.shape == ()
+    assert total.item() == pytest.approx(float(np.hypot(0.8, 0.5)) + float(np.hypot(0.0, 0.5)) + 10.0, rel=1e-6)
+    with pytest.raises(ValueError):
+        cost.reached(torch.zeros(3, 4))
+
+
+def test_task_cost_agrees_with_the_env_cost_on_a_straight_tether() -> None:
+    """On env states whose tether is straight, c(z, 0) at a first step equals c_env of the true state."""
+    env = TetherEnv()
+    compared = 0
+    for seed in range(4):
+        _, info = env.reset(seed=seed)
+        cost = _cost(info["task"])
+        rng = np.random.default_rng(seed)
+        for _ in range(30):
+            pts = info["tether_points"]
+            bend = np.abs(np.diff(env.data.qpos[2:])).max() if g.N_LINKS > 1 else 0.0
+            if np.abs(env.data.qpos[2:]).max() < 0.02 and bend < 0.02:  # straight: links in line with link 0
+                z = torch.tensor(
+                    [[[info["cart_position"][0], *info["mass_position"], info["cart_velocity"], 0.0]]], dtype=F64
+                )
+                c = cost(z, torch.zeros_like(z), torch.zeros(1, 1, 1, dtype=F64), 0.0).item()
+                assert c == pytest.approx(info["env_cost"], abs=1e-9)
+                compared += 1
+            assert info["env_cost"] == pytest.approx(
+                env_cost(info["mass_position"], info["cart_position"], pts, tasks.Task.from_dict(info["task"]), False)
+            )
+            _, _, terminated, truncated, info = env.step(rng.uniform(-0.3, 0.3, size=1))
+            if terminated or truncated:
+                break
+    env.close()
+    assert compared >= 4
