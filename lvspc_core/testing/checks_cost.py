@@ -62,7 +62,9 @@ def check_cost_shapes(spec: TaskCostSpec, model: SimpleModel, task: Mapping[str,
         f"the total cost has shape {tuple(getattr(total, 'shape', ()))}, expected {(K,)}"
     )
     expected = torch.stack(list(terms.values())).sum(dim=(0, 2))
-    assert torch.allclose(total, expected, rtol=TOL, atol=TOL), "the total cost is not the sum of its terms over steps"
+    assert torch.allclose(total, expected, rtol=TOL, atol=TOL, equal_nan=True), (
+        "the total cost is not the sum of its terms over steps"
+    )
     reached = cost.reached(z)
     assert tuple(reached.shape) == (K, T) and reached.dtype == torch.bool, (
         f"reached(z) gave {reached.dtype} {tuple(reached.shape)}, expected bool {(K, T)}"
@@ -90,11 +92,11 @@ def check_cost_batch_independent(spec: TaskCostSpec, model: SimpleModel, task: M
     steps = _step_cost(cost, z, sigma, u, beta)
     for i in range(K):
         alone = cost(z[i : i + 1], sigma[i : i + 1], u[i : i + 1], beta).reshape(-1)
-        assert torch.allclose(alone[0], total[i], rtol=1e-9, atol=1e-9), (
+        assert torch.allclose(alone[0], total[i], rtol=1e-9, atol=1e-9, equal_nan=True), (
             f"trajectory {i} costs {float(alone[0]):.6g} alone but {float(total[i]):.6g} in a batch of {K}"
         )
         alone_steps = _step_cost(cost, z[i : i + 1], sigma[i : i + 1], u[i : i + 1], beta)
-        assert torch.allclose(alone_steps[0], steps[i], rtol=1e-9, atol=1e-9), (
+        assert torch.allclose(alone_steps[0], steps[i], rtol=1e-9, atol=1e-9, equal_nan=True), (
             f"trajectory {i}: per-step terms differ alone and in a batch"
         )
 
@@ -105,12 +107,15 @@ def check_cost_uncertainty_monotone(spec: TaskCostSpec, model: SimpleModel, task
     z, sigma, u = _batch(model)
     more = sigma + torch.as_tensor(np.abs(np.random.default_rng(SEED + 1).normal(0.0, 0.2, size=sigma.shape)), dtype=DTYPE)
     for beta in _betas(spec):
-        low, high = cost(z, sigma, u, beta).reshape(-1), cost(z, more, u, beta).reshape(-1)
+        low, high = _step_cost(cost, z, sigma, u, beta), _step_cost(cost, z, more, u, beta)
+        finite = torch.isfinite(low) & torch.isfinite(high)  # non-finite costs are check_cost_finite's job
+        assert finite.any(), f"β={beta}: no step has a finite cost to compare"
+        low, high = low[finite], high[finite]
         lower = high < low - TOL * (1 + low.abs())
-        assert not lower.any(), f"β={beta}: more uncertainty lowered the cost of {int(lower.sum())} of {K} trajectories"
-        assert (high > low).any(), f"β={beta}: more uncertainty did not raise the cost of any trajectory"
+        assert not lower.any(), f"β={beta}: more uncertainty lowered the cost of {int(lower.sum())} of {low.numel()} steps"
+        assert (high > low).any(), f"β={beta}: more uncertainty did not raise the cost of any step"
     low, high = cost(z, sigma, u, 0.0).reshape(-1), cost(z, more, u, 0.0).reshape(-1)
-    assert torch.allclose(low, high, rtol=TOL, atol=TOL), "with β = 0 the cost still depends on σ"
+    assert torch.allclose(low, high, rtol=TOL, atol=TOL, equal_nan=True), "with β = 0 the cost still depends on σ"
 
 
 def check_cost_goal_memory(spec: TaskCostSpec, model: SimpleModel, task: Mapping[str, Any]) -> None:
@@ -123,8 +128,9 @@ def check_cost_goal_memory(spec: TaskCostSpec, model: SimpleModel, task: Mapping
     goal = cost.goal_state().to(DTYPE)
     assert bool(cost.reached(goal.reshape(1, 1, -1)).all()), "goal_state() is not inside the goal region (reached is False)"
     z, _, u = _batch(model, k=1, t=64)
-    candidates = z[0][~cost.reached(z)[0]]
-    assert len(candidates) > 0, "every sampled state is in the goal region; cannot test the goal memory"
+    defined = torch.isfinite(_step_cost(cost, z, torch.zeros_like(z), u, 0.0))[0]
+    candidates = z[0][~cost.reached(z)[0] & defined]
+    assert len(candidates) > 0, "no sampled state is both outside the goal region and of finite cost"
     t0 = T // 2
     away = candidates[0].expand(T, -1).clone()
     visit = away.clone()

@@ -123,13 +123,15 @@ def check_env_seeded_determinism(spec: EnvSpec) -> None:
     assert why is None, f"the same seed and actions in a second env from the factory differ: {why}"
 
 
-def check_env_action_clipping(spec: EnvSpec) -> None:
+def check_env_action_clipping(spec: EnvSpec) -> str | None:
     """An action beyond the bounds acts as the bound itself (clipped), or is rejected with ValueError."""
     with _env(spec) as env:
         lo, hi = np.asarray(env.action_low, dtype=np.float64), np.asarray(env.action_high, dtype=np.float64)
         span = hi - lo
         for bound, beyond in ((hi, hi + 10 * span), (lo, lo - 10 * span)):
             clipped = _episode(env, np.repeat(bound[None], 2, axis=0))
+            if _same(clipped, _episode(env, np.repeat(bound[None], 2, axis=0))) is not None:
+                return "inconclusive: the env is not deterministic under a seed (see check_env_seeded_determinism)"
             try:
                 wild = _episode(env, np.repeat(beyond[None], 2, axis=0))
             except ValueError:
@@ -139,6 +141,7 @@ def check_env_action_clipping(spec: EnvSpec) -> None:
                 f"action {beyond.tolist()} (outside [{lo.tolist()}, {hi.tolist()}]) was neither clipped to "
                 f"{bound.tolist()} nor rejected: {why}"
             )
+    return None
 
 
 def check_env_info_keys(spec: EnvSpec) -> None:

@@ -41,7 +41,11 @@ def _inputs(model: SimpleModel, seed: int = SEED, count: int = COUNT) -> tuple[n
 
 
 def _close(a: np.ndarray, b: np.ndarray, tol: float) -> tuple[bool, float]:
-    err = np.abs(a - b) / (1.0 + np.abs(b))
+    """Relative agreement; identical non-finite entries agree (finiteness is check_dynamics_finite's job)."""
+    a, b = np.broadcast_arrays(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
+    both = np.isfinite(a) & np.isfinite(b)
+    same_special = ~both & ((a == b) | (np.isnan(a) & np.isnan(b)))
+    err = np.where(both, np.abs(a - b) / (1.0 + np.abs(np.where(both, b, 0.0))), np.where(same_special, 0.0, np.inf))
     return bool(np.all(err <= tol)), float(np.max(err, initial=0.0))
 
 
@@ -98,8 +102,10 @@ def check_casadi_torch_agree(model: SimpleModel) -> None:
 def check_torch_gradients_match_jacobian(model: SimpleModel) -> None:
     """Torch autograd through the dynamics equals CasADi's symbolic Jacobian w.r.t. z, u and ρ."""
     dyn = _dynamics(model)
-    z, u, rho = _inputs(model, count=4)
-    for i in range(len(z)):
+    z, u, rho = _inputs(model, count=8)
+    defined = np.all(np.isfinite(dyn(_t(z), _t(u), _t(rho)).detach().numpy()), axis=-1)
+    assert defined.any(), "the dynamics are not finite at any sampled point: no Jacobian to compare"
+    for i in np.flatnonzero(defined)[:4]:  # where f itself is not finite, neither is a derivative to compare
         expected = [np.asarray(j, dtype=np.float64) for j in dyn.jacobian_function(z[i], u[i], rho[i])]
         got = torch.autograd.functional.jacobian(lambda a, b, c: dyn(a, b, c), (_t(z[i]), _t(u[i]), _t(rho[i])))
         for name, g, e in zip(("z", "u", "rho"), got, expected):
@@ -134,7 +140,7 @@ def check_parameters_affect_dynamics(model: SimpleModel) -> None:
     influence = np.zeros(model.parameter_dim)
     for i in range(len(z)):
         _, _, d_rho = dyn.jacobian_function(z[i], u[i], rho[i])
-        influence = np.maximum(influence, np.abs(np.asarray(d_rho, dtype=np.float64)).max(axis=0))
+        influence = np.fmax(influence, np.nanmax(np.abs(np.asarray(d_rho, dtype=np.float64)), axis=0, initial=0.0))
     dead = [par.name for par, g in zip(model.parameters, influence) if not g > 0]
     assert not dead, f"the dynamics do not depend on parameters {dead} at any sampled (z, u, rho)"
 
@@ -162,8 +168,8 @@ def check_model_deterministic(model: SimpleModel) -> None:
     assert np.array_equal(a0, b0) and np.array_equal(au, bu), "sample_rollout_inputs(rng) differs for the same seed"
     dyn = _dynamics(model)
     z, u, rho = _inputs(model)
-    first, second = dyn(_t(z), _t(u), _t(rho)), dyn(_t(z), _t(u), _t(rho))
-    assert torch.equal(first, second), "the dynamics returned different values for the same inputs"
+    first, second = dyn(_t(z), _t(u), _t(rho)).numpy(), dyn(_t(z), _t(u), _t(rho)).numpy()
+    assert np.array_equal(first, second, equal_nan=True), "the dynamics returned different values for the same inputs"
 
 
 CHECKS: tuple[Check, ...] = (

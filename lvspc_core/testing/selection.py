@@ -4,7 +4,8 @@
 four kinds (a model and a renderer may share a name; a cost is named ``env/model``), each component is checked
 with the companions the registry provides (a renderer's model, a cost's model and env), and two checks are
 added that only a registry can answer: an env has a renderer with its camera and image spec, and a model and
-env given together can be paired (renderer, cost, control size).
+env given together can be paired (renderer, cost, control size) — the renderer and cost of such a pair are
+then checked too, so ``lvspc check cartpole tether`` covers everything ``lvspc run`` would use.
 """
 
 from __future__ import annotations
@@ -115,5 +116,13 @@ def check_registry(
             for model in models:
                 if names is None and f"{env}/{model}" not in registry.components["cost"]:
                     continue  # checking everything: only pairs a cost was written for
-                results.append(check_pairing(registry, model, env))
+                paired = check_pairing(registry, model, env)
+                results.append(paired)
+                if paired.failed:
+                    continue
+                pairing = registry.pairing(model, env)  # and the renderer and cost the pair would run with
+                for kind, spec in (("renderer", pairing.renderer), ("cost", pairing.cost)):
+                    if (kind, spec.name) not in seen:
+                        seen.add((kind, spec.name))
+                        results += run_checks(subject_from_registry(registry, spec, task), xfail=xfail, select=select)
     return results

@@ -1,7 +1,7 @@
 """Running the contract checks: what a check receives, what it reports, and how checks are selected.
 
 A check is a plain function that raises ``AssertionError`` (with a message saying what is wrong) when the
-component breaks the contract. Its arguments depend on the component's kind, because some contracts need a
+component breaks the contract; it may return a short note (a string) that is reported with its PASS. Its arguments depend on the component's kind, because some contracts need a
 second component to be testable:
 
 * model:    ``check(model: SimpleModel)``
@@ -26,7 +26,7 @@ from typing import Any, Literal
 from lvspc_core.specs import EnvSpec, RendererSpec, SimpleModel, Spec, TaskCostSpec, kind_of
 
 Status = Literal["PASS", "FAIL", "XFAIL", "XPASS"]
-Check = Callable[..., None]
+Check = Callable[..., "str | None"]
 
 
 class ContractError(AssertionError):
@@ -153,8 +153,8 @@ def run_check(check: Check, subject: Subject, xfail: Mapping[str, str] | None = 
     start = time.perf_counter()
     message, details = "", ""
     try:
-        check(*subject.arguments())
-        ok = True
+        note = check(*subject.arguments())
+        ok, message = True, note if isinstance(note, str) else ""
     except AssertionError as exc:
         ok, message, details = False, str(exc) or "assertion failed", traceback.format_exc()
     except Exception as exc:  # a crash is a broken contract, reported like one

@@ -271,3 +271,7 @@ class ToyPlugin:
     @hookimpl
     def lvspc_register_costs(self) -> list[TaskCostSpec]:
         return [toy_cost_spec()]
+
+
+#: An instance, for entry points (``toy = "lvspc_core.testing.toys:TOY_PLUGIN"``) and ``check_plugin``.
+TOY_PLUGIN = ToyPlugin()

@@ -1,0 +1,306 @@
+"""The ``lvspc`` command: list and check plugins, collect data, train perception, run LVSPC, report.
+
+Every subcommand imports its heavy machinery inside its function, so ``lvspc --help`` and ``lvspc plugins``
+stay quick and a broken stage cannot break the others. Exit codes: 0 success, 1 a check or strict-mode
+failure, 2 a usage or configuration error (unknown name, invalid value).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from lvspc_core import __version__
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+class UsageError(Exception):
+    """A bad command line or configuration: printed without a traceback, exit status 2."""
+
+
+# --------------------------------------------------------------------------------------------- helpers
+
+
+def _registry(strict: bool = False) -> Any:
+    from lvspc_core.plugins import load_plugins
+
+    return load_plugins(strict=strict or None)
+
+
+def _parse_value(text: str) -> Any:
+    """``--set`` values are JSON when they parse (numbers, booleans, lists), else plain strings."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def parse_overrides(pairs: Sequence[str]) -> dict[str, Any]:
+    """``["mppi.samples=100", "variant=no-gp"]`` → ``{"mppi.samples": 100, "variant": "no-gp"}``."""
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key.strip():
+            raise UsageError(f"--set expects key=value (dotted keys allowed, e.g. mppi.samples=100), got {pair!r}")
+        out[key.strip()] = _parse_value(value)
+    return out
+
+
+def config_from_args(args: argparse.Namespace) -> Any:
+    """Preset → ``--config`` TOML → the explicit options → ``--set`` overrides, validated."""
+    from lvspc_core.config import ConfigError, resolve_config
+
+    overrides: dict[str, Any] = {
+        key: getattr(args, key, None)
+        for key in ("model", "env", "variant", "preset", "episodes", "seed", "device", "dtype")
+    }
+    overrides.update(parse_overrides(args.set or []))
+    try:
+        return resolve_config(preset=args.preset, file=args.config, overrides=overrides)
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _lookup(call: Callable[[], Any]) -> Any:
+    from lvspc_core.plugins import LookupFailed
+
+    try:
+        return call()
+    except LookupFailed as exc:
+        raise UsageError(str(exc)) from None
+
+
+# --------------------------------------------------------------------------------------------- plugins
+
+
+def cmd_plugins(args: argparse.Namespace) -> int:
+    from lvspc_core.plugins import load_plugins, strict_from_env
+
+    strict = args.strict or strict_from_env()
+    registry = load_plugins(strict=False)
+    components = [
+        {
+            "name": comp.name,
+            "kind": comp.kind,
+            "distribution": comp.provider.distribution,
+            "version": comp.provider.version,
+            "plugin": comp.provider.plugin,
+            "description": getattr(comp.spec, "description", ""),
+        }
+        for table in registry.components.values()
+        for comp in sorted(table.values(), key=lambda c: c.name)
+    ]
+    failures = [
+        {
+            "plugin": f.provider.plugin,
+            "distribution": f.provider.distribution,
+            "version": f.provider.version,
+            "entry_point": f.provider.entry_point,
+            "error": f.error,
+        }
+        for f in registry.failures
+    ]
+    if args.json:
+        print(json.dumps({"components": components, "failures": failures}, indent=2))
+    else:
+        _print_table(components, failures)
+    return EXIT_FAILED if strict and failures else EXIT_OK
+
+
+def _print_table(components: list[dict[str, Any]], failures: list[dict[str, Any]]) -> None:
+    columns = ("name", "kind", "distribution", "version")
+    rows = [[str(c[col]) for col in columns] for c in components]
+    widths = [max([len(col), *(len(r[i]) for r in rows)]) for i, col in enumerate(columns)]
+    print("  ".join(col.upper().ljust(w) for col, w in zip(columns, widths)).rstrip())
+    for row in rows:
+        print("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip())
+    if not rows:
+        print("(no components installed)")
+    if failures:
+        print(f"\n{len(failures)} plugin(s) failed to load:")
+        for f in failures:
+            print(f"  {f['plugin']} from {f['distribution']} {f['version']} ({f['entry_point']}): {f['error']}")
+
+
+# --------------------------------------------------------------------------------------------- check
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from lvspc_core.testing.selection import check_registry
+
+    registry = _registry(args.strict)
+    xfail = dict(_split_xfail(item) for item in args.xfail or [])
+    results = _lookup(lambda: check_registry(registry, args.names, xfail=xfail, select=args.select))
+    for result in results:
+        print(result.line(), flush=True)
+        if args.verbose and result.details:
+            print(result.details)
+    failed = [r for r in results if r.failed]
+    counts = {s: sum(r.status == s for r in results) for s in ("PASS", "FAIL", "XFAIL", "XPASS")}
+    print(", ".join(f"{n} {s.lower()}" for s, n in counts.items() if n) or "no checks selected")
+    if failed:
+        print("failed: " + ", ".join(r.id for r in failed))
+    return EXIT_FAILED if failed else EXIT_OK
+
+
+def _split_xfail(item: str) -> tuple[str, str]:
+    key, _, reason = item.partition("=")
+    return key.strip(), reason.strip() or "declared on the command line"
+
+
+# --------------------------------------------------------------------------------------------- pipeline
+
+
+def _out(args: argparse.Namespace, config: Any, default: str) -> Path:
+    if args.out:
+        return Path(args.out)
+    return Path("runs") / default.format(c=config)
+
+
+def cmd_collect(args: argparse.Namespace) -> int:
+    config = config_from_args(args)
+    registry = _registry()
+    model = _lookup(lambda: registry.model(config.model))
+    renderer = _lookup(lambda: registry.renderer_for(config.model, config.env))
+    from lvspc_core.perception.data import collect_dataset
+
+    out = _out(args, config, "data_{c.model}_{c.env}_{c.preset}_seed{c.seed}")
+    path = collect_dataset(model, renderer, config.perception, out, config.seed, progress=True)
+    print(f"dataset: {path}")
+    return EXIT_OK
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    config = config_from_args(args)
+    registry = _registry()
+    model = _lookup(lambda: registry.model(config.model))
+    renderer = _lookup(lambda: registry.renderer_for(config.model, config.env))
+    from lvspc_core.devices import resolve_device
+    from lvspc_core.perception.training import train_ensemble
+
+    out = _out(args, config, "perception_{c.model}_{c.env}_{c.preset}_seed{c.seed}")
+    if args.data:
+        data = Path(args.data)
+    else:
+        from lvspc_core.perception.data import collect_dataset
+
+        data = collect_dataset(model, renderer, config.perception, out / "data", config.seed, progress=True)
+    try:
+        device = resolve_device(config.device)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    path = train_ensemble(data, model, renderer.image_spec, config.perception, out, config.seed, device, progress=True)
+    print(f"ensemble: {path}")
+    return EXIT_OK
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from lvspc_core import runner
+
+    registry = _registry()
+    if args.resume:
+        from lvspc_core.config import resolve_config
+
+        out, config = Path(args.resume), resolve_config()  # the runner reloads the stored configuration
+    else:
+        config = config_from_args(args)
+        _lookup(lambda: registry.pairing(config.model, config.env))
+        out = _out(args, config, "{c.model}_{c.env}_{c.variant}_{c.preset}_seed{c.seed}")
+    try:
+        summary = runner.run(config, out, registry, resume=bool(args.resume))
+    except runner.RunError as exc:
+        raise UsageError(str(exc)) from None
+    print(json.dumps(summary, indent=2, default=str))
+    print(f"run directory: {out}")
+    return EXIT_OK
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from lvspc_core import results
+
+    path = results.report(Path(args.path))
+    print(f"report: {path}")
+    return EXIT_OK
+
+
+# --------------------------------------------------------------------------------------------- parser
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("configuration (preset → --config → options → --set)")
+    g.add_argument("--model", help="simple model name (see `lvspc plugins`)")
+    g.add_argument("--env", help="complex environment name")
+    g.add_argument("--variant", choices=("full", "no-gp", "gp-mean"), help="LVSPC variant")
+    g.add_argument("--preset", choices=("paper", "quick", "smoke"), help="base configuration (default: quick)")
+    g.add_argument("--episodes", type=int, help="training episodes")
+    g.add_argument("--seed", type=int, help="random seed")
+    g.add_argument("--device", choices=("cpu", "cuda", "auto"), help="torch device (auto: CUDA if available)")
+    g.add_argument("--dtype", choices=("float32", "float64"), help="torch dtype of the online loop")
+    g.add_argument("--config", metavar="FILE", help="TOML file with configuration values")
+    g.add_argument("--set", metavar="KEY=VALUE", action="append", help="override, e.g. mppi.samples=100 (repeatable; JSON values)")
+    g.add_argument("--out", metavar="DIR", help="output directory")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="lvspc",
+        description="Learned Visual Similarity Predictive Control: control complex systems from images with simple models.",
+    )
+    parser.add_argument("--version", action="version", version=f"lvspc {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser("plugins", help="list installed plugins and their components", description="List every installed component (name, kind, distribution, version) and every plugin that failed to load.")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.add_argument("--strict", action="store_true", help="exit 1 if a plugin failed to load (also: LVSPC_STRICT_PLUGINS=1)")
+    p.set_defaults(func=cmd_plugins)
+
+    p = sub.add_parser("check", help="run the contract suite on installed components", description="Run the contract checks on the named components (a model, renderer, env, or cost env/model); a model and env named together are also checked as a pair. Exit 1 if any check fails.")
+    p.add_argument("names", nargs="+", metavar="NAME", help="component names, e.g. cartpole tether")
+    p.add_argument("-k", "--select", help="only checks whose name contains this text")
+    p.add_argument("--xfail", metavar="ID=REASON", action="append", help="declare an expected failure (check name or id)")
+    p.add_argument("--strict", action="store_true", help="a plugin that fails to load is an error")
+    p.add_argument("-v", "--verbose", action="store_true", help="print the traceback of each failure")
+    p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("collect", help="roll out the simple model and render a training dataset", description="Offline data: simple-model rollouts with random actions, rendered with domain randomization by the renderer paired with --env.")
+    _add_run_options(p)
+    p.set_defaults(func=cmd_collect)
+
+    p = sub.add_parser("train", help="train the perception ensemble (collects data first unless --data)", description="Train the probabilistic CNN ensemble image → (μʸ, σʸ) on a collected dataset.")
+    _add_run_options(p)
+    p.add_argument("--data", metavar="DIR", help="an existing dataset directory (default: collect into OUT/data)")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("run", help="run LVSPC episodes (Algorithm 1) and write a run directory", description="Run LVSPC on --env with --model: perception, GP-UKF, MPPI, system identification and the GP after each episode.")
+    _add_run_options(p)
+    p.add_argument("--resume", metavar="DIR", help="continue the run stored in DIR (its configuration is reused)")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("report", help="summarise a run directory (plots, tables)", description="Write the report of a run directory and print where it is.")
+    p.add_argument("path", metavar="DIR", help="a run directory written by `lvspc run`")
+    p.set_defaults(func=cmd_report)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from lvspc_core.plugins import PluginLoadError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except UsageError as exc:
+        print(f"lvspc {args.command}: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except PluginLoadError as exc:  # strict mode: a plugin failed to load
+        print(f"lvspc {args.command}: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+
+
+if __name__ == "__main__":  # pragma: no cover - `python -m lvspc_core.cli`
+    sys.exit(main())

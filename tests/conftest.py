@@ -1,0 +1,63 @@
+"""Shared fixtures of the core's tests: fake installed distributions and an isolated toy registry."""
+
+from __future__ import annotations
+
+import importlib
+import importlib.metadata as md
+import sys
+import textwrap
+from collections.abc import Callable, Iterator, Mapping
+from pathlib import Path
+
+import pytest
+
+from lvspc_core.plugins import Provider, Registry, load_plugins
+from lvspc_core.testing.toys import ToyPlugin
+
+FakeDist = Callable[..., md.Distribution]
+
+
+@pytest.fixture
+def toy_registry() -> Registry:
+    """The four toys, registered through the hooks in a registry that sees no installed plugin."""
+    return load_plugins(strict=True, entry_points=[], extra=[(ToyPlugin(), Provider("toy", "toy-dist", "0.0", "toy"))])
+
+
+@pytest.fixture
+def site_dir(tmp_path: Path) -> Iterator[Path]:
+    """A directory on sys.path (and importable) where tests write fake distributions and their modules."""
+    root = tmp_path / "site"
+    root.mkdir()
+    sys.path.insert(0, str(root))
+    importlib.invalidate_caches()
+    before = set(sys.modules)
+    try:
+        yield root
+    finally:
+        sys.path.remove(str(root))
+        for name in set(sys.modules) - before:
+            module = sys.modules.get(name)
+            if module is not None and str(getattr(module, "__file__", "") or "").startswith(str(root)):
+                del sys.modules[name]
+        importlib.invalidate_caches()
+
+
+@pytest.fixture
+def fake_dist(site_dir: Path) -> FakeDist:
+    """Write ``<name>-<version>.dist-info`` with ``lvspc`` entry points, plus module sources; return the dist.
+
+    This is what ``pip install`` leaves behind, so discovery sees it exactly as an installed plugin.
+    """
+
+    def make(name: str, version: str, entry_points: Mapping[str, str], modules: Mapping[str, str]) -> md.Distribution:
+        for module, source in modules.items():
+            (site_dir / f"{module}.py").write_text(textwrap.dedent(source))
+        info = site_dir / f"{name.replace('-', '_')}-{version}.dist-info"
+        info.mkdir()
+        (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: {version}\n")
+        lines = "\n".join(f"{k} = {v}" for k, v in entry_points.items())
+        (info / "entry_points.txt").write_text(f"[lvspc]\n{lines}\n")
+        importlib.invalidate_caches()
+        return md.PathDistribution(info)
+
+    return make
