@@ -56,6 +56,9 @@ class PerceptionConfig(_Section):
         "auto", description="training form: member loop, grouped convolutions, or auto (loop on CPU, grouped on GPU)"
     )
     shuffle_buffer_chunks: int = Field(4, ge=1, description="dataset chunks decompressed and shuffled together")
+    cpu_threads: int | None = Field(
+        None, ge=1, description="torch threads for CPU training (None: 1 for tiny nets or a busy machine, else all)"
+    )
 
 
 class FilterConfig(_Section):
@@ -96,6 +99,8 @@ class GPConfig(_Section):
     observation_samples: int = Field(4, ge=1, description="reparameterised samples of y per ELBO evaluation")
     fast_variance: Literal["exact", "lowrank"] = Field("exact", description="predictive-variance path in MPPI")
     lowrank_rank: int = Field(32, ge=1, description="rank of the low-rank variance path")
+    window: int = Field(20, ge=2, description="steps per training window (trajectories are cut, overlapping 1)")
+    batch_windows: int = Field(32, ge=1, description="windows per Adam step (bounds a fit's cost whatever |D|)")
 
 
 class RunConfig(BaseModel):
@@ -119,6 +124,9 @@ class RunConfig(BaseModel):
     perception_seed: int = Field(0, ge=0, description="seed of data collection and training (shared across runs)")
     perception_checkpoint: str | None = Field(None, description="use this ensemble checkpoint (None: cache)")
     cache_dir: str | None = Field(None, description="where trained ensembles are cached (None: $LVSPC_CACHE or ~/.cache/lvspc)")
+    record_episodes: tuple[int, ...] = Field(
+        (), description="training episodes whose frames (image, μʸ, σʸ, belief, MPPI plan) are saved for videos"
+    )
     perception: PerceptionConfig = PerceptionConfig()
     filter: FilterConfig = FilterConfig()
     mppi: MPPIConfig = MPPIConfig()
