@@ -4,26 +4,42 @@ Layout of ``OUT/``::
 
     config.json        the resolved RunConfig (feed it back with --config after converting, or read it)
     plugins.json       which distribution and version provided each component
-    metrics.jsonl      one JSON line per training episode (success, steps, cost, events, time, ρ, …)
+    metrics.jsonl      one JSON line per training episode (success, steps, cost, events, failure reason, ρ, …)
     evaluations.jsonl  one JSON line per evaluation on the env's fixed test tasks
+    timings.jsonl      one JSON line per training episode: wall-clock seconds per stage (never deterministic)
     summary.json       evaluations [{"episode": k, "success_rate": r}, ...], timings, final ρ
     state.pt           the learned state after the last completed episode (ρ, GP, data D, RNG states)
     success.png        success rate on the test tasks versus training episodes
+    episodes/          episode-XXXX.npz: recorded frames of the episodes in ``record_episodes`` (for videos)
+    .lock              held (flock) by the process running the run, so two never write it at once
 
 Every file is replaced atomically (write to a temporary file in the same folder, fsync, rename), and the
 JSON-lines files are rewritten from the in-memory record on resume so each episode appears exactly once.
+With the same seed on the same machine (CPU), ``metrics.jsonl`` and ``evaluations.jsonl`` are identical
+byte for byte: every wall-clock figure lives in ``timings.jsonl`` and ``summary.json`` instead.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import tempfile
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
+
+try:  # POSIX; elsewhere runs are not locked
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None  # type: ignore[assignment]
+
+
+class RunBusyError(RuntimeError):
+    """Another live process holds this run directory's lock (e.g. a worker orphaned by a killed sweep)."""
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -80,9 +96,69 @@ class RunDirectory:
     summary = property(lambda self: self.root / "summary.json")
     state = property(lambda self: self.root / "state.pt")
     plot = property(lambda self: self.root / "success.png")
+    timings = property(lambda self: self.root / "timings.jsonl")
+    episodes = property(lambda self: self.root / "episodes")
+    lock_file = property(lambda self: self.root / ".lock")
 
     def exists(self) -> bool:
         return self.config.exists()
+
+    def episode_file(self, episode: int) -> Path:
+        return self.episodes / f"episode-{episode:04d}.npz"
+
+    @contextlib.contextmanager
+    def lock(self) -> Iterator[None]:
+        """Hold an exclusive lock on the run for the block; :class:`RunBusyError` if a live process has it.
+
+        The kernel drops the lock when its holder dies, so a SIGKILL never leaves a stale lock behind.
+        """
+        self.root.mkdir(parents=True, exist_ok=True)
+        with open(self.lock_file, "a+") as fh:
+            if fcntl is not None:
+                try:
+                    fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    fh.seek(0)
+                    holder = fh.read().strip() or "another process"
+                    raise RunBusyError(f"{self.root} is being run by {holder}; wait for it or stop it first") from None
+            fh.seek(0)
+            fh.truncate()
+            fh.write(f"pid {os.getpid()}")
+            fh.flush()
+            try:
+                yield
+            finally:
+                if fcntl is not None:
+                    fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+
+    def save_episode(self, episode: int, frames: list[Mapping[str, Any]], meta: Mapping[str, Any]) -> Path:
+        """Recorded frames of one episode as ``episodes/episode-XXXX.npz`` (stacked per key; missing plans NaN).
+
+        Each frame key is stacked over time, e.g. ``image [T, C, H, W]``, ``mu_y``/``sigma_y [T, m]``,
+        ``belief [T, n]``, ``plan [T, H+1, n]`` (the MPPI mean rollout from the current belief); a frame whose
+        value is missing or empty is NaN there. ``meta`` is a JSON string (names, task, outcome, …).
+        """
+        import io
+
+        arrays: dict[str, np.ndarray] = {}
+        keys = sorted({k for f in frames for k in f})
+        for key in keys:
+            values = [None if f.get(key) is None else np.asarray(f[key]) for f in frames]
+            shape = next((v.shape for v in values if v is not None and v.size > 0), None)
+            if shape is None:
+                continue
+            if all(v is not None and v.shape == shape for v in values):
+                arrays[key] = np.stack(values)  # type: ignore[arg-type]
+            else:
+                arrays[key] = np.stack(
+                    [v.astype(np.float64) if v is not None and v.shape == shape else np.full(shape, np.nan) for v in values]
+                )
+        arrays["meta"] = np.array(json.dumps(dict(meta), sort_keys=True, default=_jsonable))
+        buffer = io.BytesIO()
+        np.savez_compressed(buffer, **arrays)
+        path = self.episode_file(episode)
+        atomic_write_bytes(path, buffer.getvalue())
+        return path
 
     def write_lines(self, path: Path, rows: Iterable[Mapping[str, Any]]) -> None:
         text = "".join(json.dumps(r, sort_keys=True, default=_jsonable) + "\n" for r in rows)

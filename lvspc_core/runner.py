@@ -7,14 +7,21 @@ current controller is evaluated on the environment's fixed test tasks, without l
 
 After every training episode the whole learned state (ρ, the GP, D, RNG states, metrics) is saved atomically,
 so ``resume=True`` continues from the last completed episode and every episode appears once in the metrics.
+
+Numerical trouble is local: a NaN/inf or a failed factorisation in perception, filtering or MPPI ends that
+episode as a failure whose ``failure_reason`` names the stage and step; one in system identification or the GP
+fit skips that learning step (``sysid_failure`` / ``gp_failure`` in the metrics) and keeps the previous ρ/GP.
+Wall-clock figures go to ``timings.jsonl`` only, so ``metrics.jsonl`` is reproducible for a seed.
 """
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import math
 import os
+import random
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -45,6 +52,41 @@ class RunError(RuntimeError):
     """A run cannot start or continue; the message says why and what to do."""
 
 
+def _numerical_errors() -> tuple[type[BaseException], ...]:
+    """Exceptions that mean "the numbers went bad" (not a bug): they fail an episode, never the run."""
+    errors: list[type[BaseException]] = [ArithmeticError, torch.linalg.LinAlgError]
+    try:
+        from linear_operator.utils.errors import NanError, NotPSDError
+
+        errors += [NanError, NotPSDError]
+    except ImportError:  # pragma: no cover - gpytorch always brings linear_operator
+        pass
+    return tuple(errors)
+
+
+NUMERICAL_ERRORS = _numerical_errors()
+
+
+def _finite(value: Any) -> bool:
+    """True if every number in a (nested) tensor / array / float / mapping / sequence value is finite."""
+    if isinstance(value, torch.Tensor):
+        return bool(torch.isfinite(value).all()) if value.is_floating_point() or value.is_complex() else True
+    if isinstance(value, np.ndarray):
+        return bool(np.isfinite(value).all()) if np.issubdtype(value.dtype, np.inexact) else True
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, Mapping):
+        return all(_finite(v) for v in value.values())
+    if isinstance(value, (list, tuple)):
+        return all(_finite(v) for v in value)
+    return True
+
+
+def _describe_error(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0][:200]}" if text else type(exc).__name__
+
+
 @dataclass
 class EpisodeResult:
     """What one rollout produced: the data for D and the numbers for the metrics."""
@@ -58,6 +100,7 @@ class EpisodeResult:
     wall_time_s: float
     step_time_s: float
     frames: list[dict[str, Any]] = field(default_factory=list)
+    task: dict[str, Any] | None = None
 
 
 def beta_for_episode(episode: int, beta_max: float, ramp_episodes: int) -> float:
@@ -162,7 +205,7 @@ class Controller:
         obs, info = env.reset(seed=seed, options=options)
         cost = self.cost_spec.factory(info["task"], self.device, self.dtype)
         dynamics = self.dynamics()
-        ukf = GPUKF(dynamics, self.model.observation_dim, cfg.filter, transition=self.gp)
+        ukf = GPUKF(dynamics, self.model.observation_dim, cfg.filter, transition=self.gp, state_dim=self.model.state_dim)
         mppi = MPPI(
             dynamics,
             self.model.control_lower,
@@ -183,27 +226,42 @@ class Controller:
         frames: list[dict[str, Any]] = []
         control_time = 0.0
         steps = 0
+        task_info = dict(info["task"]) if isinstance(info.get("task"), Mapping) else None
         for steps in range(1, max_steps + 1):
             tick = time.perf_counter()
-            image = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
-            with torch.inference_mode():
-                mu, var = self.ensemble.predict(image)
-            mu = mu[0].to(self.dtype)
-            var = var[0].to(self.dtype)
-            if cfg.filter.sample_observation:
-                noise = torch.randn(mu.shape, generator=self.generator, dtype=self.dtype).to(self.device)
-                y = mu + var.sqrt() * noise
-            else:
-                y = mu
-            if belief is None:
-                belief = ukf.initial_belief(y, var, self.model.unobserved_initial_std)
-            else:
-                belief = ukf.step(belief, u_prev, y, var)
-            u = mppi.command(belief.mean, cost, beta)
-            control_time += time.perf_counter() - tick
-            if not (torch.isfinite(belief.mean).all() and torch.isfinite(belief.cov).all() and torch.isfinite(u).all()):
-                failure = "non-finite value in filtering or control"
+            stage = "perception"
+            try:
+                image = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
+                with torch.inference_mode():
+                    mu, var = self.ensemble.predict(image)
+                mu = mu[0].to(self.dtype)
+                var = var[0].to(self.dtype)
+                if not (_finite(mu) and _finite(var)):
+                    failure = f"non-finite ensemble output (perception) at step {steps}"
+                    break
+                stage = "filtering"
+                if cfg.filter.sample_observation:
+                    noise = torch.randn(mu.shape, generator=self.generator, dtype=self.dtype).to(self.device)
+                    y = mu + var.sqrt() * noise
+                else:
+                    y = mu
+                if belief is None:
+                    belief = ukf.initial_belief(y, var, self.model.unobserved_initial_std)
+                else:
+                    belief = ukf.step(belief, u_prev, y, var)
+                if not (_finite(belief.mean) and _finite(belief.cov)):
+                    failure = f"non-finite belief (filtering, GP-UKF) at step {steps}"
+                    break
+                stage = "control"
+                u = mppi.command(belief.mean, cost, beta)
+                if not (_finite(u) and math.isfinite(mppi.last_cost)):
+                    failure = f"non-finite control or plan cost (control, MPPI) at step {steps}"
+                    break
+            except NUMERICAL_ERRORS as exc:
+                failure = f"numerical error ({stage}) at step {steps}: {_describe_error(exc)}"
                 break
+            finally:
+                control_time += time.perf_counter() - tick
             mu_ys.append(mu.detach().cpu().numpy())
             var_ys.append(var.detach().cpu().numpy())
             us.append(u.detach().cpu().numpy())
@@ -214,7 +272,8 @@ class Controller:
                         "mu_y": mu_ys[-1],
                         "sigma_y": np.sqrt(var_ys[-1]),
                         "belief": belief.mean.detach().cpu().numpy(),
-                        "plan": mppi.last_rollout.detach().cpu().numpy() if mppi.last_rollout is not None else None,
+                        "plan": mppi.last_rollout.detach().cpu().numpy(),
+                        "plan_sigma": mppi.last_sigma.detach().cpu().numpy(),
                     }
                 )
             obs, _, terminated, truncated, info = env.step(u.detach().cpu().numpy().astype(np.float64))
@@ -249,6 +308,7 @@ class Controller:
             time.perf_counter() - started,
             control_time / max(1, len(us)),
             frames,
+            task_info,
         )
 
     def learn(self, data: list[Trajectory], progress: bool) -> dict[str, Any]:
@@ -258,35 +318,56 @@ class Controller:
         usable = [t for t in data if len(t) > cfg.sysid.window]
         tick = time.perf_counter()
         if self.model.parameter_dim > 0 and usable:
-            result = identify(self.model, usable, cfg.sysid, self.rho, progress=progress)
-            self.rho = np.asarray(result.rho, dtype=np.float64)
-            stats["sysid"] = {
-                "windows_used": result.windows_used,
-                "windows_dropped": result.windows_dropped,
-                "nll_before": result.nll_before,
-                "nll_after": result.nll_after,
-            }
+            try:
+                result = identify(self.model, usable, cfg.sysid, self.rho, progress=progress)
+                rho = np.asarray(result.rho, dtype=np.float64)
+                if not _finite(rho):
+                    raise FloatingPointError(f"system identification returned ρ = {rho.tolist()}")
+            except NUMERICAL_ERRORS as exc:
+                stats["sysid_failure"] = f"{_describe_error(exc)}; kept ρ = {self.rho.tolist()}"
+            else:
+                self.rho = rho
+                stats["sysid"] = {
+                    "windows_used": result.windows_used,
+                    "windows_dropped": result.windows_dropped,
+                    "nll_before": result.nll_before,
+                    "nll_after": result.nll_after,
+                }
         stats["sysid_time_s"] = time.perf_counter() - tick
         tick = time.perf_counter()
         if cfg.variant != "no-gp" and any(len(t) > 1 for t in data):
-            if self.gp is None:
-                self.gp = TransitionGP.create(
-                    self.model.state_dim,
-                    self.model.control_dim,
-                    cfg.gp,
-                    free_mean=cfg.variant == "gp-mean",
-                    device=self.device,
-                    dtype=self.dtype,
+            previous = copy.deepcopy(self.gp.state_dict()) if self.gp is not None else None
+            try:
+                if self.gp is None:
+                    self.gp = TransitionGP.create(
+                        self.model.state_dim,
+                        self.model.control_dim,
+                        cfg.gp,
+                        free_mean=cfg.variant == "gp-mean",
+                        device=self.device,
+                        dtype=self.dtype,
+                    )
+                fit = self.gp.fit(
+                    [t for t in data if len(t) > 1],
+                    self.dynamics(),
+                    cfg.filter,
+                    self.model.unobserved_initial_std,
+                    generator=self.generator,
+                    progress=progress,
                 )
-            fit = self.gp.fit(
-                [t for t in data if len(t) > 1],
-                self.dynamics(),
-                cfg.filter,
-                self.model.unobserved_initial_std,
-                generator=self.generator,
-                progress=progress,
-            )
-            stats["gp"] = {k: v for k, v in fit.items() if isinstance(v, (int, float, str))}
+                # Parameters only: buffers such as a constraint's upper bound are legitimately inf.
+                if not (_finite(fit.get("loss_final")) and all(_finite(q) for q in self.gp.parameters())):
+                    raise FloatingPointError("the GP fit produced a non-finite loss or parameters")
+            except NUMERICAL_ERRORS as exc:
+                kept = "the previous GP" if previous is not None else "no GP"
+                stats["gp_failure"] = f"{_describe_error(exc)}; kept {kept}"
+                if previous is None:
+                    self.gp = None
+                else:
+                    self.gp.load_state_dict(previous)
+            else:
+                # Durations are not reproducible: they go to timings.jsonl, not to the metrics.
+                stats["gp"] = {k: v for k, v in fit.items() if isinstance(v, (int, float, str)) and not k.endswith("time_s")}
         stats["gp_time_s"] = time.perf_counter() - tick
         return stats
 
@@ -332,9 +413,37 @@ def evaluate(controller: Controller, env: ComplexEnv, tasks: list[dict[str, Any]
     return {"success_rate": rate, "tasks": outcomes}
 
 
+def _seed_globals(seed: int) -> None:
+    """Seed the global RNGs a library might draw from (the controller's own generator is separate)."""
+    torch.manual_seed(seed)
+    np.random.seed(seed % 2**32)
+    random.seed(seed)
+
+
+def _global_rng_state() -> dict[str, Any]:
+    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+
+
+def _set_global_rng_state(state: Mapping[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(state["numpy"])
+    random.setstate(state["python"])
+
+
 def run(config: RunConfig, out: Path, registry: Registry, resume: bool = False, progress: bool = True) -> dict[str, Any]:
-    """Run LVSPC (Algorithm 1) and write the run directory ``out``; returns the summary."""
+    """Run LVSPC (Algorithm 1) and write the run directory ``out``; returns the summary.
+
+    The run directory's lock is held throughout, so a second process (say, an orphaned sweep worker still
+    running it) makes this raise :class:`~lvspc_core.results.RunBusyError` instead of interleaving writes.
+    """
     out = Path(out)
+    if resume and not RunDirectory(out).exists():
+        raise RunError(f"--resume: {out} holds no run (no config.json); start one with --out {out}")
+    with RunDirectory(out).lock():
+        return _run(config, out, registry, resume, progress)
+
+
+def _run(config: RunConfig, out: Path, registry: Registry, resume: bool, progress: bool) -> dict[str, Any]:
     rundir = RunDirectory(out)
     log = (lambda msg: tqdm.write(msg)) if progress else (lambda msg: None)
     if resume:
@@ -360,6 +469,8 @@ def run(config: RunConfig, out: Path, registry: Registry, resume: bool = False, 
     checkpoint = ensure_perception(pairing, config, versions, device, progress, log)
     ensemble = load_ensemble(checkpoint, pairing.model, pairing.renderer.image_spec, device)
     timings["perception_s"] += time.perf_counter() - tick
+    # Training the ensemble (or finding it cached) must not change what follows: reseed after it.
+    _seed_globals(config.seed)
 
     controller = Controller(pairing, config, ensemble, device, dtype)
     env = pairing.env.factory()
@@ -369,14 +480,17 @@ def run(config: RunConfig, out: Path, registry: Registry, resume: bool = False, 
     data: list[Trajectory] = []
     metrics: list[dict[str, Any]] = []
     evaluations: list[dict[str, Any]] = []
+    episode_timings: list[dict[str, Any]] = []
     start_episode = 1
     state = rundir.load_state() if resume else None
     if state is not None:
         controller.load_state_dict(state["controller"])
+        _set_global_rng_state(state["rng"])
         data = [Trajectory.from_dict(t) for t in state["data"]]
         metrics = list(state["metrics"])
         evaluations = list(state["evaluations"])
         timings = dict(state["timings"])
+        episode_timings = list(state["episode_timings"])
         start_episode = int(state["episode"]) + 1
         log(f"resuming {out} after episode {state['episode']}")
     try:
@@ -390,13 +504,17 @@ def run(config: RunConfig, out: Path, registry: Registry, resume: bool = False, 
         bar = tqdm(episodes, desc=f"{config.model}/{config.env} {config.variant}", disable=not progress, initial=start_episode - 1, total=config.episodes)
         for episode in bar:
             beta = beta_for_episode(episode, controller.beta_max, config.beta_ramp_episodes)
-            result = controller.rollout(env, None, _episode_seed(config.seed, episode), beta, max_steps)
+            record = episode in config.record_episodes
+            result = controller.rollout(env, None, _episode_seed(config.seed, episode), beta, max_steps, record=record)
             timings["rollout_s"] += result.wall_time_s
+            if record:
+                rundir.save_episode(episode, result.frames, _episode_meta(config, controller, result, episode, beta))
             if len(result.trajectory) > 0:
                 data.append(result.trajectory)
             stats = controller.learn(data, progress=False)
-            timings["sysid_s"] += stats.pop("sysid_time_s")
-            timings["gp_s"] += stats.pop("gp_time_s")
+            sysid_s, gp_s = stats.pop("sysid_time_s"), stats.pop("gp_time_s")
+            timings["sysid_s"] += sysid_s
+            timings["gp_s"] += gp_s
             row = {
                 "episode": episode,
                 "success": result.success,
@@ -404,13 +522,20 @@ def run(config: RunConfig, out: Path, registry: Registry, resume: bool = False, 
                 "env_cost": result.env_cost,
                 "events": result.events,
                 "failure_reason": result.failure_reason,
-                "time_s": result.wall_time_s,
-                "control_step_s": result.step_time_s,
                 "beta": beta,
                 "rho": controller.rho.tolist(),
                 **stats,
             }
             metrics.append(row)
+            episode_timings.append(
+                {
+                    "episode": episode,
+                    "rollout_s": result.wall_time_s,
+                    "control_step_s": result.step_time_s,
+                    "sysid_s": sysid_s,
+                    "gp_s": gp_s,
+                }
+            )
             line = (
                 f"episode {episode:3d}: {'success' if result.success else 'fail   '} in {result.steps:3d} steps"
                 f" ({result.failure_reason or 'goal'}), β={beta:.2f}, ρ={np.array2string(controller.rho, precision=3)}"
@@ -421,29 +546,54 @@ def run(config: RunConfig, out: Path, registry: Registry, resume: bool = False, 
                 tick = time.perf_counter()
                 ev = evaluate(controller, env, tasks, beta_for_episode(episode + 1, controller.beta_max, config.beta_ramp_episodes), max_steps)
                 timings["evaluation_s"] += time.perf_counter() - tick
+                episode_timings[-1]["evaluation_s"] = time.perf_counter() - tick
                 evaluations.append({"episode": episode, **ev})
                 log(f"evaluation after {episode} episodes: success {ev['success_rate']:.0%}")
-            _save(rundir, controller, data, metrics, evaluations, timings, episode, config)
+            _save(rundir, controller, data, metrics, evaluations, timings, episode_timings, episode, config)
     finally:
         env.close()
     summary = _write_summary(rundir, config, metrics, evaluations, timings, controller, checkpoint)
     return summary
 
 
-def _save(rundir: RunDirectory, controller: Controller, data, metrics, evaluations, timings, episode: int, config: RunConfig) -> None:
+def _episode_meta(config: RunConfig, controller: Controller, result: EpisodeResult, episode: int, beta: float) -> dict[str, Any]:
+    """What a video needs besides the frames: names, the task, the outcome."""
+    model = controller.model
+    return {
+        "model": config.model,
+        "env": config.env,
+        "variant": config.variant,
+        "seed": config.seed,
+        "episode": episode,
+        "beta": beta,
+        "state_names": list(model.state_names),
+        "observation_dim": model.observation_dim,
+        "control_names": list(model.control_names),
+        "dt": model.dt,
+        "task": result.task,
+        "success": result.success,
+        "steps": result.steps,
+        "failure_reason": result.failure_reason,
+    }
+
+
+def _save(rundir: RunDirectory, controller: Controller, data, metrics, evaluations, timings, episode_timings, episode: int, config: RunConfig) -> None:
     """Checkpoint, then the human-readable files (all atomic; the checkpoint is the source of truth)."""
     rundir.save_state(
         {
             "episode": episode,
             "controller": controller.state_dict(),
+            "rng": _global_rng_state(),
             "data": [t.to_dict() for t in data],
             "metrics": metrics,
             "evaluations": evaluations,
             "timings": timings,
+            "episode_timings": episode_timings,
         }
     )
     rundir.write_lines(rundir.metrics, metrics)
     rundir.write_lines(rundir.evaluations, evaluations)
+    rundir.write_lines(rundir.timings, episode_timings)
     plot_success(evaluations, rundir.plot, f"{config.model}/{config.env} {config.variant} seed {config.seed}")
 
 

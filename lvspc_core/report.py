@@ -1,0 +1,500 @@
+"""``lvspc report RUN_OR_SWEEP_DIR``: pictures and tables a researcher reads instead of JSON.
+
+For a sweep (``sweep.json``) or any folder of run directories, and for a single run, writes next to them:
+
+* ``report-success.png`` — success rate on the test tasks versus training episodes, one panel per task and
+  one line per variant: the mean over seeds with a min/max band (the paper's Figure 3);
+* ``report.md`` — the same numbers as a Markdown table, then plugin versions, the configuration, time spent
+  per stage, and why episodes failed;
+* ``videos/…/episode-XXXX.gif`` — for every recorded episode (``record_episodes``): the observation, the
+  ensemble's estimate μʸ ± σʸ over time with the MPPI plan for the next steps, and, for observed
+  coordinates that come as x/y pairs (names differing only in an ``x`` ↔ ``y`` token, e.g. ``p_x_mass`` /
+  ``p_y_mass``), a world-frame panel with σ ellipses and the planned path (the paper's Figure 2 b–c).
+
+Everything is read from the files a run leaves (``summary.json`` or, while a run is still going,
+``evaluations.jsonl``), so a report can be made of a sweep that is still running.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import re
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lvspc_core.config import VARIANTS
+from lvspc_core.results import RunDirectory, atomic_write_bytes, read_jsonl
+
+REPORT_FILE = "report.md"
+PLOT_FILE = "report-success.png"
+VIDEO_DIR = "videos"
+#: One colour per variant, the same in every figure.
+VARIANT_COLOURS = {"full": "tab:blue", "no-gp": "tab:orange", "gp-mean": "tab:green"}
+
+
+class ReportError(RuntimeError):
+    """The path holds nothing to report on; the message says what was expected."""
+
+
+# ----------------------------------------------------------------------------------------------- loading
+
+
+@dataclass
+class RunRecord:
+    """What one run directory holds, as plain values."""
+
+    root: Path
+    config: dict[str, Any]
+    summary: dict[str, Any] | None
+    evaluations: list[dict[str, Any]]
+    metrics: list[dict[str, Any]]
+    timings: list[dict[str, Any]]
+    plugins: dict[str, Any]
+
+    @property
+    def task(self) -> tuple[str, str]:
+        return (str(self.config["model"]), str(self.config["env"]))
+
+    @property
+    def variant(self) -> str:
+        return str(self.config["variant"])
+
+    @property
+    def seed(self) -> int:
+        return int(self.config["seed"])
+
+    @property
+    def finished(self) -> bool:
+        return self.summary is not None and int(self.summary.get("episodes", 0)) >= int(self.config["episodes"])
+
+
+def load_run(root: Path) -> RunRecord:
+    rd = RunDirectory(root)
+    if not rd.exists():
+        raise ReportError(f"{root} is not a run directory (no config.json)")
+    summary = json.loads(rd.summary.read_text()) if rd.summary.exists() else None
+    plugins = json.loads(rd.plugins.read_text()) if rd.plugins.exists() else {}
+    return RunRecord(
+        root=Path(root),
+        config=json.loads(rd.config.read_text()),
+        summary=summary,
+        evaluations=read_jsonl(rd.evaluations),
+        metrics=read_jsonl(rd.metrics),
+        timings=read_jsonl(rd.timings),
+        plugins=plugins,
+    )
+
+
+def find_runs(path: Path) -> list[RunRecord]:
+    """The runs under ``path``: itself, those listed in its ``sweep.json``, or every run directory below it."""
+    path = Path(path)
+    if RunDirectory(path).exists():
+        return [load_run(path)]
+    sweep = path / "sweep.json"
+    if sweep.exists():
+        dirs = [path / r["dir"] for r in json.loads(sweep.read_text())["runs"]]
+    else:
+        dirs = sorted(p.parent for p in path.rglob("config.json"))
+    runs = [load_run(d) for d in dirs if RunDirectory(d).exists()]
+    if not runs:
+        raise ReportError(f"{path} holds no run (no config.json in it or below it); point it at a run or sweep directory")
+    return runs
+
+
+# ----------------------------------------------------------------------------------------------- curves
+
+
+@dataclass(frozen=True)
+class Curve:
+    """Success rate versus training episodes over seeds: mean, min, max and how many seeds at each point."""
+
+    episodes: np.ndarray
+    mean: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    count: np.ndarray
+    seeds: tuple[int, ...]
+
+
+def curve(runs: Sequence[RunRecord]) -> Curve:
+    """Aggregate the evaluations of runs of one variant; a point uses every seed that has reached it."""
+    by_episode: dict[int, list[float]] = {}
+    for r in runs:
+        evaluations = r.summary["evaluations"] if r.summary else r.evaluations
+        for e in evaluations:
+            by_episode.setdefault(int(e["episode"]), []).append(float(e["success_rate"]))
+    episodes = sorted(by_episode)
+    rates = [np.asarray(by_episode[k]) for k in episodes]
+    return Curve(
+        episodes=np.asarray(episodes, dtype=int),
+        mean=np.asarray([v.mean() for v in rates]),
+        low=np.asarray([v.min() for v in rates]),
+        high=np.asarray([v.max() for v in rates]),
+        count=np.asarray([v.size for v in rates], dtype=int),
+        seeds=tuple(sorted(r.seed for r in runs)),
+    )
+
+
+def _variant_order(names: Iterable[str]) -> list[str]:
+    names = set(names)
+    return [v for v in VARIANTS if v in names] + sorted(names - set(VARIANTS))
+
+
+def aggregate(runs: Sequence[RunRecord]) -> dict[tuple[str, str], dict[str, Curve]]:
+    """(model, env) → variant → :class:`Curve`."""
+    groups: dict[tuple[str, str], dict[str, list[RunRecord]]] = {}
+    for r in runs:
+        groups.setdefault(r.task, {}).setdefault(r.variant, []).append(r)
+    return {
+        task: {v: curve(variants[v]) for v in _variant_order(variants)} for task, variants in sorted(groups.items())
+    }
+
+
+def plot_curves(curves: Mapping[tuple[str, str], Mapping[str, Curve]], path: Path) -> Path:
+    """The Figure-3 plot: one panel per task, mean line and min/max band per variant (PNG, atomic)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = list(curves)
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5.2 * len(tasks), 3.6), squeeze=False)
+    for ax, task in zip(axes[0], tasks):
+        for variant, c in curves[task].items():
+            colour = VARIANT_COLOURS.get(variant)
+            label = f"{variant} ({len(c.seeds)} seed{'s' if len(c.seeds) != 1 else ''})"
+            ax.plot(c.episodes, c.mean, marker="o", ms=3, color=colour, label=label)
+            if len(c.seeds) > 1:
+                ax.fill_between(c.episodes, c.low, c.high, color=colour, alpha=0.2, linewidth=0)
+        ax.set_title(f"{task[0]} / {task[1]}")
+        ax.set_xlabel("training episodes")
+        ax.set_ylabel("success rate on test tasks")
+        ax.set_ylim(-0.03, 1.03)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=120)
+    plt.close(fig)
+    atomic_write_bytes(path, buffer.getvalue())
+    return path
+
+
+def curves_table(curves: Mapping[tuple[str, str], Mapping[str, Curve]]) -> str:
+    """Markdown: per task, one row per evaluated episode, one column per variant ``mean [min, max]``."""
+    out = []
+    for task, variants in curves.items():
+        names = list(variants)
+        episodes = sorted({int(k) for c in variants.values() for k in c.episodes})
+        out.append(f"**{task[0]} / {task[1]}** — success rate on the test tasks, mean [min, max] over seeds\n")
+        out.append("| episodes | " + " | ".join(names) + " |")
+        out.append("|---:|" + "---:|" * len(names))
+        for k in episodes:
+            cells = []
+            for v in names:
+                c = variants[v]
+                hit = np.flatnonzero(c.episodes == k)
+                if hit.size == 0:
+                    cells.append("—")
+                    continue
+                i = int(hit[0])
+                partial = f" ({c.count[i]}/{len(c.seeds)})" if c.count[i] < len(c.seeds) else ""
+                cells.append(f"{c.mean[i]:.2f} [{c.low[i]:.2f}, {c.high[i]:.2f}]{partial}")
+            out.append(f"| {k} | " + " | ".join(cells) + " |")
+        out.append("")
+    return "\n".join(out)
+
+
+# ----------------------------------------------------------------------------------------------- summary
+
+
+def _common_config(runs: Sequence[RunRecord]) -> tuple[dict[str, Any], list[str]]:
+    """The config values shared by all runs, and the top-level keys that vary between them."""
+    first = runs[0].config
+    varying = sorted(k for k in first if any(r.config.get(k) != first[k] for r in runs))
+    return {k: v for k, v in first.items() if k not in varying}, varying
+
+
+def _toml_value(value: Any) -> str:
+    if value is None:
+        return '"none"'  # TOML has no null; shown only, never parsed back
+    return json.dumps(value)
+
+
+def _config_block(config: Mapping[str, Any]) -> str:
+    flat = [f"{k} = {_toml_value(v)}" for k, v in config.items() if not isinstance(v, Mapping)]
+    sections = [
+        f"[{k}]\n" + "\n".join(f"{kk} = {_toml_value(vv)}" for kk, vv in v.items())
+        for k, v in config.items()
+        if isinstance(v, Mapping)
+    ]
+    return "```toml\n" + "\n".join(flat) + ("\n\n" + "\n\n".join(sections) if sections else "") + "\n```"
+
+
+def _stage_table(runs: Sequence[RunRecord]) -> str:
+    stages: dict[str, list[float]] = {}
+    for r in runs:
+        if r.summary:
+            for k, v in r.summary.get("timings", {}).items():
+                stages.setdefault(k, []).append(float(v))
+    if not stages:
+        return "No finished run yet: times per stage appear once a run has written its summary.json.\n"
+    lines = ["| stage | total (s) | mean per run (s) |", "|---|---:|---:|"]
+    for k, values in stages.items():
+        lines.append(f"| {k.removesuffix('_s')} | {sum(values):.1f} | {np.mean(values):.1f} |")
+    steps = [t["control_step_s"] for r in runs for t in r.timings if "control_step_s" in t]
+    if steps:
+        lines.append(f"\nMean control step (perception + filter + MPPI): {1000 * float(np.mean(steps)):.1f} ms.")
+    return "\n".join(lines) + "\n"
+
+
+def _failure_table(runs: Sequence[RunRecord]) -> str:
+    counts: dict[str, int] = {}
+    learning: dict[str, int] = {}
+    total = 0
+    for r in runs:
+        for m in r.metrics:
+            total += 1
+            if not m.get("success"):
+                reason = re.sub(r" at step \d+", "", str(m.get("failure_reason") or "unknown"))
+                counts[reason] = counts.get(reason, 0) + 1
+            for key in ("sysid_failure", "gp_failure"):
+                if m.get(key):
+                    learning[key.removesuffix("_failure")] = learning.get(key.removesuffix("_failure"), 0) + 1
+    if not total:
+        return "No training episode finished yet.\n"
+    lines = [f"{total} training episodes; outcomes other than success:", "", "| reason | episodes |", "|---|---:|"]
+    lines += [f"| {k} | {v} |" for k, v in sorted(counts.items(), key=lambda kv: -kv[1])] or ["| (none) | 0 |"]
+    if learning:
+        lines.append("")
+        lines.append("Learning steps skipped after a numerical failure: " + ", ".join(f"{k} {v}" for k, v in learning.items()) + ".")
+    return "\n".join(lines) + "\n"
+
+
+def _versions(runs: Sequence[RunRecord]) -> str:
+    seen: dict[str, set[str]] = {}
+    providers: dict[str, str] = {}
+    for r in runs:
+        for dist, version in r.plugins.get("versions", {}).items():
+            seen.setdefault(dist, set()).add(str(version))
+        for kind, provider in r.plugins.get("providers", {}).items():
+            providers.setdefault(kind, str(provider))
+    if not seen:
+        return "No plugins.json found.\n"
+    lines = ["| distribution | version |", "|---|---|"]
+    lines += [f"| {d} | {', '.join(sorted(v))}{' (differs between runs!)' if len(v) > 1 else ''} |" for d, v in sorted(seen.items())]
+    if providers:
+        lines += ["", "Components: " + ", ".join(f"{k}: {v}" for k, v in sorted(providers.items())) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def _runs_table(runs: Sequence[RunRecord], root: Path) -> str:
+    lines = ["| run | episodes | final success | training success | status |", "|---|---:|---:|---:|---|"]
+    for r in sorted(runs, key=lambda r: (r.task, _variant_order([r.variant]), r.seed)):
+        done = len(r.metrics)
+        evaluations = r.summary["evaluations"] if r.summary else r.evaluations
+        final = f"{evaluations[-1]['success_rate']:.2f}" if evaluations else "—"
+        train = f"{np.mean([m['success'] for m in r.metrics]):.2f}" if r.metrics else "—"
+        status = "finished" if r.finished else "running or stopped (resume it)"
+        rel = r.root.relative_to(root).as_posix() if r.root != root else "."
+        lines.append(f"| `{rel}` | {done}/{r.config['episodes']} | {final} | {train} | {status} |")
+    return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------------------------------------- videos
+
+
+def position_pairs(names: Sequence[str]) -> list[tuple[int, int]]:
+    """Index pairs (i, j) of names equal but for one token, ``x`` in names[i] and ``y`` in names[j]."""
+    tokens = [re.split(r"[_\W]+", n) for n in names]
+    pairs = []
+    for i, a in enumerate(tokens):
+        for j, b in enumerate(tokens):
+            if i == j or len(a) != len(b):
+                continue
+            diff = [t for t in range(len(a)) if a[t] != b[t]]
+            if len(diff) == 1 and a[diff[0]].lower() == "x" and b[diff[0]].lower() == "y":
+                pairs.append((i, j))
+    return pairs
+
+
+def _display_image(image: np.ndarray) -> tuple[np.ndarray, str | None]:
+    """[C, H, W] in [0, 1] → something imshow shows: gray for 1 channel, RGB from the first 3, else channel 0."""
+    image = np.asarray(image, dtype=np.float32)
+    if image.ndim == 2:
+        return np.clip(image, 0, 1), "gray"
+    if image.shape[0] >= 3:
+        return np.clip(np.moveaxis(image[:3], 0, -1), 0, 1), None
+    return np.clip(image[0], 0, 1), "gray"
+
+
+def _limits(values: np.ndarray, pad: float = 0.1) -> tuple[float, float]:
+    finite = values[np.isfinite(values)]
+    if finite.size == 0:
+        return (-1.0, 1.0)
+    lo, hi = float(finite.min()), float(finite.max())
+    span = max(hi - lo, 1e-3)
+    return lo - pad * span, hi + pad * span
+
+
+def render_episode_video(npz: Path, out: Path, fps: float = 10.0, stride: int = 1, dpi: int = 80) -> Path:
+    """One recorded episode as a GIF: observation, μʸ ± σʸ with the MPPI plan, world-frame x/y panel.
+
+    The world panel and the time series draw the plan's predicted states (``plan [T, H+1, n]``, the first
+    row being the current belief) for the observed coordinates; the goal is drawn when the task gives a
+    2-D ``goal`` (with ``radius`` when given).
+    """
+    import imageio.v3 as iio
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle, Ellipse
+
+    with np.load(npz) as f:
+        arrays = {k: f[k] for k in f.files}
+    meta = json.loads(str(arrays["meta"]))
+    images, mu, sigma = arrays["image"], arrays["mu_y"], arrays["sigma_y"]
+    plan = arrays.get("plan")
+    steps, m = mu.shape
+    names = list(meta.get("state_names", [f"y{i}" for i in range(m)]))[:m]
+    pairs = position_pairs(names)
+    task = meta.get("task") or {}
+    goal = task.get("goal")
+    goal2 = np.asarray(goal, dtype=float) if isinstance(goal, list) and len(goal) == 2 else None
+    goal_y = np.asarray(goal, dtype=float) if isinstance(goal, list) and len(goal) == m else None
+    horizon = plan.shape[1] - 1 if plan is not None else 0
+    from matplotlib.lines import Line2D
+
+    legend = [Line2D([], [], color="tab:red", label="μʸ ± σʸ"), Line2D([], [], color="tab:green", ls="--", label=f"plan ({horizon} steps)")]
+
+    columns = 2 + (1 if pairs else 0)
+    fig = plt.figure(figsize=(3.2 * columns, 3.4), dpi=dpi)
+    grid = fig.add_gridspec(m, columns)
+    t_axis = np.arange(steps)
+    series_limits = [
+        _limits(np.concatenate([mu[:, i] - sigma[:, i], mu[:, i] + sigma[:, i]] + ([plan[:, :, i].ravel()] if plan is not None else []) + ([goal_y[i : i + 1]] if goal_y is not None else [])))
+        for i in range(m)
+    ]
+    world_limits = None
+    if pairs:
+        xs = np.concatenate([mu[:, i] for i, _ in pairs] + ([plan[:, :, i].ravel() for i, _ in pairs] if plan is not None else []))
+        ys = np.concatenate([mu[:, j] for _, j in pairs] + ([plan[:, :, j].ravel() for _, j in pairs] if plan is not None else []))
+        if goal2 is not None:
+            xs, ys = np.append(xs, goal2[0]), np.append(ys, goal2[1])
+        world_limits = (_limits(xs), _limits(ys))
+    frames = []
+    outcome = "success" if meta.get("success") else f"failed: {meta.get('failure_reason')}"
+    for t in range(0, steps, max(1, stride)):
+        fig.clear()
+        ax = fig.add_subplot(grid[:, 0])
+        shown, cmap = _display_image(images[t])
+        ax.imshow(shown, cmap=cmap, vmin=0, vmax=1, interpolation="nearest")
+        ax.set_title(f"observation, step {t + 1}/{steps}", fontsize=8)
+        ax.set_axis_off()
+        if pairs and world_limits is not None:
+            ax = fig.add_subplot(grid[:, 1])
+            if goal2 is not None:
+                radius = float(task.get("radius", 0.0)) or 0.02 * (world_limits[0][1] - world_limits[0][0])
+                ax.add_patch(Circle(tuple(goal2), radius, color="gold", alpha=0.6, label="goal"))
+            for n_pair, (i, j) in enumerate(pairs):
+                ax.plot(mu[: t + 1, i], mu[: t + 1, j], color="tab:red", alpha=0.3, lw=1)
+                ax.add_patch(Ellipse((mu[t, i], mu[t, j]), 2 * sigma[t, i], 2 * sigma[t, j], fill=False, color="tab:red", lw=1.5))
+                ax.plot(mu[t, i], mu[t, j], "o", color="tab:red", ms=3, label="μʸ ± σʸ" if n_pair == 0 else None)
+                if plan is not None and np.isfinite(plan[t]).all():
+                    ax.plot(plan[t, :, i], plan[t, :, j], color="tab:green", lw=1.5, label=f"MPPI plan ({horizon} steps)" if n_pair == 0 else None)
+            ax.set_xlim(*world_limits[0])
+            ax.set_ylim(*world_limits[1])
+            ax.set_aspect("equal", adjustable="box")
+            ax.set_title("world frame", fontsize=8)
+            ax.tick_params(labelsize=6)
+            ax.legend(fontsize=6, loc="upper right")
+        for i in range(m):
+            ax = fig.add_subplot(grid[i, columns - 1])
+            ax.fill_between(t_axis[: t + 1], mu[: t + 1, i] - sigma[: t + 1, i], mu[: t + 1, i] + sigma[: t + 1, i], color="tab:red", alpha=0.25, lw=0)
+            ax.plot(t_axis[: t + 1], mu[: t + 1, i], color="tab:red", lw=1)
+            if plan is not None and np.isfinite(plan[t]).all():
+                ax.plot(t + np.arange(horizon + 1), plan[t, :, i], color="tab:green", lw=1, ls="--")
+            if goal_y is not None:
+                ax.axhline(goal_y[i], color="gold", lw=1.5, ls=":", label="goal")
+            if i == 0:
+                ax.legend(handles=legend, fontsize=6, loc="upper right")
+            ax.set_xlim(0, steps + horizon)
+            ax.set_ylim(*series_limits[i])
+            ax.set_ylabel(names[i], fontsize=6)
+            ax.tick_params(labelsize=6)
+            if i < m - 1:
+                ax.set_xticklabels([])
+        fig.suptitle(f"{meta.get('model')}/{meta.get('env')} {meta.get('variant')} seed {meta.get('seed')}, episode {meta.get('episode')} ({outcome})", fontsize=8)
+        fig.canvas.draw()
+        frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
+    plt.close(fig)
+    buffer = io.BytesIO()
+    iio.imwrite(buffer, np.stack(frames), extension=".gif", duration=1000.0 / fps, loop=0)
+    atomic_write_bytes(out, buffer.getvalue())
+    return out
+
+
+def episode_files(run: RunRecord) -> list[Path]:
+    folder = RunDirectory(run.root).episodes
+    return sorted(folder.glob("episode-*.npz")) if folder.exists() else []
+
+
+# ----------------------------------------------------------------------------------------------- report
+
+
+@dataclass
+class ReportFiles:
+    """What :func:`report` wrote."""
+
+    markdown: Path
+    plot: Path
+    videos: list[Path] = field(default_factory=list)
+
+
+def report(path: str | Path, video: bool = True, episodes: Sequence[int] | None = None, fps: float = 10.0, stride: int = 1) -> ReportFiles:
+    """Write ``report.md``, ``report-success.png`` and (``video``) GIFs of recorded episodes under ``path``.
+
+    ``episodes`` limits the videos to those episode numbers (default: every recorded one).
+    """
+    root = Path(path)
+    runs = find_runs(root)
+    curves = aggregate(runs)
+    plot = plot_curves(curves, root / PLOT_FILE)
+    videos: list[Path] = []
+    if video:
+        for r in runs:
+            for npz in episode_files(r):
+                number = int(npz.stem.split("-")[-1])
+                if episodes is not None and number not in episodes:
+                    continue
+                rel = r.root.relative_to(root) if r.root != root else Path()
+                videos.append(render_episode_video(npz, root / VIDEO_DIR / rel / f"{npz.stem}.gif", fps=fps, stride=stride))
+    common, varying = _common_config(runs)
+    single = len(runs) == 1
+    title = f"Run {runs[0].task[0]}/{runs[0].task[1]} {runs[0].variant} seed {runs[0].seed}" if single else f"Sweep of {len(runs)} runs"
+    parts = [
+        f"# {title}\n",
+        f"![success rate versus episodes]({PLOT_FILE})\n",
+        curves_table(curves),
+        "## Runs\n",
+        _runs_table(runs, root),
+        "## Why episodes failed\n",
+        _failure_table(runs),
+        "## Time per stage\n",
+        _stage_table(runs),
+        "## Plugin versions\n",
+        _versions(runs),
+        "## Configuration\n",
+        (f"Varies between runs: {', '.join(varying)}. Shared:\n\n" if varying else "") + _config_block(common) + "\n",
+    ]
+    if videos:
+        parts += ["## Episode videos\n"] + [f"- [{v.relative_to(root).as_posix()}]({v.relative_to(root).as_posix()})" for v in videos] + [""]
+    markdown = root / REPORT_FILE
+    atomic_write_bytes(markdown, "\n".join(parts).encode())
+    return ReportFiles(markdown, plot, videos)

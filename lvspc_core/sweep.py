@@ -1,0 +1,417 @@
+"""Sweeps: a grid of runs (tasks × variants × seeds) on a local process pool or a Ray cluster, restartable.
+
+``lvspc sweep`` plans one run per grid point in ``OUT/<variant>/seed-<s>/`` (``OUT/<model>-<env>/<variant>/
+seed-<s>/`` when the grid has several tasks), trains each distinct perception ensemble once in the parent
+(runs whose perception settings agree share the cached checkpoint), then executes the runs:
+
+* ``backend="local"``: a ``concurrent.futures`` process pool with the *spawn* context (no fork of a process
+  holding torch threads), ``workers`` processes; nothing to install or start.
+* ``backend="ray"``: each run is a ``ray.remote`` task; ``address`` goes to ``ray.init`` so the same command
+  scales out to a cluster (optional extra ``lvspc-core[ray]``).
+
+Re-running the same command is how a stopped sweep continues: a run whose ``summary.json`` shows all its
+episodes is skipped, a run with a ``config.json`` is resumed from its last checkpoint, and a new one starts.
+Each run holds a lock on its directory while it executes, so a worker orphaned by a killed parent and the
+restarted sweep never write the same run at once.
+
+Workers build their plugin registry with :func:`lvspc_core.plugins.load_plugins` unless a
+``registry_factory`` (``"module:function"``, importable in the worker) is given — the hook tests use.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import importlib
+import json
+import multiprocessing
+import os
+import re
+import time
+import traceback
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from lvspc_core.config import VARIANTS, ConfigError, PresetName, RunConfig, Variant, config_to_dict, load_toml, resolve_config
+from lvspc_core.results import RunBusyError, RunDirectory, atomic_write_json
+
+Backend = Literal["local", "ray"]
+SWEEP_FILE = "sweep.json"
+#: Fields of a run's config that may differ from the sweep's plan when a run is resumed (they do not change
+#: what is computed).
+_RESUME_FREE_FIELDS = frozenset({"cache_dir", "device", "perception_checkpoint", "record_episodes"})
+
+
+class SweepError(RuntimeError):
+    """A sweep cannot be planned or continued; the message says why and what to do."""
+
+
+def parse_seeds(text: str | int | Iterable[int]) -> tuple[int, ...]:
+    """``"0-4"`` → (0, 1, 2, 3, 4); ``"0,3,7-8"`` → (0, 3, 7, 8); a list or one int is taken as is."""
+    if isinstance(text, int):
+        return (text,)
+    if not isinstance(text, str):
+        seeds = tuple(int(s) for s in text)
+    else:
+        seeds_list: list[int] = []
+        for part in text.replace(" ", "").split(","):
+            m = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
+            if not m:
+                raise ConfigError(f"  seeds = {text!r}: expected e.g. '0-4' or '0,2,5-7'")
+            lo, hi = int(m.group(1)), int(m.group(2) or m.group(1))
+            if hi < lo:
+                raise ConfigError(f"  seeds = {text!r}: range {part!r} runs backwards")
+            seeds_list.extend(range(lo, hi + 1))
+        seeds = tuple(seeds_list)
+    if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
+        raise ConfigError(f"  seeds = {text!r}: need distinct non-negative seeds")
+    return seeds
+
+
+class SweepSpec(BaseModel):
+    """A sweep: the grid, the shared run settings, and how to execute it (stored in ``sweep.json``)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    tasks: tuple[tuple[str, str], ...] = Field((("cartpole", "tether"),), description="(model, env) pairs")
+    variants: tuple[Variant, ...] = Field(VARIANTS, min_length=1)
+    seeds: tuple[int, ...] = Field((0, 1, 2, 3, 4), min_length=1)
+    preset: PresetName = "quick"
+    run: dict[str, Any] = Field(default_factory=dict, description="RunConfig values shared by every run")
+    backend: Backend = "local"
+    workers: int = Field(1, ge=1, description="runs executed at once (local pool)")
+    address: str | None = Field(None, description="Ray cluster address for ray.init (None: start a local one)")
+    threads_per_run: int | None = Field(None, ge=1, description="torch threads per run (None: cores / workers)")
+
+    @field_validator("seeds", mode="before")
+    @classmethod
+    def _seeds(cls, value: Any) -> tuple[int, ...]:
+        return parse_seeds(value)
+
+    @field_validator("tasks", mode="before")
+    @classmethod
+    def _tasks(cls, value: Any) -> Any:
+        out = []
+        for task in value:
+            if isinstance(task, str):
+                if task.count("/") != 1:
+                    raise ValueError(f"task {task!r}: write it as 'model/env'")
+                task = tuple(task.split("/"))
+            out.append(tuple(task))
+        if len(set(out)) != len(out):
+            raise ValueError("tasks must be distinct")
+        return tuple(out)
+
+    @field_validator("variants")
+    @classmethod
+    def _distinct(cls, value: tuple[str, ...]) -> tuple[str, ...]:
+        if len(set(value)) != len(value):
+            raise ValueError("variants must be distinct")
+        return value
+
+    @field_validator("run")
+    @classmethod
+    def _no_grid_keys(cls, value: dict[str, Any]) -> dict[str, Any]:
+        clash = sorted({"model", "env", "variant", "seed", "preset"} & set(value))
+        if clash:
+            raise ValueError(f"{clash} are set by the sweep grid, not by [run]")
+        return value
+
+
+def _format_validation(err: ValidationError) -> str:
+    lines = [f"  {'.'.join(str(p) for p in e['loc']) or '(sweep)'} = {e.get('input')!r}: {e['msg']}" for e in err.errors()]
+    return "invalid sweep:\n" + "\n".join(lines)
+
+
+def load_sweep_file(path: str | Path) -> dict[str, Any]:
+    """A TOML sweep file: ``[sweep]`` (grid and execution) and ``[run]`` (RunConfig values for every run).
+
+    ``[sweep]`` may give ``model`` and ``env`` (one task) or ``tasks = ["cartpole/tether", ...]``.
+    """
+    data = load_toml(path)
+    unknown = sorted(set(data) - {"sweep", "run"})
+    if unknown:
+        raise ConfigError(f"  {unknown} in {str(path)!r}: a sweep file has only [sweep] and [run] tables")
+    out = dict(data.get("sweep", {}))
+    if "run" in data:
+        out["run"] = data["run"]
+    return out
+
+
+def make_spec(file: str | Path | None = None, **options: Any) -> SweepSpec:
+    """Sweep file (if any) overlaid with command-line options (``None`` values ignored) → :class:`SweepSpec`."""
+    data = load_sweep_file(file) if file is not None else {}
+    given = {k: v for k, v in options.items() if v is not None}
+    run_overrides = given.pop("run", None)
+    if run_overrides:
+        data["run"] = {**data.get("run", {}), **run_overrides}
+    data.update(given)
+    model, env = data.pop("model", None), data.pop("env", None)
+    if model is not None or env is not None:
+        if "tasks" in data and not (model and env):
+            raise ConfigError("  give either tasks or both model and env")
+        data["tasks"] = [(model or "cartpole", env or "tether")]
+    try:
+        return SweepSpec.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(_format_validation(exc)) from None
+
+
+# ----------------------------------------------------------------------------------------------- plan
+
+
+@dataclass(frozen=True)
+class PlannedRun:
+    """One grid point: its resolved config and its run directory."""
+
+    model: str
+    env: str
+    variant: str
+    seed: int
+    config: RunConfig
+    out: Path
+
+    @property
+    def name(self) -> str:
+        return f"{self.model}/{self.env} {self.variant} seed {self.seed}"
+
+
+def plan(spec: SweepSpec, out: Path) -> list[PlannedRun]:
+    """Every run of the grid, in task → variant → seed order, each with its resolved config."""
+    runs = []
+    for model, env in spec.tasks:
+        base = Path(out) if len(spec.tasks) == 1 else Path(out) / f"{model}-{env}"
+        for variant in spec.variants:
+            for seed in spec.seeds:
+                overrides = {**spec.run, "model": model, "env": env, "variant": variant, "seed": seed}
+                config = resolve_config(preset=spec.preset, overrides=overrides)
+                runs.append(PlannedRun(model, env, variant, seed, config, base / variant / f"seed-{seed}"))
+    return runs
+
+
+def run_status(run: PlannedRun) -> Literal["done", "partial", "new"]:
+    """``done``: summary with every episode; ``partial``: a run directory to resume; ``new``: nothing yet.
+
+    A directory whose stored config computes something else than the plan is an error: mixing the two would
+    silently average different experiments.
+    """
+    rundir = RunDirectory(run.out)
+    if not rundir.exists():
+        return "new"
+    stored = json.loads(rundir.config.read_text())
+    planned = config_to_dict(run.config)
+    differ = sorted(k for k in set(stored) | set(planned) if k not in _RESUME_FREE_FIELDS and stored.get(k) != planned.get(k))
+    if differ:
+        details = ", ".join(f"{k}: {stored.get(k)!r} (stored) vs {planned.get(k)!r} (sweep)" for k in differ)
+        raise SweepError(
+            f"{run.out} holds a run with another configuration ({details}); use another --out or remove that run"
+        )
+    if rundir.summary.exists():
+        summary = json.loads(rundir.summary.read_text())
+        if int(summary.get("episodes", 0)) >= run.config.episodes:
+            return "done"
+    return "partial"
+
+
+# ----------------------------------------------------------------------------------------------- workers
+
+
+def _load_registry(registry_factory: str | None) -> Any:
+    if registry_factory is None:
+        from lvspc_core.plugins import load_plugins
+
+        return load_plugins()
+    module, _, attr = registry_factory.partition(":")
+    if not attr:
+        raise SweepError(f"registry_factory {registry_factory!r}: write it as 'module:function'")
+    return getattr(importlib.import_module(module), attr)()
+
+
+def execute_run(
+    config: Mapping[str, Any],
+    out: str,
+    resume: bool,
+    registry_factory: str | None = None,
+    threads: int | None = None,
+) -> dict[str, Any]:
+    """Run (or resume) one run of a sweep in this process; module-level so a spawned worker can import it."""
+    import torch
+
+    from lvspc_core.runner import run
+
+    if threads is not None:
+        torch.set_num_threads(threads)
+    registry = _load_registry(registry_factory)
+    return run(RunConfig.model_validate(dict(config)), Path(out), registry, resume=resume, progress=False)
+
+
+def prepare_perception(runs: Sequence[PlannedRun], registry: Any, log: Callable[[str], None]) -> None:
+    """Train (or find cached) every distinct ensemble the runs need, once, before any run starts."""
+    from lvspc_core.devices import resolve_device
+    from lvspc_core.runner import ensure_perception, perception_key
+
+    versions = registry.versions()
+    seen: set[tuple[str, str, str | None]] = set()
+    for r in runs:
+        pairing = registry.pairing(r.model, r.env)
+        key = (perception_key(pairing, r.config, versions), str(r.config.cache_dir), r.config.perception_checkpoint)
+        if key in seen:
+            continue
+        seen.add(key)
+        ensure_perception(pairing, r.config, versions, resolve_device(r.config.device), progress=True, log=log)
+
+
+@dataclass
+class RunOutcome:
+    """What happened to one planned run in this invocation of the sweep."""
+
+    run: PlannedRun
+    status: Literal["skipped", "done", "failed", "busy", "interrupted"]
+    error: str | None = None
+    summary: dict[str, Any] | None = None
+    wall_s: float = 0.0
+
+
+@dataclass
+class SweepResult:
+    out: Path
+    outcomes: list[RunOutcome] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return all(o.status in ("skipped", "done") for o in self.outcomes)
+
+
+def _write_sweep_file(out: Path, spec: SweepSpec, runs: Sequence[PlannedRun], outcomes: Mapping[Path, RunOutcome]) -> None:
+    rows = []
+    for r in runs:
+        o = outcomes.get(r.out)
+        rows.append(
+            {
+                "model": r.model,
+                "env": r.env,
+                "variant": r.variant,
+                "seed": r.seed,
+                "dir": r.out.relative_to(out).as_posix(),
+                "status": o.status if o else "pending",
+                "error": o.error if o else None,
+            }
+        )
+    atomic_write_json(out / SWEEP_FILE, {"spec": spec.model_dump(mode="json"), "runs": rows})
+
+
+def _describe(o: RunOutcome) -> str:
+    if o.status == "skipped":
+        return f"{o.run.name}: already finished"
+    if o.status == "done" and o.summary:
+        evals = o.summary.get("evaluations") or [{}]
+        rate = evals[-1].get("success_rate", float("nan"))
+        return f"{o.run.name}: done in {o.wall_s / 60:.1f} min, final success {rate:.0%}"
+    return f"{o.run.name}: {o.status}" + (f" — {o.error.strip().splitlines()[-1]}" if o.error else "")
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out: str | Path,
+    registry_factory: str | None = None,
+    log: Callable[[str], None] = print,
+) -> SweepResult:
+    """Plan, prepare perception, execute what is not finished; returns one outcome per planned run.
+
+    Ctrl-C stops the sweep (running workers are interrupted; their last episode checkpoints stay valid) and
+    raises ``KeyboardInterrupt`` after ``sweep.json`` records what finished. Run the same command to continue.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    runs = plan(spec, out)
+    statuses = {r.out: run_status(r) for r in runs}
+    outcomes: dict[Path, RunOutcome] = {
+        r.out: RunOutcome(r, "skipped") for r in runs if statuses[r.out] == "done"
+    }
+    _write_sweep_file(out, spec, runs, outcomes)
+    todo = [r for r in runs if statuses[r.out] != "done"]
+    log(f"sweep {out}: {len(runs)} runs, {len(runs) - len(todo)} finished, {len(todo)} to run on {spec.backend}")
+    if todo:
+        prepare_perception(todo, _load_registry(registry_factory), log)
+        execute = _execute_ray if spec.backend == "ray" else _execute_local
+        try:
+            for outcome in execute(spec, todo, statuses, registry_factory):
+                outcomes[outcome.run.out] = outcome
+                _write_sweep_file(out, spec, runs, outcomes)
+                log(f"[{len(outcomes)}/{len(runs)}] {_describe(outcome)}")
+        except KeyboardInterrupt:
+            for r in todo:
+                outcomes.setdefault(r.out, RunOutcome(r, "interrupted"))
+            _write_sweep_file(out, spec, runs, outcomes)
+            log(f"sweep interrupted: run the same command again to continue ({out / SWEEP_FILE})")
+            raise
+    return SweepResult(out, [outcomes[r.out] for r in runs])
+
+
+def _threads(spec: SweepSpec) -> int:
+    if spec.threads_per_run is not None:
+        return spec.threads_per_run
+    return max(1, (os.cpu_count() or 1) // spec.workers)
+
+
+def _failure(run: PlannedRun, exc: BaseException, started: float) -> RunOutcome:
+    status: Literal["failed", "busy"] = "busy" if isinstance(exc, RunBusyError) else "failed"
+    text = "".join(traceback.format_exception(exc)) if status == "failed" else str(exc)
+    return RunOutcome(run, status, error=text, wall_s=time.perf_counter() - started)
+
+
+def _execute_local(spec: SweepSpec, todo: Sequence[PlannedRun], statuses: Mapping[Path, str], registry_factory: str | None) -> Iterable[RunOutcome]:
+    context = multiprocessing.get_context("spawn")
+    threads = _threads(spec)
+    pool = cf.ProcessPoolExecutor(max_workers=spec.workers, mp_context=context)
+    started: dict[cf.Future[dict[str, Any]], tuple[PlannedRun, float]] = {}
+    try:
+        for r in todo:
+            fut = pool.submit(execute_run, config_to_dict(r.config), str(r.out), statuses[r.out] == "partial", registry_factory, threads)
+            started[fut] = (r, time.perf_counter())
+        for fut in cf.as_completed(started):
+            r, t0 = started[fut]
+            try:
+                summary = fut.result()
+            except Exception as exc:  # one failed run must not stop the others; its traceback is recorded
+                yield _failure(r, exc, t0)
+            else:
+                yield RunOutcome(r, "done", summary=summary, wall_s=time.perf_counter() - t0)
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+
+
+def _execute_ray(spec: SweepSpec, todo: Sequence[PlannedRun], statuses: Mapping[Path, str], registry_factory: str | None) -> Iterable[RunOutcome]:
+    try:
+        import ray
+    except ImportError as exc:
+        raise SweepError('the ray backend needs Ray: pip install "lvspc-core[ray]"') from exc
+    if not ray.is_initialized():
+        ray.init(address=spec.address, log_to_driver=True)
+    threads = spec.threads_per_run or 1
+    task = ray.remote(num_cpus=threads, max_retries=0)(execute_run)
+    refs = {}
+    for r in todo:
+        ref = task.remote(config_to_dict(r.config), str(r.out), statuses[r.out] == "partial", registry_factory, threads)
+        refs[ref] = (r, time.perf_counter())
+    pending = list(refs)
+    try:
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            r, t0 = refs[ready[0]]
+            try:
+                summary = ray.get(ready[0])
+            except Exception as exc:  # RayTaskError wraps the run's own exception
+                cause = getattr(exc, "cause", None)
+                yield _failure(r, cause if isinstance(cause, BaseException) else exc, t0)
+            else:
+                yield RunOutcome(r, "done", summary=summary, wall_s=time.perf_counter() - t0)
+    except BaseException:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        raise
