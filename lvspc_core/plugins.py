@@ -181,7 +181,10 @@ class Registry:
         except (ValueError, pluggy.PluginValidationError) as exc:
             raise PluginLoadError(f"plugin {name!r}: {exc}") from exc
         try:
-            self.manager.check_pending()
+            try:
+                self.manager.check_pending()
+            except pluggy.PluginValidationError as exc:  # a misspelt hook: name the plugin, not its repr
+                raise PluginLoadError(f"plugin {name!r}: {exc}") from exc
             collected = self._collect(plugin, provider)
         except Exception:
             self.manager.unregister(plugin)

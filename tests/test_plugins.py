@@ -1,0 +1,210 @@
+"""Plugin discovery: good plugins load, a broken one is reported by name while the others load, hooks are checked.
+
+Plugins here are fake installed distributions (a ``.dist-info`` with ``lvspc`` entry points, written by the
+``fake_dist`` fixture), so discovery goes through ``importlib.metadata`` exactly as for a pip-installed one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+
+import pytest
+
+from lvspc_core import hookimpl
+from lvspc_core.plugins import LookupFailed, PluginLoadError, Provider, load_plugins
+from lvspc_core.specs import ImageSpec
+from lvspc_core.testing.toys import ToyPlugin, toy_env_spec, toy_model, toy_renderer_spec
+
+GOOD = """
+from lvspc_core.testing.toys import ToyPlugin
+plugin = ToyPlugin()
+"""
+
+RAISES_ON_IMPORT = """
+raise ImportError("needs a simulator that is not installed")
+"""
+
+MISSPELT = """
+from lvspc_core import hookimpl
+from lvspc_core.testing.toys import toy_model
+
+@hookimpl
+def lvspc_register_model():  # the hook is lvspc_register_models
+    return [toy_model()]
+"""
+
+WRONG_TYPE = """
+from lvspc_core import hookimpl
+
+@hookimpl
+def lvspc_register_envs():
+    return ["tether"]
+"""
+
+ANOTHER_MODEL = """
+import dataclasses
+from lvspc_core import hookimpl
+from lvspc_core.testing.toys import toy_model
+
+@hookimpl
+def lvspc_register_models():
+    return [dataclasses.replace(toy_model(), name="second_model")]
+"""
+
+
+def test_good_plugin_is_discovered_with_its_distribution(fake_dist) -> None:
+    dist = fake_dist("lvspc-toy", "1.2.3", {"toy": "good_plugin:plugin"}, {"good_plugin": GOOD})
+    registry = load_plugins(entry_points=dist.entry_points, strict=False)
+    assert registry.failures == []
+    assert {k: registry.names(k) for k in registry.components} == {
+        "model": ["toy_integrator"],
+        "renderer": ["toy_dot"],
+        "env": ["toy_track"],
+        "cost": ["toy_track/toy_integrator"],
+    }
+    provider = registry.get("model", "toy_integrator").provider
+    assert (provider.plugin, provider.distribution, provider.version) == ("toy", "lvspc-toy", "1.2.3")
+    assert provider.entry_point == "toy = good_plugin:plugin"
+    assert registry.versions() == {"lvspc-toy": "1.2.3"}
+
+
+def test_broken_plugin_is_reported_by_name_while_others_load(fake_dist) -> None:
+    good = fake_dist("lvspc-toy", "1.0", {"toy": "good_plugin:plugin"}, {"good_plugin": GOOD})
+    bad = fake_dist("lvspc-broken", "0.4", {"broken": "broken_plugin"}, {"broken_plugin": RAISES_ON_IMPORT})
+    registry = load_plugins(entry_points=[*bad.entry_points, *good.entry_points], strict=False)
+    assert registry.names("model") == ["toy_integrator"]
+    [failure] = registry.failures
+    assert (failure.provider.plugin, failure.provider.distribution, failure.provider.version) == ("broken", "lvspc-broken", "0.4")
+    assert "ImportError" in failure.error and "simulator" in failure.error
+    assert "lvspc-broken 0.4" in failure.describe() and "broken" in failure.describe()
+    assert "Traceback" in failure.details
+
+
+def test_strict_mode_raises_on_the_first_failure_naming_the_plugin(fake_dist, monkeypatch) -> None:
+    bad = fake_dist("lvspc-broken", "0.4", {"broken": "broken_plugin"}, {"broken_plugin": RAISES_ON_IMPORT})
+    with pytest.raises(PluginLoadError, match="lvspc-broken 0.4"):
+        load_plugins(entry_points=bad.entry_points, strict=True)
+    monkeypatch.setenv("LVSPC_STRICT_PLUGINS", "1")
+    with pytest.raises(PluginLoadError, match="broken"):
+        load_plugins(entry_points=bad.entry_points)
+    monkeypatch.setenv("LVSPC_STRICT_PLUGINS", "0")
+    assert len(load_plugins(entry_points=bad.entry_points).failures) == 1
+
+
+def test_misspelt_hook_is_an_error_not_silence(fake_dist) -> None:
+    dist = fake_dist("lvspc-typo", "0.1", {"typo": "typo_plugin"}, {"typo_plugin": MISSPELT})
+    registry = load_plugins(entry_points=dist.entry_points, strict=False)
+    [failure] = registry.failures
+    assert failure.provider.distribution == "lvspc-typo"
+    assert "lvspc_register_model" in failure.error
+    assert registry.names("model") == []
+    assert registry.manager.get_plugins() == set()  # nothing half-registered is left behind
+
+
+def test_hook_returning_a_non_spec_names_plugin_hook_and_type(fake_dist) -> None:
+    dist = fake_dist("lvspc-wrong", "0.1", {"wrong": "wrong_plugin"}, {"wrong_plugin": WRONG_TYPE})
+    [failure] = load_plugins(entry_points=dist.entry_points, strict=False).failures
+    assert "'wrong'" in failure.error and "lvspc_register_envs" in failure.error and "EnvSpec" in failure.error
+
+
+def test_duplicate_component_names_are_refused_naming_the_first_provider(fake_dist) -> None:
+    one = fake_dist("lvspc-one", "1.0", {"one": "good_plugin:plugin"}, {"good_plugin": GOOD})
+    two = fake_dist("lvspc-two", "2.0", {"two": "second_plugin:plugin"}, {"second_plugin": GOOD})
+    registry = load_plugins(entry_points=[*one.entry_points, *two.entry_points], strict=False)
+    [failure] = registry.failures
+    assert failure.provider.plugin == "two" and "lvspc-one 1.0" in failure.error
+    assert registry.get("model", "toy_integrator").provider.distribution == "lvspc-one"
+
+
+def test_a_plugin_may_provide_only_some_hooks(fake_dist) -> None:
+    dist = fake_dist("lvspc-extra", "0.1", {"extra": "extra_model"}, {"extra_model": ANOTHER_MODEL})
+    registry = load_plugins(entry_points=dist.entry_points, strict=True)
+    assert registry.names("model") == ["second_model"] and registry.names("env") == []
+
+
+def test_extra_plugin_objects_are_registered_like_entry_points() -> None:
+    registry = load_plugins(entry_points=[], extra=[(ToyPlugin(), Provider("toy", "toy-dist", "0", "toy"))])
+    assert registry.pairing("toy_integrator", "toy_track").renderer.name == "toy_dot"
+
+    class Misspelt:
+        @hookimpl
+        def lvspc_register_costz(self):
+            return []
+
+    with pytest.raises(PluginLoadError, match="plugin 'm': unknown hook 'lvspc_register_costz'"):
+        load_plugins(entry_points=[], extra=[(Misspelt(), Provider("m", "m", "0", "m"))])
+
+
+def test_lookup_failures_suggest_the_closest_name_and_list_what_is_installed(toy_registry) -> None:
+    with pytest.raises(LookupFailed) as err:
+        toy_registry.model("toy_integratr")
+    message = str(err.value)
+    assert "Did you mean toy_integrator?" in message and "toy-dist" in message
+    with pytest.raises(LookupFailed, match="no env named 'tether' is installed.\nInstalled envs:\n  toy_track"):
+        toy_registry.env("tether")
+
+
+def test_renderer_for_matches_camera_and_image_spec(toy_registry) -> None:
+    assert toy_registry.renderer_for("toy_integrator", "toy_track").name == "toy_dot"
+
+    class OtherCamera:
+        @hookimpl
+        def lvspc_register_envs(self):
+            return [dataclasses.replace(toy_env_spec(), name="side_view", camera="side")]
+
+        @hookimpl
+        def lvspc_register_renderers(self):
+            big = ImageSpec(height=32, width=32)
+            return [dataclasses.replace(toy_renderer_spec(), name="toy_dot_big", image_spec=big)]
+
+    registry = load_plugins(
+        entry_points=[],
+        extra=[(ToyPlugin(), Provider("toy", "t", "0", "t")), (OtherCamera(), Provider("other", "o", "0", "o"))],
+    )
+    with pytest.raises(LookupFailed, match="no renderer of model 'toy_integrator' matches env 'side_view'"):
+        registry.renderer_for("toy_integrator", "side_view")
+    with pytest.raises(LookupFailed, match="no renderer of model"):
+        registry.pairing("toy_integrator", "side_view")
+    with pytest.raises(LookupFailed, match="no cost named 'side_view/toy_integrator'"):
+        registry.cost("side_view", "toy_integrator")
+
+
+def test_pairing_refuses_mismatched_control_sizes() -> None:
+    class TwoControls:
+        @hookimpl
+        def lvspc_register_models(self):
+            m = toy_model()
+            return [dataclasses.replace(m, control_names=("a", "b"), control_lower=(-1, -1), control_upper=(1, 1))]
+
+    class Env:
+        @hookimpl
+        def lvspc_register_envs(self):
+            return [toy_env_spec()]
+
+        @hookimpl
+        def lvspc_register_renderers(self):
+            return [toy_renderer_spec()]
+
+        @hookimpl
+        def lvspc_register_costs(self):
+            from lvspc_core.testing.toys import toy_cost_spec
+
+            return [toy_cost_spec()]
+
+    registry = load_plugins(entry_points=[], extra=[(TwoControls(), Provider("a", "a", "0", "a")), (Env(), Provider("b", "b", "0", "b"))])
+    with pytest.raises(LookupFailed, match="takes 1 controls but model 'toy_integrator' has 2"):
+        registry.pairing("toy_integrator", "toy_track")
+
+
+def test_discovery_is_not_an_import_side_effect() -> None:
+    """Importing the core (and the testing package pytest loads everywhere) never walks the entry points."""
+    probe = (
+        "import importlib.metadata as md; calls = []; "
+        "orig = md.entry_points; md.entry_points = lambda **kw: calls.append(kw.get('group')) or orig(**kw); "
+        "import lvspc_core, lvspc_core.plugins, lvspc_core.testing, lvspc_core.cli, lvspc_core.config; "
+        "from lvspc_core.testing import check_plugin; print(calls.count('lvspc'))"
+    )
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "0"
