@@ -220,11 +220,59 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def cmd_report(args: argparse.Namespace) -> int:
-    from lvspc_core import results
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from lvspc_core.config import ConfigError
+    from lvspc_core.sweep import SweepError, make_spec, run_sweep
 
-    path = results.report(Path(args.path))
-    print(f"report: {path}")
+    run_values = parse_overrides(args.set or [])
+    if args.episodes is not None:
+        run_values["episodes"] = args.episodes
+    try:
+        spec = make_spec(
+            args.file,
+            model=args.model,
+            env=args.env,
+            variants=args.variants.split(",") if args.variants else None,
+            seeds=args.seeds,
+            preset=args.preset,
+            backend=args.backend,
+            workers=args.workers,
+            address=args.address,
+            run=run_values or None,
+        )
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+    out = Path(args.out or f"sweep_{'_'.join(f'{m}-{e}' for m, e in spec.tasks)}_{spec.preset}")
+    try:
+        result = run_sweep(spec, out)
+    except SweepError as exc:
+        raise UsageError(str(exc)) from None
+    except KeyboardInterrupt:
+        print(f"lvspc sweep: interrupted; run the same command to continue {out}", file=sys.stderr)
+        return 130
+    if args.report:
+        from lvspc_core.report import report
+
+        print(f"report: {report(out).markdown}")
+    failed = [o for o in result.outcomes if o.status not in ("done", "skipped")]
+    for o in failed:
+        print(f"lvspc sweep: {o.run.name} {o.status}: {(o.error or '').strip().splitlines()[-1:]}", file=sys.stderr)
+    print(f"sweep directory: {out}")
+    return EXIT_FAILED if failed else EXIT_OK
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from lvspc_core.report import ReportError, report
+
+    episodes = [int(e) for e in args.episodes.split(",")] if args.episodes else None
+    try:
+        files = report(Path(args.path), video=not args.no_video, episodes=episodes, fps=args.fps)
+    except ReportError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"report: {files.markdown}")
+    print(f"figure: {files.plot}")
+    for v in files.videos:
+        print(f"video:  {v}")
     return EXIT_OK
 
 
@@ -281,8 +329,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", metavar="DIR", help="continue the run stored in DIR (its configuration is reused)")
     p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("report", help="summarise a run directory (plots, tables)", description="Write the report of a run directory and print where it is.")
-    p.add_argument("path", metavar="DIR", help="a run directory written by `lvspc run`")
+    p = sub.add_parser("sweep", help="run a grid of runs (variants x seeds) on a process pool or Ray; rerun to continue", description="Run every (task, variant, seed) of the grid into OUT/<variant>/seed-<s>/, sharing one trained perception ensemble. Re-running the same command skips finished runs and resumes stopped ones.")
+    p.add_argument("file", nargs="?", metavar="SWEEP.toml", help="sweep file with [sweep] (grid, backend) and [run] (RunConfig values) tables")
+    p.add_argument("--model", help="simple model name")
+    p.add_argument("--env", help="complex environment name")
+    p.add_argument("--variants", help="comma-separated, e.g. full,no-gp,gp-mean (default: all three)")
+    p.add_argument("--seeds", help="e.g. 0-4 or 0,2,5-7 (default: 0-4)")
+    p.add_argument("--preset", choices=("paper", "quick", "smoke"), help="base configuration of every run (default: quick)")
+    p.add_argument("--episodes", type=int, help="training episodes per run")
+    p.add_argument("--set", metavar="KEY=VALUE", action="append", help="run configuration override for every run (repeatable)")
+    p.add_argument("--backend", choices=("local", "ray"), help="local process pool (default) or Ray (pip install 'lvspc-core[ray]')")
+    p.add_argument("--workers", type=int, help="runs at once on the local pool (default 1)")
+    p.add_argument("--address", help="Ray cluster address passed to ray.init (default: start a local Ray)")
+    p.add_argument("--out", metavar="DIR", help="sweep directory")
+    p.add_argument("--report", action="store_true", help="write the report when the sweep ends")
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("report", help="plots, tables and episode videos of a run or sweep directory", description="Write report.md (success table, plugin versions, config, time per stage), report-success.png (mean and min/max band over seeds per variant) and GIFs of recorded episodes.")
+    p.add_argument("path", metavar="DIR", help="a run directory (`lvspc run`) or a sweep directory (`lvspc sweep`)")
+    p.add_argument("--no-video", action="store_true", help="skip the episode GIFs")
+    p.add_argument("--episodes", help="comma-separated episode numbers to render (default: every recorded one)")
+    p.add_argument("--fps", type=float, default=10.0, help="frames per second of the GIFs")
     p.set_defaults(func=cmd_report)
     return parser
 
