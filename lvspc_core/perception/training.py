@@ -1,0 +1,335 @@
+"""Training the ensemble: Gaussian NLL, Adam, trajectory-wise validation split, early stopping, metrics.
+
+All M members are optimised by one Adam over their joint parameters on the *sum* of their losses. Adam's
+update is elementwise and the members share no parameters, so this is exactly M independent Adam runs, in
+either form (:class:`~lvspc_core.perception.ensemble.Member` loop or
+:class:`~lvspc_core.perception.ensemble.GroupedEnsemble`). Every member draws its own mini-batches.
+
+``train_ensemble`` writes ``ensemble.pt`` and ``perception.json`` (validation metrics) into ``out``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import json
+import math
+import os
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from lvspc_core.config import PerceptionConfig
+from lvspc_core.perception.data import (
+    MANIFEST,
+    Dataset,
+    ShuffledBatches,
+    iterate_frames,
+    label_statistics,
+    validation_trajectories,
+)
+from lvspc_core.perception.ensemble import (
+    Architecture,
+    GroupedEnsemble,
+    Member,
+    Normaliser,
+    combine_gaussians,
+    file_digest,
+    gaussian_nll,
+    make_members,
+    save_checkpoint,
+    split_output,
+    stack_members,
+    unstack_members,
+)
+from lvspc_core.specs import ImageSpec, SimpleModel
+
+CHECKPOINT = "ensemble.pt"
+METRICS = "perception.json"
+EVAL_BATCH = 512
+
+
+def resolve_backend(name: str, device: torch.device) -> str:
+    """``auto`` → the member loop on CPU (faster there, docs/performance.md), grouped convolutions on GPU."""
+    if name != "auto":
+        return name
+    return "loop" if device.type == "cpu" else "grouped"
+
+
+#: Below this many multiply-accumulates per optimiser step (forward, all members), train on one CPU
+#: thread: tiny convolutions spend more time synchronising threads than computing.
+SINGLE_THREAD_MACS = 2e8
+
+
+def choose_threads(arch: Architecture, batch_size: int, requested: int | None) -> int:
+    """CPU threads for training: ``requested`` if given; else 1 for tiny nets or when the 1-minute load
+    average says other processes already fill the cores, else all cores.
+
+    Measured on the shared 2-core machine (docs/perception.md): with the cores busy, two threads made a
+    quick-sized optimiser step 16× *slower* than one (threads wait for each other at every barrier), while
+    on an idle machine two threads are ~2× faster.
+    """
+    if requested is not None:
+        return requested
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    if arch.macs_per_image() * batch_size * arch.members < SINGLE_THREAD_MACS:
+        return 1
+    busy = os.getloadavg()[0] >= cores - 0.5 if hasattr(os, "getloadavg") else False
+    return 1 if busy else cores
+
+
+@contextlib.contextmanager
+def cpu_threads(threads: int, device: torch.device) -> Iterator[int]:
+    """Set torch's intra-op threads for CPU training; restores the previous setting after."""
+    before = torch.get_num_threads()
+    if device.type == "cpu":
+        torch.set_num_threads(threads)
+    try:
+        yield torch.get_num_threads()
+    finally:
+        torch.set_num_threads(before)
+
+
+class Trainer:
+    """One optimiser step on M per-member batches, in the loop or the grouped form."""
+
+    def __init__(self, members: list[Member], backend: str, lr: float) -> None:
+        self.backend = backend
+        self.members = members
+        self.grouped: GroupedEnsemble | None = stack_members(members) if backend == "grouped" else None
+        params = self.grouped.parameters() if self.grouped is not None else [p for m in members for p in m.parameters()]
+        self.optimizer = torch.optim.Adam(params, lr=lr)
+        self.min_std = members[0].arch.min_std
+
+    def step(self, images: torch.Tensor, targets: torch.Tensor) -> float:
+        """``images [M, b, C, H, W]`` in [0, 1], ``targets [M, b, m]`` normalised → mean member loss."""
+        self.optimizer.zero_grad(set_to_none=True)
+        if self.grouped is not None:
+            mean, var = split_output(self.grouped.forward_members(images), self.min_std)
+            losses = [gaussian_nll(mean[i], var[i], targets[i]) for i in range(len(self.members))]
+        else:
+            losses = [
+                gaussian_nll(*split_output(mem(images[i]), self.min_std), targets[i])
+                for i, mem in enumerate(self.members)
+            ]
+        total = torch.stack(losses).sum()
+        total.backward()
+        self.optimizer.step()
+        return float(total.detach()) / len(self.members)
+
+    def current_members(self) -> list[Member]:
+        """The members with the current weights (unstacked from the grouped form when training grouped)."""
+        if self.grouped is not None:
+            return unstack_members(self.grouped)
+        return self.members
+
+
+def _to_unit(images: torch.Tensor, device: torch.device) -> torch.Tensor:
+    return images.to(device=device, dtype=torch.float32, non_blocking=True).div_(255.0)
+
+
+@dataclass
+class Evaluation:
+    """Ensemble predictions on the validation frames, world units."""
+
+    mean: np.ndarray  # [N, m]
+    var: np.ndarray  # [N, m]
+    target: np.ndarray  # [N, m]
+    member_nll: float  # mean NLL of the members, normalised units (early-stopping criterion)
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+def evaluate(
+    members: Sequence[Member],
+    dataset: Dataset,
+    select: np.ndarray,
+    normaliser: Normaliser,
+    device: torch.device,
+) -> Evaluation:
+    """Run every member over the selected frames (batched loop: fastest for large batches on CPU)."""
+    scale = torch.as_tensor(normaliser.std, dtype=torch.float32, device=device)
+    offset = torch.as_tensor(normaliser.mean, dtype=torch.float32, device=device)
+    means, variances, targets, nll_sum, count = [], [], [], 0.0, 0
+    min_std = members[0].arch.min_std
+    for mem in members:
+        mem.eval()
+    with torch.inference_mode():
+        for images, labels in iterate_frames(dataset, select, EVAL_BATCH):
+            x = _to_unit(images, device)
+            y = labels.to(device)
+            raw = torch.stack([mem(x) for mem in members])
+            mu, var = split_output(raw, min_std)  # normalised
+            yn = (y - offset) / scale
+            nll_sum += float(gaussian_nll(mu, var, yn.expand_as(mu))) * y.numel()
+            count += y.numel()
+            m, v = combine_gaussians(mu * scale + offset, var * scale**2)
+            means.append(m.cpu().numpy())
+            variances.append(v.cpu().numpy())
+            targets.append(labels.numpy())
+    for mem in members:
+        mem.train()
+    if count == 0:
+        raise ValueError("no validation frames: increase trajectories or val_fraction")
+    return Evaluation(
+        np.concatenate(means), np.concatenate(variances), np.concatenate(targets), nll_sum / count
+    )
+
+
+def metrics(ev: Evaluation, labels: Sequence[str], pixel_size: float | None, image_width: int) -> dict[str, Any]:
+    """``perception.json`` metrics: RMSE, NLL and calibration per y dimension (world units)."""
+    err = ev.mean - ev.target
+    sigma = np.sqrt(ev.var)
+    rmse = np.sqrt((err**2).mean(0))
+    nll = 0.5 * (np.log(2 * math.pi * ev.var) + err**2 / ev.var).mean(0)
+    z = np.abs(err) / sigma
+    per = lambda a: {name: float(v) for name, v in zip(labels, a, strict=True)}  # noqa: E731
+    out: dict[str, Any] = {
+        "val_frames": int(len(err)),
+        "val_rmse": per(rmse),
+        "val_nll": float(nll.mean()),
+        "val_nll_per_dim": per(nll),
+        "val_mean_sigma": per(sigma.mean(0)),
+        "calibration": {"within_1sigma": per((z <= 1).mean(0)), "within_2sigma": per((z <= 2).mean(0))},
+        "calibration_ideal": {"within_1sigma": 0.6827, "within_2sigma": 0.9545},
+    }
+    if pixel_size:
+        out["pixel_size"] = pixel_size
+        out["val_rmse_pixels"] = per(rmse / pixel_size)
+        out["val_rmse_percent_width"] = per(100 * rmse / (pixel_size * image_width))
+    return out
+
+
+def train_ensemble(
+    dataset_dir: Path,
+    model: SimpleModel,
+    image_spec: ImageSpec,
+    cfg: PerceptionConfig,
+    out: Path,
+    seed: int,
+    device: torch.device,
+    progress: bool = True,
+) -> Path:
+    """Train ``cfg.members`` probabilistic CNNs on a collected dataset; returns the checkpoint path.
+
+    ``out`` is a directory: it receives ``ensemble.pt`` and ``perception.json``. Training runs at most
+    ``cfg.epochs`` passes and stops after ``cfg.patience`` passes without a better validation NLL; the best
+    weights are kept.
+    """
+    dataset = Dataset(Path(dataset_dir))
+    dataset.check_compatible(model, image_spec)
+    arch = Architecture.build(cfg, image_spec, outputs=len(dataset.label_names))
+    with cpu_threads(choose_threads(arch, cfg.batch_size, cfg.cpu_threads), device) as threads:
+        return _train(dataset, model, image_spec, cfg, arch, Path(out), seed, device, progress, threads)
+
+
+def _train(
+    dataset: Dataset,
+    model: SimpleModel,
+    image_spec: ImageSpec,
+    cfg: PerceptionConfig,
+    arch: Architecture,
+    out: Path,
+    seed: int,
+    device: torch.device,
+    progress: bool,
+    threads: int,
+) -> Path:
+    started = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
+    labels = dataset.label_names
+    val_mask = validation_trajectories(dataset.trajectories, cfg.val_fraction, seed)
+    train_mask = ~val_mask
+    mean, std, n_train = label_statistics(dataset, train_mask)
+    normaliser = Normaliser(mean, std)
+    members = [m.to(device) for m in make_members(arch, seed)]
+    backend = resolve_backend(cfg.train_backend, device)
+    trainer = Trainer(members, backend, cfg.lr)
+    batches = ShuffledBatches(dataset, train_mask, arch.members, cfg.batch_size, cfg.shuffle_buffer_chunks, seed)
+    scale = torch.as_tensor(std, dtype=torch.float32, device=device)
+    offset = torch.as_tensor(mean, dtype=torch.float32, device=device)
+
+    best_nll, best_epoch, best_state = math.inf, 0, [copy.deepcopy(m.state_dict()) for m in members]
+    history: list[dict[str, float]] = []
+    train_seconds, trained_images = 0.0, 0
+    bar = _bar(progress, total=cfg.epochs * n_train, desc=f"train {arch.members} members ({backend})")
+    for epoch in range(1, cfg.epochs + 1):
+        tick = time.perf_counter()
+        losses = []
+        for images, targets in batches:
+            x = _to_unit(images, device)
+            y = (targets.to(device) - offset) / scale
+            losses.append(trainer.step(x, y))
+            trained_images += x.shape[0] * x.shape[1]
+            bar.update(x.shape[1])
+            if len(losses) % 20 == 0:
+                bar.set_postfix(loss=f"{np.mean(losses[-20:]):.3f}", epoch=epoch)
+        train_seconds += time.perf_counter() - tick
+        current = trainer.current_members()
+        ev = evaluate(current, dataset, val_mask, normaliser, device)
+        history.append({"epoch": epoch, "train_nll": float(np.mean(losses)), "val_member_nll": ev.member_nll})
+        if ev.member_nll < best_nll:
+            best_nll, best_epoch = ev.member_nll, epoch
+            best_state = [copy.deepcopy(m.state_dict()) for m in current]
+        elif epoch - best_epoch >= cfg.patience:
+            break
+    bar.close()
+
+    for mem, state in zip(members, best_state, strict=True):
+        mem.load_state_dict(state)
+    final = evaluate(members, dataset, val_mask, normaliser, device)
+    pixel_size = dataset.manifest.get("pixel_size")
+    report = metrics(final, labels, pixel_size, image_spec.width)
+    report.update(
+        {
+            "members": arch.members,
+            "backend": backend,
+            "device": str(device),
+            "cpu_threads": threads if device.type == "cpu" else None,
+            "epochs": len(history),
+            "best_epoch": best_epoch,
+            "history": history,
+            "train_frames": n_train,
+            "train_time_s": train_seconds,
+            "total_time_s": time.perf_counter() - started,
+            "train_images_per_s": trained_images / max(train_seconds, 1e-9),
+            "parameters_per_member": sum(p.numel() for p in members[0].parameters()),
+            "dataset": str(dataset.path),
+            "dataset_manifest_sha256": file_digest(dataset.path / MANIFEST),
+            "checkpoint": CHECKPOINT,
+            "seed": seed,
+        }
+    )
+    checkpoint = save_checkpoint(
+        out / CHECKPOINT,
+        members,
+        normaliser,
+        model,
+        image_spec,
+        labels,
+        {
+            "dataset": {
+                "path": str(dataset.path),
+                "manifest_sha256": report["dataset_manifest_sha256"],
+                "seed": dataset.manifest["seed"],
+                "frames": dataset.manifest["frames"],
+                "renderer": dataset.manifest["renderer"],
+            },
+            "config": cfg.model_dump(mode="json"),
+            "training": {k: report[k] for k in ("seed", "backend", "epochs", "best_epoch", "val_rmse", "val_nll")},
+        },
+    )
+    tmp = out / (METRICS + ".tmp")
+    tmp.write_text(json.dumps(report, indent=2) + "\n")
+    tmp.replace(out / METRICS)
+    return checkpoint
+
+
+def _bar(enabled: bool, **kwargs: Any) -> Any:
+    from tqdm.auto import tqdm
+
+    return tqdm(disable=not enabled, unit="img", **kwargs)
