@@ -1,1 +1,36 @@
-"""The lvspc hooks of lvspc-rigid-link."""
+"""The lvspc hooks of lvspc-rigid-link: the rigid-link model and its overhead RGBD renderers (64² and 128²).
+
+The renderers' camera names are those of the rope env's cameras, so the registry pairs ``rigid_link`` with
+``rope`` (64×64) and ``rope128`` (128×128). The task cost for the pair lives in the rope env plugin.
+"""
+
+from __future__ import annotations
+
+from lvspc_core import hookimpl
+from lvspc_core.specs import ImageSpec, RendererSpec, SimpleModel
+from lvspc_rigid_link import camera
+from lvspc_rigid_link.model import RIGID_LINK_MODEL
+from lvspc_rigid_link.renderer import RigidLinkRenderer
+
+RESOLUTIONS: tuple[int, ...] = (64, 128)
+
+
+@hookimpl
+def lvspc_register_models() -> list[SimpleModel]:
+    return [RIGID_LINK_MODEL]
+
+
+def _renderer_spec(resolution: int) -> RendererSpec:
+    return RendererSpec(
+        name=f"rigid_link_overhead{resolution}",
+        model=RIGID_LINK_MODEL.name,
+        camera=camera.camera_name(resolution),
+        image_spec=ImageSpec(resolution, resolution, streams=(3, 1), stream_names=("rgb", "depth")),
+        factory=lambda: RigidLinkRenderer(resolution),
+        description=f"ray-cast RGBD {resolution}x{resolution}: link, 1-3 randomized blocks and protrusions, arm capsules",
+    )
+
+
+@hookimpl
+def lvspc_register_renderers() -> list[RendererSpec]:
+    return [_renderer_spec(r) for r in RESOLUTIONS]

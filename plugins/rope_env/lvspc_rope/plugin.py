@@ -1,1 +1,45 @@
-"""The lvspc hooks of lvspc-rope."""
+"""The lvspc hooks of lvspc-rope: the rope env (64×64 as ``rope``, 128×128 as ``rope128``) and its task cost
+for the ``rigid_link`` model (which lives in the lvspc-rigid-link plugin; nothing here imports it)."""
+
+from __future__ import annotations
+
+from lvspc_core import hookimpl
+from lvspc_core.specs import EnvSpec, ImageSpec, TaskCostSpec
+from lvspc_rope.camera import Camera
+from lvspc_rope.cost import BETA_MAX, RopeRigidLinkCost
+from lvspc_rope.env import MAX_STEPS, RopeEnv
+
+#: env name → image resolution (the 128×128 one is the paper's; 64×64 renders ~1.5× faster)
+RESOLUTIONS: dict[str, int] = {"rope": 64, "rope128": 128}
+MODEL = "rigid_link"
+
+
+def _env_spec(name: str, resolution: int) -> EnvSpec:
+    return EnvSpec(
+        name=name,
+        camera=Camera(resolution, resolution).name,
+        image_spec=ImageSpec(resolution, resolution, streams=(3, 1), stream_names=("rgb", "depth")),
+        control_dim=6,
+        max_steps=MAX_STEPS,
+        factory=lambda: RopeEnv(resolution),
+        description=f"two KUKA iiwa arms moving a rope into a narrow gap (PyBullet), RGBD {resolution}x{resolution}",
+    )
+
+
+@hookimpl
+def lvspc_register_envs() -> list[EnvSpec]:
+    return [_env_spec(name, res) for name, res in RESOLUTIONS.items()]
+
+
+@hookimpl
+def lvspc_register_costs() -> list[TaskCostSpec]:
+    return [
+        TaskCostSpec(
+            env=name,
+            model=MODEL,
+            factory=RopeRigidLinkCost,
+            beta_max=BETA_MAX,
+            description="grid distance of the link centre to the gap (δ_g) + β‖σᶻ‖ + 100·link collision",
+        )
+        for name in RESOLUTIONS
+    ]

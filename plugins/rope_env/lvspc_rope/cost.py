@@ -1,0 +1,65 @@
+"""The task cost for the rope env with the rigid-link model (paper, rope: distToGoal + β·σᶻ + 100·checkCollision).
+
+* ``goal``: the grid distance field (:mod:`lvspc_rope.distance_field`, the same one ``c_env`` uses) at the
+  link's centre, the midpoint of the grippers, times δ_g. The paper's rope cost has no δ_g; it is kept here
+  because the protocol asks for it and it changes nothing that matters: the env terminates as soon as the
+  rope's centre reaches the goal, so what a planned trajectory does after reaching it is never executed, and
+  with δ_g a plan that arrives earlier is (correctly) cheaper.
+* ``uncertainty``: β·‖σᶻ‖ (Euclidean norm over the six coordinates of the one-step GP standard deviation).
+* ``collision``: 100 per step at which the link (a segment of the rope's radius) meets an obstacle, a
+  protrusion or the table (:mod:`lvspc_rope.collision`).
+
+β rises from 0 to ``BETA_MAX`` = 1000 over the first 10 episodes (the runner's ramp, paper value).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import torch
+
+from lvspc_rope import layout
+from lvspc_rope.collision import box_bounds, segment_collides
+from lvspc_rope.distance_field import rope_distance_field
+
+BETA_MAX = 1000.0
+COLLISION_WEIGHT = 100.0
+#: Length of the link in ``goal_state()``: the rope held at 92 % of its length, centred on the goal along x.
+GOAL_LINK_LENGTH = 0.92 * layout.ROPE_LENGTH
+
+
+class RopeRigidLinkCost:
+    """c(z, σᶻ, u) for z = [p_L, p_R] and one task of the rope env (its ``info["task"]``)."""
+
+    def __init__(self, task: Mapping[str, Any], device: torch.device, dtype: torch.dtype) -> None:
+        self.device, self.dtype = torch.device(device), dtype
+        self.goal = torch.as_tensor(task.get("goal", layout.GOAL), device=self.device, dtype=dtype)
+        self.radius = float(task.get("goal_radius", layout.GOAL_RADIUS))
+        self.field = rope_distance_field().torch(self.device, dtype)
+        self.lower, self.upper = box_bounds(layout.OBSTACLES + (layout.TABLE,), layout.ROPE_RADIUS, self.device, dtype)
+
+    def reached(self, z: torch.Tensor) -> torch.Tensor:
+        centre = 0.5 * (z[..., 0:3] + z[..., 3:6])
+        return torch.linalg.vector_norm(centre - self.goal, dim=-1) <= self.radius
+
+    def goal_state(self) -> torch.Tensor:
+        half = torch.tensor([0.5 * GOAL_LINK_LENGTH, 0.0, 0.0], device=self.device, dtype=self.dtype)
+        return torch.cat([self.goal - half, self.goal + half])
+
+    def terms(self, z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float) -> dict[str, torch.Tensor]:
+        centre = 0.5 * (z[..., 0:3] + z[..., 3:6])
+        reached = self.reached(z)
+        # δ_g(t) = 0 iff the goal was reached at some step before t
+        before = torch.cummax(reached.to(torch.uint8), dim=-1).values
+        before = torch.cat([torch.zeros_like(before[..., :1]), before[..., :-1]], dim=-1)
+        delta = 1.0 - before.to(z.dtype)
+        collision = segment_collides(z[..., 0:3], z[..., 3:6], self.lower, self.upper).to(z.dtype)
+        return {
+            "goal": delta * self.field(centre),
+            "uncertainty": beta * torch.linalg.vector_norm(sigma, dim=-1),
+            "collision": COLLISION_WEIGHT * collision,
+        }
+
+    def __call__(self, z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float) -> torch.Tensor:
+        return torch.stack(list(self.terms(z, sigma, u, beta).values())).sum(dim=(0, -1))
