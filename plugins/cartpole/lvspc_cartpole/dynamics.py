@@ -4,7 +4,8 @@ State ``z = [p_x_cart, p_x_mass, p_y_mass, ṗ_x_cart, θ̇]`` (the paper's choi
 image shows, so ``y = z[:3]``). θ is the pole angle from the downward vertical, so the mass sits at
 ``p_mass = (p_cart, RAIL_Y) + L (sin θ, −cos θ)``. There is no length in ρ: a tether is longer or shorter
 depending on how slack it is, so the pole length ``L = |p_mass − (p_cart, RAIL_Y)|`` is read from the state
-and carried by it. The integrator propagates ``(x_cart, θ, ẋ, θ̇)`` with RK4 and maps back to positions by
+and carried by it. The integrator propagates ``(x_cart, θ, ẋ, θ̇)`` (RK4 for force and gravity, the exact
+exponential flow for the pivot damping, Strang-split) and maps back to positions by
 *rotating* the cart-to-mass vector by the integrated angle increment, so L is preserved exactly and no
 ``atan2`` (undefined at L = 0) is needed.
 
@@ -34,9 +35,10 @@ FORCE_SCALE = 20.0
 GRAVITY = 9.81
 #: Height of the rail (the prismatic joint's line) in the world frame.
 RAIL_Y = 0.0
-#: RK4 substeps per control period. The stiffest corner of the parameter box (light cart, light mass,
-#: damping 2, L = 0.7) decays at ~120 1/s; 4 substeps (h = 12.5 ms) keep h·λ ≈ 1.5 inside RK4's stability
-#: region (2.78) and the pendulum phase error ~1e-6 per step, while keeping the generated torch code short.
+#: RK4 substeps per control period. Each substep adds ~170 elementwise ops to the generated torch dynamics
+#: (MPPI evaluates them 40 times per command), so as few as accuracy allows: at nominal ρ, 4 substeps
+#: (h = 12.5 ms) conserve energy to ~2e-6 over 10 s (2 substeps: 5e-5); at the stiffest corner of the
+#: parameter box (mass/cart ratio 5) the drift stays below 1e-2 over 10 s (tests/test_dynamics.py).
 SUBSTEPS = 4
 
 #: Below this length the pendulum terms (1/L, 1/L²) would blow up. A tethered mass can come close to its
@@ -52,15 +54,17 @@ DIRECTION_EPS = 1e-6
 STATE_NAMES: tuple[str, ...] = ("p_x_cart", "p_x_mass", "p_y_mass", "v_x_cart", "omega")
 CONTROL_NAMES: tuple[str, ...] = ("force",)
 
-#: ρ = [mass_cart, mass_pole, angular_damping]. Nominal values are those of a 1 kg slider carrying a 0.5 kg
-#: mass on a 1 m tether with little joint friction. System identification on the MuJoCo tethered mass lands
-#: wherever the slider's mass plus armature and the tether's share of inertia put it: the box is wide
-#: (cart 0.1–5 kg, end mass 0.05–3 kg: a factor ~10 around the nominal each way; damping up to 2 N·m·s,
-#: which at the lightest mass is already an over-damped pendulum) yet excludes the singular m → 0.
+#: ρ = [mass_cart, mass_pole, angular_damping]. Nominal values are the tether rig's: a 1 kg slider and a
+#: 0.5 kg mass on a 0.1 kg, 1 m chain whose hinges are nearly frictionless (a taut chain barely bends, so its
+#: per-hinge damping hardly acts on the swing). System identification lands wherever the slider's mass plus
+#: the chain's share of inertia put it, so the box is wide around them: cart 0.3–5 kg (÷3 to ×5), end mass
+#: 0.05–1.5 kg (÷10 to ×2.7), damping 0–2 N·m·s (at the lightest mass an over-damped pendulum). The box
+#: excludes the singular m → 0 and caps the mass/cart ratio at 5: past that the light cart is flung about
+#: at high frequency and RK4 at SUBSTEPS per period stops conserving energy (ratio 10: 10% over 10 s).
 PARAMETERS: tuple[Parameter, ...] = (
-    Parameter("mass_cart", 1.0, 0.1, 5.0, "cart (slider) mass, kg"),
-    Parameter("mass_pole", 0.5, 0.05, 3.0, "point mass at the pole's end, kg"),
-    Parameter("angular_damping", 0.05, 0.0, 2.0, "viscous pivot torque per unit angular velocity, N·m·s/rad"),
+    Parameter("mass_cart", 1.0, 0.3, 5.0, "cart (slider) mass, kg"),
+    Parameter("mass_pole", 0.5, 0.05, 1.5, "point mass at the pole's end, kg"),
+    Parameter("angular_damping", 0.01, 0.0, 2.0, "viscous pivot torque per unit angular velocity, N·m·s/rad"),
 )
 
 
@@ -70,7 +74,7 @@ def smooth_max(a: ca.SX, b: float, width: float) -> ca.SX:
 
 
 def cartpole_dynamics(z: ca.SX, u: ca.SX, rho: ca.SX, substeps: int = SUBSTEPS, dt: float = DT) -> ca.SX:
-    """``z' = f̂_ρ(z, u)`` one control period later (RK4 with ``substeps`` substeps); SX or MX inputs."""
+    """``z' = f̂_ρ(z, u)`` one control period later (``substeps`` split RK4 substeps); SX or MX inputs."""
     x_cart, x_mass, y_mass, v_cart, omega = (z[i] for i in range(5))
     force = FORCE_SCALE * u[0]
     m_cart, m_pole, damping = rho[0], rho[1], rho[2]
@@ -82,27 +86,45 @@ def cartpole_dynamics(z: ca.SX, u: ca.SX, rho: ca.SX, substeps: int = SUBSTEPS, 
     sin0 = dx / radius
     cos0 = -dy / radius
 
-    def derivative(phi: ca.SX, v: ca.SX, w: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+    def direction(phi: ca.SX) -> tuple[ca.SX, ca.SX]:
         # θ = θ0 + φ, expanded so θ0 itself (an atan2 of the state) is never formed.
-        s = sin0 * ca.cos(phi) + cos0 * ca.sin(phi)
-        c = cos0 * ca.cos(phi) - sin0 * ca.sin(phi)
-        acc = (force + m_pole * s * (length * w**2 + GRAVITY * c) + damping * c * w / length) / (
-            m_cart + m_pole * s**2
-        )
-        alpha = -(c * acc + GRAVITY * s) / length - damping * w / (m_pole * length**2)
-        return v, w, acc, alpha
+        cos_phi, sin_phi = ca.cos(phi), ca.sin(phi)
+        return sin0 * cos_phi + cos0 * sin_phi, cos0 * cos_phi - sin0 * sin_phi
 
+    def conservative(phi: ca.SX, v: ca.SX, w: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+        """(ẋ, φ̇, ẍ, θ̈) under force and gravity, without the damping torque."""
+        s, c = direction(phi)
+        acc = (force + m_pole * s * (length * w**2 + GRAVITY * c)) / (m_cart + m_pole * s**2)
+        return v, w, acc, -(c * acc + GRAVITY * s) / length
+
+    def damp(phi: ca.SX, v: ca.SX, w: ca.SX, duration: float) -> tuple[ca.SX, ca.SX]:
+        """The exact flow of the damping torque alone over ``duration`` (positions frozen).
+
+        The torque is internal, so horizontal momentum M v + m_p L c θ̇ is conserved while θ̇ decays as
+        exp(−k t), k = b M / (m_p L² (m_c + m_p s²)). Integrated exactly (not by RK4) because k reaches
+        ~1e4 1/s for a light mass on a short pole: explicit steps would explode, this one cannot.
+        """
+        s, c = direction(phi)
+        total = m_cart + m_pole
+        rate = damping * total / (m_pole * length**2 * (m_cart + m_pole * s**2))
+        w_next = w * ca.exp(-rate * duration)
+        return v - m_pole * length * c * (w_next - w) / total, w_next
+
+    # Strang splitting per substep: damping h/2, RK4 of the conservative part over h, damping h/2; the
+    # damping halves of consecutive substeps act at the same positions, so they merge into one full step.
     h = dt / substeps
     x, phi, v, w = x_cart, 0.0 * x_cart, v_cart, omega
-    for _ in range(substeps):
-        k1 = derivative(phi, v, w)
-        k2 = derivative(phi + 0.5 * h * k1[1], v + 0.5 * h * k1[2], w + 0.5 * h * k1[3])
-        k3 = derivative(phi + 0.5 * h * k2[1], v + 0.5 * h * k2[2], w + 0.5 * h * k2[3])
-        k4 = derivative(phi + h * k3[1], v + h * k3[2], w + h * k3[3])
+    v, w = damp(phi, v, w, 0.5 * h)
+    for i in range(substeps):
+        k1 = conservative(phi, v, w)
+        k2 = conservative(phi + 0.5 * h * k1[1], v + 0.5 * h * k1[2], w + 0.5 * h * k1[3])
+        k3 = conservative(phi + 0.5 * h * k2[1], v + 0.5 * h * k2[2], w + 0.5 * h * k2[3])
+        k4 = conservative(phi + h * k3[1], v + h * k3[2], w + h * k3[3])
         x = x + h / 6.0 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
         phi = phi + h / 6.0 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
         v = v + h / 6.0 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
         w = w + h / 6.0 * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3])
+        v, w = damp(phi, v, w, h if i + 1 < substeps else 0.5 * h)
 
     # Rotate the cart-to-mass vector by φ: the new mass position keeps exactly the old length.
     cos_phi, sin_phi = ca.cos(phi), ca.sin(phi)

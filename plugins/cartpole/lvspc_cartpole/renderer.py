@@ -201,6 +201,14 @@ class CartPoleRenderer:
         """Signed distance (m) → covered fraction of a pixel, in place: 1 inside, 0 outside, 1 px ramp."""
         return distance.mul_(-self._inv_pixel).add_(0.5).clamp_(0.0, 1.0)
 
+    def _area_preserving_radius(self, radius: torch.Tensor) -> torch.Tensor:
+        """The one-pixel coverage ramp adds π·pixel²/12 to a disk's drawn area (8% for a 1 px radius, the
+        size of the tether's mass); drawing radius √(R² − pixel²/12) instead keeps the area πR².
+        Non-positive radii (nothing drawn) pass through."""
+        pixel = self.view.pixel_size
+        shrunk = torch.sqrt(torch.clamp(radius * radius - pixel * pixel / 12.0, min=0.0))
+        return torch.where(radius > 0, shrunk, radius)
+
     def _render_chunk(self, y: torch.Tensor, a: Mapping[str, torch.Tensor]) -> torch.Tensor:
         b = y.shape[0]
         xs, ys = self._cols, self._rows
@@ -252,8 +260,9 @@ class CartPoleRenderer:
         )
         img.lerp_(per_frame(a["cart_intensity"]), self._coverage(d))
 
-        # Mass: a disk at (p_x_mass, p_y_mass).
-        d = torch.hypot(xs - per_frame(y[:, 1]), ys - per_frame(y[:, 2])).sub_(per_frame(a["mass_radius"]))
+        # Mass: a disk at (p_x_mass, p_y_mass), its radius corrected so its drawn area is its true area.
+        radius = self._area_preserving_radius(per_frame(a["mass_radius"]))
+        d = torch.hypot(xs - per_frame(y[:, 1]), ys - per_frame(y[:, 2])).sub_(radius)
         img.lerp_(per_frame(a["mass_intensity"]), self._coverage(d))
 
         for i in range(k):
