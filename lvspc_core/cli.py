@@ -202,13 +202,14 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     from lvspc_core import runner
 
-    registry = _registry()
     if args.resume:
         from lvspc_core.config import resolve_config
 
         out, config = Path(args.resume), resolve_config()  # the runner reloads the stored configuration
+        registry = _registry()
     else:
         config = config_from_args(args)
+        registry = _registry()
         _lookup(lambda: registry.pairing(config.model, config.env))
         out = _out(args, config, "{c.model}_{c.env}_{c.variant}_{c.preset}_seed{c.seed}")
     try:
