@@ -83,8 +83,9 @@ def _finite(value: Any) -> bool:
 
 
 def _describe_error(exc: BaseException) -> str:
+    name = type(exc).__name__.lstrip("_")  # torch raises a private _LinAlgError subclass
     text = str(exc).strip().splitlines()
-    return f"{type(exc).__name__}: {text[0][:200]}" if text else type(exc).__name__
+    return f"{name}: {text[0][:200]}" if text else name
 
 
 @dataclass

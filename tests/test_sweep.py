@@ -1,0 +1,153 @@
+"""Sweeps: grid planning, the local process pool (2 workers), restart semantics, and a local Ray instance."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from _toy_run import REGISTRY_FACTORY, TESTS_DIR, TOY_RUN, read_lines, toy_registry
+from lvspc_core import runner
+from lvspc_core.config import ConfigError, config_to_dict
+from lvspc_core.report import report
+from lvspc_core.sweep import SweepError, make_spec, parse_seeds, plan, run_status, run_sweep
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    torch.set_num_threads(1)
+    return tmp_path_factory.mktemp("cache")
+
+
+def _spec(cache: Path, **kwargs: Any) -> Any:
+    run_values = {k: v for k, v in TOY_RUN.items() if k not in ("model", "env")}
+    run_values.update({"episodes": 2, "eval_tasks": 1, "cache_dir": str(cache)})
+    run_values.update(kwargs.pop("run", {}))
+    return make_spec(model=TOY_RUN["model"], env=TOY_RUN["env"], preset="smoke", run=run_values, **kwargs)
+
+
+# ----------------------------------------------------------------------------------------------- planning
+
+
+@given(st.sets(st.integers(0, 60), min_size=1, max_size=20))
+@settings(max_examples=60, deadline=None)
+def test_seed_ranges_round_trip(seeds: set[int]) -> None:
+    ordered = sorted(seeds)
+    parts, start = [], ordered[0]
+    for a, b in zip(ordered, ordered[1:] + [None]):
+        if b != a + 1:
+            parts.append(f"{start}-{a}" if a > start else f"{start}")
+            start = b
+    assert parse_seeds(",".join(parts)) == tuple(ordered)
+
+
+@pytest.mark.parametrize("text", ["", "3-1", "a", "1,1", "0-2,2"])
+def test_bad_seed_ranges_are_refused(text: str) -> None:
+    with pytest.raises(ConfigError, match="seeds"):
+        parse_seeds(text)
+
+
+def test_sweep_file_and_options_plan_the_grid(tmp_path: Path) -> None:
+    file = tmp_path / "sweep.toml"
+    file.write_text(
+        '[sweep]\ntasks = ["cartpole/tether", "rigid_link/rope"]\nvariants = ["full", "no-gp"]\nseeds = "0-2"\n'
+        'preset = "smoke"\n\n[run]\nepisodes = 3\n[run.mppi]\nsamples = 50\n'
+    )
+    spec = make_spec(file, seeds="4,7", run={"mppi.horizon": 8})
+    assert spec.tasks == (("cartpole", "tether"), ("rigid_link", "rope")) and spec.seeds == (4, 7)
+    runs = plan(spec, tmp_path / "out")
+    assert len(runs) == 2 * 2 * 2
+    first = runs[0]
+    assert first.out == tmp_path / "out" / "cartpole-tether" / "full" / "seed-4"
+    assert (first.config.episodes, first.config.mppi.samples, first.config.mppi.horizon) == (3, 50, 8)
+    assert {(r.variant, r.seed) for r in runs if r.model == "rigid_link"} == {("full", 4), ("full", 7), ("no-gp", 4), ("no-gp", 7)}
+    single = plan(make_spec(model="cartpole", env="tether", variants=["gp-mean"], seeds="1"), tmp_path / "o")
+    assert single[0].out == tmp_path / "o" / "gp-mean" / "seed-1"
+    with pytest.raises(ConfigError, match="set by the sweep grid"):
+        make_spec(run={"seed": 3})
+    with pytest.raises(ConfigError, match="variants"):
+        make_spec(variants=["full", "nope"])
+
+
+# ----------------------------------------------------------------------------------------------- local pool
+
+
+def test_local_pool_sweep_shares_perception_resumes_a_stopped_run_and_skips_finished_ones(
+    tmp_path: Path, cache: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out = tmp_path / "sweep"
+    spec = _spec(cache, variants=["full", "no-gp"], seeds="0-1", workers=2, run={"record_episodes": [1]})
+    runs = plan(spec, out)
+
+    # One run stopped by Ctrl-C during episode 2, as a killed sweep would leave it.
+    stopped = runs[1]
+    original = runner.Controller.learn
+
+    def interrupted(self: runner.Controller, data: list[Any], progress: bool) -> dict[str, Any]:
+        if len(data) == 2:
+            raise KeyboardInterrupt
+        return original(self, data, progress)
+
+    monkeypatch.setattr(runner.Controller, "learn", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        runner.run(stopped.config, stopped.out, toy_registry(), progress=False)
+    monkeypatch.undo()
+    assert [m["episode"] for m in read_lines(stopped.out / "metrics.jsonl")] == [1]
+    assert run_status(stopped) == "partial" and run_status(runs[0]) == "new"
+
+    result = run_sweep(spec, out, registry_factory=REGISTRY_FACTORY, log=lambda _: None)
+    assert result.ok, [o.error for o in result.outcomes]
+    assert [o.status for o in result.outcomes] == ["done"] * 4
+    for r in runs:
+        assert [m["episode"] for m in read_lines(r.out / "metrics.jsonl")] == [1, 2]
+        assert json.loads((r.out / "config.json").read_text()) == config_to_dict(r.config)
+        assert (r.out / "episodes" / "episode-0001.npz").exists()
+    assert len(list((cache / "perception").glob("*/ready.json"))) == 1  # one ensemble for the whole grid
+    grid = json.loads((out / "sweep.json").read_text())
+    assert [(g["variant"], g["seed"], g["status"]) for g in grid["runs"]] == [
+        ("full", 0, "done"), ("full", 1, "done"), ("no-gp", 0, "done"), ("no-gp", 1, "done")
+    ]
+    assert grid["spec"]["seeds"] == [0, 1]
+
+    stamps = {r.out: (r.out / "summary.json").stat().st_mtime_ns for r in runs}
+    again = run_sweep(spec, out, registry_factory=REGISTRY_FACTORY, log=lambda _: None)
+    assert [o.status for o in again.outcomes] == ["skipped"] * 4
+    assert stamps == {r.out: (r.out / "summary.json").stat().st_mtime_ns for r in runs}
+
+    with pytest.raises(SweepError, match="another configuration"):
+        run_sweep(_spec(cache, variants=["full"], seeds="0", run={"episodes": 3}), out, registry_factory=REGISTRY_FACTORY)
+
+    files = report(out)
+    table = files.markdown.read_text()
+    assert "| episodes | full | no-gp |" in table and "Sweep of 4 runs" in table
+    assert files.plot.stat().st_size > 5000
+    assert sorted(v.relative_to(out).as_posix() for v in files.videos) == sorted(
+        f"videos/{r.variant}/seed-{r.seed}/episode-0001.gif" for r in runs
+    )
+
+
+# ----------------------------------------------------------------------------------------------- ray
+
+
+def test_ray_sweep_on_a_local_instance(tmp_path: Path, cache: Path) -> None:
+    ray = pytest.importorskip("ray", reason="the Ray backend needs the optional extra lvspc-core[ray]")
+    env_vars = {"PYTHONPATH": os.pathsep.join([str(TESTS_DIR), os.environ.get("PYTHONPATH", "")]), "OMP_NUM_THREADS": "1"}
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": env_vars})
+    try:
+        out = tmp_path / "sweep"
+        spec = _spec(cache, variants=["no-gp"], seeds="0-1", backend="ray", run={"episodes": 1})
+        result = run_sweep(spec, out, registry_factory=REGISTRY_FACTORY, log=lambda _: None)
+        assert result.ok, [o.error for o in result.outcomes]
+        for r in plan(spec, out):
+            assert [m["episode"] for m in read_lines(r.out / "metrics.jsonl")] == [1]
+            assert run_status(r) == "done"
+        again = run_sweep(spec, out, registry_factory=REGISTRY_FACTORY, log=lambda _: None)
+        assert [o.status for o in again.outcomes] == ["skipped", "skipped"]
+    finally:
+        ray.shutdown()
