@@ -1,0 +1,108 @@
+"""Reports: aggregation over seeds against numpy, the Markdown table, the figure, and episode videos."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from lvspc_core.report import ReportError, aggregate, find_runs, position_pairs, render_episode_video, report
+from lvspc_core.results import RunDirectory, atomic_write_json
+
+EPISODES = [0, 5, 10]
+
+
+def _fake_run(root: Path, variant: str, seed: int, rates: list[float], finished: bool = True, model: str = "cartpole", env: str = "tether") -> Path:
+    """A run directory as the runner leaves it, with chosen success rates (no run needed)."""
+    rd = RunDirectory(root)
+    config = {"model": model, "env": env, "variant": variant, "seed": seed, "episodes": EPISODES[-1], "mppi": {"samples": 10}}
+    atomic_write_json(rd.config, config)
+    atomic_write_json(rd.plugins, {"versions": {"lvspc-cartpole": "0.1.0"}, "providers": {"model": "lvspc-cartpole 0.1.0"}})
+    evaluations = [{"episode": k, "success_rate": r, "tasks": []} for k, r in zip(EPISODES, rates)]
+    rd.write_lines(rd.evaluations, evaluations)
+    rd.write_lines(rd.metrics, [{"episode": 1, "success": False, "failure_reason": "tether touched the target at step 7", "gp_failure": "x"}])
+    rd.write_lines(rd.timings, [{"episode": 1, "control_step_s": 0.02}])
+    if finished:
+        atomic_write_json(rd.summary, {"episodes": EPISODES[-1], "evaluations": [{"episode": e["episode"], "success_rate": e["success_rate"]} for e in evaluations], "timings": {"rollout_s": 10.0, "gp_s": 4.0}})
+    return root
+
+
+@given(st.lists(st.lists(st.sampled_from([0.0, 0.1, 0.3, 0.5, 0.9, 1.0]), min_size=3, max_size=3), min_size=1, max_size=5))
+@settings(max_examples=25, deadline=None)
+def test_aggregate_is_mean_min_max_over_seeds(tmp_path_factory: pytest.TempPathFactory, rates: list[list[float]]) -> None:
+    root = tmp_path_factory.mktemp("sweep")
+    for seed, r in enumerate(rates):
+        _fake_run(root / "full" / f"seed-{seed}", "full", seed, r)
+    c = aggregate(find_runs(root))[("cartpole", "tether")]["full"]
+    table = np.asarray(rates)
+    np.testing.assert_array_equal(c.episodes, EPISODES)
+    np.testing.assert_allclose(c.mean, table.mean(axis=0))
+    np.testing.assert_array_equal(c.low, table.min(axis=0))
+    np.testing.assert_array_equal(c.high, table.max(axis=0))
+    assert c.seeds == tuple(range(len(rates)))
+
+
+def test_sweep_report_table_figure_and_partial_runs(tmp_path: Path) -> None:
+    _fake_run(tmp_path / "full" / "seed-0", "full", 0, [0.0, 0.4, 0.8])
+    _fake_run(tmp_path / "full" / "seed-1", "full", 1, [0.2, 0.6, 1.0])
+    _fake_run(tmp_path / "no-gp" / "seed-0", "no-gp", 0, [0.0, 0.2, 0.3])
+    partial = _fake_run(tmp_path / "no-gp" / "seed-1", "no-gp", 1, [0.1, 0.3], finished=False)  # still running
+    grid = [{"dir": f"{v}/seed-{s}"} for v in ("full", "no-gp") for s in (0, 1)]
+    atomic_write_json(tmp_path / "sweep.json", {"spec": {}, "runs": grid})
+
+    files = report(tmp_path)
+    text = files.markdown.read_text()
+    assert "| episodes | full | no-gp |" in text
+    assert "| 5 | 0.50 [0.40, 0.60] | 0.25 [0.20, 0.30] |" in text
+    assert "| 10 | 0.90 [0.80, 1.00] | 0.30 [0.30, 0.30] (1/2) |" in text  # the partial run has not reached 10
+    assert "running or stopped (resume it)" in text and "`no-gp/seed-1`" in text
+    assert "| tether touched the target | 4 |" in text and "gp 4" in text
+    assert "| rollout | 30.0 | 10.0 |" in text  # three finished runs with timings
+    assert "Varies between runs: seed, variant" in text and "lvspc-cartpole | 0.1.0" in text
+    image = iio.imread(files.plot)
+    assert image.ndim == 3 and image.shape[0] > 200 and image.shape[1] > 300
+    assert files.videos == []
+    assert RunDirectory(partial).summary.exists() is False
+
+
+def test_report_of_a_single_run_and_of_nothing(tmp_path: Path) -> None:
+    run = _fake_run(tmp_path / "run", "gp-mean", 3, [0.0, 0.5, 0.5])
+    text = report(run).markdown.read_text()
+    assert text.startswith("# Run cartpole/tether gp-mean seed 3")
+    assert "| 5 | 0.50 [0.50, 0.50] |" in text
+    with pytest.raises(ReportError, match="holds no run"):
+        report(tmp_path / "empty")
+
+
+def test_position_pairs_match_x_y_tokens() -> None:
+    assert position_pairs(["p_x_cart", "p_x_mass", "p_y_mass", "v_x_cart"]) == [(1, 2)]
+    assert position_pairs(["p_L_x", "p_L_y", "p_L_z", "p_R_x", "p_R_y", "p_R_z"]) == [(0, 1), (3, 4)]
+    assert position_pairs(["x", "v"]) == []
+
+
+def test_episode_video_has_one_frame_per_step_and_shows_the_observation(tmp_path: Path) -> None:
+    rd = RunDirectory(tmp_path / "run")
+    steps, horizon = 6, 4
+    frames = []
+    for t in range(steps):
+        image = np.zeros((1, 16, 16), dtype=np.float32)
+        image[0, 8, 2 + 2 * t] = 1.0
+        z = np.array([0.1 * t, 0.2 * t, -0.5, 0.0, 0.0])
+        plan = z + np.outer(np.arange(horizon + 1), [0.1, 0.1, 0.0, 0.0, 0.0])
+        frames.append({"image": image, "mu_y": z[:3], "sigma_y": np.full(3, 0.05), "belief": z, "plan": plan if t != 2 else np.zeros(0)})
+    meta = {"state_names": ["p_x_cart", "p_x_mass", "p_y_mass", "v_x_cart", "omega"], "task": {"goal": [0.5, -0.4], "radius": 0.1},
+            "model": "cartpole", "env": "tether", "variant": "full", "seed": 0, "episode": 1, "success": True}
+    npz = rd.save_episode(1, frames, meta)
+    with np.load(npz) as f:
+        assert f["plan"].shape == (steps, horizon + 1, 5) and np.isnan(f["plan"][2]).all()
+        assert json.loads(str(f["meta"]))["task"]["goal"] == [0.5, -0.4]
+    gif = render_episode_video(npz, tmp_path / "episode.gif", stride=1)
+    video = iio.imread(gif, index=None)
+    assert video.shape[0] == steps and video.shape[-1] == 3
+    assert not np.array_equal(video[0], video[-1])  # the dot moved, the plots grew
+    assert len(iio.imread(render_episode_video(npz, tmp_path / "strided.gif", stride=2), index=None)) == 3
