@@ -138,6 +138,12 @@ class TetherEnv:
             if shapes.goal_reached(self._mass(), goal, self._task.radius):
                 events["goal_reached"] = True
                 break
+        if d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0 or not np.all(np.isfinite(d.qpos)):
+            self._done = True
+            raise RuntimeError(
+                f"MuJoCo became unstable at step {self._steps + 1} (t = {d.time:.3f} s); "
+                "the tether model needs a smaller TIMESTEP"
+            )
         events["off_screen"] = bool(shapes.off_screen(self._mass()))
         self._steps += 1
         terminated = events["goal_reached"] or events[COLLISION]

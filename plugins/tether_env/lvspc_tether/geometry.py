@@ -18,10 +18,11 @@ import numpy as np
 from lvspc_core.specs import ImageSpec
 
 # ----------------------------------------------------------------------------------------- physics
-#: Control period (one env step) and the MuJoCo timestep inside it. 5 ms with implicitfast and hinge armature
-#: was stable for a 10-capsule chain (FIELD-NOTES); 10 ms blew up.
+#: Control period (one env step) and the MuJoCo timestep inside it. FIELD-NOTES found 5 ms stable for a gently
+#: driven 10-capsule chain, but jerky and pumping forces (a folding chain whipping its 10 g links) blew up at
+#: 5 ms within 30 episodes (benchmarks/tether_pairing.py); 2.5 ms stayed finite in 90 such episodes.
 CONTROL_DT = 0.05
-TIMESTEP = 0.005
+TIMESTEP = 0.0025
 SUBSTEPS = round(CONTROL_DT / TIMESTEP)
 
 #: Slider (cart) on the rail at world y = 0, joint range in metres.

@@ -103,7 +103,7 @@ def model_xml() -> str:
     </body>
     <body name="{CART_BODY}" pos="0 0 {g.RAIL_Y}">
       <joint name="{SLIDER_JOINT}" type="slide" axis="1 0 0" limited="true"
-             range="{g.SLIDER_RANGE[0]} {g.SLIDER_RANGE[1]}" damping="{g.SLIDER_DAMPING}"/>
+             range="{g.SLIDER_RANGE[0]} {g.SLIDER_RANGE[1]}" solreflimit="0.005 1" damping="{g.SLIDER_DAMPING}"/>
       <geom name="cart" type="box" pos="0 0.2 0" size="{cw} 0.05 {ch}" mass="{g.SLIDER_MASS}" material="cart"/>
       {_chain(0)}
     </body>

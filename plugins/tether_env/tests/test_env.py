@@ -94,10 +94,10 @@ def test_goal_event_for_a_target_under_the_hanging_mass(env: TetherEnv) -> None:
 
 def test_off_screen_is_an_event_not_a_failure(env: TetherEnv) -> None:
     """Slam the cart into its right stop: the mass swings past the view's edge; the episode goes on."""
-    _, info = env.reset(seed=3, options={"task": {"goal": [-1.0, -0.5]}, "init_cart_x": 0.6})
+    _, info = env.reset(seed=3, options={"task": {"goal": [-1.0, -0.5]}, "init_cart_x": 0.3})
     seen = []
     for t in range(30):
-        _, reward, terminated, truncated, info = env.step([1.0 if t < 8 else 0.0])
+        _, reward, terminated, truncated, info = env.step([1.0 if t < 14 else 0.0])
         seen.append(info["events"]["off_screen"])
         assert not terminated
         if info["events"]["off_screen"]:
