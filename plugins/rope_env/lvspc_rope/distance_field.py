@@ -7,8 +7,8 @@ node's path length to the goal node. Behind an obstacle the value is the length 
 the Euclidean distance is not.
 
 Values at removed nodes are filled with the value of the nearest free node plus the straight distance to it,
-so trilinear interpolation is continuous through walls and points inside an obstacle still have a gradient
-out of it. Points outside the grid are clamped to it and pay the distance they were moved. The field is
+so the interpolated field has no jump at a wall and a point inside an obstacle still has a gradient out of it
+(toward its nearest free side; where two free sides are equally near, deep inside, the field has a ridge). Points outside the grid are clamped to it and pay the distance they were moved. The field is
 computed once per process (about a second; see ``docs/rope.md``) and queried in numpy for the environment
 cost and in torch for the batched MPPI cost.
 """
@@ -113,9 +113,12 @@ def compute_distance_field(
     resolution: float,
     inflation: float,
 ) -> DistanceField:
-    """Dijkstra from the goal node over the 26-connected grid of free nodes."""
-    lo = np.asarray(lower, dtype=np.float64)
-    counts = np.floor((np.asarray(upper, dtype=np.float64) - lo) / resolution + 1e-9).astype(int) + 1
+    """Dijkstra from the goal node over the 26-connected grid of free nodes (the grid is shifted so that the
+    goal is a node, and grown to cover ``[lower, upper]``)."""
+    g = np.asarray(goal, dtype=np.float64)
+    # align the grid on the goal (a node sits exactly on it, so the field is 0 there), covering [lower, upper]
+    lo = g - resolution * np.ceil((g - np.asarray(lower, dtype=np.float64)) / resolution - 1e-9)
+    counts = np.ceil((np.asarray(upper, dtype=np.float64) - lo) / resolution - 1e-9).astype(int) + 1
     axes = [lo[a] + resolution * np.arange(counts[a]) for a in range(3)]
     gx, gy, gz = np.meshgrid(*axes, indexing="ij")
     nodes = np.stack([gx, gy, gz], axis=-1)
@@ -123,7 +126,7 @@ def compute_distance_field(
     for box in obstacles:
         inside = np.all((nodes > box.lower - inflation) & (nodes < box.upper + inflation), axis=-1)
         free &= ~inside
-    goal_index = tuple(np.rint((np.asarray(goal) - lo) / resolution).astype(int))
+    goal_index = tuple(np.rint((g - lo) / resolution).astype(int))
     if not all(0 <= goal_index[a] < counts[a] for a in range(3)) or not free[goal_index]:
         raise ValueError(f"goal {tuple(goal)} is outside the grid or inside an obstacle")
 

@@ -1,0 +1,45 @@
+"""The core's contract suite on the rope env and its cost, one pytest test per check.
+
+The cost is for the ``rigid_link`` model, which another plugin provides: it is looked up through the installed
+plugins (as ``lvspc check`` does), never imported.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from lvspc_core.plugins import load_plugins
+from lvspc_core.testing import BoundCheck, Subject, parametrize_with_checks
+
+from lvspc_rope import plugin
+
+ENV, ENV_128 = plugin.lvspc_register_envs()
+COST, COST_128 = plugin.lvspc_register_costs()
+_INSTALLED = load_plugins()
+RIGID_LINK = _INSTALLED.model("rigid_link") if "rigid_link" in _INSTALLED.names("model") else None
+
+
+@parametrize_with_checks([ENV])
+def test_env_contract(subject: Subject, check: BoundCheck) -> None:
+    check(subject)
+
+
+@pytest.mark.skipif(RIGID_LINK is None, reason="the cost's model 'rigid_link' (lvspc-rigid-link) is not installed")
+@parametrize_with_checks([(COST, RIGID_LINK, ENV)] if RIGID_LINK is not None else [])
+def test_cost_contract(subject: Subject, check: BoundCheck) -> None:
+    check(subject)
+
+
+def test_both_resolutions_are_registered_alike() -> None:
+    assert (ENV.name, ENV.camera, ENV.image_spec.shape) == ("rope", "rope/overhead64", (4, 64, 64))
+    assert (ENV_128.name, ENV_128.camera, ENV_128.image_spec.shape) == ("rope128", "rope/overhead128", (4, 128, 128))
+    assert ENV.image_spec.streams == (3, 1) and ENV.image_spec.stream_names == ("rgb", "depth")
+    assert (COST.name, COST_128.name) == ("rope/rigid_link", "rope128/rigid_link")
+    assert COST.beta_max == COST_128.beta_max == 1000.0
+
+
+@pytest.mark.skipif(RIGID_LINK is None, reason="lvspc-rigid-link is not installed")
+def test_installed_pairs_wire() -> None:
+    for env in ("rope", "rope128"):
+        pairing = _INSTALLED.pairing("rigid_link", env)
+        assert pairing.renderer.camera == pairing.env.camera

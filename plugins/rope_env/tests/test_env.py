@@ -1,0 +1,116 @@
+"""The PyBullet rope env: its camera, inverse kinematics tracking, rope events and the fixed test starts.
+
+One env per module (PyBullet set-up is the slow part); every test resets it to the task it needs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+import pybullet as pb
+import pytest
+
+from lvspc_rope import layout
+from lvspc_rope.camera import Camera
+from lvspc_rope.env import RopeEnv, make_task
+
+#: The same world point and expected pixel as plugins/rigid_link/tests/test_renderer.py:
+#: straight-down pinhole at height 1.25, 40° vertical FOV, image up = −z, 64×64.
+POINT = np.array([0.2, 0.1, 0.15])
+EXPECTED_ROW_COL_64 = (
+    (1.0 + 0.1 / (1.15 * np.tan(np.deg2rad(20.0)))) * 32.0,
+    (1.0 + 0.2 / (1.15 * np.tan(np.deg2rad(20.0)))) * 32.0,
+)
+
+
+@pytest.fixture(scope="module")
+def env() -> Iterator[RopeEnv]:
+    e = RopeEnv(64)
+    yield e
+    e.close()
+
+
+def test_camera_matrices_are_pybullets() -> None:
+    cam = Camera(64, 64)
+    view = pb.computeViewMatrix(cam.eye, cam.target, cam.up)
+    proj = pb.computeProjectionMatrixFOV(cam.fov_deg, 1.0, cam.near, cam.far)
+    np.testing.assert_allclose(cam.view_matrix(), view, atol=1e-6)
+    np.testing.assert_allclose(cam.projection_matrix(), proj, atol=1e-6)
+    np.testing.assert_allclose(cam.project(POINT)[:2], EXPECTED_ROW_COL_64, atol=1e-9)
+    np.testing.assert_allclose(cam.project(POINT)[2], 1.15, atol=1e-12)
+
+
+def test_a_known_point_is_drawn_where_it_projects(env: RopeEnv) -> None:
+    env.reset(options={"task": env.test_tasks()[0]})
+    c = env._client
+    vis = pb.createVisualShape(pb.GEOM_SPHERE, radius=0.015, rgbaColor=(0.0, 1.0, 0.0, 1.0), physicsClientId=c)
+    pb.createMultiBody(0.0, -1, vis, basePosition=POINT.tolist(), physicsClientId=c)
+    image = env._render()
+    green = (image[1] > 0.6) & (image[0] < 0.3) & (image[2] < 0.3)
+    rows, cols = np.nonzero(green)
+    assert green.sum() >= 4
+    np.testing.assert_allclose((rows.mean() + 0.5, cols.mean() + 0.5), EXPECTED_ROW_COL_64, atol=0.75)
+    # depth at the sphere's top: 1.25 − (0.1 + 0.015) metres, normalised over [near, far] = [0.5, 1.5]
+    top = image[3, int(EXPECTED_ROW_COL_64[0]), int(EXPECTED_ROW_COL_64[1])]
+    np.testing.assert_allclose(top, 1.25 - 0.115 - 0.5, atol=0.01)
+    np.testing.assert_allclose(image[3, 1, 1], 0.75, atol=0.01)  # the table at 1.25 m
+
+
+def test_ik_tracks_commanded_displacements(env: RopeEnv) -> None:
+    _, info = env.reset(options={"task": env.test_tasks()[1]})
+    start = info["gripper_positions"].copy()
+    np.testing.assert_allclose(start, env.test_tasks()[1]["start_left"] + env.test_tasks()[1]["start_right"], atol=5e-3)
+    move = np.array([0.02, -0.02, -0.01, -0.01, -0.02, -0.01])
+    for _ in range(4):
+        env.step(move)
+    for _ in range(3):
+        _, _, _, _, info = env.step(np.zeros(6))
+    np.testing.assert_allclose(info["gripper_positions"], start + 4 * move, atol=5e-3)
+
+
+def test_goal_reached_when_the_rope_hangs_in_the_gap(env: RopeEnv) -> None:
+    goal = np.asarray(layout.GOAL)
+    task = make_task(goal + [-0.245, 0.04, 0.0], goal + [0.245, 0.04, 0.0])
+    obs, info = env.reset(options={"task": task})
+    assert info["goal_reached"] and info["events"]["goal_reached"]
+    assert np.linalg.norm(info["rope_centre"] - goal) <= layout.GOAL_RADIUS
+    assert info["env_cost"] < layout.GOAL_RADIUS + 0.02
+    _, reward, terminated, truncated, info = env.step(np.zeros(6))
+    assert terminated and not truncated and reward == -info["env_cost"]
+
+
+def test_rope_over_a_protrusion_snags(env: RopeEnv) -> None:
+    protrusion = next(b for b in layout.OBSTACLES if b.name == "front_protrusion")
+    z = protrusion.centre[2]
+    _, info = env.reset(options={"task": make_task(np.array([-0.24, 0.25, z]), np.array([0.24, 0.25, z]))})
+    assert info["events"]["snagged"] and info["events"]["obstacle_contact"] and info["contacts"] > 0
+    assert any(name == "front_protrusion" for _, name in info["snag_contacts"])
+    assert not info["failed"] and info["failure_reason"] is None
+
+
+def test_rope_clear_of_everything_has_no_contact(env: RopeEnv) -> None:
+    _, info = env.reset(options={"task": env.test_tasks()[0]})
+    assert info["contacts"] == 0 and not info["events"]["snagged"] and not info["goal_reached"]
+    nodes = info["true_state"][6:].reshape(-1, 3)
+    assert nodes.shape == (layout.ROPE_SEGMENTS + 1, 3)
+    length = np.linalg.norm(np.diff(nodes, axis=0), axis=1).sum()
+    assert abs(length - layout.ROPE_LENGTH) < 0.03 * layout.ROPE_LENGTH  # the chain stretches by at most 3 %
+
+
+def test_grippers_never_pull_the_rope_longer_than_itself(env: RopeEnv) -> None:
+    env.reset(options={"task": env.test_tasks()[2]})
+    for _ in range(5):
+        _, _, _, _, info = env.step(np.array([-0.03, 0, 0, 0.03, 0, 0]))
+    g = info["gripper_positions"]
+    assert np.linalg.norm(g[3:] - g[:3]) <= layout.MAX_GRIPPER_DISTANCE + 5e-3
+
+
+def test_test_starts_are_fixed_and_spread() -> None:
+    starts = layout.test_starts(10)
+    again = layout.test_starts(10)
+    assert all(np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]) for a, b in zip(starts, again))
+    centres = np.array([0.5 * (left + right) for left, right in starts])
+    assert np.ptp(centres, axis=0).min() > 0.02
+    ratio = np.array([np.linalg.norm(r - l) for l, r in starts]) / layout.ROPE_LENGTH
+    assert np.all((ratio >= 0.93 - 1e-9) & (ratio <= 0.99 + 1e-9))
