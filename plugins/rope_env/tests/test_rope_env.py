@@ -15,7 +15,7 @@ from lvspc_rope import layout
 from lvspc_rope.camera import Camera
 from lvspc_rope.env import RopeEnv, make_task
 
-#: The same world point and expected pixel as plugins/rigid_link/tests/test_renderer.py:
+#: The same world point and expected pixel as plugins/rigid_link/tests/test_rigid_link_renderer.py:
 #: straight-down pinhole at height 1.25, 40° vertical FOV, image up = −z, 64×64.
 POINT = np.array([0.2, 0.1, 0.15])
 EXPECTED_ROW_COL_64 = (
