@@ -135,7 +135,10 @@ def cmd_check(args: argparse.Namespace) -> int:
 
     registry = _registry(args.strict)
     xfail = dict(_split_xfail(item) for item in args.xfail or [])
-    results = _lookup(lambda: check_registry(registry, args.names, xfail=xfail, select=args.select))
+    if bool(args.names) == args.all:
+        raise UsageError("name the components to check, or pass --all (and no names)")
+    names = None if args.all else args.names
+    results = _lookup(lambda: check_registry(registry, names, xfail=xfail, select=args.select))
     for result in results:
         print(result.line(), flush=True)
         if args.verbose and result.details:
@@ -309,7 +312,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_plugins)
 
     p = sub.add_parser("check", help="run the contract suite on installed components", description="Run the contract checks on the named components (a model, renderer, env, or cost env/model); a model and env named together are also checked as a pair. Exit 1 if any check fails.")
-    p.add_argument("names", nargs="+", metavar="NAME", help="component names, e.g. cartpole tether")
+    p.add_argument("names", nargs="*", metavar="NAME", help="component names, e.g. cartpole tether")
+    p.add_argument("--all", action="store_true", help="every installed component, and every (env, model) pair that has a cost")
     p.add_argument("-k", "--select", help="only checks whose name contains this text")
     p.add_argument("--xfail", metavar="ID=REASON", action="append", help="declare an expected failure (check name or id)")
     p.add_argument("--strict", action="store_true", help="a plugin that fails to load is an error")

@@ -159,3 +159,9 @@ def test_console_script_is_installed() -> None:
     script = os.path.join(os.path.dirname(sys.executable), "lvspc")
     out = subprocess.run([script, "--version"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and out.stdout.startswith("lvspc ")
+
+
+def test_check_needs_names_or_all(capsys) -> None:
+    assert main(["check"]) == 2
+    assert main(["check", "--all", "cartpole"]) == 2
+    assert "--all" in capsys.readouterr().err

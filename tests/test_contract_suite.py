@@ -414,3 +414,12 @@ def test_parametrize_with_checks_and_the_fixture_in_a_plugins_own_pytest_file(tm
     assert "test_contract[toy_integrator-check_dynamics_finite]" in everything.stdout
     assert "test_contract[toy_track_toy_integrator-check_cost_goal_memory]" in everything.stdout
     assert "XPASS test_plugin_contract.py::test_contract[toy_track-check_env_close_twice]" in everything.stdout
+
+
+def test_check_registry_without_names_checks_everything_and_each_costed_pair(toy_registry) -> None:
+    from lvspc_core.testing import check_registry
+
+    results = check_registry(toy_registry)
+    expected = sum(len(checks_for(k)) for k in ("model", "renderer", "env", "cost")) + 2  # + env/renderer + pairing
+    assert len(results) == expected and len({r.id for r in results}) == expected
+    assert all(r.status == "PASS" for r in results)
