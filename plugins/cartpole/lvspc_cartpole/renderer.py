@@ -109,7 +109,14 @@ class CartPoleRenderer:
         chunk_size: int = 256,
         noise_tiles: int = 256,
         noise_seed: int = 20210301,
+        threads: int | None = 1,
     ) -> None:
+        """``threads``: torch intra-op threads while rendering (restored afterwards; None leaves torch's
+        setting). One by default: each op here is ~1M floats, where a second OpenMP thread gains little on
+        an idle 2-core machine and, on a loaded one, costs 10× the CPU time (measured 10,100 vs 1,060
+        frames per CPU-second at load average 9, benchmarks/bench_renderer.py). Parallelise across
+        processes instead."""
+        self.threads = threads
         self.view = view
         self.ranges = ranges
         self.image_spec: ImageSpec = view.image_spec
@@ -191,10 +198,16 @@ class CartPoleRenderer:
             for key in APPEARANCE_KEYS
         }
         out = torch.empty((count, 1, self.view.height, self.view.width), dtype=torch.float32)
-        with torch.inference_mode():
-            for start in range(0, count, self.chunk_size):
-                rows = slice(start, min(start + self.chunk_size, count))
-                out[rows, 0] = self._render_chunk(y[rows], {key: t[rows] for key, t in look.items()})
+        previous = torch.get_num_threads()
+        if self.threads is not None:
+            torch.set_num_threads(self.threads)
+        try:
+            with torch.inference_mode():
+                for start in range(0, count, self.chunk_size):
+                    rows = slice(start, min(start + self.chunk_size, count))
+                    out[rows, 0] = self._render_chunk(y[rows], {key: t[rows] for key, t in look.items()})
+        finally:
+            torch.set_num_threads(previous)
         return out.numpy()
 
     def _coverage(self, distance: torch.Tensor) -> torch.Tensor:
