@@ -38,7 +38,7 @@ RAIL_Y = 0.0
 #: RK4 substeps per control period. Each substep adds ~170 elementwise ops to the generated torch dynamics
 #: (MPPI evaluates them 40 times per command), so as few as accuracy allows: at nominal ρ, 4 substeps
 #: (h = 12.5 ms) conserve energy to ~2e-6 over 10 s (2 substeps: 5e-5); at the stiffest corner of the
-#: parameter box (mass/cart ratio 5) the drift stays below 1e-2 over 10 s (tests/test_dynamics.py).
+#: parameter box (mass/cart ratio 5) the drift stays below 1e-2 over 10 s (tests/test_cartpole_dynamics.py).
 SUBSTEPS = 4
 
 #: Below this length the pendulum terms (1/L, 1/L²) would blow up. A tethered mass can come close to its
