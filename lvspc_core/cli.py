@@ -215,9 +215,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         registry = _registry()
         _lookup(lambda: registry.pairing(config.model, config.env))
         out = _out(args, config, "{c.model}_{c.env}_{c.variant}_{c.preset}_seed{c.seed}")
+    from lvspc_core.results import RunBusyError
+
     try:
         summary = runner.run(config, out, registry, resume=bool(args.resume))
-    except runner.RunError as exc:
+    except (runner.RunError, RunBusyError) as exc:
         raise UsageError(str(exc)) from None
     print(json.dumps(summary, indent=2, default=str))
     print(f"run directory: {out}")

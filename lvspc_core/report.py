@@ -387,7 +387,10 @@ def render_episode_video(npz: Path, out: Path, fps: float = 10.0, stride: int = 
         ys = np.concatenate([mu[:, j] for _, j in pairs] + ([plan[:, :, j].ravel() for _, j in pairs] if plan is not None else []))
         if goal2 is not None:
             xs, ys = np.append(xs, goal2[0]), np.append(ys, goal2[1])
-        world_limits = (_limits(xs), _limits(ys))
+        (x0, x1), (y0, y1) = _limits(xs), _limits(ys)
+        half = max(x1 - x0, y1 - y0) / 2  # a square view, so circles stay circles
+        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+        world_limits = ((cx - half, cx + half), (cy - half, cy + half))
     frames = []
     outcome = "success" if meta.get("success") else f"failed: {meta.get('failure_reason')}"
     for t in range(0, steps, max(1, stride)):
@@ -413,7 +416,7 @@ def render_episode_video(npz: Path, out: Path, fps: float = 10.0, stride: int = 
             ax.set_aspect("equal", adjustable="box")
             ax.set_title("world frame", fontsize=8)
             ax.tick_params(labelsize=6)
-            ax.legend(fontsize=6, loc="upper right")
+            ax.legend(fontsize=5, loc="lower left", framealpha=0.5)
         for i in range(m):
             ax = fig.add_subplot(grid[i, columns - 1])
             ax.fill_between(t_axis[: t + 1], mu[: t + 1, i] - sigma[: t + 1, i], mu[: t + 1, i] + sigma[: t + 1, i], color="tab:red", alpha=0.25, lw=0)
@@ -423,7 +426,7 @@ def render_episode_video(npz: Path, out: Path, fps: float = 10.0, stride: int = 
             if goal_y is not None:
                 ax.axhline(goal_y[i], color="gold", lw=1.5, ls=":", label="goal")
             if i == 0:
-                ax.legend(handles=legend, fontsize=6, loc="upper right")
+                ax.legend(handles=legend, fontsize=5, loc="upper left", framealpha=0.5)
             ax.set_xlim(0, steps + horizon)
             ax.set_ylim(*series_limits[i])
             ax.set_ylabel(names[i], fontsize=6)

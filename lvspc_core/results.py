@@ -12,6 +12,7 @@ Layout of ``OUT/``::
     success.png        success rate on the test tasks versus training episodes
     episodes/          episode-XXXX.npz: recorded frames of the episodes in ``record_episodes`` (for videos)
     .lock              held (flock) by the process running the run, so two never write it at once
+    run.log            progress lines of a run executed by ``lvspc sweep`` (appended on every resume)
 
 Every file is replaced atomically (write to a temporary file in the same folder, fsync, rename), and the
 JSON-lines files are rewritten from the in-memory record on resume so each episode appears exactly once.
@@ -102,6 +103,13 @@ class RunDirectory:
 
     def exists(self) -> bool:
         return self.config.exists()
+
+    def remove_temporaries(self) -> list[Path]:
+        """Delete the half-written temporary files a kill can leave (the real files are never partial)."""
+        stale = [p for p in self.root.glob(".*.tmp") if p.is_file()] if self.root.exists() else []
+        for p in stale:
+            p.unlink(missing_ok=True)
+        return stale
 
     def episode_file(self, episode: int) -> Path:
         return self.episodes / f"episode-{episode:04d}.npz"

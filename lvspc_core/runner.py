@@ -441,6 +441,7 @@ def run(config: RunConfig, out: Path, registry: Registry, resume: bool = False, 
     if resume and not RunDirectory(out).exists():
         raise RunError(f"--resume: {out} holds no run (no config.json); start one with --out {out}")
     with RunDirectory(out).lock():
+        RunDirectory(out).remove_temporaries()
         return _run(config, out, registry, resume, progress)
 
 

@@ -21,6 +21,7 @@ Workers build their plugin registry with :func:`lvspc_core.plugins.load_plugins`
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import importlib
 import json
 import multiprocessing
@@ -237,7 +238,10 @@ def execute_run(
     registry_factory: str | None = None,
     threads: int | None = None,
 ) -> dict[str, Any]:
-    """Run (or resume) one run of a sweep in this process; module-level so a spawned worker can import it."""
+    """Run (or resume) one run of a sweep in this process; module-level so a spawned worker can import it.
+
+    The run's progress lines (episodes, evaluations) are appended to ``OUT/.../run.log``.
+    """
     import torch
 
     from lvspc_core.runner import run
@@ -245,7 +249,11 @@ def execute_run(
     if threads is not None:
         torch.set_num_threads(threads)
     registry = _load_registry(registry_factory)
-    return run(RunConfig.model_validate(dict(config)), Path(out), registry, resume=resume, progress=False)
+    log = Path(out) / "run.log"
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with open(log, "a", buffering=1) as fh, contextlib.redirect_stdout(fh), contextlib.redirect_stderr(fh):
+        print(f"--- {'resuming' if resume else 'starting'} (pid {os.getpid()}, {threads or torch.get_num_threads()} threads)")
+        return run(RunConfig.model_validate(dict(config)), Path(out), registry, resume=resume, progress=True)
 
 
 def prepare_perception(runs: Sequence[PlannedRun], registry: Any, log: Callable[[str], None]) -> None:
