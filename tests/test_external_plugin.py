@@ -48,16 +48,18 @@ def test_pip_installed_guide_plugin_is_discovered_checked_and_tested(tmp_path: P
     )
     assert any(p.name.startswith("lvspc_sled-0.1.0") for p in site.glob("*.dist-info"))
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (str(site), os.environ.get("PYTHONPATH")) if p)}
-    lvspc = [sys.executable, "-m", "lvspc_core.cli"]
-
-    listed = subprocess.run([*lvspc, "plugins", "--json"], capture_output=True, text=True, env=env, timeout=300, cwd=tmp_path)
-    assert listed.returncode == 0, listed.stderr
-    [sled] = [c for c in json.loads(listed.stdout)["components"] if c["name"] == "sled"]
+    # `lvspc plugins --json` then `lvspc check sled`, in one fresh interpreter (imports are paid once)
+    script = (
+        "import sys; from lvspc_core.cli import main; a = main(['plugins', '--json']); print('=' * 8); "
+        "sys.exit(a or main(['check', 'sled']))"
+    )
+    cli = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=300, cwd=tmp_path)
+    assert cli.returncode == 0, cli.stdout + cli.stderr
+    listing, checked = cli.stdout.split("=" * 8 + "\n")
+    [sled] = [c for c in json.loads(listing)["components"] if c["name"] == "sled"]
     assert (sled["kind"], sled["distribution"], sled["version"], sled["plugin"]) == ("model", "lvspc-sled", "0.1.0", "sled")
-
-    checked = subprocess.run([*lvspc, "check", "sled"], capture_output=True, text=True, env=env, timeout=300, cwd=tmp_path)
-    assert checked.returncode == 0, checked.stdout + checked.stderr
-    assert "PASS  sled-check_torch_gradients_match_jacobian" in checked.stdout
+    assert "PASS  sled-check_torch_gradients_match_jacobian" in checked
+    assert not [line for line in checked.splitlines() if line.startswith("FAIL")]
 
     tests = subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--rootdir", str(package), str(package / "tests")],
