@@ -2,17 +2,15 @@
 
     ./dev python benchmarks/bench_symbolic.py [--samples 1000] [--horizon 40] [--repeats 30] [--write]
 
-The hand-written version below follows the cart-pole plugin's equations (RK4, 4 substeps, rotation of the
-cart-to-mass vector), so both compute the same numbers (checked before timing). ``--write`` records the
+The hand-written version below follows the cart-pole plugin's equations (exact damping flow split around RK4,
+4 substeps, rotation of the cart-to-mass vector), so both compute the same numbers (checked before timing). ``--write`` records the
 result in docs/performance.md (section "Symbolic dynamics").
 """
 
 from __future__ import annotations
 
 import argparse
-import platform
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -29,34 +27,45 @@ FORCE_SCALE, GRAVITY, MIN_LENGTH, SMOOTH, EPS, SUBSTEPS, DT = 20.0, 9.81, 0.05, 
 
 
 def cartpole_by_hand(z: torch.Tensor, u: torch.Tensor, rho: torch.Tensor) -> torch.Tensor:
-    """The cart-pole step as a person would write it in torch (same maths as lvspc_cartpole.dynamics)."""
+    """The cart-pole step as a person would write it in torch (same maths as lvspc_cartpole.dynamics:
+    Strang splitting of an exact damping flow and RK4 of the conservative part, 4 substeps)."""
     x_cart, x_mass, y_mass, v, w = z.unbind(-1)
     force = FORCE_SCALE * u[..., 0]
     m_cart, m_pole, damping = rho.unbind(-1)
+    total = m_cart + m_pole
     dx, dy = x_mass - x_cart, y_mass
     radius = torch.sqrt(dx * dx + dy * dy + EPS * EPS)
     length = 0.5 * (radius + MIN_LENGTH + torch.sqrt((radius - MIN_LENGTH) ** 2 + SMOOTH * SMOOTH))
     sin0, cos0 = dx / radius, -dy / radius
 
-    def derivative(phi, v, w):
+    def direction(phi):
         cp, sp = torch.cos(phi), torch.sin(phi)
-        s = sin0 * cp + cos0 * sp
-        c = cos0 * cp - sin0 * sp
-        acc = (force + m_pole * s * (length * w * w + GRAVITY * c) + damping * c * w / length) / (m_cart + m_pole * s * s)
-        alpha = -(c * acc + GRAVITY * s) / length - damping * w / (m_pole * length * length)
-        return v, w, acc, alpha
+        return sin0 * cp + cos0 * sp, cos0 * cp - sin0 * sp
+
+    def conservative(phi, v, w):
+        s, c = direction(phi)
+        acc = (force + m_pole * s * (length * w * w + GRAVITY * c)) / (m_cart + m_pole * s * s)
+        return v, w, acc, -(c * acc + GRAVITY * s) / length
+
+    def damp(phi, v, w, duration):
+        s, c = direction(phi)
+        rate = damping * total / (m_pole * length * length * (m_cart + m_pole * s * s))
+        w_next = w * torch.exp(-rate * duration)
+        return v - m_pole * length * c * (w_next - w) / total, w_next
 
     h = DT / SUBSTEPS
     x, phi = x_cart, torch.zeros_like(x_cart)
-    for _ in range(SUBSTEPS):
-        k1 = derivative(phi, v, w)
-        k2 = derivative(phi + 0.5 * h * k1[1], v + 0.5 * h * k1[2], w + 0.5 * h * k1[3])
-        k3 = derivative(phi + 0.5 * h * k2[1], v + 0.5 * h * k2[2], w + 0.5 * h * k2[3])
-        k4 = derivative(phi + h * k3[1], v + h * k3[2], w + h * k3[3])
+    v, w = damp(phi, v, w, 0.5 * h)
+    for i in range(SUBSTEPS):
+        k1 = conservative(phi, v, w)
+        k2 = conservative(phi + 0.5 * h * k1[1], v + 0.5 * h * k1[2], w + 0.5 * h * k1[3])
+        k3 = conservative(phi + 0.5 * h * k2[1], v + 0.5 * h * k2[2], w + 0.5 * h * k2[3])
+        k4 = conservative(phi + h * k3[1], v + h * k3[2], w + h * k3[3])
         x = x + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
         phi = phi + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
         v = v + h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
         w = w + h / 6 * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3])
+        v, w = damp(phi, v, w, h if i + 1 < SUBSTEPS else 0.5 * h)
     cp, sp = torch.cos(phi), torch.sin(phi)
     return torch.stack([x, x + dx * cp - dy * sp, dx * sp + dy * cp, v, w], -1)
 
@@ -114,7 +123,7 @@ def main() -> None:
         "",
         machine_line(),
         "",
-        f"Rollout of the `cartpole` model, {args.samples} samples × {args.horizon} steps (RK4, 4 substeps per step; "
+        f"Rollout of the `cartpole` model, {args.samples} samples × {args.horizon} steps (split RK4, 4 substeps per step; "
         f"CasADi SX function of {instructions} instructions), median of {args.repeats} runs, under `torch.inference_mode()`.",
         "",
         "| dtype | generated from CasADi (ms) | hand-written torch (ms) | ratio | generated, forward+backward (ms) | max abs difference |",
