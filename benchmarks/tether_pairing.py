@@ -184,7 +184,7 @@ def plot(results: dict[str, dict], path: Path) -> None:
     ax.set_yscale("log")
     ax.set_xticks(HORIZONS)
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7, loc="upper left", ncol=2)
     ax.set_title("cart-pole prediction of the tethered mass")
     fig.tight_layout()
     fig.savefig(path, dpi=120)

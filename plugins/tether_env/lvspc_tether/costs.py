@@ -37,7 +37,7 @@ from lvspc_tether.tasks import Task
 #: Index of each cart-pole state entry: z = [x_cart, x_mass, y_mass, ẋ_cart, θ̇] (the paper's order).
 CART_X, MASS_X, MASS_Y, CART_VX, THETA_DOT = range(5)
 CARTPOLE_STATE_DIM = 5
-#: Entries of σᶻ the uncertainty term uses (the position entries).
+#: Entries of σᶻ the uncertainty term uses (the position entries, contiguous).
 POSITION_ENTRIES = (CART_X, MASS_X, MASS_Y)
 
 
@@ -61,10 +61,15 @@ def env_cost(
     return delta * (dist + g.OFF_SCREEN_WEIGHT * off + g.COLLISION_WEIGHT * hit)
 
 
+def _so_far(flags: torch.Tensor) -> torch.Tensor:
+    """``out[..., t]`` = any(flags[..., :t + 1]): "happened at or before t" (a cumulative count, not cummax,
+    which is several times slower on CPU)."""
+    return torch.cumsum(flags.to(torch.int32), dim=-1) > 0
+
+
 def _exclusive_any(flags: torch.Tensor) -> torch.Tensor:
     """``out[..., t]`` = any(flags[..., :t]) (False at t = 0): "happened before t"."""
-    before = torch.cummax(flags.to(torch.uint8), dim=-1).values
-    return torch.cat([torch.zeros_like(before[..., :1]), before[..., :-1]], dim=-1).bool()
+    return (torch.cumsum(flags.to(torch.int32), dim=-1) - flags.to(torch.int32)) > 0
 
 
 class CartpoleTetherCost:
@@ -106,9 +111,9 @@ class CartpoleTetherCost:
     def terms(self, z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float) -> dict[str, torch.Tensor]:
         cart, mass = self._positions(z)
         delta = self.goal_memory(z)
-        touched = torch.cummax(self.collides(z).to(torch.uint8), dim=-1).values.to(z.dtype)
+        touched = _so_far(self.collides(z)).to(z.dtype)
         off = (shapes.off_screen(mass) | shapes.off_screen(cart)).to(z.dtype)
-        std = sigma[..., list(POSITION_ENTRIES)]
+        std = sigma[..., POSITION_ENTRIES[0] : POSITION_ENTRIES[-1] + 1]
         return {
             "distance": delta * shapes.distance_to_goal(mass, self.goal),
             "off_screen": delta * (g.OFF_SCREEN_WEIGHT * off),

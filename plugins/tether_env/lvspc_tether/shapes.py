@@ -24,18 +24,20 @@ def _amin(x: Array, axis: int) -> Array:
     return np.min(x, axis=axis)
 
 
-def _norm(v: Array) -> Array:
-    return ((v * v).sum(-1)) ** 0.5
+def _hypot(x: Array, y: Array) -> Array:
+    return (x * x + y * y) ** 0.5
 
 
 def point_segment_distance(p: Array, a: Array, b: Array) -> Array:
-    """Distance ``[...]`` from points p to segments a–b (all ``[..., 2]``, broadcast); a = b is a point."""
-    d = b - a
-    dd = (d * d).sum(-1)
-    t = ((p - a) * d).sum(-1) / (dd + 1e-12)
-    t = t.clip(0.0, 1.0)
-    closest = a + t[..., None] * d
-    return _norm(p - closest)
+    """Distance ``[...]`` from points p to segments a–b (all ``[..., 2]``, broadcast); a = b is a point.
+
+    Written on the x and y columns: elementwise ops on ``[K, T]`` tensors are several times cheaper than the
+    same ops on ``[K, T, 2]`` with a reduction over the last axis.
+    """
+    dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
+    px, py = p[..., 0] - a[..., 0], p[..., 1] - a[..., 1]
+    t = ((px * dx + py * dy) / (dx * dx + dy * dy + 1e-12)).clip(0.0, 1.0)
+    return _hypot(px - t * dx, py - t * dy)
 
 
 def polyline_distance(points: Array, centre: Array) -> Array:
@@ -52,7 +54,7 @@ def tether_hits_target(points: Array, centre: Array, radius: float = g.TARGET_RA
 def mass_attachment(cart: Array, mass: Array) -> Array:
     """Where a straight tether from the cart pivot meets the mass surface (its end segment stops there)."""
     d = mass - cart
-    return mass - g.MASS_RADIUS * d / (_norm(d)[..., None] + 1e-12)
+    return mass - g.MASS_RADIUS * d / (_hypot(d[..., 0], d[..., 1])[..., None] + 1e-12)
 
 
 def pole_hits_target(cart: Array, mass: Array, centre: Array, radius: float = g.TARGET_RADIUS) -> Array:
@@ -68,7 +70,7 @@ def pole_hits_target(cart: Array, mass: Array, centre: Array, radius: float = g.
 
 def distance_to_goal(mass: Array, goal: Array) -> Array:
     """Euclidean distance ``[...]`` from the mass centre to the goal (target centre)."""
-    return _norm(mass - goal)
+    return _hypot(mass[..., 0] - goal[..., 0], mass[..., 1] - goal[..., 1])
 
 
 def goal_reached(mass: Array, goal: Array, radius: float = g.TARGET_RADIUS) -> Array:
