@@ -165,3 +165,16 @@ def test_check_needs_names_or_all(capsys) -> None:
     assert main(["check"]) == 2
     assert main(["check", "--all", "cartpole"]) == 2
     assert "--all" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_train_collects_then_trains_on_the_toy_pair(plugins, capsys, tmp_path) -> None:
+    """The pipeline commands reach the perception stage with the paired renderer (smoke sizes, 16×16 toy images)."""
+    out = tmp_path / "perception"
+    args = ["--model", "toy_integrator", "--env", "toy_track", "--preset", "smoke", "--device", "cpu", "--seed", "1",
+            "--set", "perception.trajectories=8", "--set", "perception.steps=5", "--out", str(out)]
+    assert main(["train", *args]) == 0
+    printed = capsys.readouterr().out
+    assert f"ensemble: {out}" in printed and (out / "data").is_dir()
+    assert main(["collect", *args[:-1], str(tmp_path / "data")]) == 0
+    assert f"dataset: {tmp_path / 'data'}" in capsys.readouterr().out
