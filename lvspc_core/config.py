@@ -101,6 +101,9 @@ class GPConfig(_Section):
     lowrank_rank: int = Field(32, ge=1, description="rank of the low-rank variance path")
     window: int = Field(20, ge=2, description="steps per training window (trajectories are cut, overlapping 1)")
     batch_windows: int = Field(32, ge=1, description="windows per Adam step (bounds a fit's cost whatever |D|)")
+    fit_threads: int = Field(
+        1, ge=0, description="torch intra-op threads during a fit (0: leave torch's setting); its ops are small"
+    )
 
 
 class RunConfig(BaseModel):
