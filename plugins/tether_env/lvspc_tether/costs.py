@@ -8,7 +8,7 @@ How the terms are read here (and why):
 * ``distance``: δ_g[t]·‖mass_t − goal‖. δ_g is exclusive: the step that reaches the goal still pays its
   (small, < GOAL_TOLERANCE) distance, the steps after it pay nothing, because the task is to *hit* the target,
   not to stay there.
-* ``collision``: 10·[the pole touched the target at or before t]. The env ends the episode at the first
+* ``collision``: 10·[the pole or the cart touched the target at or before t]. The env ends the episode at the first
   touch, so a predicted trajectory that touches is failed from then on; a memory (instead of the paper's
   per-step indicator) stops MPPI from trading one 10-cost step for a shorter path *through* the target:
   a touch costs 10 at every later step until the goal (if reached at all).
@@ -48,7 +48,7 @@ def env_cost(
     task: Task,
     reached_before: bool,
 ) -> float:
-    """c_env of one true state: δ_g·dist + OffScreen + 10·collision, from true world positions.
+    """c_env of one true state: δ_g·dist + OffScreen + 10·(tether or cart touch), from true world positions.
 
     ``tether_points [P, 2]`` is the real tether's polyline (pivot … mass surface); ``reached_before`` is the
     goal memory (the env ends at the goal, so within an episode it is False at every step it prices).
@@ -57,7 +57,9 @@ def env_cost(
     delta = 0.0 if reached_before else 1.0
     dist = float(shapes.distance_to_goal(np.asarray(mass, float), goal))
     off = bool(shapes.off_screen(np.asarray(mass, float)) | shapes.off_screen(np.asarray(cart, float)))
-    hit = bool(shapes.tether_hits_target(np.asarray(tether_points, float), goal, task.radius))
+    hit = bool(shapes.tether_hits_target(np.asarray(tether_points, float), goal, task.radius)) or bool(
+        shapes.cart_hits_target(np.asarray(cart, float), goal, task.radius)
+    )
     return delta * (dist + g.OFF_SCREEN_WEIGHT * off + g.COLLISION_WEIGHT * hit)
 
 
@@ -99,9 +101,11 @@ class CartpoleTetherCost:
         return shapes.goal_reached(mass, self.goal, self.radius)
 
     def collides(self, z: torch.Tensor) -> torch.Tensor:
-        """Bool ``[..., T]``: the pole (cart pivot to mass surface) overlaps the target disk."""
+        """Bool ``[..., T]``: the pole (cart pivot to mass surface) or the cart overlaps the target disk."""
         cart, mass = self._positions(z)
-        return shapes.pole_hits_target(cart, mass, self.goal, self.radius)
+        return shapes.pole_hits_target(cart, mass, self.goal, self.radius) | shapes.cart_hits_target(
+            cart, self.goal, self.radius
+        )
 
     def goal_memory(self, z: torch.Tensor) -> torch.Tensor:
         """δ_g ``[..., T]``: 0 where the goal was reached at an earlier step of the trajectory, else 1."""

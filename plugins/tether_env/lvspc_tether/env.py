@@ -7,9 +7,10 @@ The first event ends the episode (a touch and a goal in the same substep count a
 
 ``info`` of ``reset`` and ``step``:
 
-* ``goal_reached``, ``failed``, ``failure_reason`` (``"tether_collision"`` or None), ``events`` =
-  {``goal_reached``, ``tether_collision``, ``off_screen``} (off screen: the mass centre is outside the camera's
-  view at the end of the step; not a failure, the episode goes on and the cost pays for it);
+* ``goal_reached``, ``failed``, ``failure_reason`` (``"tether_collision"``, ``"cart_collision"`` or None),
+  ``events`` = {``goal_reached``, ``tether_collision``, ``cart_collision``, ``off_screen``} (off screen: the mass
+  centre is outside the camera's view at the end of the step; not a failure, the episode goes on and the cost
+  pays for it; a cart touch needs a hand-made target: sampled ones stay below the cart);
 * ``true_state``: float64 ``[TRUE_STATE_DIM]`` laid out as :data:`TRUE_STATE_LAYOUT` (qpos, qvel, then the
   mass centre, its velocity and the cart pivot in world (x, y)); :func:`unpack_true_state` names the parts;
 * ``mass_position``, ``mass_velocity``, ``cart_position`` (world [x, y]), ``cart_velocity`` (m/s),
@@ -40,7 +41,8 @@ TRUE_STATE_LAYOUT: tuple[tuple[str, int], ...] = (
 TRUE_STATE_DIM = sum(n for _, n in TRUE_STATE_LAYOUT)
 
 COLLISION = "tether_collision"
-EVENT_NAMES = ("goal_reached", COLLISION, "off_screen")
+CART_COLLISION = "cart_collision"
+EVENT_NAMES = ("goal_reached", COLLISION, CART_COLLISION, "off_screen")
 
 
 def unpack_true_state(state: np.ndarray) -> dict[str, np.ndarray]:
@@ -115,6 +117,7 @@ class TetherEnv:
         events = {
             "goal_reached": bool(shapes.goal_reached(self._mass(), goal, task.radius)),
             COLLISION: bool(shapes.tether_hits_target(self._tether_points(), goal, task.radius)),
+            CART_COLLISION: bool(shapes.cart_hits_target(self._cart(), goal, task.radius)),
             "off_screen": bool(shapes.off_screen(self._mass())),
         }
         return self._observe(), self._info(events)
@@ -132,8 +135,9 @@ class TetherEnv:
         events = {name: False for name in EVENT_NAMES}
         for _ in range(g.SUBSTEPS):
             mujoco.mj_step(m, d)
-            if shapes.tether_hits_target(self._tether_points(), goal, self._task.radius):
-                events[COLLISION] = True
+            events[COLLISION] = bool(shapes.tether_hits_target(self._tether_points(), goal, self._task.radius))
+            events[CART_COLLISION] = bool(shapes.cart_hits_target(self._cart(), goal, self._task.radius))
+            if events[COLLISION] or events[CART_COLLISION]:
                 break
             if shapes.goal_reached(self._mass(), goal, self._task.radius):
                 events["goal_reached"] = True
@@ -146,7 +150,7 @@ class TetherEnv:
             )
         events["off_screen"] = bool(shapes.off_screen(self._mass()))
         self._steps += 1
-        terminated = events["goal_reached"] or events[COLLISION]
+        terminated = events["goal_reached"] or events[COLLISION] or events[CART_COLLISION]
         truncated = not terminated and self._steps >= self.max_steps
         self._done = terminated or truncated
         info = self._info(events)
@@ -164,6 +168,9 @@ class TetherEnv:
     # ------------------------------------------------------------------------------------ internals
     def _mass(self) -> np.ndarray:
         return self.data.site_xpos[self._mass_site][[0, 2]].copy()
+
+    def _cart(self) -> np.ndarray:
+        return np.array([self.data.qpos[0], g.RAIL_Y])
 
     def _tether_points(self) -> np.ndarray:
         return self.data.xpos[self._tether_bodies][:, [0, 2]]
@@ -185,14 +192,14 @@ class TetherEnv:
         assert self._task is not None
         d = self.data
         mass, mass_vel = self._mass(), self._mass_velocity()
-        cart = np.array([d.qpos[0], g.RAIL_Y])
+        cart = self._cart()
         points = self._tether_points().copy()
         true_state = np.concatenate([d.qpos, d.qvel, mass, mass_vel, cart]).astype(np.float64)
         cost = costs.env_cost(mass, cart, points, self._task, reached_before=False)
         return {
             "goal_reached": events["goal_reached"],
-            "failed": events[COLLISION],
-            "failure_reason": COLLISION if events[COLLISION] else None,
+            "failed": events[COLLISION] or events[CART_COLLISION],
+            "failure_reason": next((e for e in (COLLISION, CART_COLLISION) if events[e]), None),
             "events": dict(events),
             "true_state": true_state,
             "env_cost": float(cost),

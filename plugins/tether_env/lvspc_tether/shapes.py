@@ -68,6 +68,17 @@ def pole_hits_target(cart: Array, mass: Array, centre: Array, radius: float = g.
     return point_segment_distance(centre, points_a, points_b) < radius + g.TETHER_RADIUS
 
 
+def cart_hits_target(cart: Array, centre: Array, radius: float = g.TARGET_RADIUS) -> Array:
+    """Bool ``[...]``: the cart box (CART_HALF_SIZE around the pivot) overlaps the target disk.
+
+    The sampler keeps targets below the cart, so only hand-made tasks can trigger it.
+    """
+    hw, hh = g.CART_HALF_SIZE
+    dx = (abs(centre[..., 0] - cart[..., 0]) - hw).clip(0.0, None)
+    dy = (abs(centre[..., 1] - cart[..., 1]) - hh).clip(0.0, None)
+    return _hypot(dx, dy) < radius
+
+
 def distance_to_goal(mass: Array, goal: Array) -> Array:
     """Euclidean distance ``[...]`` from the mass centre to the goal (target centre)."""
     return _hypot(mass[..., 0] - goal[..., 0], mass[..., 1] - goal[..., 1])

@@ -52,6 +52,13 @@ def test_a_touch_costs_ten_at_every_later_step() -> None:
     assert terms["collision"][0].tolist() == [0.0, 10.0, 10.0, 10.0]
 
 
+def test_the_cart_box_touching_a_target_on_the_rail_counts() -> None:
+    cost = _cost({"goal": [0.5, 0.0]})
+    edge = 0.5 - g.CART_HALF_SIZE[0] - g.TARGET_RADIUS
+    z = torch.tensor([_state(edge - 0.01, (edge - 0.01, -1.0)), _state(edge + 0.01, (edge + 0.01, -1.0))], dtype=F64)
+    assert cost.collides(z).tolist() == [False, True]
+
+
 def test_off_screen_counts_the_mass_and_the_cart() -> None:
     cost = _cost()
     z = torch.tensor(

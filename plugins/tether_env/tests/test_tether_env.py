@@ -81,6 +81,19 @@ def test_driving_the_tether_into_a_target_beside_the_cart_fails_the_episode(env:
         env.step([0.0])
 
 
+def test_a_hand_made_target_on_the_rail_is_a_cart_touch(env: TetherEnv) -> None:
+    task = {"goal": [0.5, 0.0], "radius": g.TARGET_RADIUS}
+    env.reset(seed=1, options={"task": task, "init_cart_x": 0.0})
+    for _ in range(40):
+        _, _, terminated, _, info = env.step([1.0])
+        if terminated:
+            break
+    assert info["failed"] and info["failure_reason"] == "cart_collision" and not info["events"]["tether_collision"]
+    # the box's right edge reached the disk: centre gap = half width + radius (to one substep of travel)
+    gap = 0.5 - info["cart_position"][0]
+    assert g.CART_HALF_SIZE[0] + g.TARGET_RADIUS - 0.05 < gap < g.CART_HALF_SIZE[0] + g.TARGET_RADIUS
+
+
 def test_goal_event_for_a_target_under_the_hanging_mass(env: TetherEnv) -> None:
     """The sampler never puts a target there, so the task is made by hand: the mass falls into it."""
     task = {"goal": [0.0, -1.0 - g.MASS_RADIUS - g.TARGET_RADIUS + 0.01], "radius": g.TARGET_RADIUS}
