@@ -230,6 +230,13 @@ class _Memoryless(ToyTrackCost):
         return {**super().terms(z, sigma, u, beta), "goal": (z[..., 0] - self.goal).abs()}
 
 
+class _AlwaysFloat64(ToyTrackCost):
+    """Ignores the dtype it is built for: its terms come out in float64 (e.g. a float64 constant table)."""
+
+    def terms(self, z, sigma, u, beta):
+        return {name: value.double() for name, value in super().terms(z, sigma, u, beta).items()}
+
+
 def _cost(factory: Callable[..., Any]) -> TaskCostSpec:
     return dataclasses.replace(toy_cost_spec(), factory=factory)
 
@@ -270,6 +277,7 @@ BROKEN: dict[str, Broken] = {
     "rewards_uncertainty": Broken("check_cost_uncertainty_monotone", lambda: _cost(_RewardsUncertainty)),
     "uncertainty_ignores_beta": Broken("check_cost_uncertainty_monotone", lambda: _cost(_UncertaintyWithoutBeta)),
     "memoryless_cost": Broken("check_cost_goal_memory", lambda: _cost(_Memoryless)),
+    "always_float64": Broken("check_cost_float32", lambda: _cost(_AlwaysFloat64)),
 }
 
 

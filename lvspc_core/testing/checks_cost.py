@@ -152,10 +152,33 @@ def check_cost_goal_memory(spec: TaskCostSpec, model: SimpleModel, task: Mapping
     )
 
 
+def check_cost_float32(spec: TaskCostSpec, model: SimpleModel, task: Mapping[str, Any]) -> str:
+    """Built for float32 (the online loop's default dtype), on the runner's device, the cost stays float32 there
+    and agrees with the float64 cost to float32 precision."""
+    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    z, sigma, u = _batch(model)
+    beta = _betas(spec)[-1]
+    reference = _step_cost(_build(spec, task), z, sigma, u, beta)
+    cost = spec.factory(task, device, torch.float32)
+    low = [a.to(device=device, dtype=torch.float32) for a in (z, sigma, u)]
+    for name, value in cost.terms(*low, beta).items():
+        assert value.dtype == torch.float32 and value.device.type == device.type, (
+            f"term {name!r} is {value.dtype} on {value.device} for a cost built for float32 on {device}"
+        )
+    total = cost(*low, beta)
+    assert total.dtype == torch.float32, f"the total cost is {total.dtype} for a cost built for float32"
+    steps = _step_cost(cost, *low, beta).to("cpu", torch.float64)
+    assert torch.allclose(steps, reference, rtol=1e-4, atol=1e-4, equal_nan=True), (
+        f"float32 and float64 step costs differ by up to {float((steps - reference).abs().nan_to_num().max()):.3g}"
+    )
+    return f"device {device}"
+
+
 CHECKS: tuple[Check, ...] = (
     check_cost_shapes,
     check_cost_finite,
     check_cost_batch_independent,
     check_cost_uncertainty_monotone,
     check_cost_goal_memory,
+    check_cost_float32,
 )
