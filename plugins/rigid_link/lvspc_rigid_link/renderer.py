@@ -53,10 +53,14 @@ def _colour(rng: np.random.Generator, count: int, nominal: tuple[float, float, f
 
 
 class RigidLinkRenderer:
-    """Renders ``z = [p_L, p_R]`` as RGB (3 channels) + normalised depth (1 channel), ``float32 [B, 4, H, W]``."""
+    """Renders ``z = [p_L, p_R]`` as RGB (3 channels) + normalised depth (1 channel), ``float32 [B, 4, H, W]``.
 
-    def __init__(self, resolution: int = 64) -> None:
+    ``threads``: torch intra-op threads while rendering (None: leave torch's setting alone).
+    """
+
+    def __init__(self, resolution: int = 64, threads: int | None = 1) -> None:
         self.resolution = resolution
+        self.threads = threads
         self.image_spec = ImageSpec(resolution, resolution, streams=(3, 1), stream_names=("rgb", "depth"))
         h = w = resolution
         self._tan = float(np.tan(np.deg2rad(camera.FOV_DEG) / 2.0))
@@ -158,10 +162,18 @@ class RigidLinkRenderer:
     def render(self, states: np.ndarray, appearance: Mapping[str, np.ndarray]) -> np.ndarray:
         states = np.asarray(states, dtype=np.float64)
         out = np.empty((len(states), *self.image_spec.shape), dtype=np.float32)
-        with torch.inference_mode():
-            for start in range(0, len(states), CHUNK):
-                rows = slice(start, start + CHUNK)
-                out[rows] = self._render_chunk(states[rows], {k: np.asarray(v)[rows] for k, v in appearance.items()})
+        before = torch.get_num_threads()
+        if self.threads is not None:
+            # many small elementwise ops: intra-op threads gain little and, on a loaded machine, OpenMP's
+            # contention made 2 threads ~10× slower than 1 (docs/rope.md); restored afterwards
+            torch.set_num_threads(self.threads)
+        try:
+            with torch.inference_mode():
+                for start in range(0, len(states), CHUNK):
+                    rows = slice(start, start + CHUNK)
+                    out[rows] = self._render_chunk(states[rows], {k: np.asarray(v)[rows] for k, v in appearance.items()})
+        finally:
+            torch.set_num_threads(before)
         return out
 
     def _render_chunk(self, states: np.ndarray, app: Mapping[str, np.ndarray]) -> np.ndarray:

@@ -61,6 +61,7 @@ ROPE_MASS = 0.02  # kg per segment
 ROPE_COLOUR = (0.85, 0.15, 0.1, 1.0)
 OBSTACLE_COLOUR = (0.35, 0.45, 0.6, 1.0)
 TABLE_COLOUR = (0.75, 0.7, 0.6, 1.0)
+_SNAG_NAMES = frozenset(b.name for b in layout.OBSTACLES if b.snag)
 
 
 @dataclass(frozen=True)
@@ -152,7 +153,9 @@ class RopeEnv:
         if task is None:
             left, right = layout.start_distribution(np.random.default_rng(seed))
             task = make_task(left, right)
-        self._task = {k: (list(v) if isinstance(v, (list, tuple, np.ndarray)) else v) for k, v in task.items()}
+        self._task = {  # JSON-able: arrays become lists of floats
+            k: ([float(x) for x in v] if isinstance(v, (list, tuple, np.ndarray)) else v) for k, v in task.items()
+        }
         self._build(np.asarray(task["start_left"], dtype=np.float64), np.asarray(task["start_right"], dtype=np.float64))
         self._steps = 0
         contacts = self._contacts()
@@ -386,7 +389,7 @@ class RopeEnv:
         centre = nodes[len(nodes) // 2]
         grippers = self.gripper_positions()
         reached = bool(np.linalg.norm(centre - self._goal) <= layout.GOAL_RADIUS)
-        snags = sorted([seg, name] for seg, name in contacts if any(b.snag and b.name == name for b in layout.OBSTACLES))
+        snags = sorted([seg, name] for seg, name in contacts if name in _SNAG_NAMES)
         events = {"goal_reached": reached, "snagged": bool(snags), "obstacle_contact": bool(contacts)}
         return {
             "goal_reached": reached,

@@ -1,0 +1,148 @@
+"""Per-step timings of the rope env (IK, physics, render), reset, the rigid-link renderer and the task cost.
+
+    ./dev python benchmarks/rope_timings.py [--steps 60] [--frames 2048] [--no-write]
+
+Prints a markdown table and writes it into docs/rope.md between the ``rope-timings`` markers, with the
+command and the machine. Medians over the steps (each 0.1 s control step = 24 physics substeps at 240 Hz).
+Timings on a shared machine are noisy: the table says how loaded it was (1-minute load average).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import re
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lvspc_rigid_link.model import RIGID_LINK_MODEL
+from lvspc_rigid_link.renderer import RigidLinkRenderer
+from lvspc_rope import layout
+from lvspc_rope.cost import RopeRigidLinkCost
+from lvspc_rope.distance_field import compute_distance_field
+from lvspc_rope.env import RopeEnv, make_task
+
+DOC = Path(__file__).resolve().parent.parent / "docs" / "rope.md"
+BEGIN, END = "<!-- rope-timings:begin -->", "<!-- rope-timings:end -->"
+
+
+def env_timings(resolution: int, steps: int) -> dict[str, float]:
+    env = RopeEnv(resolution)
+    rng = np.random.default_rng(0)
+    resets, ik, physics, render, total = [], [], [], [], []
+    for task in env.test_tasks()[:3]:
+        t0 = time.perf_counter()
+        env.reset(options={"task": task})
+        resets.append(time.perf_counter() - t0)
+        for _ in range(steps // 3):
+            t0 = time.perf_counter()
+            env.step(rng.uniform(env.action_low, env.action_high))
+            total.append(time.perf_counter() - t0)
+            ik.append(env.timings.ik)
+            physics.append(env.timings.physics)
+            render.append(env.timings.render)
+    env.close()
+    med = statistics.median
+    return {
+        "reset": med(resets),
+        "ik": med(ik),
+        "physics": med(physics),
+        "render": med(render),
+        "step": med(total),
+    }
+
+
+def renderer_fps(resolution: int, frames: int, threads: int) -> float:
+    renderer = RigidLinkRenderer(resolution, threads=threads)
+    rng = np.random.default_rng(0)
+    states = RIGID_LINK_MODEL.sample_states(rng, frames)
+    appearance = renderer.sample_appearance(rng, frames)
+    renderer.render(states[:64], {k: v[:64] for k, v in appearance.items()})  # warm-up
+    t0 = time.perf_counter()
+    renderer.render(states, appearance)
+    return frames / (time.perf_counter() - t0)
+
+
+def cost_time(samples: int = 1000, horizon: int = 40) -> float:
+    cost = RopeRigidLinkCost(make_task(*layout.test_starts(1)[0]), torch.device("cpu"), torch.float32)
+    z = torch.as_tensor(RIGID_LINK_MODEL.sample_states(np.random.default_rng(0), samples * horizon), dtype=torch.float32)
+    z = z.reshape(samples, horizon, 6)
+    sigma = torch.full_like(z, 0.01)
+    with torch.inference_mode():
+        cost(z, sigma, z, 1000.0)
+        times = []
+        for _ in range(10):
+            t0 = time.perf_counter()
+            cost(z, sigma, z, 1000.0)
+            times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def field_time() -> float:
+    t0 = time.perf_counter()
+    compute_distance_field(
+        layout.OBSTACLES + (layout.TABLE,), layout.GOAL, layout.FIELD_LOWER, layout.FIELD_UPPER,
+        layout.FIELD_RESOLUTION, layout.ROPE_RADIUS,
+    )
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=60, help="env steps per resolution (over 3 test tasks)")
+    parser.add_argument("--frames", type=int, default=2048, help="rigid-link frames per renderer measurement")
+    parser.add_argument("--no-write", action="store_true", help="print only; leave docs/rope.md alone")
+    args = parser.parse_args()
+
+    load = os.getloadavg()[0]
+    rows = []
+    for res in (64, 128):
+        t = env_timings(res, args.steps)
+        rows.append(
+            f"| env `rope{'' if res == 64 else '128'}` {res}×{res} | {1e3 * t['ik']:.1f} | {1e3 * t['physics']:.1f} | "
+            f"{1e3 * t['render']:.1f} | {1e3 * t['step']:.1f} | {1e3 * t['reset']:.0f} |"
+        )
+    fps = {(res, th): renderer_fps(res, args.frames if res == 64 else args.frames // 4, th) for res in (64, 128) for th in (1, 2)}
+    lines = [
+        BEGIN,
+        f"Command: `./dev python benchmarks/rope_timings.py --steps {args.steps} --frames {args.frames}`  ",
+        f"Machine: {platform.machine()} {platform.processor() or ''} {os.cpu_count()} CPUs, Python "
+        f"{platform.python_version()}, torch {torch.__version__}; 1-minute load average {load:.1f} when started "
+        "(shared machine: numbers under load, ±2×).",
+        "",
+        "Env, medians per 0.1 s control step (random actions, 3 test tasks):",
+        "",
+        "| | IK (ms) | physics, 24 substeps (ms) | render RGBD (ms) | whole step (ms) | reset (ms) |",
+        "|---|---:|---:|---:|---:|---:|",
+        *rows,
+        "",
+        "Rigid-link renderer (ray casting in torch, batches of 256):",
+        "",
+        "| resolution | frames/s, 1 torch thread (the default) | frames/s, 2 torch threads |",
+        "|---|---:|---:|",
+        *[f"| {res}×{res} | {fps[(res, 1)]:.0f} | {fps[(res, 2)]:.0f} |" for res in (64, 128)],
+        "",
+        f"Task cost for K·T = 1000·40 links (distance field + collision + uncertainty): {1e3 * cost_time():.1f} ms. "
+        f"Distance field (grid {layout.FIELD_RESOLUTION} m, Dijkstra): {1e3 * field_time():.0f} ms, once per process.",
+        END,
+    ]
+    text = "\n".join(lines)
+    print(text)
+    if not args.no_write:
+        doc = DOC.read_text() if DOC.exists() else ""
+        if BEGIN in doc and END in doc:
+            doc = re.sub(re.escape(BEGIN) + ".*?" + re.escape(END), lambda _: text, doc, flags=re.S)
+        else:
+            doc = doc + "\n" + text + "\n"
+        DOC.write_text(doc)
+        print(f"\nwritten to {DOC}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
