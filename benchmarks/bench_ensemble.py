@@ -124,8 +124,9 @@ def bench_arch(
         times = _timeit(step, train_steps, device, warmup=2)
         results[name]["train_img_s"] = m * batch / statistics.median(times)
 
-    # ---- inference: one image, and a batch of 256, through all members
+    # ---- inference: one image, and batches of 16 and 256, through all members
     one = torch.rand(1, *spec.shape, device=device)
+    some = torch.rand(16, *spec.shape, device=device)
     many = torch.rand(256, *spec.shape, device=device)
     grouped_eval = stack_members(members).eval()
     with torch.inference_mode():
@@ -137,6 +138,8 @@ def bench_arch(
         for name, fwd in forwards.items():
             lat = _timeit(lambda: fwd(one), latency_reps, device, warmup=10)
             results[name]["latency_ms"] = 1e3 * statistics.median(lat)
+            thr = _timeit(lambda: fwd(some), max(5, latency_reps // 10), device, warmup=3)
+            results[name]["infer16_img_s"] = 16 / statistics.median(thr)
             thr = _timeit(lambda: fwd(many), max(3, latency_reps // 20), device, warmup=2)
             results[name]["infer_img_s"] = 256 / statistics.median(thr)
     return results
@@ -194,14 +197,13 @@ def main(argv: list[str] | None = None) -> int:
                     print(
                         f"{preset:6s} M={arch.members:2d} {n_params / 1e6:5.2f}M params {device.type} "
                         f"threads={threads} {variant:8s} train {r['train_img_s']:8.0f} img/s  "
-                        f"1 image {r['latency_ms']:6.2f} ms  batch-256 {r['infer_img_s']:8.0f} img/s",
+                        f"1 image {r['latency_ms']:6.2f} ms  batch-16 {r['infer16_img_s']:7.0f} img/s  "
+                        f"batch-256 {r['infer_img_s']:7.0f} img/s",
                         flush=True,
                     )
 
     lines = [
-        f"Command: `./dev python benchmarks/{Path(__file__).name} {' '.join(argv if argv is not None else sys.argv[1:])}`".replace(
-            " `", "`"
-        ).replace("py`", "py`"),
+        "Command: `" + " ".join(["./dev python", f"benchmarks/{Path(__file__).name}", *(argv if argv is not None else sys.argv[1:])]) + "`",
         "",
         f"Machine: {_cpu_name()}, {os.cpu_count()} logical CPUs, torch {torch.__version__}"
         + (f", GPU {torch.cuda.get_device_name()}" if torch.cuda.is_available() else ", no GPU")
@@ -209,16 +211,16 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"Images {spec.height}×{spec.width}×{spec.channels}, batch per member = preset's `batch_size`, Adam, "
         "Gaussian NLL, each member on its own mini-batch. *train* = images/s over all members; "
-        "*1 image* = median latency of one image through all members; *batch 256* = inference images/s "
-        "(each image through all members).",
+        "*1 image* = median latency of one image through all members; *batch 16/256* = inference "
+        "images/s at that batch size (each image through all members).",
         "",
-        "| preset | M | params/member | device | threads | variant | train img/s | 1 image (ms) | batch 256 img/s |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| preset | M | params/member | device | threads | variant | train img/s | 1 image (ms) | batch 16 img/s | batch 256 img/s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for preset, members, n_params, dev, threads, variant, r in rows:
         lines.append(
             f"| {preset} | {members} | {n_params / 1e6:.2f} M | {dev} | {threads} | {variant} | "
-            f"{r['train_img_s']:.0f} | {r['latency_ms']:.2f} | {r['infer_img_s']:.0f} |"
+            f"{r['train_img_s']:.0f} | {r['latency_ms']:.2f} | {r['infer16_img_s']:.0f} | {r['infer_img_s']:.0f} |"
         )
     best: dict[tuple[str, str], tuple[str, str]] = {}
     for preset in args.presets:
@@ -231,10 +233,10 @@ def main(argv: list[str] | None = None) -> int:
     lines += ["", "Fastest here: " + "; ".join(f"{p} on {d}: train with **{t}**, infer with **{i}**" for (p, d), (t, i) in best.items()) + "."]
     lines += [
         "",
-        "What the code does with this: `train_ensemble` uses the backend named by `perception.train_backend` "
-        "(default `auto`: grouped on CUDA, and on CPU the loop for wide members and the grouped form for "
-        "narrow ones — see docs/perception.md); `Ensemble.predict` always uses the grouped form with the first "
-        "convolution shared across members (one input, no copy).",
+        "What the code does with this: `train_ensemble` uses `perception.train_backend` (default `auto`: the "
+        "member loop on CPU, grouped on CUDA — no GPU was available to measure that choice); "
+        "`Ensemble.predict` sends batches of up to `GROUPED_MAX_BATCH` images through the grouped form (first "
+        "convolution shared by all members: one input, no copy) and larger ones through the member loop.",
     ]
     body = "\n".join(lines)
     print("\n" + body)

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 from lvspc_core.config import resolve_config
 from lvspc_core.perception.ensemble import (
+    GROUPED_MAX_BATCH,
     Architecture,
     Ensemble,
     EnsembleMismatchError,
@@ -173,6 +174,10 @@ def test_checkpoint_round_trip_predicts_in_world_units(tmp_path: Path) -> None:
     torch.testing.assert_close(variances, raw_var * 4.0, atol=1e-5, rtol=1e-5)
     mean, var = ens.predict(x)
     assert mean.shape == (4, 1) and var.shape == (4, 1)
+    big = torch.rand(GROUPED_MAX_BATCH + 3, *spec.shape, generator=torch.Generator().manual_seed(1))
+    both = ens.predict_members(torch.cat([x, big]))  # the loop path (large batch) agrees with the grouped one
+    torch.testing.assert_close(both[0][:, :4], means, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(both[1][:, :4], variances, atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(var, variances.mean(0) + means.var(0, unbiased=False))
     with pytest.raises(ValueError, match=r"images must be \[B, 1, 16, 16\]"):
         ens.predict(torch.rand(1, 16, 16))

@@ -330,23 +330,30 @@ class Normaliser:
         return cls(np.asarray(d["mean"], dtype=np.float64), np.asarray(d["std"], dtype=np.float64))
 
 
+#: Batches up to this size go through the grouped form, larger ones through the member loop: on CPU the
+#: grouped form is ~2× faster for one image, while oneDNN's grouped convolutions lose to M plain ones on
+#: big batches (docs/performance.md, ``benchmarks/bench_ensemble.py``).
+GROUPED_MAX_BATCH = 16
+
+
 class Ensemble:
     """A trained ensemble ready for inference: images in ``[low, high]`` → (μʸ, σʸ²) in world units.
 
-    Inference always uses the grouped form (fastest for one image through all members on CPU; see
-    ``docs/performance.md``) under ``torch.inference_mode``.
+    Small batches (the online loop's one image per step) use the grouped form, large ones the member loop —
+    whichever was faster in ``benchmarks/bench_ensemble.py`` — always under ``torch.inference_mode``.
     """
 
     def __init__(
         self,
-        grouped: GroupedEnsemble,
+        members: Sequence[Member],
         normaliser: Normaliser,
         image_spec: ImageSpec,
         label_names: Sequence[str],
         device: torch.device,
         metadata: Mapping[str, Any] | None = None,
     ) -> None:
-        self.net = grouped.to(device).eval()
+        self.loop = [m.to(device).eval() for m in members]
+        self.net = stack_members(self.loop).eval()
         self.image_spec = image_spec
         self.label_names = tuple(label_names)
         self.device = device
@@ -354,8 +361,9 @@ class Ensemble:
         self._scale = torch.as_tensor(normaliser.std, dtype=torch.float32, device=device)
         self._offset = torch.as_tensor(normaliser.mean, dtype=torch.float32, device=device)
         self.normaliser = normaliser
-        for p in self.net.parameters():
-            p.requires_grad_(False)
+        for module in (self.net, *self.loop):
+            for p in module.parameters():
+                p.requires_grad_(False)
 
     @property
     def members(self) -> int:
@@ -371,7 +379,11 @@ class Ensemble:
     def predict_members(self, images: Tensor | np.ndarray) -> tuple[Tensor, Tensor]:
         """Each member's Gaussian in world units: means ``[M, B, m]``, variances ``[M, B, m]``."""
         with torch.inference_mode():
-            raw = self.net.forward_shared(self._prepare(images))
+            x = self._prepare(images)
+            if x.shape[0] <= GROUPED_MAX_BATCH:
+                raw = self.net.forward_shared(x)
+            else:
+                raw = torch.stack([m(x) for m in self.loop])
             mean, var = split_output(raw, self.net.arch.min_std)
             return mean * self._scale + self._offset, var * self._scale**2
 
@@ -459,5 +471,5 @@ def load_ensemble(path: Path, model: SimpleModel, image_spec: ImageSpec, device:
         mem.load_state_dict(state)
     metadata = {k: payload[k] for k in ("dataset", "config", "training") if k in payload}
     return Ensemble(
-        stack_members(members), Normaliser.from_dict(payload["normaliser"]), image_spec, labels, device, metadata
+        members, Normaliser.from_dict(payload["normaliser"]), image_spec, labels, device, metadata
     )
