@@ -66,6 +66,13 @@ def _nan_for_negative_x(z: casadi.SX, u: casadi.SX, rho: casadi.SX) -> casadi.SX
     return casadi.vertcat(out[0], out[1] + 1e-3 * casadi.sqrt(z[0]))
 
 
+def _cancels_in_float32(z: casadi.SX, u: casadi.SX, rho: casadi.SX) -> casadi.SX:
+    """2e6 (1 − cos(1e-3 u)) is u² in float64 but off by ~10 % in float32 (1 − cos cancels)."""
+    push = 2e6 * (1 - casadi.cos(1e-3 * u[0])) - u[0] ** 2 + u[0]
+    v_next = z[1] + TOY_DT * (push / rho[0] - rho[1] * z[1])
+    return casadi.vertcat(z[0] + TOY_DT * v_next, v_next)
+
+
 def _ignores_damping(z: casadi.SX, u: casadi.SX, rho: casadi.SX) -> casadi.SX:
     v_next = z[1] + TOY_DT * (u[0] / rho[0] - 0.1 * z[1])
     return casadi.vertcat(z[0] + TOY_DT * v_next, v_next)
@@ -254,6 +261,7 @@ class Broken:
 BROKEN: dict[str, Broken] = {
     "actions_lack_control_axis": Broken("check_model_shapes", lambda: _model(sample_rollout_inputs=_actions_without_control_axis)),
     "nan_dynamics": Broken("check_dynamics_finite", lambda: _model(dynamics=_nan_for_negative_x)),
+    "cancels_in_float32": Broken("check_dynamics_float32", lambda: _model(dynamics=_cancels_in_float32)),
     "observes_velocity": Broken("check_observation_selects_y", _observes_velocity),
     "nominal_outside_bounds": Broken("check_parameters_within_bounds", _nominal_outside_bounds),
     "dead_parameter": Broken("check_parameters_affect_dynamics", lambda: _model(dynamics=_ignores_damping)),

@@ -19,6 +19,8 @@ COUNT = 16
 AGREEMENT_TOL = 1e-9
 #: agreement of torch autograd with CasADi's symbolic Jacobian (both exact, up to round-off).
 JACOBIAN_TOL = 1e-7
+#: one float32 step against float64: ~1000 float32 round-offs (ε ≈ 1.2e-7), far below any modelling error.
+FLOAT32_TOL = 1e-4
 
 
 def _dynamics(model: SimpleModel):  # -> SymbolicDynamics (imported lazily: symbolic pulls in casadi + torch)
@@ -114,6 +116,21 @@ def check_torch_gradients_match_jacobian(model: SimpleModel) -> None:
             assert ok, f"d f / d {name}: torch autograd and CasADi's Jacobian differ by up to {err:.3g} at sample {i}"
 
 
+def check_dynamics_float32(model: SimpleModel) -> None:
+    """In float32 (the online loop's default) one step stays within float32 round-off of the float64 step.
+
+    A formula that cancels large terms loses the state in float32; MPPI and the filter would then see
+    dynamics that the float64 system identification never fitted.
+    """
+    dyn = _dynamics(model)
+    z, u, rho = _inputs(model, count=64)
+    exact = dyn(_t(z), _t(u), _t(rho)).numpy()
+    single = dyn(*(torch.as_tensor(a, dtype=torch.float32) for a in (z, u, rho)))
+    assert single.dtype == torch.float32, f"float32 inputs gave {single.dtype} states"
+    ok, err = _close(single.double().numpy(), exact, FLOAT32_TOL)
+    assert ok, f"one float32 step differs from the float64 step by up to {err:.3g} (relative), more than {FLOAT32_TOL}"
+
+
 def check_observation_selects_y(model: SimpleModel) -> None:
     """C = [I_m 0]: the observation matrix picks the first m state entries."""
     n, m = model.state_dim, model.observation_dim
@@ -177,6 +194,7 @@ CHECKS: tuple[Check, ...] = (
     check_dynamics_finite,
     check_casadi_torch_agree,
     check_torch_gradients_match_jacobian,
+    check_dynamics_float32,
     check_observation_selects_y,
     check_parameters_within_bounds,
     check_parameters_affect_dynamics,
