@@ -72,3 +72,14 @@ def test_the_signature_check_can_fail() -> None:
     assert signature_text("lvspc_register_models", lvspc_register_models) == (
         "def lvspc_register_models(registry: Registry) -> list[SimpleModel]"
     )
+
+
+GUIDE = DOC.parent / "plugin-guide.md"
+
+
+def test_plugin_guide_lists_every_contract_check_under_its_kind() -> None:
+    from lvspc_core.testing import checks_for
+
+    rows = re.findall(r"^\| (\w+) \| `(check_\w+)` \|", GUIDE.read_text(), re.M)
+    expected = [(kind, c.__name__) for kind in ("model", "renderer", "env", "cost") for c in checks_for(kind)]
+    assert rows == expected
