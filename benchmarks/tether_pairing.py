@@ -14,6 +14,7 @@ results block in docs/tether.md.
 
     ./dev python benchmarks/tether_pairing.py            # ~1 min on a loaded 2-core machine
     ./dev python benchmarks/tether_pairing.py --episodes 8 --no-write   # quick look
+    ./dev python benchmarks/tether_pairing.py --mppi     # + true-state MPPI on the test tasks (~2 min more)
 """
 
 from __future__ import annotations
@@ -216,12 +217,60 @@ def frames_figure(data: Episodes, renderer, path: Path, seed: int) -> None:
     plt.close(fig)
 
 
+MPPI_BEGIN, MPPI_END = "<!-- tether_mppi:begin -->", "<!-- tether_mppi:end -->"
+
+
+def oracle_mppi(registry, model, dyn: SymbolicDynamics, seed: int) -> str:
+    """Time-limit check: MPPI (K = 1000, T = 40, nominal ρ, no GP, β = 0) on the *true* cart-pole state of the
+    env, over the 10 test tasks. No perception, no learning: what a good controller can do in MAX_STEPS."""
+    from lvspc_core.config import MPPIConfig
+    from lvspc_core.control.mppi import MPPI
+
+    torch.set_num_threads(1)  # at high load, 2 intra-op threads on 2 busy cores were ~20x slower than 1
+    rho = torch.as_tensor(model.nominal_parameters, dtype=torch.float32)
+    env = registry.env("tether").factory()
+    spec = registry.cost("tether", "cartpole")
+    rows, start = [], time.perf_counter()
+    for i, task in enumerate(env.test_tasks()):
+        mppi = MPPI(lambda z, u: dyn(z, u, rho), model.control_lower, model.control_upper, MPPIConfig(),
+                    torch.Generator().manual_seed(seed + i), "cpu", torch.float32)
+        cost = spec.factory(task, torch.device("cpu"), torch.float32)
+        _, info = env.reset(seed=seed + 100 + i, options={"task": task})
+        for t in range(env.max_steps):
+            u = mppi.command(torch.as_tensor(cartpole_state(info), dtype=torch.float32), cost, 0.0).numpy()
+            _, _, terminated, truncated, info = env.step(u)
+            if terminated or truncated:
+                break
+        outcome = "goal" if info["goal_reached"] else (info["failure_reason"] or "time limit")
+        rows.append((task["goal"], outcome, t + 1))
+    env.close()
+    wins = [steps for _, outcome, steps in rows if outcome == "goal"]
+    lines = [
+        f"True-state MPPI (`--mppi`; K = 1000, T = 40, nominal ρ, β = 0, seed {seed}): "
+        f"**{len(wins)}/{len(rows)}** test tasks reached"
+        + (f", in {min(wins)}–{max(wins)} steps (median {int(np.median(wins))}) of the {env.max_steps} allowed" if wins else "")
+        + f"; {time.perf_counter() - start:.0f} s in all.",
+        "",
+        "| goal | outcome | steps |",
+        "|---|---|---|",
+        *[f"| {goal} | {outcome} | {steps} |" for goal, outcome, steps in rows],
+    ]
+    return "\n".join(lines)
+
+
+def _replace_block(text: str, begin: str, end: str, block: str) -> str:
+    if begin not in text:
+        text += f"\n{begin}\n{end}\n"
+    return re.sub(re.escape(begin) + ".*?" + re.escape(end), lambda _: f"{begin}\n{block}\n{end}", text, flags=re.S)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--episodes", type=int, default=30)
     p.add_argument("--steps", type=int, default=60)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-write", action="store_true", help="print only; leave docs/ alone")
+    p.add_argument("--mppi", action="store_true", help="also run true-state MPPI on the 10 test tasks (~2 min)")
     args = p.parse_args(argv)
 
     registry = load_plugins(strict=True)
@@ -246,7 +295,8 @@ def main(argv: list[str] | None = None) -> int:
 
     names = [q.name for q in model.parameters]
     lines = [
-        f"Command: `./dev python benchmarks/tether_pairing.py --episodes {args.episodes} --steps {args.steps} --seed {args.seed}`  ",
+        f"Command: `./dev python benchmarks/tether_pairing.py --episodes {args.episodes} --steps {args.steps} --seed {args.seed}"
+        f"{' --mppi' if args.mppi else ''}`  ",
         f"Machine: {platform.machine()} {platform.processor() or ''}, {platform.system()}, Python {platform.python_version()}, "
         f"torch {torch.__version__} (shared 2-core machine under load; errors do not depend on load, times do).  ",
         f"Data: {args.episodes} episodes × {args.steps} steps (in turn: smooth random, jerky random, energy-pumping forces), "
@@ -271,12 +321,14 @@ def main(argv: list[str] | None = None) -> int:
         IMG.mkdir(parents=True, exist_ok=True)
         plot(results, IMG / "tether_pairing.png")
         frames_figure(data, renderer, IMG / "tether_frames.png", args.seed)
-        text = DOC.read_text() if DOC.exists() else f"# Tether\n\n{BEGIN}\n{END}\n"
-        if BEGIN not in text:
-            text += f"\n{BEGIN}\n{END}\n"
-        text = re.sub(re.escape(BEGIN) + ".*?" + re.escape(END), lambda _: f"{BEGIN}\n{block}\n{END}", text, flags=re.S)
+        text = _replace_block(DOC.read_text() if DOC.exists() else "# Tether\n", BEGIN, END, block)
         DOC.write_text(text)
         print(f"wrote {DOC.relative_to(ROOT)}, docs/img/tether_pairing.png, docs/img/tether_frames.png", file=sys.stderr)
+    if args.mppi:
+        mppi_block = oracle_mppi(registry, model, dyn, args.seed)
+        print(mppi_block)
+        if not args.no_write:
+            DOC.write_text(_replace_block(DOC.read_text(), MPPI_BEGIN, MPPI_END, mppi_block))
     return 0
 
 
