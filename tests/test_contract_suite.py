@@ -439,3 +439,24 @@ def test_check_registry_without_names_checks_everything_and_each_costed_pair(toy
     expected = sum(len(checks_for(k)) for k in ("model", "renderer", "env", "cost")) + 2  # + env/renderer + pairing
     assert len(results) == expected and len({r.id for r in results}) == expected
     assert all(r.status == "PASS" for r in results)
+
+
+def test_registry_checks_fail_without_a_matching_renderer_and_honour_expected_failures() -> None:
+    import dataclasses as dc
+
+    from lvspc_core import hookimpl
+    from lvspc_core.plugins import Provider, load_plugins
+    from lvspc_core.testing import check_registry
+
+    class SideCamera:
+        @hookimpl
+        def lvspc_register_envs(self):
+            return [dc.replace(toy_env_spec(), name="side_track", camera="side")]
+
+    registry = load_plugins(entry_points=[], extra=[(toys.ToyPlugin(), Provider("toy", "t", "0", "t")), (SideCamera(), Provider("s", "s", "0", "s"))])
+    results = {r.id: r for r in check_registry(registry, ["toy_integrator", "side_track"])}
+    assert results["side_track-check_env_has_renderer"].failed
+    assert results["side_track_toy_integrator-check_pairing"].failed
+    assert "no renderer of model 'toy_integrator' matches env 'side_track'" in results["side_track_toy_integrator-check_pairing"].message
+    declared = check_registry(registry, ["side_track"], xfail={"check_env_has_renderer": "no side renderer yet"}, select="renderer")
+    assert [(r.id, r.status) for r in declared] == [("side_track-check_env_has_renderer", "XFAIL")]

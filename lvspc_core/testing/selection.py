@@ -10,6 +10,7 @@ then checked too, so ``lvspc check cartpole tether`` covers everything ``lvspc r
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import time
 import traceback
@@ -57,6 +58,16 @@ def _registry_check(component: str, kind: str, name: str, body: Callable[[], str
     except (AssertionError, LookupFailed) as exc:
         message, status, details = str(exc), "FAIL", traceback.format_exc()
     return CheckResult(component, kind, name, status, message, details, time.perf_counter() - start)  # type: ignore[arg-type]
+
+
+def _declared(result: CheckResult, xfail: Mapping[str, str] | None) -> CheckResult:
+    """A registry check's result under the caller's expected failures (keys: check name or id)."""
+    reason = (xfail or {}).get(result.id) or (xfail or {}).get(result.check)
+    if reason is None:
+        return result
+    status = "XFAIL" if result.failed else "XPASS"
+    message = f"expected to fail: {reason}" + (f" ({result.message})" if result.message else "")
+    return dataclasses.replace(result, status=status, message=message)
 
 
 def check_env_has_renderer(registry: Registry, env: str) -> CheckResult:
@@ -108,7 +119,7 @@ def check_registry(
         seen.add((kind, spec.name))
         results += run_checks(subject_from_registry(registry, spec, task), xfail=xfail, select=select)
         if kind == "env" and (select is None or select in "check_env_has_renderer"):
-            results.append(check_env_has_renderer(registry, spec.name))
+            results.append(_declared(check_env_has_renderer(registry, spec.name), xfail))
     models = [spec.name for kind, spec in chosen if kind == "model"]
     envs = [spec.name for kind, spec in chosen if kind == "env"]
     if select is None or select in "check_pairing":
@@ -117,7 +128,7 @@ def check_registry(
                 if names is None and f"{env}/{model}" not in registry.components["cost"]:
                     continue  # checking everything: only pairs a cost was written for
                 paired = check_pairing(registry, model, env)
-                results.append(paired)
+                results.append(_declared(paired, xfail))
                 if paired.failed:
                     continue
                 pairing = registry.pairing(model, env)  # and the renderer and cost the pair would run with
