@@ -343,7 +343,7 @@ def _limits(values: np.ndarray, pad: float = 0.1) -> tuple[float, float]:
 
 
 def render_episode_video(npz: Path, out: Path, fps: float = 10.0, stride: int = 1, dpi: int = 80) -> Path:
-    """One recorded episode as a GIF: observation, μʸ ± σʸ with the MPPI plan, world-frame x/y panel.
+    """One recorded episode as a GIF: observation, μʸ ± σʸ, belief and MPPI plan, world-frame x/y panel.
 
     The world panel and the time series draw the plan's predicted states (``plan [T, H+1, n]``, the first
     row being the current belief) for the observed coordinates; the goal is drawn when the task gives a
@@ -360,6 +360,7 @@ def render_episode_video(npz: Path, out: Path, fps: float = 10.0, stride: int = 
         arrays = {k: f[k] for k in f.files}
     meta = json.loads(str(arrays["meta"]))
     images, mu, sigma = arrays["image"], arrays["mu_y"], arrays["sigma_y"]
+    belief = arrays.get("belief")
     plan = arrays.get("plan")
     steps, m = mu.shape
     names = list(meta.get("state_names", [f"y{i}" for i in range(m)]))[:m]
@@ -371,7 +372,11 @@ def render_episode_video(npz: Path, out: Path, fps: float = 10.0, stride: int = 
     horizon = plan.shape[1] - 1 if plan is not None else 0
     from matplotlib.lines import Line2D
 
-    legend = [Line2D([], [], color="tab:red", label="μʸ ± σʸ"), Line2D([], [], color="tab:green", ls="--", label=f"plan ({horizon} steps)")]
+    legend = [
+        Line2D([], [], color="tab:red", label="μʸ ± σʸ (ensemble)"),
+        Line2D([], [], color="tab:purple", ls=":", label="belief (GP-UKF)"),
+        Line2D([], [], color="tab:green", ls="--", label=f"MPPI plan ({horizon} steps)"),
+    ]
 
     columns = 2 + (1 if pairs else 0)
     fig = plt.figure(figsize=(3.2 * columns, 3.4), dpi=dpi)
@@ -409,6 +414,8 @@ def render_episode_video(npz: Path, out: Path, fps: float = 10.0, stride: int = 
                 ax.plot(mu[: t + 1, i], mu[: t + 1, j], color="tab:red", alpha=0.3, lw=1)
                 ax.add_patch(Ellipse((mu[t, i], mu[t, j]), 2 * sigma[t, i], 2 * sigma[t, j], fill=False, color="tab:red", lw=1.5))
                 ax.plot(mu[t, i], mu[t, j], "o", color="tab:red", ms=3, label="μʸ ± σʸ" if n_pair == 0 else None)
+                if belief is not None:
+                    ax.plot(belief[t, i], belief[t, j], "x", color="tab:purple", ms=5, label="GP-UKF belief" if n_pair == 0 else None)
                 if plan is not None and np.isfinite(plan[t]).all():
                     ax.plot(plan[t, :, i], plan[t, :, j], color="tab:green", lw=1.5, label=f"MPPI plan ({horizon} steps)" if n_pair == 0 else None)
             ax.set_xlim(*world_limits[0])
@@ -421,6 +428,8 @@ def render_episode_video(npz: Path, out: Path, fps: float = 10.0, stride: int = 
             ax = fig.add_subplot(grid[i, columns - 1])
             ax.fill_between(t_axis[: t + 1], mu[: t + 1, i] - sigma[: t + 1, i], mu[: t + 1, i] + sigma[: t + 1, i], color="tab:red", alpha=0.25, lw=0)
             ax.plot(t_axis[: t + 1], mu[: t + 1, i], color="tab:red", lw=1)
+            if belief is not None:
+                ax.plot(t_axis[: t + 1], belief[: t + 1, i], color="tab:purple", lw=1, ls=":")
             if plan is not None and np.isfinite(plan[t]).all():
                 ax.plot(t + np.arange(horizon + 1), plan[t, :, i], color="tab:green", lw=1, ls="--")
             if goal_y is not None:

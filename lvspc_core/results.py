@@ -43,10 +43,21 @@ class RunBusyError(RuntimeError):
     """Another live process holds this run directory's lock (e.g. a worker orphaned by a killed sweep)."""
 
 
+def _file_mode() -> int:
+    """The mode ``open()`` would give a new file (mkstemp's is 0600: results must be readable by others)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+_MODE = _file_mode()
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, _MODE)
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()

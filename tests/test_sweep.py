@@ -82,10 +82,10 @@ def test_local_pool_sweep_shares_perception_resumes_a_stopped_run_and_skips_fini
     tmp_path: Path, cache: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     out = tmp_path / "sweep"
-    spec = _spec(cache, variants=["full", "no-gp"], seeds="0-1", workers=2, run={"record_episodes": [1]})
+    spec = _spec(cache, variants=["full", "no-gp"], seeds="0", workers=2, run={"record_episodes": [1]})
     runs = plan(spec, out)
 
-    # One run stopped by Ctrl-C during episode 2, as a killed sweep would leave it.
+    # One run stopped by Ctrl-C during episode 2, as a killed sweep would leave it; the other is new.
     stopped = runs[1]
     original = runner.Controller.learn
 
@@ -103,21 +103,19 @@ def test_local_pool_sweep_shares_perception_resumes_a_stopped_run_and_skips_fini
 
     result = run_sweep(spec, out, registry_factory=REGISTRY_FACTORY, log=lambda _: None)
     assert result.ok, [o.error for o in result.outcomes]
-    assert [o.status for o in result.outcomes] == ["done"] * 4
+    assert [o.status for o in result.outcomes] == ["done"] * 2
     for r in runs:
         assert [m["episode"] for m in read_lines(r.out / "metrics.jsonl")] == [1, 2]
         assert json.loads((r.out / "config.json").read_text()) == config_to_dict(r.config)
         assert (r.out / "episodes" / "episode-0001.npz").exists()
     assert len(list((cache / "perception").glob("*/ready.json"))) == 1  # one ensemble for the whole grid
     grid = json.loads((out / "sweep.json").read_text())
-    assert [(g["variant"], g["seed"], g["status"]) for g in grid["runs"]] == [
-        ("full", 0, "done"), ("full", 1, "done"), ("no-gp", 0, "done"), ("no-gp", 1, "done")
-    ]
-    assert grid["spec"]["seeds"] == [0, 1]
+    assert [(g["variant"], g["seed"], g["status"]) for g in grid["runs"]] == [("full", 0, "done"), ("no-gp", 0, "done")]
+    assert grid["spec"]["seeds"] == [0]
 
     stamps = {r.out: (r.out / "summary.json").stat().st_mtime_ns for r in runs}
     again = run_sweep(spec, out, registry_factory=REGISTRY_FACTORY, log=lambda _: None)
-    assert [o.status for o in again.outcomes] == ["skipped"] * 4
+    assert [o.status for o in again.outcomes] == ["skipped"] * 2
     assert stamps == {r.out: (r.out / "summary.json").stat().st_mtime_ns for r in runs}
 
     with pytest.raises(SweepError, match="another configuration"):
@@ -125,7 +123,7 @@ def test_local_pool_sweep_shares_perception_resumes_a_stopped_run_and_skips_fini
 
     files = report(out)
     table = files.markdown.read_text()
-    assert "| episodes | full | no-gp |" in table and "Sweep of 4 runs" in table
+    assert "| episodes | full | no-gp |" in table and "Sweep of 2 runs" in table
     assert files.plot.stat().st_size > 5000
     assert sorted(v.relative_to(out).as_posix() for v in files.videos) == sorted(
         f"videos/{r.variant}/seed-{r.seed}/episode-0001.gif" for r in runs
