@@ -1,5 +1,5 @@
 """Model predictive control: MPPI over the simple model with an uncertainty-penalised trajectory cost."""
 
-from lvspc_core.control.mppi import MPPI, TransitionModel
+from lvspc_core.control.mppi import MPPI
 
-__all__ = ["MPPI", "TransitionModel"]
+__all__ = ["MPPI"]

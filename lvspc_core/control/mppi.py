@@ -15,7 +15,7 @@ Indexing: the cost sees the states *after* each action, ``z[:, t] = z_{t+1}`` fo
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Protocol
+from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor
@@ -23,19 +23,10 @@ from torch import Tensor
 from lvspc_core.config import MPPIConfig
 from lvspc_core.specs import TrajectoryCost
 
+if TYPE_CHECKING:  # pragma: no cover - typing only; the GP module pulls in gpytorch
+    from lvspc_core.learning.gp import TransitionModel
+
 Dynamics = Callable[[Tensor, Tensor], Tensor]
-
-
-class TransitionModel(Protocol):
-    """The learned part of ``p_z(z' | z, u) = N(f̂(z, u) + μ_f(z, u), Q(z, u))`` (see learning/gp.py)."""
-
-    def mean_correction(self, z: Tensor, u: Tensor) -> Tensor:
-        """μ_f at ``z [N, n], u [N, k]`` → ``[N, n]`` (identically zero in the paper's full variant)."""
-        ...
-
-    def variance(self, z: Tensor, u: Tensor) -> Tensor:
-        """diag Q at ``z [N, n], u [N, k]`` → ``[N, n]``."""
-        ...
 
 
 def _bound(values: Sequence[float] | Tensor, device: torch.device, dtype: torch.dtype) -> Tensor:
