@@ -69,7 +69,16 @@ def renderer_fps(resolution: int, frames: int, threads: int) -> float:
     return frames / (time.perf_counter() - t0)
 
 
-def cost_time(samples: int = 1000, horizon: int = 40) -> float:
+def cost_time(threads: int, samples: int = 1000, horizon: int = 40) -> float:
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        return _cost_time(samples, horizon)
+    finally:
+        torch.set_num_threads(before)
+
+
+def _cost_time(samples: int, horizon: int) -> float:
     cost = RopeRigidLinkCost(make_task(*layout.test_starts(1)[0]), torch.device("cpu"), torch.float32)
     z = torch.as_tensor(RIGID_LINK_MODEL.sample_states(np.random.default_rng(0), samples * horizon), dtype=torch.float32)
     z = z.reshape(samples, horizon, 6)
@@ -128,7 +137,8 @@ def main() -> None:
         "|---|---:|---:|",
         *[f"| {res}×{res} | {fps[(res, 1)]:.0f} | {fps[(res, 2)]:.0f} |" for res in (64, 128)],
         "",
-        f"Task cost for K·T = 1000·40 links (distance field + collision + uncertainty): {1e3 * cost_time():.1f} ms. "
+        "Task cost for K·T = 1000·40 links (distance field + collision + uncertainty): "
+        f"{1e3 * cost_time(1):.1f} ms with 1 torch thread, {1e3 * cost_time(2):.1f} ms with 2. "
         f"Distance field (grid {layout.FIELD_RESOLUTION} m, Dijkstra): {1e3 * field_time():.0f} ms, once per process.",
         END,
     ]

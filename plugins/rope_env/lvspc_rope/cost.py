@@ -37,7 +37,8 @@ class RopeRigidLinkCost:
         self.goal = torch.as_tensor(task.get("goal", layout.GOAL), device=self.device, dtype=dtype)
         self.radius = float(task.get("goal_radius", layout.GOAL_RADIUS))
         self.field = rope_distance_field().torch(self.device, dtype)
-        self.lower, self.upper = box_bounds(layout.OBSTACLES + (layout.TABLE,), layout.ROPE_RADIUS, self.device, dtype)
+        self.lower, self.upper = box_bounds(layout.OBSTACLES, layout.ROPE_RADIUS, self.device, dtype)
+        self.floor = layout.TABLE_TOP + layout.ROPE_RADIUS  # the table is a half-space: one comparison
 
     def reached(self, z: torch.Tensor) -> torch.Tensor:
         centre = 0.5 * (z[..., 0:3] + z[..., 3:6])
@@ -54,7 +55,8 @@ class RopeRigidLinkCost:
         before = torch.cummax(reached.to(torch.uint8), dim=-1).values
         before = torch.cat([torch.zeros_like(before[..., :1]), before[..., :-1]], dim=-1)
         delta = 1.0 - before.to(z.dtype)
-        collision = segment_collides(z[..., 0:3], z[..., 3:6], self.lower, self.upper).to(z.dtype)
+        low = torch.minimum(z[..., 1], z[..., 4]) <= self.floor
+        collision = (low | segment_collides(z[..., 0:3], z[..., 3:6], self.lower, self.upper)).to(z.dtype)
         return {
             "goal": delta * self.field(centre),
             "uncertainty": beta * torch.linalg.vector_norm(sigma, dim=-1),
