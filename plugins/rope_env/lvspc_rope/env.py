@@ -12,8 +12,8 @@ Episode rules (what the runner and the metrics rely on):
 
 * ``terminated`` when the rope's centre comes within ``GOAL_RADIUS`` of the gap centre (the paper's episodes
   end when the goal is reached);
-* ``truncated`` after ``max_steps`` (default 75 = 7.5 s; the test starts are 0.3–0.45 m of path from the
-  goal, about 15 steps at full speed, so the limit leaves a 5× margin for detours around the protrusions);
+* ``truncated`` after ``max_steps`` (default 75 = 7.5 s; the test starts' link centres are 0.39–0.48 m
+  of path from the goal, 13–16 steps at full speed, so the limit leaves a 5× margin for detours around the protrusions);
 * nothing counts as a failure: a snag (rope touching a protrusion) is an *event* reported every step, not a
   terminal one, because the paper's rope metric is success within the time limit and a snagged rope can
   still be freed. Metrics can attribute an unsuccessful episode to snagging through ``events["snagged"]``.
