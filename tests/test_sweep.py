@@ -149,3 +149,44 @@ def test_ray_sweep_on_a_local_instance(tmp_path: Path, cache: Path) -> None:
         assert [o.status for o in again.outcomes] == ["skipped", "skipped"]
     finally:
         ray.shutdown()
+
+
+# ----------------------------------------------------------------------------------------------- CLI and Ctrl-C
+
+
+def test_cli_sweep_builds_the_spec_from_its_options(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from lvspc_core import cli, sweep
+
+    seen: dict[str, Any] = {}
+
+    def fake_run_sweep(spec: Any, out: Path) -> Any:
+        seen["spec"], seen["out"] = spec, out
+        return sweep.SweepResult(out, [])
+
+    monkeypatch.setattr(sweep, "run_sweep", fake_run_sweep)
+    argv = ["sweep", "--model", "cartpole", "--env", "tether", "--variants", "full,no-gp,gp-mean", "--seeds", "0-4",
+            "--preset", "quick", "--episodes", "7", "--set", "mppi.samples=200", "--workers", "2", "--out", str(tmp_path / "o")]
+    assert cli.main(argv) == 0
+    spec = seen["spec"]
+    assert spec.tasks == (("cartpole", "tether"),) and spec.variants == ("full", "no-gp", "gp-mean")
+    assert spec.seeds == (0, 1, 2, 3, 4) and spec.workers == 2 and spec.backend == "local"
+    assert spec.run == {"mppi.samples": 200, "episodes": 7} and seen["out"] == tmp_path / "o"
+    assert cli.main(["sweep", "--seeds", "4-1"]) == 2  # a usage error, not a traceback
+    assert cli.main(["report", str(tmp_path / "nothing-here")]) == 2
+
+
+def test_ctrl_c_marks_unfinished_runs_interrupted(tmp_path: Path, cache: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from lvspc_core import sweep
+
+    spec = _spec(cache, variants=["no-gp"], seeds="0-2")
+
+    def interrupted_after_one(spec: Any, todo: Any, statuses: Any, factory: Any) -> Any:
+        yield sweep.RunOutcome(todo[0], "done", summary={"evaluations": [{"success_rate": 0.5}]})
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweep, "_execute_local", interrupted_after_one)
+    monkeypatch.setattr(sweep, "prepare_perception", lambda runs, registry, log: None)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, tmp_path, registry_factory=REGISTRY_FACTORY, log=lambda _: None)
+    statuses = [r["status"] for r in json.loads((tmp_path / "sweep.json").read_text())["runs"]]
+    assert statuses == ["done", "interrupted", "interrupted"]
