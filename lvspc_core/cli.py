@@ -249,9 +249,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         raise UsageError(str(exc)) from None
     out = Path(args.out or f"sweep_{'_'.join(f'{m}-{e}' for m, e in spec.tasks)}_{spec.preset}")
+    from lvspc_core.plugins import LookupFailed
+
     try:
         result = run_sweep(spec, out)
-    except SweepError as exc:
+    except (SweepError, LookupFailed) as exc:
         raise UsageError(str(exc)) from None
     except KeyboardInterrupt:
         print(f"lvspc sweep: interrupted; run the same command to continue {out}", file=sys.stderr)

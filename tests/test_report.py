@@ -106,3 +106,15 @@ def test_episode_video_has_one_frame_per_step_and_shows_the_observation(tmp_path
     assert video.shape[0] == steps and video.shape[-1] == 3
     assert not np.array_equal(video[0], video[-1])  # the dot moved, the plots grew
     assert len(iio.imread(render_episode_video(npz, tmp_path / "strided.gif", stride=2), index=None)) == 3
+
+
+def test_one_panel_and_one_table_per_task(tmp_path: Path) -> None:
+    _fake_run(tmp_path / "a" / "full" / "seed-0", "full", 0, [0.0, 0.5, 1.0])
+    _fake_run(tmp_path / "b" / "full" / "seed-0", "full", 0, [0.0, 0.1, 0.2], model="rigid_link", env="rope")
+    one = iio.imread(report(tmp_path / "a").plot)
+    files = report(tmp_path)
+    text = files.markdown.read_text()
+    assert "**cartpole / tether**" in text and "**rigid_link / rope**" in text
+    assert "| 10 | 0.20 [0.20, 0.20] |" in text and "| 10 | 1.00 [1.00, 1.00] |" in text
+    both = iio.imread(files.plot)
+    assert both.shape[1] > 1.8 * one.shape[1]  # two panels side by side
