@@ -104,7 +104,11 @@ def test_samples_respect_bounds_and_cost_sees_states_after_each_action() -> None
     mppi = make(cfg, lower=(-0.5,), upper=(1.5,))
     z0 = torch.tensor([0.3, -0.2], dtype=DTYPE)
     action = mppi.command(z0, recording, 0.0)
-    assert seen["u"].shape == (1, 7, 1)  # the last call is the plan's own evaluation
+    assert seen["u"].shape == (64, 7, 1)  # one evaluation of all K samples, nominal included
+    plan_cost = mppi.last_cost
+    torch.testing.assert_close(seen["u"][0], mppi.plan)
+    assert plan_cost == pytest.approx(float(recording(seen["z"], seen["sigma"], seen["u"], 0.0)[0]))
+    assert seen["u"].shape == (1, 7, 1)  # the plan's own evaluation happens only when asked for
     mppi.reset()
     seen.clear()
     sampled: list[torch.Tensor] = []

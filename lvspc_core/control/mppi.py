@@ -77,9 +77,8 @@ class MPPI:
         # The "do nothing" action where the bounds allow it, else the nearest bound.
         self.default_action = torch.clamp(torch.zeros_like(self.lower), self.lower, self.upper)
         self.plan: Tensor = torch.empty(0)
-        self.last_rollout: Tensor = torch.empty(0)
-        self.last_sigma: Tensor = torch.empty(0)
-        self.last_cost: float = float("nan")
+        self._last: tuple[Tensor, TrajectoryCost, float] | None = None  # (z0, cost, β) of the last command
+        self._evaluated: tuple[Tensor, Tensor, float] | None = None
         self._shift_pending = False
         self.reset()
 
@@ -94,10 +93,39 @@ class MPPI:
     def reset(self) -> None:
         """New episode: the nominal plan is the default action at every step; nothing is carried over."""
         self.plan = self.default_action.expand(self.cfg.horizon, self.control_dim).clone()
-        self.last_rollout = torch.empty(0, device=self.device, dtype=self.dtype)
-        self.last_sigma = torch.empty(0, device=self.device, dtype=self.dtype)
-        self.last_cost = float("nan")
+        self._last = None
+        self._evaluated = None
         self._shift_pending = False
+
+    def _evaluate_plan(self) -> tuple[Tensor, Tensor, float]:
+        # Lazily, on first access: a rollout of one sequence costs as many torch ops as one of K, which would
+        # double the time of every command for a result only videos and debugging look at.
+        if self._last is None:
+            empty = torch.empty(0, device=self.device, dtype=self.dtype)
+            return empty, empty, float("nan")
+        if self._evaluated is None:
+            z0, cost, beta = self._last
+            with torch.inference_mode():
+                z, sigma = self.rollout(z0, self.plan.unsqueeze(0))
+                plan_cost = float(cost(z, sigma, self.plan.unsqueeze(0), beta)[0])
+                rollout = torch.cat([z0.to(z).reshape(1, -1), z[0]], dim=0)
+            self._evaluated = (rollout.clone(), sigma[0].clone(), plan_cost)
+        return self._evaluated
+
+    @property
+    def last_rollout(self) -> Tensor:
+        """Mean states ``[T + 1, n]`` of the last optimised plan from the state it was planned at (z0 first)."""
+        return self._evaluate_plan()[0]
+
+    @property
+    def last_sigma(self) -> Tensor:
+        """One-step standard deviations ``[T, n]`` along ``last_rollout`` (zeros without a transition model)."""
+        return self._evaluate_plan()[1]
+
+    @property
+    def last_cost(self) -> float:
+        """The trajectory cost of the last optimised plan (NaN before the first command)."""
+        return self._evaluate_plan()[2]
 
     def warm_start(self) -> Tensor:
         """The nominal plan the next ``command`` starts from (the current plan shifted once a command ran)."""
@@ -155,13 +183,9 @@ class MPPI:
                 costs = cost(z, sigma, u, beta)
                 w = self.weights(costs, self.cfg.temperature)
                 nominal = torch.einsum("s,stc->tc", w, u)
-            z, sigma = self.rollout(z0, nominal.unsqueeze(0))
-            plan_cost = cost(z, sigma, nominal.unsqueeze(0), beta)[0]
-            rollout = torch.cat([z0.to(z).reshape(1, -1), z[0]], dim=0)
         # Cloned outside inference mode: plain tensors that callers may use anywhere (autograd included).
         self.plan = nominal.clone()
-        self.last_rollout = rollout.clone()
-        self.last_sigma = sigma[0].clone()
-        self.last_cost = float(plan_cost)
+        self._last = (z0.detach().clone(), cost, beta)
+        self._evaluated = None
         self._shift_pending = True
         return self.plan[0].clone()
