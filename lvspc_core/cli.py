@@ -173,7 +173,7 @@ def cmd_collect(args: argparse.Namespace) -> int:
     from lvspc_core.perception.data import collect_dataset
 
     out = _out(args, config, "data_{c.model}_{c.env}_{c.preset}_seed{c.seed}")
-    path = collect_dataset(model, renderer, config.perception, out, config.seed, progress=True)
+    path = collect_dataset(model, renderer, config.perception, out, config.seed, progress=not args.no_progress)
     print(f"dataset: {path}")
     return EXIT_OK
 
@@ -192,12 +192,12 @@ def cmd_train(args: argparse.Namespace) -> int:
     else:
         from lvspc_core.perception.data import collect_dataset
 
-        data = collect_dataset(model, renderer, config.perception, out / "data", config.seed, progress=True)
+        data = collect_dataset(model, renderer, config.perception, out / "data", config.seed, progress=not args.no_progress)
     try:
         device = resolve_device(config.device)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    path = train_ensemble(data, model, renderer.image_spec, config.perception, out, config.seed, device, progress=True)
+    path = train_ensemble(data, model, renderer.image_spec, config.perception, out, config.seed, device, progress=not args.no_progress)
     print(f"ensemble: {path}")
     return EXIT_OK
 
@@ -218,7 +218,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from lvspc_core.results import RunBusyError
 
     try:
-        summary = runner.run(config, out, registry, resume=bool(args.resume))
+        summary = runner.run(config, out, registry, resume=bool(args.resume), progress=not args.no_progress)
     except (runner.RunError, RunBusyError) as exc:
         raise UsageError(str(exc)) from None
     print(json.dumps(summary, indent=2, default=str))
@@ -300,6 +300,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--config", metavar="FILE", help="TOML file with configuration values")
     g.add_argument("--set", metavar="KEY=VALUE", action="append", help="override, e.g. mppi.samples=100 (repeatable; JSON values)")
     g.add_argument("--out", metavar="DIR", help="output directory")
+    g.add_argument("--no-progress", action="store_true", help="no progress bars or per-episode lines (logs, CI)")
 
 
 def build_parser() -> argparse.ArgumentParser:
