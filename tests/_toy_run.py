@@ -51,10 +51,27 @@ def toy_config(cache_dir: Path, **overrides: Any) -> RunConfig:
     return resolve_config(preset="smoke", overrides={**TOY_RUN, "cache_dir": str(cache_dir), **overrides})
 
 
+def toy_sweep_spec(cache: Path, **kwargs: Any) -> Any:
+    """A sweep of toy runs (``run`` values on top of :data:`TOY_RUN`; other keywords go to the spec)."""
+    from lvspc_core.sweep import make_spec
+
+    run_values = {k: v for k, v in TOY_RUN.items() if k not in ("model", "env")}
+    run_values.update({"episodes": 2, "eval_tasks": 1, "cache_dir": str(cache)})
+    run_values.update(kwargs.pop("run", {}))
+    return make_spec(model=TOY_MODEL, env=TOY_ENV, preset="smoke", run=run_values, **kwargs)
+
+
 def main(argv: list[str]) -> int:
-    """``python _toy_run.py OUT CACHE [--resume]``: one toy run (the SIGKILL test's driver)."""
+    """``python _toy_run.py OUT CACHE [--resume] [--episodes=N]``: one toy run (the SIGKILL test's driver);
+    ``python _toy_run.py --sweep OUT CACHE``: a 2-run toy sweep on the local pool (the sweep-kill driver)."""
     from lvspc_core.runner import run
 
+    if argv[0] == "--sweep":
+        from lvspc_core.sweep import run_sweep
+
+        spec = toy_sweep_spec(Path(argv[2]), variants=["no-gp"], seeds="0-1", run={"episodes": 3})
+        run_sweep(spec, Path(argv[1]), registry_factory=REGISTRY_FACTORY)
+        return 0
     out, cache = Path(argv[0]), Path(argv[1])
     resume = "--resume" in argv
     extra = {}

@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -12,7 +17,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from _toy_run import REGISTRY_FACTORY, TESTS_DIR, TOY_RUN, read_lines, toy_registry
+from _toy_run import REGISTRY_FACTORY, TESTS_DIR, read_lines, toy_registry, toy_sweep_spec
 from lvspc_core import runner
 from lvspc_core.config import ConfigError, config_to_dict
 from lvspc_core.report import report
@@ -25,11 +30,7 @@ def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tmp_path_factory.mktemp("cache")
 
 
-def _spec(cache: Path, **kwargs: Any) -> Any:
-    run_values = {k: v for k, v in TOY_RUN.items() if k not in ("model", "env")}
-    run_values.update({"episodes": 2, "eval_tasks": 1, "cache_dir": str(cache)})
-    run_values.update(kwargs.pop("run", {}))
-    return make_spec(model=TOY_RUN["model"], env=TOY_RUN["env"], preset="smoke", run=run_values, **kwargs)
+_spec = toy_sweep_spec
 
 
 # ----------------------------------------------------------------------------------------------- planning
@@ -190,3 +191,32 @@ def test_ctrl_c_marks_unfinished_runs_interrupted(tmp_path: Path, cache: Path, m
         run_sweep(spec, tmp_path, registry_factory=REGISTRY_FACTORY, log=lambda _: None)
     statuses = [r["status"] for r in json.loads((tmp_path / "sweep.json").read_text())["runs"]]
     assert statuses == ["done", "interrupted", "interrupted"]
+
+
+def test_a_sweep_killed_with_sigkill_continues_when_rerun(tmp_path: Path, cache: Path) -> None:
+    """The whole process group (parent and pool worker) is killed mid-run, as a lost machine would be."""
+    out = tmp_path / "sweep"
+    spec = toy_sweep_spec(cache, variants=["no-gp"], seeds="0-1", run={"episodes": 3})
+    first = plan(spec, out)[0]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": os.pathsep.join([str(TESTS_DIR), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.Popen([sys.executable, str(TESTS_DIR / "_toy_run.py"), "--sweep", str(out), str(cache)], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    metrics = first.out / "metrics.jsonl"
+    deadline = time.monotonic() + 240
+    try:
+        while not (metrics.exists() and read_lines(metrics)):
+            assert proc.poll() is None, proc.stderr.read().decode()[-2000:] if proc.stderr else ""
+            assert time.monotonic() < deadline, "no episode finished in time"
+            time.sleep(0.05)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    assert run_status(first) == "partial"
+    statuses = {r["dir"]: r["status"] for r in json.loads((out / "sweep.json").read_text())["runs"]}
+    assert set(statuses.values()) == {"pending"}  # the killed parent never wrote an outcome
+
+    result = run_sweep(spec, out, registry_factory=REGISTRY_FACTORY, log=lambda _: None)
+    assert result.ok and [o.status for o in result.outcomes] == ["done", "done"]
+    for r in plan(spec, out):
+        assert [m["episode"] for m in read_lines(r.out / "metrics.jsonl")] == [1, 2, 3]
