@@ -32,7 +32,6 @@ from torch.func import functional_call, stack_module_state, vmap
 from lvspc_core.config import resolve_config
 from lvspc_core.perception.ensemble import (
     Architecture,
-    GroupedEnsemble,
     Member,
     gaussian_nll,
     make_members,
@@ -174,6 +173,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--height", type=int, default=64)
     ap.add_argument("--width", type=int, default=64)
     ap.add_argument("--train-steps", type=int, default=15, help="timed optimiser steps per variant")
+    ap.add_argument("--paper-train-steps", type=int, default=4, help="timed steps for the (slow) paper architecture")
     ap.add_argument("--latency-reps", type=int, default=200, help="timed single-image calls per variant")
     ap.add_argument("--threads", type=int, nargs="+", default=[torch.get_num_threads()])
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "performance.md")
@@ -190,7 +190,8 @@ def main(argv: list[str] | None = None) -> int:
         for device in devices:
             for threads in args.threads if device.type == "cpu" else [torch.get_num_threads()]:
                 torch.set_num_threads(threads)
-                res = bench_arch(arch, spec, device, cfg.batch_size, args.train_steps, args.latency_reps)
+                steps = args.paper_train_steps if preset == "paper" else args.train_steps
+                res = bench_arch(arch, spec, device, cfg.batch_size, steps, args.latency_reps)
                 for variant, r in res.items():
                     row = (preset, arch.members, n_params, device.type, threads, variant, r)
                     rows.append(row)
@@ -207,7 +208,9 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"Machine: {_cpu_name()}, {os.cpu_count()} logical CPUs, torch {torch.__version__}"
         + (f", GPU {torch.cuda.get_device_name()}" if torch.cuda.is_available() else ", no GPU")
-        + ". Taken while other jobs shared the CPU: treat figures as ±2×.",
+        + f", OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', '(unset)')}"
+        + f", 1-min load average {os.getloadavg()[0]:.1f} at the end. Taken while other jobs shared the CPU: "
+        "treat figures as ±2× (the lead reruns on a quiet machine).",
         "",
         f"Images {spec.height}×{spec.width}×{spec.channels}, batch per member = preset's `batch_size`, Adam, "
         "Gaussian NLL, each member on its own mini-batch. *train* = images/s over all members; "

@@ -116,6 +116,9 @@ def test_resume_after_interruption_is_byte_identical(tmp_path: Path) -> None:
     assert sorted(p.name for p in part.iterdir()) == sorted(p.name for p in full.iterdir())
     for f in full.iterdir():
         assert (part / f.name).read_bytes() == f.read_bytes(), f.name
+    (part / "chunk-00001.npz").unlink()  # a chunk lost from a complete dataset is re-made too
+    collect_dataset(toy_model(), toy_renderer_spec(), CFG, part, 3, False)
+    assert (part / "chunk-00001.npz").read_bytes() == (full / "chunk-00001.npz").read_bytes()
 
 
 def test_collecting_into_a_different_dataset_is_refused(toy_dataset: Path) -> None:

@@ -230,7 +230,7 @@ def collect_dataset(
                 f"{out} already holds a different dataset (differs in {', '.join(diff)}); "
                 "choose another output directory or delete this one"
             )
-        if old.get("complete"):
+        if old.get("complete") and all((out / p.filename).exists() for p in plans):
             return out
     for stale in out.glob("*.tmp"):  # torn writes of an interrupted run
         stale.unlink()

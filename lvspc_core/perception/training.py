@@ -17,7 +17,7 @@ import math
 import os
 import time
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -141,7 +141,6 @@ class Evaluation:
     var: np.ndarray  # [N, m]
     target: np.ndarray  # [N, m]
     member_nll: float  # mean NLL of the members, normalised units (early-stopping criterion)
-    extras: dict[str, Any] = field(default_factory=dict)
 
 
 def evaluate(
