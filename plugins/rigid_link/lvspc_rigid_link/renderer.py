@@ -72,8 +72,6 @@ class RigidLinkRenderer:
         norm = torch.linalg.vector_norm(cam, dim=-1)
         self._directions = cam / norm[:, None]  # [P, 3] camera frame (right, up, forward)
         self._cos = 1.0 / norm  # each ray's cosine with the optical axis: metric depth = t·cos
-        self._row_index = torch.arange(h, dtype=torch.float32)  # for the bounding-box culling
-        self._col_index = torch.arange(w, dtype=torch.float32)
         # a fixed bank of noise fields (one seed): each image picks one per channel (appearance "noise_index"),
         # so a row renders the same alone or in a batch without a random generator per image
         bank = torch.Generator().manual_seed(NOISE_SEED)
@@ -203,13 +201,23 @@ class RigidLinkRenderer:
             tan = self._tan
             col = (cam[..., 0] / (cam[..., 2] * tan) + 1.0) * 0.5 * w
             row = (1.0 - cam[..., 1] / (cam[..., 2] * tan)) * 0.5 * h
-            r0, r1 = row.min(1).values - 1.0, row.max(1).values + 1.0
-            c0, c1 = col.min(1).values - 1.0, col.max(1).values + 1.0
-            rows_in = (self._row_index >= r0[:, None]) & (self._row_index <= r1[:, None]) & on[:, None]  # [B, H]
-            cols_in = (self._col_index >= c0[:, None]) & (self._col_index <= c1[:, None])  # [B, W]
-            sel = (rows_in[:, :, None] & cols_in[:, None, :]).reshape(-1).nonzero().squeeze(1)
-            if sel.numel() == 0:
+            # pixel rows/cols within one pixel of the projected corners (whole image if a corner is behind)
+            behind = (cam[..., 2] <= 1e-3).any(dim=1)
+            r0 = torch.where(behind, 0.0, torch.ceil(row.min(1).values - 1.0)).clamp(0, h - 1).long()
+            r1 = torch.where(behind, h - 1.0, torch.floor(row.max(1).values + 1.0)).clamp(0, h - 1).long()
+            c0 = torch.where(behind, 0.0, torch.ceil(col.min(1).values - 1.0)).clamp(0, w - 1).long()
+            c1 = torch.where(behind, w - 1.0, torch.floor(col.max(1).values + 1.0)).clamp(0, w - 1).long()
+            spans = on & (r1 >= r0) & (c1 >= c0)
+            if not bool(spans.any()):
                 return
+            # enumerate each image's rectangle inside the batch's largest one: small, unlike a [B, H, W] mask
+            tall = int((r1 - r0 + 1)[spans].max())
+            wide = int((c1 - c0 + 1)[spans].max())
+            rr = r0[:, None] + torch.arange(tall)  # [B, tall]
+            cc = c0[:, None] + torch.arange(wide)  # [B, wide]
+            valid = (rr <= r1[:, None])[:, :, None] & (cc <= c1[:, None])[:, None, :] & spans[:, None, None]
+            flat = (torch.arange(b) * pixels)[:, None, None] + rr[:, :, None] * w + cc[:, None, :]
+            sel = flat[valid]
             bi = torch.div(sel, pixels, rounding_mode="floor")
             hit_t, hit_l = hit(bi, rays.reshape(-1, 3)[sel], eye[bi], light[bi])
             current = best[sel]
