@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import copy
 import importlib
 import json
 import multiprocessing
@@ -187,7 +188,8 @@ def plan(spec: SweepSpec, out: Path) -> list[PlannedRun]:
         base = Path(out) if len(spec.tasks) == 1 else Path(out) / f"{model}-{env}"
         for variant in spec.variants:
             for seed in spec.seeds:
-                overrides = {**spec.run, "model": model, "env": env, "variant": variant, "seed": seed}
+                # A deep copy: resolving merges dotted keys into nested tables in place.
+                overrides = {**copy.deepcopy(spec.run), "model": model, "env": env, "variant": variant, "seed": seed}
                 config = resolve_config(preset=spec.preset, overrides=overrides)
                 runs.append(PlannedRun(model, env, variant, seed, config, base / variant / f"seed-{seed}"))
     return runs
