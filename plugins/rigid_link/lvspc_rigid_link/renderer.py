@@ -219,12 +219,13 @@ class RigidLinkRenderer:
             flat = (torch.arange(b) * pixels)[:, None, None] + rr[:, :, None] * w + cc[:, None, :]
             sel = flat[valid]
             bi = torch.div(sel, pixels, rounding_mode="floor")
-            hit_t, hit_l = hit(bi, rays.reshape(-1, 3)[sel], eye[bi], light[bi])
-            current = best[sel]
-            closer = hit_t < current
-            best[sel] = torch.where(closer, hit_t, current)
-            lambert[sel] = torch.where(closer, hit_l, lambert[sel])
-            index[sel] = torch.where(closer, torch.full_like(index[sel], primitive), index[sel])
+            # index_select / index_copy_: several times faster than advanced indexing here
+            hit_t, hit_l = hit(bi, rays.reshape(-1, 3).index_select(0, sel), eye.index_select(0, bi), light.index_select(0, bi))
+            closer = hit_t < best.index_select(0, sel)
+            keep = sel[closer]
+            best.index_copy_(0, keep, hit_t[closer])
+            lambert.index_copy_(0, keep, hit_l[closer])
+            index.index_fill_(0, keep, primitive)
 
         z = torch.as_tensor(states, dtype=f32)
         left, right = z[:, :3], z[:, 3:]
@@ -243,13 +244,21 @@ class RigidLinkRenderer:
                 torch.minimum(pa, pb) - pad,
                 torch.maximum(pa, pb) + pad,
                 on,
-                lambda bi, r, o, lt, pa=pa, pb=pb, radius=radius: _capsule(o, r, pa[bi], pb[bi], radius[bi], lt),
+                lambda bi, r, o, lt, pa=pa, pb=pb, radius=radius: _capsule(
+                    o, r, pa.index_select(0, bi), pb.index_select(0, bi), radius.index_select(0, bi), lt
+                ),
                 1 + i,
             )
         lower, upper, box_on = t("box_lower"), t("box_upper"), torch.as_tensor(app["box_active"])
         for j in range(BOXES):
             lo, hi = lower[:, j], upper[:, j]
-            cast(lo, hi, box_on[:, j], lambda bi, r, o, lt, lo=lo, hi=hi: _box(o, r, lo[bi], hi[bi], lt), 1 + CAPSULES + j)
+            cast(
+                lo,
+                hi,
+                box_on[:, j],
+                lambda bi, r, o, lt, lo=lo, hi=hi: _box(o, r, lo.index_select(0, bi), hi.index_select(0, bi), lt),
+                1 + CAPSULES + j,
+            )
 
         arm = t("arm_colour")
         colours = torch.cat(
@@ -269,7 +278,8 @@ class RigidLinkRenderer:
         depth = (best.reshape(b, pixels) * self._cos - camera.NEAR) / (camera.FAR - camera.NEAR)
 
         image = torch.cat([rgb.transpose(1, 2), depth[:, None]], dim=1)  # [B, 4, P]
-        noise = self._noise_bank[torch.as_tensor(app["noise_index"], dtype=torch.long)]  # [B, 4, P] in [-1, 1)
+        picks = torch.as_tensor(app["noise_index"], dtype=torch.long).reshape(-1)
+        noise = self._noise_bank.index_select(0, picks).reshape(b, 4, pixels)  # in [-1, 1)
         amplitude = torch.stack([t("rgb_noise")] * 3 + [t("depth_noise")], dim=1)[..., None]
         image = (image + amplitude * noise).clamp_(0.0, 1.0)
         return image.reshape(b, 4, h, w).numpy()
@@ -289,12 +299,12 @@ def _capsule(
     """
     ba = pb - pa
     oa = eye - pa
-    baba = (ba * ba).sum(-1)
-    baoa = (ba * oa).sum(-1)
-    oaoa = (oa * oa).sum(-1)
+    baba = _dot(ba, ba)
+    baoa = _dot(ba, oa)
+    oaoa = _dot(oa, oa)
     r2 = radius * radius
-    bard = (rays * ba).sum(-1)
-    rdoa = (rays * oa).sum(-1)
+    bard = _dot(rays, ba)
+    rdoa = _dot(rays, oa)
     a = baba - bard * bard
     bq = baba * rdoa - baoa * bard
     c = baba * oaoa - baoa * baoa - r2 * baba
@@ -306,14 +316,14 @@ def _capsule(
     best = torch.where(body, t_body, torch.full_like(t_body, _FAR_AWAY))
     for centre in (pa, pb):
         oc = eye - centre
-        bc = (rays * oc).sum(-1)
-        dc = bc * bc - ((oc * oc).sum(-1) - r2)
+        bc = _dot(rays, oc)
+        dc = bc * bc - (_dot(oc, oc) - r2)
         t_cap = -bc - dc.clamp_min(0.0).sqrt()
         best = torch.where((dc >= 0) & (t_cap > 0) & (t_cap < best), t_cap, best)
     # normal = (hit − nearest axis point) / r with hit = eye + t·ray, the axis point pa + s·ba
     s = ((baoa + best * bard) / baba.clamp_min(1e-12)).clamp(0.0, 1.0)
     normal = (oa + best[:, None] * rays - s[:, None] * ba) / radius[:, None]
-    return best, (normal * light).sum(-1).clamp(0.0, 1.0)
+    return best, _dot(normal, light).clamp(0.0, 1.0)
 
 
 def _box(
@@ -330,3 +340,8 @@ def _box(
     component = torch.gather(rays, -1, axis[:, None])[:, 0]
     n_dot_l = -torch.sign(component) * torch.gather(light, -1, axis[:, None])[:, 0]
     return torch.where(hit, t_near, torch.full_like(t_near, _FAR_AWAY)), n_dot_l.clamp(0.0, 1.0)
+
+
+def _dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Row-wise dot product of ``[N, 3]`` tensors (faster than ``(a * b).sum(-1)`` for a length-3 axis)."""
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
