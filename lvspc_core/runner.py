@@ -255,8 +255,10 @@ class Controller:
                     break
                 stage = "control"
                 u = mppi.command(belief.mean, cost, beta)
-                if not (_finite(u) and math.isfinite(mppi.last_cost)):
-                    failure = f"non-finite control or plan cost (control, MPPI) at step {steps}"
+                # Only u: MPPI already gives non-finite sample costs zero weight, and reading last_cost
+                # would force the lazy plan evaluation (a second rollout) at every step.
+                if not _finite(u):
+                    failure = f"non-finite control (control, MPPI) at step {steps}"
                     break
             except NUMERICAL_ERRORS as exc:
                 failure = f"numerical error ({stage}) at step {steps}: {_describe_error(exc)}"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -61,8 +62,10 @@ def test_nan_in_gp_variance_and_linalg_error_in_filter_fail_only_their_episodes(
 
     metrics = read_lines(tmp_path / "run" / "metrics.jsonl")
     assert [m["episode"] for m in metrics] == [1, 2, 3, 4] and summary["episodes"] == 4
-    assert "non-finite" in metrics[1]["failure_reason"] and not metrics[1]["success"]
-    assert "at step 1" in metrics[1]["failure_reason"]  # MPPI meets the GP's σ at the first command
+    # MPPI ignores samples of non-finite cost; the filter's process noise Q(z, u) is the GP's σ² at step 2,
+    # where the NaN covariance either comes out of the update or fails the sigma points' Cholesky
+    assert re.fullmatch(r"(non-finite belief \(filtering, GP-UKF\)|numerical error \(filtering\)) at step 2(: LinAlgError: .*)?", metrics[1]["failure_reason"])
+    assert not metrics[1]["success"] and metrics[1]["steps"] == 2
     assert metrics[2]["failure_reason"].startswith("numerical error (filtering) at step 4: LinAlgError")
     assert metrics[2]["steps"] == 4
     for m in (metrics[0], metrics[3]):  # the neighbours ran normally
