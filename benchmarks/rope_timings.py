@@ -102,6 +102,16 @@ def field_time() -> float:
     return time.perf_counter() - t0
 
 
+def cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=60, help="env steps per resolution (over 3 test tasks)")
@@ -121,7 +131,7 @@ def main() -> None:
     lines = [
         BEGIN,
         f"Command: `./dev python benchmarks/rope_timings.py --steps {args.steps} --frames {args.frames}`  ",
-        f"Machine: {platform.machine()} {platform.processor() or ''} {os.cpu_count()} CPUs, Python "
+        f"Machine: {cpu_name()}, {os.cpu_count()} CPUs, Python "
         f"{platform.python_version()}, torch {torch.__version__}; 1-minute load average {load:.1f} when started "
         "(shared machine: numbers under load, ±2×).",
         "",
