@@ -22,8 +22,11 @@ def test_point_segment_distance_matches_dense_sampling(p, a, b) -> None:
     s = np.linspace(0.0, 1.0, 20001)[:, None]
     brute = np.min(np.linalg.norm(a + s * (b - a) - p, axis=1))
     got = shapes.point_segment_distance(p, a, b)
-    # the sampled minimum overshoots by at most half a sample spacing
-    assert brute - 0.5 * np.linalg.norm(b - a) / 20000 - 1e-9 <= got <= brute + 1e-9
+    # the sampled minimum overshoots by at most half a sample spacing; the 1e-12 regulariser that makes
+    # a = b well defined moves the foot of the perpendicular by at most 1e-12 / |b - a| (a segment of 10 µm: 0.1 µm)
+    length = np.linalg.norm(b - a)
+    slack = 1e-9 + 1e-12 / max(length, 1e-6)
+    assert brute - 0.5 * length / 20000 - slack <= got <= brute + slack
 
 
 @settings(max_examples=50, deadline=None)
