@@ -79,6 +79,9 @@ class MPPIConfig(_Section):
     temperature: float = Field(1.0, gt=0, description="λ of the path-integral weights")
     noise_std: float = Field(0.5, gt=0, description="exploration std as a fraction of each control's half-range")
     iterations: int = Field(1, ge=1, description="MPPI refinement iterations per command")
+    variance_stride: int = Field(
+        1, ge=1, description="evaluate the GP's σ on every s-th rollout step and hold it (1: every step, exact)"
+    )
 
 
 class SysIdConfig(_Section):

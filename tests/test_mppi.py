@@ -292,3 +292,33 @@ def test_weights_are_softmax_and_ignore_non_finite_costs() -> None:
     # Shifting by min S keeps huge costs from underflowing every weight to zero.
     big = MPPI.weights(torch.tensor([1e6, 1e6 + 1.0], dtype=DTYPE), 1.0)
     np.testing.assert_allclose(big.numpy(), [1 / (1 + np.exp(-1.0)), np.exp(-1.0) / (1 + np.exp(-1.0))])
+
+
+@pytest.mark.parametrize("stride", [2, 3, 5])
+def test_variance_stride_holds_each_evaluated_sigma(stride: int) -> None:
+    actions = torch.linspace(-1, 1, 7, dtype=DTYPE).reshape(1, 7, 1)
+    cfg = MPPIConfig(samples=2, horizon=7)
+    exact = make(cfg, dynamics=single_integrator, transition=QuadraticVariance(0.1))
+    strided = make(cfg.model_copy(update={"variance_stride": stride}), dynamics=single_integrator, transition=QuadraticVariance(0.1))
+    z_exact, s_exact = exact.rollout(torch.tensor([0.3], dtype=DTYPE), actions)
+    z_strided, s_strided = strided.rollout(torch.tensor([0.3], dtype=DTYPE), actions)
+    torch.testing.assert_close(z_strided, z_exact)
+    held = s_exact[:, ::stride].repeat_interleave(stride, dim=1)[:, :7]
+    torch.testing.assert_close(s_strided, held)
+    assert not torch.equal(s_strided, s_exact)
+
+
+def test_zero_beta_skips_the_variance() -> None:
+    class Counting(QuadraticVariance):
+        calls = 0
+
+        def variance(self, z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+            Counting.calls += 1
+            return super().variance(z, u)
+
+    mppi = make(MPPIConfig(samples=8, horizon=4), transition=Counting(0.0))
+    cost = QuadraticCost(q=(1.0, 0.1), r=0.01)
+    mppi.command(torch.zeros(2, dtype=DTYPE), cost, beta=0.0)
+    assert Counting.calls == 0
+    mppi.command(torch.zeros(2, dtype=DTYPE), cost, beta=1.0)
+    assert Counting.calls == 1

@@ -133,11 +133,14 @@ class MPPI:
             return self.plan.clone()
         return torch.cat([self.plan[1:], self.default_action.unsqueeze(0)], dim=0)
 
-    def rollout(self, z0: Tensor, u: Tensor) -> tuple[Tensor, Tensor]:
+    def rollout(self, z0: Tensor, u: Tensor, with_sigma: bool = True) -> tuple[Tensor, Tensor]:
         """Mean states after each action ``[K, T, n]`` and their one-step std ``[K, T, n]`` for ``u [K, T, k]``.
 
         The variance does not change the mean, so it is evaluated once on all ``K·T`` flat (state, action)
-        pairs after the mean rollout instead of step by step.
+        pairs after the mean rollout instead of step by step — or, with ``cfg.variance_stride = s > 1``, on
+        every s-th step, each value held over the s steps it starts (an approximation whose effect
+        ``benchmarks/bench_control_step.py`` measures). ``with_sigma=False`` (β = 0: the cost ignores σ)
+        skips it and returns zeros.
         """
         samples, steps, _ = u.shape
         z = z0.to(device=self.device, dtype=self.dtype).reshape(1, -1).expand(samples, -1)
@@ -150,12 +153,16 @@ class MPPI:
             states.append(nxt)
             z = nxt
         after = torch.stack(states, dim=1)
-        if self.transition is None:
+        if self.transition is None or not with_sigma:
             return after, torch.zeros_like(after)
         before = torch.cat([z0.to(after).reshape(1, 1, -1).expand(samples, 1, -1), after[:, :-1]], dim=1)
-        n = after.shape[-1]
-        var = self.transition.variance(before.reshape(-1, n), u.reshape(-1, self.control_dim))
-        sigma = torch.sqrt(torch.clamp(var, min=0.0)).reshape(samples, steps, n)
+        stride = self.cfg.variance_stride
+        before, u_at = before[:, ::stride], u[:, ::stride]
+        n, evaluated = after.shape[-1], before.shape[1]
+        var = self.transition.variance(before.reshape(-1, n), u_at.reshape(-1, self.control_dim))
+        sigma = torch.sqrt(torch.clamp(var, min=0.0)).reshape(samples, evaluated, n)
+        if stride > 1:
+            sigma = sigma.repeat_interleave(stride, dim=1)[:, :steps]
         return after, sigma
 
     def _sample(self, nominal: Tensor) -> Tensor:
@@ -179,7 +186,7 @@ class MPPI:
             nominal = self.warm_start()
             for _ in range(self.cfg.iterations):
                 u = self._sample(nominal)
-                z, sigma = self.rollout(z0, u)
+                z, sigma = self.rollout(z0, u, with_sigma=beta != 0)
                 costs = cost(z, sigma, u, beta)
                 w = self.weights(costs, self.cfg.temperature)
                 nominal = torch.einsum("s,stc->tc", w, u)
