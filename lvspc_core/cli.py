@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -365,6 +366,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    # Before torch (and its OpenMP runtime) is imported: spin-waiting OpenMP threads slow small torch ops
+    # 10-20x on a busy machine (docs/perception.md, "Training"); the user's own setting wins.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from lvspc_core.plugins import PluginLoadError
 
     parser = build_parser()
