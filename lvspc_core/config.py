@@ -162,8 +162,10 @@ PRESETS: dict[str, dict[str, Any]] = {
             "epochs": 6,
             "patience": 2,
         },
-        "mppi": {"samples": 1000, "horizon": 40},
-        "gp": {"iterations": 150},
+        # K and T as in the paper; the GP's σ is the CPU's bottleneck (docs/performance.md), so quick uses
+        # 100 inducing points and evaluates σ on every 2nd rollout step.
+        "mppi": {"samples": 1000, "horizon": 40, "variance_stride": 2},
+        "gp": {"iterations": 150, "inducing_points": 100},
         "sysid": {"max_iterations": 100},
     },
     "smoke": {
