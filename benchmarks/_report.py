@@ -14,6 +14,7 @@ DOCS = Path(__file__).resolve().parent.parent / "docs"
 
 
 def cpu_name() -> str:
+    """The CPU's model name (from /proc/cpuinfo where there is one)."""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
@@ -24,6 +25,7 @@ def cpu_name() -> str:
 
 
 def machine_line() -> str:
+    """One sentence naming the CPU, GPU, torch (and its threads), Python and today's date."""
     gpu = f", GPU {torch.cuda.get_device_name(0)}" if torch.cuda.is_available() else ", no GPU"
     return (
         f"Machine: {cpu_name()}, {os.cpu_count()} cores{gpu}; torch {torch.__version__} "
@@ -32,10 +34,21 @@ def machine_line() -> str:
     )
 
 
-def write_section(title: str, body: str, file: str = "performance.md") -> Path:
-    """Replace (or append) the ``## title`` section of docs/<file>, leaving the other sections alone."""
+def shared_footer(command: str, load_before: float, load_after: float) -> list[str]:
+    """A section's closing lines: the command that made it and the loaded shared machine it ran on."""
+    return [
+        "",
+        f"Command: `{command}`",
+        "",
+        f"{machine_line()} Taken on the shared 2-core development machine under load from other work "
+        f"(load average {load_before:.1f} before, {load_after:.1f} after): times are noisy, to be rerun quiet.",
+    ]
+
+
+def write_section(title: str, body: str, file: str | Path = "performance.md") -> Path:
+    """Replace (or append) the ``## title`` section of docs/<file> (an absolute path: that file), leaving the rest."""
     path = DOCS / file
-    text = path.read_text() if path.exists() else f"# {file.removesuffix('.md').capitalize()}\n"
+    text = path.read_text() if path.exists() else f"# {path.name.removesuffix('.md').capitalize()}\n"
     block = f"## {title}\n\n{body.strip()}\n"
     pattern = re.compile(rf"^## {re.escape(title)}\n.*?(?=^## |\Z)", re.S | re.M)
     if pattern.search(text):

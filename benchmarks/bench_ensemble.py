@@ -18,8 +18,6 @@ from __future__ import annotations
 import argparse
 import copy
 import os
-import platform
-import re
 import statistics
 import sys
 import time
@@ -29,8 +27,11 @@ from pathlib import Path
 import torch
 from torch.func import functional_call, stack_module_state, vmap
 
-from lvspc_core.config import resolve_config
-from lvspc_core.perception.ensemble import (
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import cpu_name, write_section  # noqa: E402
+
+from lvspc_core.config import resolve_config  # noqa: E402
+from lvspc_core.perception.ensemble import (  # noqa: E402
     Architecture,
     Member,
     gaussian_nll,
@@ -38,9 +39,9 @@ from lvspc_core.perception.ensemble import (
     split_output,
     stack_members,
 )
-from lvspc_core.specs import ImageSpec
+from lvspc_core.specs import ImageSpec  # noqa: E402
 
-SECTION = "## CNN ensemble"
+SECTION = "CNN ensemble"
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -144,29 +145,6 @@ def bench_arch(
     return results
 
 
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
-
-
-def write_section(path: Path, body: str) -> None:
-    """Replace (or append) only the ``## CNN ensemble`` section of the shared performance page."""
-    text = path.read_text() if path.exists() else "# Performance\n\nMeasured figures, one section per stage.\n"
-    block = f"{SECTION}\n\n{body.strip()}\n"
-    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.S | re.M)
-    if pattern.search(text):
-        text = pattern.sub(lambda _: block + "\n", text, count=1).rstrip() + "\n"
-    else:
-        text = text.rstrip() + "\n\n" + block
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text)
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--presets", nargs="+", default=["quick", "paper"], choices=["smoke", "quick", "paper"])
@@ -206,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     lines = [
         "Command: `" + " ".join(["./dev python", f"benchmarks/{Path(__file__).name}", *(argv if argv is not None else sys.argv[1:])]) + "`",
         "",
-        f"Machine: {_cpu_name()}, {os.cpu_count()} logical CPUs, torch {torch.__version__}"
+        f"Machine: {cpu_name()}, {os.cpu_count()} logical CPUs, torch {torch.__version__}"
         + (f", GPU {torch.cuda.get_device_name()}" if torch.cuda.is_available() else ", no GPU")
         + f", OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', '(unset)')}"
         + f", 1-min load average {os.getloadavg()[0]:.1f} at the end. Taken while other jobs shared the CPU: "
@@ -244,8 +222,8 @@ def main(argv: list[str] | None = None) -> int:
     body = "\n".join(lines)
     print("\n" + body)
     if not args.no_write:
-        write_section(args.out, body)
-        print(f"\nwrote the {SECTION!r} section of {args.out}")
+        write_section(SECTION, body, args.out.resolve())
+        print(f"\nwrote the '## {SECTION}' section of {args.out}")
     return 0
 
 

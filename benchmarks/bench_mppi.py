@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import machine_line, write_section  # noqa: E402
+from _report import shared_footer, write_section  # noqa: E402
 from tether_pairing import cartpole_state  # noqa: E402
 
 from lvspc_core.config import MPPIConfig  # noqa: E402
@@ -204,13 +204,7 @@ def main() -> None:
         f"--{k} {v}" for k, v in (("commands", args.commands), ("tasks", args.tasks), ("samples", args.samples),
                                    ("horizon", args.horizon), ("threads", args.threads), ("seed", args.seed))
     )
-    lines += [
-        "",
-        f"Command: `./dev python benchmarks/bench_mppi.py {flags} --write`",
-        "",
-        f"{machine_line()} Taken on the shared 2-core development machine under load from other work "
-        f"(load average {load_before:.1f} before, {load_after:.1f} after): times are noisy, to be rerun quiet.",
-    ]
+    lines += shared_footer(f"./dev python benchmarks/bench_mppi.py {flags} --write", load_before, load_after)
     body = "\n".join(lines)
     print(body)
     if args.write:

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import machine_line, write_section  # noqa: E402
+from _report import shared_footer, write_section  # noqa: E402
 
 from lvspc_core.config import SysIdConfig  # noqa: E402
 from lvspc_core.learning.sysid import identify, select_windows, split_windows  # noqa: E402
@@ -99,13 +99,12 @@ def main() -> None:
         "| optimiser | iterations | time (s) | NLL | max relative ρ error |",
         "|---|---|---:|---:|---:|",
         *[f"| {name} | {its} | {t:.1f} | {nll:.1f} | {e:.3f} |" for name, its, t, nll, e in rows],
-        "",
-        f"Command: `./dev python benchmarks/bench_sysid.py --trajectories {args.trajectories} --steps {args.steps} "
-        f"--window {args.window} --adam-steps {args.adam_steps} --lr {args.lr:g} --threads {args.threads} --write`",
-        "",
-        f"{machine_line()} Taken on the shared 2-core development machine under load from other work "
-        f"(load average {load_before:.1f} before, {load_after:.1f} after): times are noisy, to be rerun quiet.",
     ]
+    command = (
+        f"./dev python benchmarks/bench_sysid.py --trajectories {args.trajectories} --steps {args.steps} "
+        f"--window {args.window} --adam-steps {args.adam_steps} --lr {args.lr:g} --threads {args.threads} --write"
+    )
+    lines += shared_footer(command, load_before, load_after)
     body = "\n".join(lines)
     print(body)
     if args.write:

@@ -21,12 +21,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lvspc_rigid_link.model import RIGID_LINK_MODEL
-from lvspc_rigid_link.renderer import RigidLinkRenderer
-from lvspc_rope import layout
-from lvspc_rope.cost import RopeRigidLinkCost
-from lvspc_rope.distance_field import compute_distance_field
-from lvspc_rope.env import RopeEnv, make_task
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import cpu_name  # noqa: E402
+
+from lvspc_rigid_link.model import RIGID_LINK_MODEL  # noqa: E402
+from lvspc_rigid_link.renderer import RigidLinkRenderer  # noqa: E402
+from lvspc_rope import layout  # noqa: E402
+from lvspc_rope.cost import RopeRigidLinkCost  # noqa: E402
+from lvspc_rope.distance_field import compute_distance_field  # noqa: E402
+from lvspc_rope.env import RopeEnv, make_task  # noqa: E402
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "rope.md"
 BEGIN, END = "<!-- rope-timings:begin -->", "<!-- rope-timings:end -->"
@@ -100,16 +103,6 @@ def field_time() -> float:
         layout.FIELD_RESOLUTION, layout.ROPE_RADIUS,
     )
     return time.perf_counter() - t0
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def main() -> None:
