@@ -1,4 +1,4 @@
-"""Shared fixtures of the core's tests: fake installed distributions and an isolated toy registry."""
+"""Shared fixtures of the core's tests: fake installed distributions, an isolated toy registry, one torch thread."""
 
 from __future__ import annotations
 
@@ -10,11 +10,21 @@ from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 
 import pytest
+import torch
 
 from lvspc_core.plugins import Provider, Registry, load_plugins
 from lvspc_core.testing.toys import ToyPlugin
 
 FakeDist = Callable[..., md.Distribution]
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread() -> Iterator[None]:
+    """Small-op workloads: a second intra-op thread only adds contention (20x slower on a loaded 2-core box)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
 
 
 @pytest.fixture

@@ -15,13 +15,7 @@ F64 = torch.float64
 DT = 0.1
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Small-op workloads: a second intra-op thread only adds contention (20x slower on a loaded 2-core box)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _random_posterior(n: int, k: int, inducing: int, free_mean: bool, seed: int) -> TransitionGP:
