@@ -1,23 +1,25 @@
 """States and random actions that cover what the tethered-mass task visits.
 
-Offline data collection rolls these through the core's SymbolicDynamics and renders every state, so the
-samplers decide what the CNN ever sees. The tether env's slider is joint-limited to |x| ≤ 1.2 and the camera
-sees |x| ≤ 1.6, but 1 s of unbiased random force (20 N on ~1.5 kg) sends a free cart metres away, out of
-view: such frames teach the CNN nothing. So the random actions are an Ornstein–Uhlenbeck force (smooth,
-random amplitude and correlation per trajectory) plus a weak random PD leash that pulls the cart back
-toward a random centre; the leash is closed around this plugin's own dynamics at nominal ρ, and the
-returned actions are open-loop, so with other ρ the cart still mostly stays in view.
+Offline data collection rolls these through the core's SymbolicDynamics, with ρ drawn anew per trajectory
+anywhere in the parameter box, and renders every state, so the samplers decide what the CNN ever sees. A frame
+whose cart or mass is outside the camera's view teaches the CNN nothing (y cannot be seen there); at ~7% of the
+frames such frames dominated the ensemble's validation RMSE. The actions are open-loop and ρ is drawn after
+them, so they must keep the view for a cart-pole of 0.35 kg (20 N flings it 57 m/s²) as well as one of 6.5 kg:
+a feedback leash closed at nominal ρ cannot (its braking impulses throw the light cart out the other side).
+So each candidate, an initial state and a weak Ornstein–Uhlenbeck force, is rolled out at nominal ρ and at the
+box's corners and redrawn unless cart and mass stay in view, with margins for their drawn size, at all of them.
+Coverage comes from the initial states (cart anywhere on the slider, any angle and length) and 1 s of swing.
 """
 
 from __future__ import annotations
 
-import functools
+import itertools
 
-import casadi as ca
 import numpy as np
+import torch
 
 from lvspc_cartpole.camera import FRONT_VIEW
-from lvspc_cartpole.dynamics import PARAMETERS, RAIL_Y, casadi_function
+from lvspc_cartpole.dynamics import PARAMETERS, RAIL_Y
 
 #: Cart travel of the tether env's slider (joint limits).
 CART_RANGE = 1.2
@@ -27,6 +29,21 @@ LENGTH_RANGE = (0.7, 1.3)
 #: with a 20 N slider reaches in about a second.
 CART_SPEED = 1.5
 ANGULAR_SPEED = 4.0
+#: Distances (m) every frame of an accepted rollout keeps from the view's edges: the renderer draws masses of
+#: radius up to 0.14 m and carts of half-width up to 0.2 m, so their centres this far in show (almost) whole.
+MASS_MARGIN = 0.1
+CART_MARGIN = 0.2
+#: Redraw rounds before the longest-in-view rejected candidates fill what is left: only reached by horizons
+#: of 2 s and more (1% accepted at 2 s, 11% at collection's 1 s), where few open-loop forces keep every ρ
+#: of the box in view.
+MAX_ROUNDS = 4
+#: Range of the per-trajectory amplitude of the random force (normalised command). The 0.35 kg corner
+#: accelerates 57 m/s² per unit, so only forces that small and averaging out keep it in view (with the old
+#: amplitudes of 0.2–1 plus a leash, 3.6% of candidates passed; with these, 11%); at nominal ρ (13 m/s² per
+#: unit) they still push the cart and excite the swing.
+FORCE_SIGMA = (0.02, 0.2)
+#: Range of the per-trajectory correlation of consecutive commands (smooth, not white, forces).
+FORCE_CORRELATION = (0.5, 0.95)
 
 
 def states_from_angles(
@@ -58,30 +75,88 @@ def sample_visible_states(rng: np.random.Generator, count: int, margin: float = 
     return out[:count]
 
 
-@functools.lru_cache(maxsize=8)
-def _batched_dynamics(count: int) -> ca.Function:
-    return casadi_function().map(count)
+def check_parameters() -> np.ndarray:
+    """ρ ``[9, 3]`` at which candidate actions must keep the view: nominal, then the box's corners.
+
+    The corners hold the extremes of the cart's travel under a force and a swing (its response to both scales
+    with 1/(m_c + m_p sin²θ); damping only slows the swing): checked there, draws inside the box stay in view
+    too (``tests/test_cartpole_sampling.py`` measures it under uniform ρ).
+    """
+    nominal = np.array([p.nominal for p in PARAMETERS])
+    corners = np.array(list(itertools.product(*((p.lower, p.upper) for p in PARAMETERS))))
+    return np.vstack([nominal, corners])
+
+
+def frames_in_view(states: np.ndarray) -> np.ndarray:
+    """Whether cart and mass of states ``[..., 5]`` are in view, :data:`CART_MARGIN`/:data:`MASS_MARGIN` inside."""
+    cart = FRONT_VIEW.contains(states[..., 0], np.full(states.shape[:-1], RAIL_Y), CART_MARGIN)
+    return cart & FRONT_VIEW.contains(states[..., 1], states[..., 2], MASS_MARGIN)
+
+
+def _candidates(rng: np.random.Generator, count: int, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Proposals ``z0 [count, 5]``, ``u [count, steps, 1]`` and, per proposal, how many of its first frames
+    stay in view at every ρ of :func:`check_parameters` (``steps`` when all do)."""
+    z0 = sample_visible_states(rng, count, MASS_MARGIN)
+    sigma = rng.uniform(*FORCE_SIGMA, count)
+    corr = rng.uniform(*FORCE_CORRELATION, count)
+    noise = rng.standard_normal((steps, count))
+    xi = np.empty((steps, count))
+    xi[0] = sigma * noise[0]
+    for t in range(1, steps):
+        xi[t] = corr * xi[t - 1] + np.sqrt(1.0 - corr**2) * sigma * noise[t]
+    u = np.clip(xi.T, -1.0, 1.0)[..., None]
+
+    return z0, u, _frames_kept(z0, u, check_parameters())
+
+
+def _frames_kept(z0: np.ndarray, u: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """Per proposal, how many first frames stay in view at every ρ of ``rho [K, 3]``.
+
+    One batch over (ρ, proposal), stepped exactly as collection rolls out (float64, frames z_0 … z_{steps−1});
+    a proposal leaves the batch at its first frame out of view, so long horizons cost little more. The cost is
+    mostly per torch op (~700 per step), not per proposal: one large batch beats several small ones.
+    """
+    from lvspc_core.symbolic import SymbolicDynamics
+
+    from lvspc_cartpole.model import CARTPOLE_MODEL  # here, not at the top: the model imports this module
+
+    count, steps = u.shape[:2]
+    dyn = SymbolicDynamics.from_model(CARTPOLE_MODEL)
+    rho_t = torch.from_numpy(rho)[:, None, :]
+    kept = np.full(count, steps)
+    alive = np.arange(count)
+    z = torch.from_numpy(z0).expand(len(rho), count, 5)
+    with torch.no_grad():
+        for t in range(steps):
+            ok = frames_in_view(z.numpy()).all(0)
+            kept[alive[~ok]] = t
+            alive, z = alive[ok], z[:, torch.from_numpy(ok)]
+            if t + 1 == steps or len(alive) == 0:
+                break
+            u_t = torch.from_numpy(u[alive, t]).expand(len(rho), len(alive), 1)
+            z = dyn(z, u_t, rho_t.expand(len(rho), len(alive), 3))
+    return kept
 
 
 def sample_rollout_inputs(rng: np.random.Generator, count: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """Initial states ``[count, 5]`` (mass in view) and smooth random commands ``[count, steps, 1]`` in [−1, 1]."""
-    z0 = sample_visible_states(rng, count)
-    # Per-trajectory character of the random force: amplitude, correlation per step, and leash gains.
-    sigma = rng.uniform(0.2, 1.0, count)
-    corr = rng.uniform(0.5, 0.95, count)
-    centre = rng.uniform(-0.8, 0.8, count)
-    k_p = rng.uniform(0.3, 1.0, count)
-    k_d = rng.uniform(0.1, 0.4, count)
-    noise = rng.standard_normal((steps, count))
-
-    f = _batched_dynamics(count)
-    rho = np.repeat(np.array([p.nominal for p in PARAMETERS])[:, None], count, axis=1)
-    z = z0.T.copy()
-    xi = sigma * noise[0]
+    """Initial states ``[count, 5]`` and smooth random commands ``[count, steps, 1]`` in [−1, 1] whose rollouts
+    keep cart and mass in view for ρ anywhere in the parameter box (checked at its corners and nominal)."""
+    z0 = np.empty((count, 5))
     u = np.empty((count, steps, 1))
-    for t in range(steps):
-        if t > 0:
-            xi = corr * xi + np.sqrt(1.0 - corr**2) * sigma * noise[t]
-        u[:, t, 0] = np.clip(xi - k_p * (z[0] - centre) - k_d * z[3], -1.0, 1.0)
-        z = np.asarray(f(z, u[:, t, 0][None, :], rho))
+    filled = 0
+    acceptance = 0.1  # a little under the 1 s rate (0.11): one generous round is cheaper than two
+    for round_ in range(MAX_ROUNDS):
+        need = count - filled
+        if need == 0:
+            break
+        batch = int(1.5 * need / max(acceptance, 0.05)) + 16
+        zc, uc, kept = _candidates(rng, batch, steps)
+        accepted = np.flatnonzero(kept == steps)
+        acceptance = len(accepted) / batch
+        if round_ + 1 == MAX_ROUNDS and len(accepted) < need:
+            accepted = np.argsort(-kept, kind="stable")  # the longest in view first
+        take = accepted[:need]
+        z0[filled : filled + len(take)] = zc[take]
+        u[filled : filled + len(take)] = uc[take]
+        filled += len(take)
     return z0, u
