@@ -6,7 +6,7 @@ For a sweep (``sweep.json``) or any folder of run directories, and for a single 
   one line per variant: the mean over seeds with a min/max band (the paper's Figure 3);
 * ``report.md`` — the same numbers as a Markdown table, then plugin versions, the configuration, time spent
   per stage, and why episodes failed;
-* ``videos/…/episode-XXXX.gif`` — for every recorded episode (``record_episodes``): the observation, the
+* ``videos/…/episode-NNNN.gif`` — for every recorded episode (``record_episodes``): the observation, the
   ensemble's estimate μʸ ± σʸ over time with the MPPI plan for the next steps, and, for observed
   coordinates that come as x/y pairs (names differing only in an ``x`` ↔ ``y`` token, e.g. ``p_x_mass`` /
   ``p_y_mass``), a world-frame panel with σ ellipses and the planned path (the paper's Figure 2 b–c).

@@ -10,7 +10,7 @@ Layout of ``OUT/``::
     summary.json       evaluations [{"episode": k, "success_rate": r}, ...], timings, final ρ
     state.pt           the learned state after the last completed episode (ρ, GP, data D, RNG states)
     success.png        success rate on the test tasks versus training episodes
-    episodes/          episode-XXXX.npz: recorded frames of the episodes in ``record_episodes`` (for videos)
+    episodes/          episode-NNNN.npz: recorded frames of the episodes in ``record_episodes`` (for videos)
     .lock              held (flock) by the process running the run, so two never write it at once
     run.log            progress lines of a run executed by ``lvspc sweep`` (appended on every resume)
 
@@ -151,7 +151,7 @@ class RunDirectory:
                     fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
 
     def save_episode(self, episode: int, frames: list[Mapping[str, Any]], meta: Mapping[str, Any]) -> Path:
-        """Recorded frames of one episode as ``episodes/episode-XXXX.npz`` (stacked per key; missing plans NaN).
+        """Recorded frames of one episode as ``episodes/episode-NNNN.npz`` (stacked per key; missing plans NaN).
 
         Each frame key is stacked over time, e.g. ``image [T, C, H, W]``, ``mu_y``/``sigma_y [T, m]``,
         ``belief [T, n]``, ``plan [T, H+1, n]`` (the MPPI mean rollout from the current belief); a frame whose

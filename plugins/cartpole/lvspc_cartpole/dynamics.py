@@ -132,9 +132,3 @@ def cartpole_dynamics(z: ca.SX, u: ca.SX, rho: ca.SX, substeps: int = SUBSTEPS, 
     dy_next = dx * sin_phi + dy * cos_phi
     return ca.vertcat(x, x + dx_next, RAIL_Y + dy_next, v, w)
 
-
-def casadi_function(substeps: int = SUBSTEPS, dt: float = DT) -> ca.Function:
-    """A numeric ``casadi.Function`` of the dynamics (for this plugin's own open-loop action design)."""
-    z, u, rho = ca.SX.sym("z", 5), ca.SX.sym("u", 1), ca.SX.sym("rho", 3)
-    return ca.Function("cartpole_f", [z, u, rho], [cartpole_dynamics(z, u, rho, substeps, dt)])
-
