@@ -71,3 +71,9 @@ def fake_dist(site_dir: Path) -> FakeDist:
         return md.PathDistribution(info)
 
     return make
+
+
+@pytest.fixture(autouse=True)
+def _no_ambient_strict_mode(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Tests load deliberately broken plugins; a strict mode set by the caller's shell must not leak in."""
+    monkeypatch.delenv("LVSPC_STRICT_PLUGINS", raising=False)
