@@ -166,34 +166,36 @@ def _out(args: argparse.Namespace, config: Any, default: str) -> Path:
     return Path("runs") / default.format(c=config)
 
 
-def cmd_collect(args: argparse.Namespace) -> int:
+def _model_and_renderer(args: argparse.Namespace) -> tuple[Any, Any, Any]:
+    """The configuration, the simple model, and its renderer for the env's camera (what collect/train need)."""
     config = config_from_args(args)
     registry = _registry()
     model = _lookup(lambda: registry.model(config.model))
     renderer = _lookup(lambda: registry.renderer_for(config.model, config.env))
+    return config, model, renderer
+
+
+def _collect(args: argparse.Namespace, config: Any, model: Any, renderer: Any, out: Path) -> Path:
     from lvspc_core.perception.data import collect_dataset
 
+    return collect_dataset(model, renderer, config.perception, out, config.seed, progress=not args.no_progress)
+
+
+def cmd_collect(args: argparse.Namespace) -> int:
+    config, model, renderer = _model_and_renderer(args)
     out = _out(args, config, "data_{c.model}_{c.env}_{c.preset}_seed{c.seed}")
-    path = collect_dataset(model, renderer, config.perception, out, config.seed, progress=not args.no_progress)
+    path = _collect(args, config, model, renderer, out)
     print(f"dataset: {path}")
     return EXIT_OK
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    config = config_from_args(args)
-    registry = _registry()
-    model = _lookup(lambda: registry.model(config.model))
-    renderer = _lookup(lambda: registry.renderer_for(config.model, config.env))
+    config, model, renderer = _model_and_renderer(args)
     from lvspc_core.devices import resolve_device
     from lvspc_core.perception.training import train_ensemble
 
     out = _out(args, config, "perception_{c.model}_{c.env}_{c.preset}_seed{c.seed}")
-    if args.data:
-        data = Path(args.data)
-    else:
-        from lvspc_core.perception.data import collect_dataset
-
-        data = collect_dataset(model, renderer, config.perception, out / "data", config.seed, progress=not args.no_progress)
+    data = Path(args.data) if args.data else _collect(args, config, model, renderer, out / "data")
     try:
         device = resolve_device(config.device)
     except ValueError as exc:
