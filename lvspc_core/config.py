@@ -69,6 +69,9 @@ class FilterConfig(_Section):
     kappa: float = Field(0.0, description="secondary scaling")
     process_noise_floor: float = Field(1e-4, ge=0, description="variance added to Q for numerical safety")
     sample_observation: bool = Field(True, description="Algorithm 2: feed y ~ N(μʸ, σʸ) (False: μʸ)")
+    online_gp: bool = Field(
+        True, description="filter online with the GP's μ_f and Q (paper); False: the simple model alone, GP in MPPI only"
+    )
 
 
 class MPPIConfig(_Section):

@@ -206,7 +206,8 @@ class Controller:
         obs, info = env.reset(seed=seed, options=options)
         cost = self.cost_spec.factory(info["task"], self.device, self.dtype)
         dynamics = self.dynamics()
-        ukf = GPUKF(dynamics, self.model.observation_dim, cfg.filter, transition=self.gp, state_dim=self.model.state_dim)
+        filter_gp = self.gp if cfg.filter.online_gp else None  # an ablation switch; the paper filters with the GP
+        ukf = GPUKF(dynamics, self.model.observation_dim, cfg.filter, transition=filter_gp, state_dim=self.model.state_dim)
         mppi = MPPI(
             dynamics,
             self.model.control_lower,
