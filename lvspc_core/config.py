@@ -45,6 +45,10 @@ class PerceptionConfig(_Section):
     patience: int = Field(3, ge=1, description="early stopping: epochs without validation improvement")
     batch_size: int = Field(64, ge=1, description="images per member per optimiser step")
     lr: float = Field(1e-3, gt=0, description="Adam learning rate (paper: 1e-3)")
+    lr_schedule: Literal["constant", "cosine"] = Field(
+        "cosine",
+        description="constant lr (paper), or cosine decay from lr to 0 over the epoch budget (fewer epochs to a given RMSE)",
+    )
     val_fraction: float = Field(0.1, gt=0, lt=1, description="share of trajectories held out for validation")
     min_std: float = Field(
         1e-3, gt=0, description="floor on each member's predicted standard deviation (in label-std units)"
@@ -105,6 +109,13 @@ class GPConfig(_Section):
     observation_samples: int = Field(4, ge=1, description="reparameterised samples of y per ELBO evaluation")
     fast_variance: Literal["exact", "lowrank"] = Field("exact", description="predictive-variance path in MPPI")
     lowrank_rank: int = Field(32, ge=1, description="rank of the low-rank variance path")
+    objective: Literal["elbo", "marginal"] = Field(
+        "marginal",
+        description=(
+            "elbo: the paper's ELBO over the GP-UKF filtering distribution; marginal: the objective that ELBO "
+            "bounds, log p(y_1:T | u), by the filter's innovations (the ELBO leaves Q on unobserved states free)"
+        ),
+    )
     window: int = Field(20, ge=2, description="steps per training window (trajectories are cut, overlapping 1)")
     batch_windows: int = Field(32, ge=1, description="windows per Adam step (bounds a fit's cost whatever |D|)")
     fit_threads: int = Field(
@@ -151,7 +162,7 @@ class RunConfig(BaseModel):
 
 #: Preset overrides of the defaults above (the defaults are the paper's values where the paper gives one).
 PRESETS: dict[str, dict[str, Any]] = {
-    "paper": {"episodes": 20},
+    "paper": {"episodes": 20, "perception": {"lr_schedule": "constant"}},
     "quick": {
         "episodes": 10,
         "perception": {

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.stats
 import torch
 
 from lvspc_core.config import FilterConfig, GPConfig
@@ -180,8 +181,9 @@ def test_free_mean_variant_learns_the_bias() -> None:
     torch.testing.assert_close(mu, gp.gpytorch_mean(z, u)[:, 0], rtol=0, atol=1e-6)
 
 
-def test_elbo_gradient_matches_finite_differences() -> None:
-    """Gradients flow through the GP-UKF into Q: autograd vs central differences of the −ELBO."""
+@pytest.mark.parametrize("objective", ["_negative_elbo", "_negative_marginal"])
+def test_objective_gradient_matches_finite_differences(objective: str) -> None:
+    """Gradients flow through the GP-UKF into Q: autograd vs central differences of each objective."""
     gp = _random_posterior(1, 1, 8, free_mean=True, seed=11)
     data = _Windows.cut(_region_data(2, 0.05, 0.02)[:1], 10, torch.device("cpu")).take(torch.arange(2))
     eps = torch.randn(1, *data.mu_y.shape, generator=torch.Generator().manual_seed(3), dtype=F64)
@@ -189,7 +191,7 @@ def test_elbo_gradient_matches_finite_differences() -> None:
     gp.svgp.train()
 
     def loss() -> torch.Tensor:
-        return gp._negative_elbo(kf, data, eps, 1.0, 100)
+        return getattr(gp, objective)(kf, data, eps, 1.0, 100)
 
     params = [
         gp.svgp.covar_module.raw_outputscale,
@@ -210,3 +212,63 @@ def test_elbo_gradient_matches_finite_differences() -> None:
                 flat[i] = old
             numeric = (up - down) / 2e-6
             assert abs(p.grad.view(-1)[i] - numeric) <= 1e-5 * max(1.0, abs(numeric)), (p.shape, i)
+
+
+def test_marginal_objective_equals_the_kalman_likelihood() -> None:
+    """On a linear-Gaussian model with constant Q the objective is −log N(y_2:W | y_1) in closed (batch) form."""
+    gp = _random_posterior(1, 1, 8, free_mean=False, seed=5)
+    with torch.no_grad():  # lengthscales far beyond the data: Q(z, u) is one constant
+        gp.svgp.covar_module.base_kernel.lengthscale = torch.full((1, 1, 2), 1e5, dtype=F64)
+    gp._refresh_cache()
+    data = _Windows.cut(_region_data(3, 0.05, 0.0)[:2], 8, torch.device("cpu")).take(torch.arange(3))
+    assert bool(data.mask.all())
+    eps = torch.randn(2, *data.mu_y.shape, generator=torch.Generator().manual_seed(4), dtype=F64)
+    kf = GPUKF(_one_d, 1, FilterConfig(), None, state_dim=1)
+    with torch.no_grad():
+        got = float(gp._negative_marginal(kf, data, eps, 1.0, 100))
+
+    q = float(gp.variance(torch.zeros(1, 1, dtype=F64), torch.zeros(1, 1, dtype=F64))[0, 0]) + FilterConfig().process_noise_floor
+    y = (data.mu_y + data.var_y.sqrt() * eps)[..., 0].numpy()  # [S, B, W]
+    r = data.var_y[..., 0].numpy()
+    u = data.u[..., 0].numpy()
+    total, count = 0.0, 0
+    for s in range(y.shape[0]):
+        for b in range(y.shape[1]):
+            # z_1 ~ N(y_1, r_1) (the filter's first belief), z_t = z_1 + DT·Σu + Σw, y_t = z_t + v_t
+            mean = y[s, b, 0] + DT * np.cumsum(u[b, :-1])
+            steps = np.arange(1, y.shape[2])
+            cov = r[b, 0] + q * np.minimum.outer(steps, steps) + np.diag(r[b, 1:])
+            total += scipy.stats.multivariate_normal(mean, cov).logpdf(y[s, b, 1:])
+            count += len(steps)
+    want = -total / count + float(inducing_kl(gp.svgp).sum()) / 100
+    assert got == pytest.approx(want, rel=1e-7, abs=1e-9)
+
+
+def _double_integrator(z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    """Simple model: position p observed, velocity v not; p' = p + dt·v, v' = v + dt·u."""
+    return torch.stack([z[..., 0] + DT * z[..., 1], z[..., 1] + DT * u[..., 0]], dim=-1)
+
+
+def test_marginal_objective_recovers_q_on_an_unobserved_state() -> None:
+    """True system: the double integrator plus N(0, 0.05²) on the unobserved velocity only. The marginal
+    objective learns √Q_v ≈ 0.05 (and Q_p at the floor); the filtering ELBO, measured the same way, learns
+    √Q_v ≈ 0.3-0.45, growing with iterations (docs/results/tether.md)."""
+    rng = np.random.default_rng(0)
+    trajs = []
+    for _ in range(10):
+        p, v, mus, us = rng.uniform(-1, 1), 0.0, [], []
+        for _ in range(30):
+            u = float(np.clip(-3 * p - 2 * v + rng.normal(0, 2.0), -5, 5))
+            mus.append([p + rng.normal(0, 0.01)])
+            us.append([u])
+            p, v = p + DT * v, v + DT * u + rng.normal(0, 0.05)
+        trajs.append(Trajectory(np.array(mus), np.full((30, 1), 1e-4), np.array(us)))
+    cfg = GPConfig(inducing_points=24, iterations=100, window=15, batch_windows=16, observation_samples=2)
+    assert cfg.objective == "marginal"
+    gp = TransitionGP.create(2, 1, cfg, False, "cpu", F64)
+    gp.fit(trajs, _double_integrator, FilterConfig(), 1.0, torch.Generator().manual_seed(0))
+    z = 0.5 * torch.randn(500, 2, generator=torch.Generator().manual_seed(1), dtype=F64)
+    u = torch.randn(500, 1, generator=torch.Generator().manual_seed(2), dtype=F64)
+    std = gp.variance(z, u).mean(0).sqrt()
+    assert 0.05 / 1.5 < float(std[1]) < 0.05 * 1.5, std
+    assert float(std[0]) < 0.02, std  # no noise on p: Q_p stays near zero

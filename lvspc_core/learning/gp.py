@@ -24,6 +24,18 @@ with the filter's own unscented transform: the sigma points' images give ``E[f] 
 ``Cov[f] ≈ Σ_f`` (weights Wᶜ), and ``E[(f − m_t)²] = diag Σ_f + (μ̄ − m_t)²``; Q is held at the prior mean,
 exactly the Q the filter uses (evaluating Q at every sigma point would cost 2n + 1 times more GP work per
 step for a correction that vanishes as q(z_{t−1}) narrows). Gradients flow through the filter into Q.
+
+**The default objective is not this ELBO** (``GPConfig.objective = "marginal"``): it is the quantity the
+ELBO bounds, the paper's ``log p(y_1:T | u_1:T)``, evaluated by the GP-UKF's innovations,
+``Σ_t log N(y_t | C μ_t|t−1, C P_t|t−1 Cᵀ + diag σʸ²_t)`` (exact for a linear-Gaussian model). Why: with
+q(z_t) the *filtering* distribution, the ELBO hardly constrains Q on unobserved states. A larger Q there
+widens q(z_t) as much as the prior, so the KL term does not grow, while the filter follows the observations
+more closely. Measured: on a double integrator with a true √Q_v = 0.05, the ELBO learns √Q_v = 0.28–0.45 (more
+with more iterations), the marginal objective 0.04–0.056. On tether data, the ELBO gives √Q = 0.63 m/s and
+0.85 rad/s per step on the velocities, and mean normalised innovations of 0.05–0.13 (0.3–0.75 with Q at its
+floor; ~1 is consistent); the marginal objective gives 0.07–0.09 and 0.17–0.40 (docs/results/tether.md).
+``"elbo"`` keeps the paper's objective.
+
 Trajectories are cut into windows of ``GPConfig.window`` steps (overlapping by one step, so every transition
 is in some window); each Adam step uses ``GPConfig.batch_windows`` random windows, so one fit costs the same
 whatever the size of D. Every window's filter starts from the ensemble's first output with
@@ -485,6 +497,39 @@ class TransitionGP(torch.nn.Module, TransitionModel):
         kl_gamma = inducing_kl(self.svgp).sum()
         return -(total.sum() / steps) + kl_gamma / data_size
 
+    def _negative_marginal(
+        self, kf: GPUKF, batch: _Windows, eps: Tensor, unobserved_std: float, data_size: int
+    ) -> Tensor:
+        """−log p(y_2:W | y_1, u) per data point, by the filter's innovations, for sampled ``y`` as above.
+
+        ``log p(y_t | y_<t) = log N(y_t | C μ_t|t−1, C P_t|t−1 Cᵀ + diag σʸ²_t)``: exact for a linear-Gaussian
+        model, the UKF's approximation otherwise. Unlike the filtering ELBO, too large a Q costs here: it
+        widens every later innovation's covariance, also through unobserved states that feed the observed ones.
+        """
+        terms = posterior_terms(self.svgp, self.free_mean)
+        kf.transition = _LiveTransition(self, terms)
+        y = batch.mu_y + batch.var_y.sqrt() * eps  # [S, B, W, m]
+        var_y = batch.var_y.expand_as(y)
+        u = batch.u.expand(y.shape[0], *batch.u.shape)
+        mask = batch.mask.to(_FIT_DTYPE).expand(y.shape[:-1])  # [S, B, W]
+        m = kf.observation_dim
+        belief = kf.initial_belief(y[..., 0, :], var_y[..., 0, :], unobserved_std)
+        total = y.new_zeros(y.shape[:-2])
+        for t in range(1, y.shape[-2]):
+            pred = kf.predict(belief, u[..., t - 1, :])
+            s = pred.cov[..., :m, :m] + torch.diag_embed(var_y[..., t, :])
+            chol = torch.linalg.cholesky(s)
+            white = torch.linalg.solve_triangular(
+                chol, (y[..., t, :] - pred.mean[..., :m]).unsqueeze(-1), upper=False
+            ).squeeze(-1)
+            logdet = 2.0 * chol.diagonal(dim1=-2, dim2=-1).log().sum(-1)
+            loglik = -0.5 * (white.square().sum(-1) + logdet + m * math.log(2 * math.pi))
+            total = total + loglik * mask[..., t]
+            belief = kf.update(pred, y[..., t, :], var_y[..., t, :])
+        steps = mask[..., 1:].sum().clamp_min(1.0)
+        kl_gamma = inducing_kl(self.svgp).sum()
+        return -(total.sum() / steps) + kl_gamma / data_size
+
     def fit(
         self,
         trajectories: list[Trajectory],
@@ -537,6 +582,7 @@ class TransitionGP(torch.nn.Module, TransitionModel):
         optimiser = torch.optim.Adam(params, lr=cfg.lr)
         batch = min(cfg.batch_windows, data.mask.shape[0])
         data_size = max(1, int(data.mask.sum()))
+        objective = self._negative_marginal if cfg.objective == "marginal" else self._negative_elbo
         losses: list[float] = []
         self.svgp.train()
         steps = range(cfg.iterations)
@@ -550,7 +596,7 @@ class TransitionGP(torch.nn.Module, TransitionModel):
             shape = (cfg.observation_samples, *chosen.mu_y.shape)
             eps = torch.randn(shape, generator=generator, dtype=_FIT_DTYPE).to(self.device)
             optimiser.zero_grad(set_to_none=True)
-            loss = self._negative_elbo(kf, chosen, eps, unobserved_std, data_size)
+            loss = objective(kf, chosen, eps, unobserved_std, data_size)
             loss.backward()
             optimiser.step()
             losses.append(float(loss.detach()))
