@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import machine_line, write_section  # noqa: E402
+from _report import publish  # noqa: E402
 
 from lvspc_core.config import RunConfig  # noqa: E402
 from lvspc_core.filtering.gpukf import GPUKF  # noqa: E402
@@ -110,23 +110,13 @@ def main(argv: list[str] | None = None) -> int:
             f"| {label} | {_fmt(np.median(roots, 0))} | {_fmt(np.percentile(roots, 90, 0))} | "
             f"{_fmt(nis.mean(0))} | {seconds:.0f} |"
         )
-    command = "./dev python benchmarks/gp_filter_consistency.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    body = "\n".join(
-        [
-            f"Data: D of `{args.run}` ({cfg.variant}, seed {cfg.seed}, {len(data)} episodes, {transitions} "
-            f"transitions), final ρ = [{_fmt(rho.numpy())}]; each GP refitted on all of D with `{cfg.preset}` "
-            f"settings ({cfg.gp.iterations} iterations, {cfg.gp.inducing_points} inducing points).",
-            "",
-            *lines,
-            "",
-            f"Command: `{command}`",
-            "",
-            f"{machine_line()} Load average {load_before:.1f} before, {os.getloadavg()[0]:.1f} after.",
-        ]
-    )
-    print(body)
-    if args.write:
-        write_section("GP filter consistency", body, "results/tether.md")
+    header = [
+        f"Data: D of `{args.run}` ({cfg.variant}, seed {cfg.seed}, {len(data)} episodes, {transitions} "
+        f"transitions), final ρ = [{_fmt(rho.numpy())}]; each GP refitted on all of D with `{cfg.preset}` "
+        f"settings ({cfg.gp.iterations} iterations, {cfg.gp.inducing_points} inducing points).",
+        "",
+    ]
+    publish("GP filter consistency", header + lines, "results/tether.md", load_before, args.write)
     return 0
 
 

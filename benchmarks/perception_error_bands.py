@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import machine_line, write_section  # noqa: E402
+from _report import publish  # noqa: E402
 
 from lvspc_core.perception.data import Dataset, validation_trajectories  # noqa: E402
 from lvspc_core.perception.ensemble import Normaliser, load_ensemble, read_checkpoint  # noqa: E402
@@ -100,14 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         worst.append(sq[: max(1, len(sq) // 100)].sum() / sq.sum())
     lines += ["", "Share of the squared error in the worst 1% of frames: "
               + ", ".join(f"{name} {share:.0%}" for name, share in zip(labels, worst, strict=True)) + "."]
-    command = "./dev python benchmarks/perception_error_bands.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    body = "\n".join(
-        [*lines, "", f"Command: `{command}`", "",
-         f"{machine_line()} Load average {load_before:.1f} before, {os.getloadavg()[0]:.1f} after."]
-    )
-    print(body)
-    if args.write:
-        write_section("Where the validation error comes from", body, "perception.md")
+    publish("Where the validation error comes from", lines, "perception.md", load_before, args.write)
     return 0
 
 

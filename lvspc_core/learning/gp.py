@@ -464,16 +464,20 @@ class TransitionGP(torch.nn.Module, TransitionModel):
             means.append(belief.mean)
         return torch.stack(means, dim=1)
 
+    def _sampled_windows(self, kf: GPUKF, batch: _Windows, eps: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Point the filter at the current posterior; ``y = μʸ + σʸ ε`` with its σʸ², u and mask, ``[S, B, W, ·]``."""
+        kf.transition = _LiveTransition(self, posterior_terms(self.svgp, self.free_mean))
+        y = batch.mu_y + batch.var_y.sqrt() * eps
+        var_y = batch.var_y.expand_as(y)
+        u = batch.u.expand(y.shape[0], *batch.u.shape)
+        mask = batch.mask.to(_FIT_DTYPE).expand(y.shape[:-1])
+        return y, var_y, u, mask
+
     def _negative_elbo(
         self, kf: GPUKF, batch: _Windows, eps: Tensor, unobserved_std: float, data_size: int
     ) -> Tensor:
         """−ELBO per data point for one minibatch of windows and reparameterised samples ``eps[S, B, W, m]``."""
-        terms = posterior_terms(self.svgp, self.free_mean)
-        kf.transition = _LiveTransition(self, terms)
-        y = batch.mu_y + batch.var_y.sqrt() * eps  # [S, B, W, m]
-        var_y = batch.var_y.expand_as(y)
-        u = batch.u.expand(y.shape[0], *batch.u.shape)
-        mask = batch.mask.to(_FIT_DTYPE).expand(y.shape[:-1])  # [S, B, W]
+        y, var_y, u, mask = self._sampled_windows(kf, batch, eps)
         m = kf.observation_dim
         belief = kf.initial_belief(y[..., 0, :], var_y[..., 0, :], unobserved_std)
         total = -_gaussian_kl_to_standard(belief) * mask[..., 0]
@@ -506,12 +510,7 @@ class TransitionGP(torch.nn.Module, TransitionModel):
         model, the UKF's approximation otherwise. Unlike the filtering ELBO, too large a Q costs here: it
         widens every later innovation's covariance, also through unobserved states that feed the observed ones.
         """
-        terms = posterior_terms(self.svgp, self.free_mean)
-        kf.transition = _LiveTransition(self, terms)
-        y = batch.mu_y + batch.var_y.sqrt() * eps  # [S, B, W, m]
-        var_y = batch.var_y.expand_as(y)
-        u = batch.u.expand(y.shape[0], *batch.u.shape)
-        mask = batch.mask.to(_FIT_DTYPE).expand(y.shape[:-1])  # [S, B, W]
+        y, var_y, u, mask = self._sampled_windows(kf, batch, eps)
         m = kf.observation_dim
         belief = kf.initial_belief(y[..., 0, :], var_y[..., 0, :], unobserved_std)
         total = y.new_zeros(y.shape[:-2])
