@@ -92,7 +92,7 @@ class AppearanceRanges:
     mass_intensity: tuple[float, float] = (0.6, 1.0)
     #: the mass is at least this much brighter than the pole and the rail (the env's: 0.3 and 0.4). Without it,
     #: a mass lying on the rail or at the end of an equally bright pole can vanish: frames with the mass
-    #: within 0.15 m of the rail's height were 6.5% of the validation set and 70% of its squared mass-x error.
+    #: within 0.3 m of the rail's height were 11% of the validation set and 75% of its squared mass-x error.
     mass_contrast: float = 0.15
     max_distractors: int = 2
     distractor_disk_probability: float = 0.6
