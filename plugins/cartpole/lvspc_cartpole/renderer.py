@@ -73,8 +73,8 @@ class AppearanceRanges:
 
     Centred on what the tether env draws (background ~0.1–0.2, light rail and cart, a ~1.5 px tether, a
     bright 0.08 m mass, a medium-gray 0.1–0.15 m target) and wide around it, so that a tethered mass looks
-    like *some* cart-pole. What y needs stays visible: the mass is brighter than the background, wider
-    than the pole and brighter than the pole and the rail, and the cart is taller than the rail is thick.
+    like *some* cart-pole. What y needs stays visible: the mass is brighter than the background and wider
+    than the pole, and the cart is taller than the rail is thick.
     """
 
     background: tuple[float, float] = (0.0, 0.3)
@@ -90,10 +90,6 @@ class AppearanceRanges:
     pole_intensity: tuple[float, float] = (0.35, 1.0)
     mass_radius: tuple[float, float] = (0.05, 0.14)
     mass_intensity: tuple[float, float] = (0.6, 1.0)
-    #: the mass is at least this much brighter than the pole and the rail (the env's: 0.3 and 0.4). Without it,
-    #: a mass lying on the rail or at the end of an equally bright pole can vanish: frames with the mass
-    #: within 0.3 m of the rail's height were 11% of the validation set and 75% of its squared mass-x error.
-    mass_contrast: float = 0.15
     max_distractors: int = 2
     distractor_disk_probability: float = 0.6
     distractor_front_probability: float = 0.3
@@ -146,27 +142,21 @@ class CartPoleRenderer:
             return rng.uniform(bounds[0], bounds[1], shape).astype(np.float32)
 
         mass_radius = uniform(r.mass_radius)
-        mass_intensity = uniform(r.mass_intensity)
-
-        def darker_than_mass(bounds: tuple[float, float]) -> np.ndarray:
-            upper = np.maximum(np.minimum(bounds[1], mass_intensity - r.mass_contrast), bounds[0])
-            return (bounds[0] + rng.random(count) * (upper - bounds[0])).astype(np.float32)
-
         pole_upper = np.maximum(np.minimum(r.pole_radius[1], r.pole_to_mass_radius * mass_radius), r.pole_radius[0])
         pole_radius = r.pole_radius[0] + rng.random(count) * (pole_upper - r.pole_radius[0])
         out: dict[str, np.ndarray] = {
             "background": uniform(r.background),
             "gradient_x": uniform(r.gradient),
             "gradient_y": uniform(r.gradient),
-            "rail_intensity": darker_than_mass(r.rail_intensity),
+            "rail_intensity": uniform(r.rail_intensity),
             "rail_half_width": uniform(r.rail_half_width),
             "cart_half_width": uniform(r.cart_half_width),
             "cart_half_height": uniform(r.cart_half_height),
             "cart_intensity": uniform(r.cart_intensity),
             "pole_radius": pole_radius.astype(np.float32),
-            "pole_intensity": darker_than_mass(r.pole_intensity),
+            "pole_intensity": uniform(r.pole_intensity),
             "mass_radius": mass_radius,
-            "mass_intensity": mass_intensity,
+            "mass_intensity": uniform(r.mass_intensity),
             "noise_std": uniform(r.noise_std),
         }
         number = rng.integers(0, k + 1, count)

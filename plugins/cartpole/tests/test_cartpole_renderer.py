@@ -151,9 +151,6 @@ def test_appearance_has_every_key_with_one_row_per_frame_and_sensible_ranges() -
     assert all(len(v) == 2000 for v in a.values())
     assert np.all(a["mass_intensity"] > a["background"] + 0.25), "the mass must stand out of the background"
     assert np.all(a["pole_radius"] <= 0.75 * a["mass_radius"] + 1e-7), "the mass must be wider than the pole"
-    for part in ("pole", "rail"):
-        assert np.all(a["mass_intensity"] >= a[f"{part}_intensity"] + 0.15 - 1e-6), f"the mass must outshine the {part}"
-        assert np.ptp(a[f"{part}_intensity"]) > 0.4, f"the {part}'s intensity is still randomized widely"
     assert np.all(a["cart_half_height"] > a["rail_half_width"]), "the cart must show above the rail"
     counts = a["distractor_visible"].sum(axis=1)
     assert set(np.unique(counts)) == {0.0, 1.0, 2.0}
