@@ -45,6 +45,9 @@ class PerceptionConfig(_Section):
     patience: int = Field(3, ge=1, description="early stopping: epochs without validation improvement")
     batch_size: int = Field(64, ge=1, description="images per member per optimiser step")
     lr: float = Field(1e-3, gt=0, description="Adam learning rate (paper: 1e-3)")
+    nll_beta: float = Field(
+        0.0, ge=0, le=1, description="β-NLL weight stop_grad(σ²)^β on each element's NLL (0: the paper's plain NLL)"
+    )
     lr_schedule: Literal["constant", "cosine"] = Field(
         "cosine",
         description="constant lr (paper), or cosine decay from lr to 0 over the epoch budget (fewer epochs to a given RMSE)",
@@ -175,6 +178,8 @@ PRESETS: dict[str, dict[str, Any]] = {
             "merge_hidden": 256,
             "epochs": 6,
             "patience": 2,
+            # β-NLL: on the same 6 epochs, mass-x RMSE 4.0 % → 2.9 % of the width (docs/perception.md)
+            "nll_beta": 0.5,
         },
         # K and T as in the paper; the GP's σ is the CPU's bottleneck (docs/performance.md), so quick uses
         # 100 inducing points and evaluates σ on every 2nd rollout step.

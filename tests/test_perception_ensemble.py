@@ -134,6 +134,20 @@ def test_moment_matching_matches_mixture_samples() -> None:
     assert float(var) == pytest.approx(samples.var(), rel=0.01)
 
 
+@pytest.mark.parametrize("beta", [0.0, 0.5, 1.0])
+def test_beta_nll_scales_the_mean_gradient_by_var_to_the_beta(beta: float) -> None:
+    """β-NLL: the value is the NLL weighted by var^β; d/dmean is (mean − target)·var^(β−1) / N (β = 1: MSE's)."""
+    gen = torch.Generator().manual_seed(0)
+    mean = torch.randn(64, 3, generator=gen, dtype=torch.float64).requires_grad_(True)
+    var = torch.rand(64, 3, generator=gen, dtype=torch.float64) + 0.1
+    target = torch.randn(64, 3, generator=gen, dtype=torch.float64)
+    loss = gaussian_nll(mean, var, target, beta)
+    loss.backward()
+    plain = 0.5 * (torch.log(2 * math.pi * var) + (target - mean.detach()) ** 2 / var)
+    torch.testing.assert_close(loss.detach(), (plain * var**beta).mean())
+    torch.testing.assert_close(mean.grad, (mean.detach() - target) * var ** (beta - 1) / mean.numel())
+
+
 def test_nll_equals_torch_gaussian_nll_loss() -> None:
     gen = torch.Generator().manual_seed(3)
     mean, target = torch.randn(50, 3, generator=gen), torch.randn(50, 3, generator=gen)

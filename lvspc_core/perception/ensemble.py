@@ -134,9 +134,17 @@ def split_output(raw: Tensor, min_std: float) -> tuple[Tensor, Tensor]:
     return raw[..., :m], std * std
 
 
-def gaussian_nll(mean: Tensor, var: Tensor, target: Tensor) -> Tensor:
-    """Mean Gaussian negative log-likelihood per element, including the ½·log 2π constant."""
-    return 0.5 * (torch.log(2 * math.pi * var) + (target - mean) ** 2 / var).mean()
+def gaussian_nll(mean: Tensor, var: Tensor, target: Tensor, beta: float = 0.0) -> Tensor:
+    """Mean Gaussian negative log-likelihood per element, including the ½·log 2π constant.
+
+    ``beta > 0`` is β-NLL (Seitzer et al., ICLR 2022): each element's NLL weighted by ``stop_grad(var)^β``.
+    The plain NLL's gradient on the mean is scaled by 1/σ², so frames the network finds hard get a large σ
+    and then almost no push on their mean; β = 0.5 evens that out, β = 1 gives the mean the MSE's gradient.
+    """
+    nll = 0.5 * (torch.log(2 * math.pi * var) + (target - mean) ** 2 / var)
+    if beta:
+        nll = nll * var.detach() ** beta
+    return nll.mean()
 
 
 def combine_gaussians(means: Tensor, variances: Tensor) -> tuple[Tensor, Tensor]:

@@ -98,12 +98,13 @@ def cpu_threads(threads: int, device: torch.device) -> Iterator[int]:
 class Trainer:
     """One optimiser step on M per-member batches, in the loop or the grouped form."""
 
-    def __init__(self, members: list[Member], backend: str, lr: float) -> None:
+    def __init__(self, members: list[Member], backend: str, lr: float, nll_beta: float = 0.0) -> None:
         self.backend = backend
         self.members = members
         self.grouped: GroupedEnsemble | None = stack_members(members) if backend == "grouped" else None
         params = self.grouped.parameters() if self.grouped is not None else [p for m in members for p in m.parameters()]
         self.optimizer = torch.optim.Adam(params, lr=lr)
+        self.nll_beta = nll_beta
         self.min_std = members[0].arch.min_std
 
     def step(self, images: torch.Tensor, targets: torch.Tensor) -> float:
@@ -111,10 +112,10 @@ class Trainer:
         self.optimizer.zero_grad(set_to_none=True)
         if self.grouped is not None:
             mean, var = split_output(self.grouped.forward_members(images), self.min_std)
-            losses = [gaussian_nll(mean[i], var[i], targets[i]) for i in range(len(self.members))]
+            losses = [gaussian_nll(mean[i], var[i], targets[i], self.nll_beta) for i in range(len(self.members))]
         else:
             losses = [
-                gaussian_nll(*split_output(mem(images[i]), self.min_std), targets[i])
+                gaussian_nll(*split_output(mem(images[i]), self.min_std), targets[i], self.nll_beta)
                 for i, mem in enumerate(self.members)
             ]
         total = torch.stack(losses).sum()
@@ -247,7 +248,7 @@ def _train(
     normaliser = Normaliser(mean, std)
     members = [m.to(device) for m in make_members(arch, seed)]
     backend = resolve_backend(cfg.train_backend, device)
-    trainer = Trainer(members, backend, cfg.lr)
+    trainer = Trainer(members, backend, cfg.lr, cfg.nll_beta)
     batches = ShuffledBatches(dataset, train_mask, arch.members, cfg.batch_size, cfg.shuffle_buffer_chunks, seed)
     scale = torch.as_tensor(std, dtype=torch.float32, device=device)
     offset = torch.as_tensor(mean, dtype=torch.float32, device=device)
