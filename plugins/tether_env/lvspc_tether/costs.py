@@ -8,7 +8,9 @@ How the terms are read here (and why):
 * ``distance``: δ_g[t]·‖mass_t − goal‖. δ_g is exclusive: the step that reaches the goal still pays its
   (small, < GOAL_TOLERANCE) distance, the steps after it pay nothing, because the task is to *hit* the target,
   not to stay there.
-* ``collision``: 10·[the pole or the cart touched the target at or before t]. The env ends the episode at the first
+* ``collision``: 10·[the pole came within COLLISION_MARGIN of the target, or the cart touched it, at or before
+  t]. The margin stands for what the straight pole does not model: the real tether bends and whips (true-state
+  MPPI reached 21/40 test tasks without it, 37/40 with 0.1 m; ``geometry.COLLISION_MARGIN``). The env ends the episode at the first
   touch, so a predicted trajectory that touches is failed from then on; a memory (instead of the paper's
   per-step indicator) stops MPPI from trading one 10-cost step for a shorter path *through* the target:
   a touch costs 10 at every later step until the goal (if reached at all).
@@ -77,12 +79,24 @@ def _exclusive_any(flags: torch.Tensor) -> torch.Tensor:
 class CartpoleTetherCost:
     """The tether task cost on cart-pole trajectories ``z [K, T, 5]`` (any leading shape ``[..., T, 5]``)."""
 
-    def __init__(self, task: Task, device: torch.device | str = "cpu", dtype: torch.dtype = torch.float32):
+    def __init__(
+        self,
+        task: Task,
+        device: torch.device | str = "cpu",
+        dtype: torch.dtype = torch.float32,
+        margin: float = g.COLLISION_MARGIN,
+    ):
+        if not 0.0 <= margin < 2 * g.MASS_RADIUS - g.TETHER_RADIUS:
+            raise ValueError(
+                f"collision margin {margin} m must be in [0, {2 * g.MASS_RADIUS - g.TETHER_RADIUS:.2f}): beyond it "
+                "no state reaches the goal without the pole counting as a touch"
+            )
         self.task = task
         self.device = torch.device(device)
         self.dtype = dtype
         self.goal = torch.tensor(task.goal, device=self.device, dtype=dtype)
         self.radius = float(task.radius)
+        self.margin = float(margin)
 
     @classmethod
     def from_task(cls, task: Mapping[str, Any], device: torch.device | str, dtype: torch.dtype) -> CartpoleTetherCost:
@@ -101,9 +115,10 @@ class CartpoleTetherCost:
         return shapes.goal_reached(mass, self.goal, self.radius)
 
     def collides(self, z: torch.Tensor) -> torch.Tensor:
-        """Bool ``[..., T]``: the pole (cart pivot to mass surface) or the cart overlaps the target disk."""
+        """Bool ``[..., T]``: the pole (cart pivot to mass surface) comes within the margin of the target disk,
+        or the cart overlaps it."""
         cart, mass = self._positions(z)
-        return shapes.pole_hits_target(cart, mass, self.goal, self.radius) | shapes.cart_hits_target(
+        return shapes.pole_hits_target(cart, mass, self.goal, self.radius + self.margin) | shapes.cart_hits_target(
             cart, self.goal, self.radius
         )
 
@@ -133,16 +148,19 @@ class CartpoleTetherCost:
     def goal_state(self) -> torch.Tensor:
         """A resting cart-pole state ``[5]`` whose mass overlaps the target while the pole stays clear of it.
 
-        The mass sits on the line from the cart pivot to the target centre, half the goal tolerance short of
-        the centre: its disk overlaps the target, and the pole ends on the mass surface on the far side.
+        The mass sits on the line from the cart pivot to the target centre, short of the centre by the middle
+        of the distances that reach the goal (< radius + MASS_RADIUS) and keep the pole, which ends on the mass
+        surface on the far side, outside the margin (> radius + TETHER_RADIUS + margin − MASS_RADIUS).
         """
         gx, gy = self.task.goal
-        reach = g.TETHER_LENGTH + 0.5 * (self.radius + g.MASS_RADIUS)
+        shortest = self.radius + g.TETHER_RADIUS + self.margin - g.MASS_RADIUS
+        short = 0.5 * (max(shortest, 0.0) + self.radius + g.MASS_RADIUS)
+        reach = g.TETHER_LENGTH + short
         side = -1.0 if gx >= 0 else 1.0  # put the cart on the side with more rail
         dx = float(np.sqrt(max(reach * reach - (gy - g.RAIL_Y) ** 2, 0.0)))
         cart = np.array([gx + side * dx, g.RAIL_Y])
         goal = np.array([gx, gy])
         unit = (goal - cart) / np.linalg.norm(goal - cart)
-        mass = goal - 0.5 * (self.radius + g.MASS_RADIUS) * unit
+        mass = goal - short * unit
         z = [cart[0], mass[0], mass[1], 0.0, 0.0]
         return torch.tensor(z, device=self.device, dtype=self.dtype)

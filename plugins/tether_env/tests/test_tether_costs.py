@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lvspc_tether import geometry as g
-from lvspc_tether import tasks
+from lvspc_tether import shapes, tasks
 from lvspc_tether.costs import CartpoleTetherCost, env_cost
 from lvspc_tether.env import TetherEnv
 
@@ -50,6 +50,25 @@ def test_a_touch_costs_ten_at_every_later_step() -> None:
     terms = cost.terms(z, torch.zeros_like(z), torch.zeros(1, 4, 1, dtype=F64), 1.0)
     assert cost.collides(z)[0].tolist() == [False, True, False, False]
     assert terms["collision"][0].tolist() == [0.0, 10.0, 10.0, 10.0]
+
+
+@pytest.mark.parametrize("margin", [0.0, 0.05, g.COLLISION_MARGIN])
+def test_the_pole_counts_as_touching_within_the_margin_and_the_env_test_does_not(margin: float) -> None:
+    """A pole passing beside the target: a touch for the task cost iff within radius + tether radius + margin."""
+    cost = CartpoleTetherCost(tasks.Task.from_dict(TASK), "cpu", F64, margin)
+    assert _cost().margin == g.COLLISION_MARGIN  # the registered cost uses the documented margin
+    gx, gy = TASK["goal"]
+    reach = g.TARGET_RADIUS + g.TETHER_RADIUS + margin
+    inside, outside = gx - reach + 0.005, gx - reach - 0.005  # a vertical pole hanging beside the target
+    z = torch.tensor([_state(inside, (inside, gy - 0.5)), _state(outside, (outside, gy - 0.5))], dtype=F64)
+    assert cost.collides(z).tolist() == [True, False]
+    pole = np.array([[inside, g.RAIL_Y], [inside, gy - 0.5]])
+    assert bool(shapes.tether_hits_target(pole, np.array([gx, gy]))) == (margin < 0.005)
+
+
+def test_a_margin_that_leaves_no_reachable_goal_is_refused() -> None:
+    with pytest.raises(ValueError, match="collision margin"):
+        CartpoleTetherCost(tasks.Task.from_dict(TASK), "cpu", F64, 2 * g.MASS_RADIUS)
 
 
 def test_the_cart_box_touching_a_target_on_the_rail_counts() -> None:
