@@ -75,7 +75,11 @@ def main(argv: list[str] | None = None) -> int:
     unit = "% of the image width" if width is not None else "label units"
     band = ev.target[:, labels.index(args.band_label)]
     edges = [float(e) for e in args.edges.split(",")]
+    beta = payload["config"].get("nll_beta", 0.0)
     lines = [
+        f"Ensemble: `{checkpoint}` ({payload['architecture']['members']} members, "
+        f"{f'β-NLL, β = {beta:g}' if beta else 'plain NLL'}, {payload['training']['epochs']} epochs).",
+        "",
         f"Validation frames: {len(err)}. RMSE per band of `{args.band_label}` ({unit}), and the ensemble's mean σ "
         "in the same unit:",
         "",

@@ -218,23 +218,30 @@ def frames_figure(data: Episodes, renderer, path: Path, seed: int) -> None:
 
 
 MPPI_BEGIN, MPPI_END = "<!-- tether_mppi:begin -->", "<!-- tether_mppi:end -->"
+MARGIN_BEGIN, MARGIN_END = "<!-- tether_margin:begin -->", "<!-- tether_margin:end -->"
 
 
-def oracle_mppi(registry, model, dyn: SymbolicDynamics, seed: int) -> str:
-    """Time-limit check: MPPI (K = 1000, T = 40, nominal ρ, no GP, β = 0) on the *true* cart-pole state of the
-    env, over the 10 test tasks. No perception, no learning: what a good controller can do in MAX_STEPS."""
+def oracle_outcomes(registry, model, dyn: SymbolicDynamics, seed: int, margin: float | None = None) -> list[tuple]:
+    """MPPI (K = 1000, T = 40, nominal ρ, no GP, β = 0) on the *true* cart-pole state of the env, over the 10
+    test tasks: ``(goal, outcome, steps)`` per task. ``margin``: the task cost's collision margin (None: the
+    registered cost's)."""
     from lvspc_core.config import MPPIConfig
     from lvspc_core.control.mppi import MPPI
+    from lvspc_tether.costs import CartpoleTetherCost
+    from lvspc_tether.tasks import Task
 
     torch.set_num_threads(1)  # at high load, 2 intra-op threads on 2 busy cores were ~20x slower than 1
     rho = torch.as_tensor(model.nominal_parameters, dtype=torch.float32)
     env = registry.env("tether").factory()
     spec = registry.cost("tether", "cartpole")
-    rows, start = [], time.perf_counter()
+    rows = []
     for i, task in enumerate(env.test_tasks()):
         mppi = MPPI(lambda z, u: dyn(z, u, rho), model.control_lower, model.control_upper, MPPIConfig(),
                     torch.Generator().manual_seed(seed + i), "cpu", torch.float32)
-        cost = spec.factory(task, torch.device("cpu"), torch.float32)
+        if margin is None:
+            cost = spec.factory(task, torch.device("cpu"), torch.float32)
+        else:
+            cost = CartpoleTetherCost(Task.from_dict(task), "cpu", torch.float32, margin)
         _, info = env.reset(seed=seed + 100 + i, options={"task": task})
         for t in range(env.max_steps):
             u = mppi.command(torch.as_tensor(cartpole_state(info), dtype=torch.float32), cost, 0.0).numpy()
@@ -244,17 +251,46 @@ def oracle_mppi(registry, model, dyn: SymbolicDynamics, seed: int) -> str:
         outcome = "goal" if info["goal_reached"] else (info["failure_reason"] or "time limit")
         rows.append((task["goal"], outcome, t + 1))
     env.close()
+    return rows
+
+
+def oracle_mppi(registry, model, dyn: SymbolicDynamics, seed: int) -> str:
+    """Time-limit check: true-state MPPI with the registered cost. What a good controller can do in MAX_STEPS."""
+    from lvspc_tether.geometry import MAX_STEPS
+
+    start = time.perf_counter()
+    rows = oracle_outcomes(registry, model, dyn, seed)
     wins = [steps for _, outcome, steps in rows if outcome == "goal"]
     lines = [
         f"True-state MPPI (`--mppi`; K = 1000, T = 40, nominal ρ, β = 0, seed {seed}): "
         f"**{len(wins)}/{len(rows)}** test tasks reached"
-        + (f", in {min(wins)}–{max(wins)} steps (median {int(np.median(wins))}) of the {env.max_steps} allowed" if wins else "")
+        + (f", in {min(wins)}–{max(wins)} steps (median {int(np.median(wins))}) of the {MAX_STEPS} allowed" if wins else "")
         + f"; {time.perf_counter() - start:.0f} s in all.",
         "",
         "| goal | outcome | steps |",
         "|---|---|---|",
         *[f"| {goal} | {outcome} | {steps} |" for goal, outcome, steps in rows],
     ]
+    return "\n".join(lines)
+
+
+def margin_study(registry, model, dyn: SymbolicDynamics, margins: list[float], seeds: list[int]) -> str:
+    """True-state MPPI success per collision margin of the task cost (the env's touch test is fixed)."""
+    start = time.perf_counter()
+    lines = [
+        f"True-state MPPI (K = 1000, T = 40, nominal ρ, β = 0) on the 10 test tasks, per collision margin of the "
+        f"task cost; seeds {seeds[0]}–{seeds[-1]}:",
+        "",
+        "| margin (m) | " + " | ".join(f"seed {s}" for s in seeds) + " | total | tether touches |",
+        "|---:|" + "---:|" * len(seeds) + "---:|---:|",
+    ]
+    for margin in margins:
+        per_seed = [oracle_outcomes(registry, model, dyn, s, margin) for s in seeds]
+        wins = [sum(outcome == "goal" for _, outcome, _ in rows) for rows in per_seed]
+        touches = sum(outcome == "tether_collision" for rows in per_seed for _, outcome, _ in rows)
+        total = sum(len(rows) for rows in per_seed)
+        lines.append(f"| {margin:g} | " + " | ".join(f"{w}/10" for w in wins) + f" | {sum(wins)}/{total} | {touches} |")
+    lines += ["", f"{time.perf_counter() - start:.0f} s in all."]
     return "\n".join(lines)
 
 
@@ -271,6 +307,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-write", action="store_true", help="print only; leave docs/ alone")
     p.add_argument("--mppi", action="store_true", help="also run true-state MPPI on the 10 test tasks (~2 min)")
+    p.add_argument("--margins", help="only the collision-margin study: comma-separated margins (m), e.g. 0,0.1")
+    p.add_argument("--margin-seeds", default="0-3", help="MPPI seeds of the margin study, as A-B")
     args = p.parse_args(argv)
 
     registry = load_plugins(strict=True)
@@ -278,6 +316,14 @@ def main(argv: list[str] | None = None) -> int:
     env_spec = registry.env("tether")
     renderer = registry.renderer_for("cartpole", "tether").factory()
     dyn = SymbolicDynamics.from_model(model)
+    if args.margins:
+        first, last = (int(v) for v in args.margin_seeds.split("-"))
+        block = margin_study(registry, model, dyn, [float(m) for m in args.margins.split(",")], list(range(first, last + 1)))
+        block += f"\n\nCommand: `./dev python benchmarks/tether_pairing.py --margins {args.margins} --margin-seeds {args.margin_seeds}`"
+        print(block)
+        if not args.no_write:
+            DOC.write_text(_replace_block(DOC.read_text(), MARGIN_BEGIN, MARGIN_END, block))
+        return 0
     taut_fraction = 0.97
 
     start = time.perf_counter()

@@ -109,8 +109,8 @@ MAX_STEPS = 100
 
 #: The task cost counts the cart-pole's straight pole as touching the target within this extra distance (m).
 #: The real tether bends and whips where the pole does not; with no margin, MPPI on the env's *true* cart-pole
-#: state reached 21/40 test tasks (seeds 0-3), with 0.075 m 34/40, with 0.1 m 37/40, with 0.125 m 9/20
-#: (seeds 0-1: the window between touching and reaching gets too narrow). The env's own test has no margin.
+#: state reached 21/40 test tasks (seeds 0-3), with 0.075 m 34/40, with 0.1 m 37/40, with 0.125 m 20/40 (the
+#: window between touching and reaching gets too narrow); docs/tether.md. The env's own test has no margin.
 COLLISION_MARGIN = 0.1
 
 #: Environment cost weights: c_env = δ_g·dist + OFF_SCREEN_WEIGHT·OffScreen + COLLISION_WEIGHT·collision.
