@@ -292,7 +292,8 @@ class Controller:
                 failure = info.get("failure_reason") or "failed"
                 break
             if terminated or truncated:
-                failure = "terminated by the environment"
+                # Gymnasium: truncated = the env's own time limit; terminated without goal or failure = other end
+                failure = "time limit" if truncated and not terminated else "terminated by the environment"
                 break
         else:
             failure = "time limit"
