@@ -30,12 +30,17 @@ def box_bounds(
 def segment_box_hits(p0: torch.Tensor, p1: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor) -> torch.Tensor:
     """Bool ``[..., NB]``: segment p₀p₁ (``[..., 3]`` each) intersects box i (``lower/upper [NB, 3]``)."""
     d = (p1 - p0)[..., None, :]
-    d = torch.where(d.abs() < _TINY, torch.full_like(d, _TINY), d)
     start = p0[..., None, :]
-    t1 = (lower - start) / d
-    t2 = (upper - start) / d
-    enter = torch.minimum(t1, t2).amax(dim=-1)
-    leave = torch.maximum(t1, t2).amin(dim=-1)
+    # A slab the segment runs parallel to holds it for every s or for none: dividing by a tiny stand-in for
+    # d = 0 instead tilts the line, and a segment lying on a box's face would then miss the box.
+    parallel = d.abs() < _TINY
+    safe = torch.where(parallel, torch.ones_like(d), d)
+    t1 = (lower - start) / safe
+    t2 = (upper - start) / safe
+    within = (start >= lower) & (start <= upper)
+    always = torch.where(within, -torch.inf, torch.inf)
+    enter = torch.where(parallel, always, torch.minimum(t1, t2)).amax(dim=-1)
+    leave = torch.where(parallel, -always, torch.maximum(t1, t2)).amin(dim=-1)
     return (enter <= leave) & (leave >= 0.0) & (enter <= 1.0)
 
 

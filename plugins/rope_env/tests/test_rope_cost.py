@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -29,6 +29,7 @@ def sampled_hits(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
 
 @settings(max_examples=200, deadline=None)
 @given(arrays(np.float64, (6,), elements=st.floats(-0.3, 0.3)))
+@example(np.array([0.08, 0.08, 0.0, 0.08, 0.08, 0.08]))  # found by hypothesis: a segment lying on a box face
 def test_segment_box_test_matches_point_sampling(z: np.ndarray) -> None:
     p0, p1 = z[:3] + [0.0, 0.12, 0.0], z[3:] + [0.0, 0.12, 0.0]
     got = segment_box_hits(torch.tensor(p0), torch.tensor(p1), LOWER, UPPER).numpy()
