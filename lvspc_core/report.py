@@ -124,10 +124,13 @@ class Curve:
 def curve(runs: Sequence[RunRecord]) -> Curve:
     """Aggregate the evaluations of runs of one variant; a point uses every seed that has reached it."""
     by_episode: dict[int, list[float]] = {}
+    evaluated = []  # a run stopped before its first evaluation adds no seed to the curve
     for r in runs:
         evaluations = r.summary["evaluations"] if r.summary else r.evaluations
         for e in evaluations:
             by_episode.setdefault(int(e["episode"]), []).append(float(e["success_rate"]))
+        if evaluations:
+            evaluated.append(r.seed)
     episodes = sorted(by_episode)
     rates = [np.asarray(by_episode[k]) for k in episodes]
     return Curve(
@@ -136,7 +139,7 @@ def curve(runs: Sequence[RunRecord]) -> Curve:
         low=np.asarray([v.min() for v in rates]),
         high=np.asarray([v.max() for v in rates]),
         count=np.asarray([v.size for v in rates], dtype=int),
-        seeds=tuple(sorted(r.seed for r in runs)),
+        seeds=tuple(sorted(evaluated)),
     )
 
 

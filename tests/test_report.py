@@ -47,6 +47,16 @@ def test_aggregate_is_mean_min_max_over_seeds(tmp_path_factory: pytest.TempPathF
     assert c.seeds == tuple(range(len(rates)))
 
 
+def test_a_run_stopped_before_its_first_evaluation_adds_no_seed(tmp_path: Path) -> None:
+    _fake_run(tmp_path / "full" / "seed-0", "full", 0, [0.5, 0.6, 0.7])
+    _fake_run(tmp_path / "full" / "seed-1", "full", 1, [], finished=False)
+    runs = find_runs(tmp_path)
+    assert len(runs) == 2  # both are found (and listed in the report's run table)
+    c = aggregate(runs)[("cartpole", "tether")]["full"]
+    assert c.seeds == (0,)
+    np.testing.assert_array_equal(c.count, [1, 1, 1])
+
+
 def test_sweep_report_table_figure_and_partial_runs(tmp_path: Path) -> None:
     _fake_run(tmp_path / "full" / "seed-0", "full", 0, [0.0, 0.4, 0.8])
     _fake_run(tmp_path / "full" / "seed-1", "full", 1, [0.2, 0.6, 1.0])
