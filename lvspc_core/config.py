@@ -48,10 +48,6 @@ class PerceptionConfig(_Section):
     nll_beta: float = Field(
         0.0, ge=0, le=1, description="β-NLL weight stop_grad(σ²)^β on each element's NLL (0: the paper's plain NLL)"
     )
-    lr_schedule: Literal["constant", "cosine"] = Field(
-        "cosine",
-        description="constant lr (paper), or cosine decay from lr to 0 over the epoch budget (fewer epochs to a given RMSE)",
-    )
     val_fraction: float = Field(0.1, gt=0, lt=1, description="share of trajectories held out for validation")
     min_std: float = Field(
         1e-3, gt=0, description="floor on each member's predicted standard deviation (in label-std units)"
@@ -165,7 +161,7 @@ class RunConfig(BaseModel):
 
 #: Preset overrides of the defaults above (the defaults are the paper's values where the paper gives one).
 PRESETS: dict[str, dict[str, Any]] = {
-    "paper": {"episodes": 20, "perception": {"lr_schedule": "constant"}},
+    "paper": {"episodes": 20},
     "quick": {
         "episodes": 10,
         "perception": {
