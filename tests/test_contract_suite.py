@@ -441,6 +441,15 @@ def test_check_registry_without_names_checks_everything_and_each_costed_pair(toy
     assert all(r.status == "PASS" for r in results)
 
 
+def test_selecting_checks_by_name_still_reaches_the_pairs_renderer_and_cost(toy_registry) -> None:
+    """``lvspc check MODEL ENV -k float32`` runs the cost's float32 check too, not only the model's."""
+    from lvspc_core.testing import check_registry
+
+    cost = toy_cost_spec()
+    ids = [r.id for r in check_registry(toy_registry, [cost.model, cost.env], select="float32")]
+    assert ids == [f"{cost.model}-check_dynamics_float32", f"{cost.env}_{cost.model}-check_cost_float32"]
+
+
 def test_registry_checks_fail_without_a_matching_renderer_and_honour_expected_failures() -> None:
     import dataclasses as dc
 

@@ -122,18 +122,18 @@ def check_registry(
             results.append(_declared(check_env_has_renderer(registry, spec.name), xfail))
     models = [spec.name for kind, spec in chosen if kind == "model"]
     envs = [spec.name for kind, spec in chosen if kind == "env"]
-    if select is None or select in "check_pairing":
-        for env in envs:
-            for model in models:
-                if names is None and f"{env}/{model}" not in registry.components["cost"]:
-                    continue  # checking everything: only pairs a cost was written for
-                paired = check_pairing(registry, model, env)
+    for env in envs:
+        for model in models:
+            if names is None and f"{env}/{model}" not in registry.components["cost"]:
+                continue  # checking everything: only pairs a cost was written for
+            paired = check_pairing(registry, model, env)
+            if select is None or select in "check_pairing":
                 results.append(_declared(paired, xfail))
-                if paired.failed:
-                    continue
-                pairing = registry.pairing(model, env)  # and the renderer and cost the pair would run with
-                for kind, spec in (("renderer", pairing.renderer), ("cost", pairing.cost)):
-                    if (kind, spec.name) not in seen:
-                        seen.add((kind, spec.name))
-                        results += run_checks(subject_from_registry(registry, spec, task), xfail=xfail, select=select)
+            if paired.failed:
+                continue
+            pairing = registry.pairing(model, env)  # and the renderer and cost the pair would run with
+            for kind, spec in (("renderer", pairing.renderer), ("cost", pairing.cost)):
+                if (kind, spec.name) not in seen:
+                    seen.add((kind, spec.name))
+                    results += run_checks(subject_from_registry(registry, spec, task), xfail=xfail, select=select)
     return results
