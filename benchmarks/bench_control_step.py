@@ -4,8 +4,9 @@
 
 K = 1000 samples, T = 40 steps, 200 inducing points (the paper's values), the cart-pole model on a real
 tethered-mass camera frame and the `tether/cartpole` task cost, the `quick` and `paper` ensemble sizes (random
-weights: latency does not depend on training). The MPPI variance path is timed three ways in one run: the
-cached exact posterior (the default), its low-rank factor, and gpytorch's own predictive variance. The GP is
+weights: latency does not depend on training). The MPPI variance path is timed four ways in one run: the
+cached exact posterior on the outputs the cost reads (the default), the same on every output, its low-rank
+factor, and gpytorch's own predictive variance. The GP is
 fitted briefly on simulated cart-pole episodes so that every cache is the real one.
 """
 
@@ -15,6 +16,7 @@ import argparse
 import statistics
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +31,7 @@ from lvspc_core.filtering.gpukf import GPUKF  # noqa: E402
 from lvspc_core.learning.gp import TransitionGP  # noqa: E402
 from lvspc_core.perception.ensemble import Architecture, Ensemble, Normaliser, make_members  # noqa: E402
 from lvspc_core.plugins import load_plugins  # noqa: E402
+from lvspc_core.specs import sigma_entries_of  # noqa: E402
 from lvspc_core.symbolic import SymbolicDynamics  # noqa: E402
 from lvspc_core.trajectory import Trajectory  # noqa: E402
 
@@ -42,8 +45,17 @@ class GpytorchVariance:
     def mean_correction(self, z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         return self.gp.mean_correction(z, u)
 
-    def variance(self, z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        return self.gp.gpytorch_variance(z, u)
+    def variance(self, z: torch.Tensor, u: torch.Tensor, outputs: Sequence[int] | None = None) -> torch.Tensor:
+        var = self.gp.gpytorch_variance(z, u)  # gpytorch predicts every output in one batched call
+        return var if outputs is None else var[:, list(outputs)]
+
+
+class EveryOutputVariance(GpytorchVariance):
+    """The cached exact path computing all n outputs whatever the cost reads (the step before sigma_entries)."""
+
+    def variance(self, z: torch.Tensor, u: torch.Tensor, outputs: Sequence[int] | None = None) -> torch.Tensor:
+        var = self.gp.variance_exact(z, u)
+        return var if outputs is None else var[:, list(outputs)]
 
 
 class LowRankVariance(GpytorchVariance):
@@ -51,8 +63,8 @@ class LowRankVariance(GpytorchVariance):
         super().__init__(gp)
         self.rank = rank
 
-    def variance(self, z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        return self.gp.variance_lowrank(z, u, self.rank)
+    def variance(self, z: torch.Tensor, u: torch.Tensor, outputs: Sequence[int] | None = None) -> torch.Tensor:
+        return self.gp.variance_lowrank(z, u, self.rank, outputs)
 
 
 def simulated_episodes(model, dyn, count: int, steps: int, seed: int) -> list[Trajectory]:
@@ -113,8 +125,11 @@ def main() -> None:
 
     y_seen = torch.tensor([0.2, 0.4, -0.9], dtype=dtype)
     var_seen = torch.full((model.observation_dim,), 1e-4, dtype=dtype)
+    entries = sigma_entries_of(cost, model.state_dim)
+    read = f"{len(entries)} of {model.state_dim}" if entries else f"all {model.state_dim}"
     variance_paths = {
-        "exact cached (default)": gp,
+        f"exact cached, the cost's σ entries ({read}; default)": gp,
+        f"exact cached, all {model.state_dim} outputs": EveryOutputVariance(gp),
         "low-rank r=32": LowRankVariance(gp, 32),
         "gpytorch predictive": GpytorchVariance(gp),
     }
@@ -125,7 +140,7 @@ def main() -> None:
         for preset in ("quick", "paper"):
             ensemble = ensemble_for(preset, model, pairing.renderer.image_spec)
             for label, transition in variance_paths.items():
-                if preset == "paper" and label != "exact cached (default)":
+                if preset == "paper" and transition is not gp:
                     continue
                 ukf = GPUKF(dynamics, model.observation_dim, FilterConfig(), transition, state_dim=model.state_dim)
                 mppi = MPPI(dynamics, model.control_lower, model.control_upper, mppi_cfg, torch.Generator().manual_seed(1), "cpu", dtype, transition)
@@ -151,7 +166,7 @@ def main() -> None:
                 rows.append((threads, preset, label, med))
                 print(threads, preset, label, {k: round(v, 1) for k, v in med.items()}, flush=True)
 
-    best = min(r[3]["total"] for r in rows if r[2].startswith("exact"))
+    best = min(r[3]["total"] for r in rows if r[2].startswith("exact cached, the cost's"))
     slow = [r[3]["total"] for r in rows if r[2].startswith("gpytorch")]
     lines = [
         f"Command: `./dev python benchmarks/bench_control_step.py --steps {args.steps} --threads {' '.join(map(str, args.threads))} --write`",
@@ -160,7 +175,8 @@ def main() -> None:
         "",
         "One control step of the online loop: the ensemble on one 64×64 image, one GP-UKF predict+update with the "
         "GP's Q, and one MPPI command (K = 1000, T = 40, cart-pole dynamics, `tether/cartpole` cost, GP variance "
-        "at all 40,000 rollout points, 200 inducing points, float32). Median over the timed steps, in ms. "
+        f"at all 40,000 rollout points, 200 inducing points, float32; the cost reads σ at {read} state entries, "
+        "and the default path computes only those outputs). Median over the timed steps, in ms. "
         f"The GP was fitted for 30 Adam steps on 20 simulated episodes first ({fit_s:.1f} s).",
         "",
         "| torch threads | ensemble size | MPPI variance path | ensemble | GP-UKF | MPPI | total |",

@@ -25,7 +25,7 @@ import os
 import statistics
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -58,11 +58,12 @@ class RandomFeatureVariance:
     def mean_correction(self, z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         return torch.zeros_like(z)
 
-    def variance(self, z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    def variance(self, z: torch.Tensor, u: torch.Tensor, outputs: Sequence[int] | None = None) -> torch.Tensor:
         x = torch.cat([z, u], dim=-1) * self.inv_length
         c = self.centres * self.inv_length
         sq = (x * x).sum(-1, keepdim=True) - 2 * x @ c.T + (c * c).sum(-1)
-        return torch.nn.functional.softplus(torch.exp(-0.5 * sq.clamp_min(0)) @ self.weights) * 1e-2
+        weights = self.weights if outputs is None else self.weights[:, list(outputs)]
+        return torch.nn.functional.softplus(torch.exp(-0.5 * sq.clamp_min(0)) @ weights) * 1e-2
 
 
 @dataclass

@@ -353,6 +353,11 @@ class TrajectoryCost(Protocol):
     the goal term of step t is multiplied by δ_g, which is 0 once the goal was reached at an earlier step of
     the same trajectory, and the term named ``"uncertainty"`` is β·(something non-decreasing in σ).
     ``__call__`` returns the total ``[K]`` (sum over steps and terms).
+
+    Optional attribute ``sigma_entries: tuple[int, ...]``: the state entries whose σ the cost reads. MPPI then
+    evaluates the GP's variance for those outputs only (the variance is the online loop's dominant cost, and a
+    cost on positions need not pay for velocities) and passes NaN in the other entries, so that a cost reading
+    an entry it did not declare fails loudly; the contract suite checks the declaration. Absent: every entry.
     """
 
     def terms(
@@ -368,6 +373,20 @@ class TrajectoryCost(Protocol):
     def goal_state(self) -> torch.Tensor:
         """A state ``[n]`` inside the goal region (lets the contract suite check δ_g)."""
         ...
+
+
+def sigma_entries_of(cost: TrajectoryCost, state_dim: int) -> tuple[int, ...] | None:
+    """The cost's declared ``sigma_entries``, validated against ``state_dim``; None when it reads every entry."""
+    entries = getattr(cost, "sigma_entries", None)
+    if entries is None:
+        return None
+    declared = tuple(entries)
+    if not declared or not all(isinstance(i, int) and 0 <= i < state_dim for i in declared) or len(set(declared)) != len(declared):
+        raise ValueError(
+            f"{type(cost).__name__}.sigma_entries = {entries!r}: expected distinct state indices in [0, {state_dim}), "
+            "or no attribute to read every entry"
+        )
+    return None if len(declared) == state_dim else tuple(sorted(declared))
 
 
 @dataclass(frozen=True)

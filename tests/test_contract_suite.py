@@ -244,6 +244,12 @@ class _AlwaysFloat64(ToyTrackCost):
         return {name: value.double() for name, value in super().terms(z, sigma, u, beta).items()}
 
 
+class _DeclaresTooFewSigmaEntries(ToyTrackCost):
+    """Says it reads σ of entry 0 only (so MPPI would skip the rest), but its uncertainty term sums every entry."""
+
+    sigma_entries = (0,)
+
+
 def _cost(factory: Callable[..., Any]) -> TaskCostSpec:
     return dataclasses.replace(toy_cost_spec(), factory=factory)
 
@@ -286,6 +292,7 @@ BROKEN: dict[str, Broken] = {
     "uncertainty_ignores_beta": Broken("check_cost_uncertainty_monotone", lambda: _cost(_UncertaintyWithoutBeta)),
     "memoryless_cost": Broken("check_cost_goal_memory", lambda: _cost(_Memoryless)),
     "always_float64": Broken("check_cost_float32", lambda: _cost(_AlwaysFloat64)),
+    "undeclared_sigma_entry": Broken("check_cost_sigma_entries", lambda: _cost(_DeclaresTooFewSigmaEntries)),
 }
 
 

@@ -82,6 +82,19 @@ def test_lowrank_full_rank_is_exact_and_truncation_within_bound() -> None:
     torch.testing.assert_close(lowrank_cfg.variance(z, u), gp.variance_lowrank(z, u, 8))
 
 
+def test_selected_outputs_are_the_full_variances_columns() -> None:
+    """``outputs`` computes only those GPs, in the order asked, on both fast paths (MPPI's σ entries)."""
+    gp = _random_posterior(4, 1, 30, free_mean=True, seed=11)
+    z, u = _points(4, 1, 600, 12)
+    for full, part in (
+        (gp.variance(z, u), gp.variance(z, u, outputs=(3, 0))),
+        (gp.variance_lowrank(z, u, 8), gp.variance_lowrank(z, u, 8, outputs=(3, 0))),
+    ):
+        assert part.shape == (600, 2)
+        torch.testing.assert_close(part, full[:, [3, 0]], rtol=1e-12, atol=1e-14)
+    torch.testing.assert_close(gp.variance(z.float(), u.float(), outputs=[1]), gp.variance(z, u)[:, [1]].float(), rtol=1e-3, atol=1e-6)
+
+
 def test_inducing_kl_equals_gpytorch() -> None:
     gp = _random_posterior(3, 1, 20, free_mean=True, seed=8)
     gp.svgp.train()

@@ -308,6 +308,59 @@ def test_variance_stride_holds_each_evaluated_sigma(stride: int) -> None:
     assert not torch.equal(s_strided, s_exact)
 
 
+class PerOutputVariance:
+    """variance_i = (i + 1)·z₀², per output; records which outputs each call asked for."""
+
+    def __init__(self) -> None:
+        self.asked: list[tuple[int, ...] | None] = []
+
+    def mean_correction(self, z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        return torch.zeros_like(z)
+
+    def variance(self, z: torch.Tensor, u: torch.Tensor, outputs=None) -> torch.Tensor:
+        self.asked.append(None if outputs is None else tuple(outputs))
+        full = z[:, :1] ** 2 * torch.arange(1, z.shape[-1] + 1, dtype=z.dtype)
+        return full if outputs is None else full[:, list(outputs)]
+
+
+class PositionUncertaintyCost(QuadraticCost):
+    """The LQR cost plus β·σ of the position (entry 0) only; ``declare`` sets ``sigma_entries`` on the instance."""
+
+    def __init__(self, declare: bool) -> None:
+        super().__init__(q=(1.0, 0.1), r=0.01)
+        self.sigmas: list[torch.Tensor] = []
+        if declare:
+            self.sigma_entries = (0,)
+
+    def __call__(self, z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float) -> torch.Tensor:
+        self.sigmas.append(sigma)
+        return super().__call__(z, sigma, u, beta) + beta * sigma[..., 0].sum(-1)
+
+
+def test_declared_sigma_entries_compute_only_those_outputs_and_change_nothing_else() -> None:
+    cfg = MPPIConfig(samples=64, horizon=6, iterations=2)
+    plans = {}
+    for declare in (False, True):
+        transition, cost = PerOutputVariance(), PositionUncertaintyCost(declare)
+        mppi = make(cfg, transition=transition)
+        z0 = torch.tensor([0.8, -0.2], dtype=DTYPE)
+        plans[declare] = [mppi.command(z0, cost, beta=3.0) for _ in range(2)]
+        assert transition.asked == [(0,) if declare else None] * 4
+        sigma = cost.sigmas[-1]
+        assert bool(torch.isfinite(sigma[..., 0]).all())
+        assert bool(torch.isnan(sigma[..., 1]).all()) == declare  # undeclared entries are NaN, not a silent 0
+        assert bool(torch.isfinite(mppi.last_sigma).all())  # the recorded plan's σ (videos) has every entry
+    torch.testing.assert_close(torch.stack(plans[True]), torch.stack(plans[False]), rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("entries", [(), (2,), (0, 0), (0.0,)])
+def test_invalid_sigma_entries_name_the_cost_and_the_rule(entries: tuple) -> None:
+    cost = PositionUncertaintyCost(declare=False)
+    cost.sigma_entries = entries
+    with pytest.raises(ValueError, match=r"PositionUncertaintyCost\.sigma_entries .* distinct state indices in \[0, 2\)"):
+        make(MPPIConfig(samples=8, horizon=3), transition=PerOutputVariance()).command(torch.zeros(2, dtype=DTYPE), cost, 1.0)
+
+
 def test_zero_beta_skips_the_variance() -> None:
     class Counting(QuadraticVariance):
         calls = 0

@@ -21,7 +21,7 @@ import torch
 from torch import Tensor
 
 from lvspc_core.config import MPPIConfig
-from lvspc_core.specs import TrajectoryCost
+from lvspc_core.specs import TrajectoryCost, sigma_entries_of
 
 if TYPE_CHECKING:  # pragma: no cover - typing only; the GP module pulls in gpytorch
     from lvspc_core.learning.gp import TransitionModel
@@ -133,14 +133,17 @@ class MPPI:
             return self.plan.clone()
         return torch.cat([self.plan[1:], self.default_action.unsqueeze(0)], dim=0)
 
-    def rollout(self, z0: Tensor, u: Tensor, with_sigma: bool = True) -> tuple[Tensor, Tensor]:
+    def rollout(
+        self, z0: Tensor, u: Tensor, with_sigma: bool = True, sigma_entries: tuple[int, ...] | None = None
+    ) -> tuple[Tensor, Tensor]:
         """Mean states after each action ``[K, T, n]`` and their one-step std ``[K, T, n]`` for ``u [K, T, k]``.
 
         The variance does not change the mean, so it is evaluated once on all ``K·T`` flat (state, action)
         pairs after the mean rollout instead of step by step — or, with ``cfg.variance_stride = s > 1``, on
         every s-th step, each value held over the s steps it starts (an approximation whose effect
         ``benchmarks/bench_control_step.py`` measures). ``with_sigma=False`` (β = 0: the cost ignores σ)
-        skips it and returns zeros.
+        skips it and returns zeros. With ``sigma_entries`` (the cost's declaration), only those entries' σ is
+        computed and the others are NaN.
         """
         samples, steps, _ = u.shape
         z = z0.to(device=self.device, dtype=self.dtype).reshape(1, -1).expand(samples, -1)
@@ -159,7 +162,12 @@ class MPPI:
         stride = self.cfg.variance_stride
         before, u_at = before[:, ::stride], u[:, ::stride]
         n, evaluated = after.shape[-1], before.shape[1]
-        var = self.transition.variance(before.reshape(-1, n), u_at.reshape(-1, self.control_dim))
+        flat_z, flat_u = before.reshape(-1, n), u_at.reshape(-1, self.control_dim)
+        if sigma_entries is None:
+            var = self.transition.variance(flat_z, flat_u)
+        else:
+            var = torch.full((flat_z.shape[0], n), float("nan"), device=after.device, dtype=after.dtype)
+            var[:, list(sigma_entries)] = self.transition.variance(flat_z, flat_u, outputs=sigma_entries)
         sigma = torch.sqrt(torch.clamp(var, min=0.0)).reshape(samples, evaluated, n)
         if stride > 1:
             sigma = sigma.repeat_interleave(stride, dim=1)[:, :steps]
@@ -184,9 +192,10 @@ class MPPI:
         """One action ``[k]`` for the current mean state ``z0 [n]``; the plan is shifted at the next call."""
         with torch.inference_mode():
             nominal = self.warm_start()
+            entries = sigma_entries_of(cost, int(z0.shape[-1]))
             for _ in range(self.cfg.iterations):
                 u = self._sample(nominal)
-                z, sigma = self.rollout(z0, u, with_sigma=beta != 0)
+                z, sigma = self.rollout(z0, u, with_sigma=beta != 0, sigma_entries=entries)
                 costs = cost(z, sigma, u, beta)
                 w = self.weights(costs, self.cfg.temperature)
                 nominal = torch.einsum("s,stc->tc", w, u)

@@ -57,7 +57,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -82,8 +82,9 @@ class TransitionModel(Protocol):
         """``μ_f(z[N, n], u[N, k]) → [N, n]``; exactly zero for the full variant."""
         ...
 
-    def variance(self, z: Tensor, u: Tensor) -> Tensor:
-        """``diag Q(z[N, n], u[N, k]) → [N, n]`` through the fast cached path."""
+    def variance(self, z: Tensor, u: Tensor, outputs: Sequence[int] | None = None) -> Tensor:
+        """``diag Q(z[N, n], u[N, k]) → [N, n]`` through the fast cached path; with ``outputs``, only those
+        columns ``[N, len(outputs)]`` (each output is its own GP, so the others are not computed)."""
         ...
 
 
@@ -107,6 +108,14 @@ class PosteriorTerms:
             self.middle.to(device, dtype),
             mw,
             self.min_variance,
+        )
+
+    def select(self, outputs: Sequence[int]) -> PosteriorTerms:
+        """The terms of the given outputs only, in that order."""
+        index = list(outputs)
+        mw = None if self.mean_weights is None else self.mean_weights[index]
+        return PosteriorTerms(
+            self.z_scaled[index], self.inv_lengthscale[index], self.prior_var[index], self.middle[index], mw, self.min_variance
         )
 
 
@@ -304,8 +313,9 @@ class _LiveTransition:
     def mean_correction(self, z: Tensor, u: Tensor) -> Tensor:
         return mean_correction_of(self.gp.normalise(z, u), self.terms)
 
-    def variance(self, z: Tensor, u: Tensor) -> Tensor:
-        return exact_variance(self.gp.normalise(z, u), self.terms)
+    def variance(self, z: Tensor, u: Tensor, outputs: Sequence[int] | None = None) -> Tensor:
+        terms = self.terms if outputs is None else self.terms.select(outputs)
+        return exact_variance(self.gp.normalise(z, u), terms)
 
 
 def _gaussian_kl_to_standard(belief: Belief) -> Tensor:
@@ -332,7 +342,10 @@ class TransitionGP(torch.nn.Module, TransitionModel):
         self.register_buffer("fitted", torch.tensor(False, device=device))
         self._terms: PosteriorTerms | None = None
         self._lowrank: LowRankTerms | None = None
-        self._by_dtype: dict[tuple[torch.dtype, torch.device], tuple[PosteriorTerms, LowRankTerms]] = {}
+        # Per (dtype, device, outputs): the fitted terms converted and sliced once per fit, not once per command.
+        self._prediction_cache: dict[
+            tuple[torch.dtype, torch.device, tuple[int, ...] | None], tuple[PosteriorTerms, LowRankTerms]
+        ] = {}
 
     @classmethod
     def create(
@@ -350,14 +363,20 @@ class TransitionGP(torch.nn.Module, TransitionModel):
         x = torch.cat([z, u.to(z.dtype)], dim=-1)
         return (x - self.input_shift.to(z.dtype)) / self.input_scale.to(z.dtype)
 
-    def _cached(self, dtype: torch.dtype, device: torch.device) -> tuple[PosteriorTerms, LowRankTerms]:
+    def _cached(
+        self, dtype: torch.dtype, device: torch.device, outputs: Sequence[int] | None = None
+    ) -> tuple[PosteriorTerms, LowRankTerms]:
         if self._terms is None or self._lowrank is None:
             raise RuntimeError("TransitionGP: fit() or load_state_dict() a fitted state before predicting")
-        key = (dtype, device)
-        if key not in self._by_dtype:
-            lr = LowRankTerms(self._lowrank.factor.to(device, dtype), self._lowrank.eigenvalues.to(device, dtype))
-            self._by_dtype[key] = (self._terms.to(dtype, device), lr)
-        return self._by_dtype[key]
+        selected = None if outputs is None else tuple(int(i) for i in outputs)
+        key = (dtype, device, selected)
+        if key not in self._prediction_cache:
+            terms, factor, eig = self._terms, self._lowrank.factor, self._lowrank.eigenvalues
+            if selected is not None:
+                index = list(selected)
+                terms, factor, eig = terms.select(index), factor[index], eig[index]
+            self._prediction_cache[key] = (terms.to(dtype, device), LowRankTerms(factor.to(device, dtype), eig.to(device, dtype)))
+        return self._prediction_cache[key]
 
     def _chunked(self, fn: Callable[[Tensor], Tensor], z: Tensor, u: Tensor) -> Tensor:
         with torch.no_grad():
@@ -366,18 +385,18 @@ class TransitionGP(torch.nn.Module, TransitionModel):
                 return fn(x)
             return torch.cat([fn(part) for part in x.split(_CHUNK)])
 
-    def variance(self, z: Tensor, u: Tensor) -> Tensor:
-        """diag Q ``[N, n]`` by the path ``GPConfig.fast_variance`` selects."""
+    def variance(self, z: Tensor, u: Tensor, outputs: Sequence[int] | None = None) -> Tensor:
+        """diag Q ``[N, n]`` (``[N, len(outputs)]`` with ``outputs``) by the path ``GPConfig.fast_variance`` selects."""
         if self.cfg.fast_variance == "lowrank":
-            return self.variance_lowrank(z, u, self.cfg.lowrank_rank)
-        return self.variance_exact(z, u)
+            return self.variance_lowrank(z, u, self.cfg.lowrank_rank, outputs)
+        return self.variance_exact(z, u, outputs)
 
-    def variance_exact(self, z: Tensor, u: Tensor) -> Tensor:
-        terms, _ = self._cached(z.dtype, z.device)
+    def variance_exact(self, z: Tensor, u: Tensor, outputs: Sequence[int] | None = None) -> Tensor:
+        terms, _ = self._cached(z.dtype, z.device, outputs)
         return self._chunked(lambda x: exact_variance(x, terms), z, u)
 
-    def variance_lowrank(self, z: Tensor, u: Tensor, rank: int) -> Tensor:
-        terms, lowrank = self._cached(z.dtype, z.device)
+    def variance_lowrank(self, z: Tensor, u: Tensor, rank: int, outputs: Sequence[int] | None = None) -> Tensor:
+        terms, lowrank = self._cached(z.dtype, z.device, outputs)
         rank = min(rank, lowrank.eigenvalues.shape[-1])
         return self._chunked(lambda x: lowrank_variance(x, terms, lowrank, rank), z, u)
 
@@ -413,7 +432,7 @@ class TransitionGP(torch.nn.Module, TransitionModel):
 
     def _refresh_cache(self) -> None:
         """Rebuild the per-fit prediction cache from the current parameters (after fit / load)."""
-        self._by_dtype.clear()
+        self._prediction_cache.clear()
         if not bool(self.fitted):
             self._terms = self._lowrank = None
             return

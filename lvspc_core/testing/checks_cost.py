@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from lvspc_core.specs import SimpleModel, TaskCostSpec, TrajectoryCost
+from lvspc_core.specs import SimpleModel, TaskCostSpec, TrajectoryCost, sigma_entries_of
 from lvspc_core.testing.suite import Check
 
 SEED = 0
@@ -174,6 +174,29 @@ def check_cost_float32(spec: TaskCostSpec, model: SimpleModel, task: Mapping[str
     return f"device {device}"
 
 
+def check_cost_sigma_entries(spec: TaskCostSpec, model: SimpleModel, task: Mapping[str, Any]) -> str:
+    """A cost that declares ``sigma_entries`` reads σ there only: with NaN (MPPI's filler) or any other values in
+    the undeclared entries, every step cost is unchanged."""
+    cost = _build(spec, task)
+    entries = sigma_entries_of(cost, model.state_dim)
+    if entries is None:
+        return "σ of every state entry is read"
+    z, sigma, u = _batch(model)
+    others = [i for i in range(model.state_dim) if i not in entries]
+    filled = {"NaN": torch.full_like(sigma[..., others], float("nan")), "other values": 10.0 * sigma[..., others] + 1.0}
+    for beta in _betas(spec):
+        reference = _step_cost(cost, z, sigma, u, beta)
+        for label, values in filled.items():
+            changed = sigma.clone()
+            changed[..., others] = values
+            steps = _step_cost(cost, z, changed, u, beta)
+            assert torch.allclose(steps, reference, rtol=TOL, atol=TOL, equal_nan=True), (
+                f"sigma_entries = {entries} but the cost changes with {label} in σ's entries {others} (β={beta}): "
+                "declare every entry the cost reads"
+            )
+    return f"σ read at entries {list(entries)} of {model.state_dim}"
+
+
 CHECKS: tuple[Check, ...] = (
     check_cost_shapes,
     check_cost_finite,
@@ -181,4 +204,5 @@ CHECKS: tuple[Check, ...] = (
     check_cost_uncertainty_monotone,
     check_cost_goal_memory,
     check_cost_float32,
+    check_cost_sigma_entries,
 )

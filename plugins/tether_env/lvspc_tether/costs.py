@@ -79,6 +79,9 @@ def _exclusive_any(flags: torch.Tensor) -> torch.Tensor:
 class CartpoleTetherCost:
     """The tether task cost on cart-pole trajectories ``z [K, T, 5]`` (any leading shape ``[..., T, 5]``)."""
 
+    #: The uncertainty term reads the positions' σ only, so MPPI skips the GP's variance on the velocities.
+    sigma_entries = POSITION_ENTRIES
+
     def __init__(
         self,
         task: Task,
@@ -132,7 +135,7 @@ class CartpoleTetherCost:
         delta = self.goal_memory(z)
         touched = _so_far(self.collides(z)).to(z.dtype)
         off = (shapes.off_screen(mass) | shapes.off_screen(cart)).to(z.dtype)
-        std = sigma[..., POSITION_ENTRIES[0] : POSITION_ENTRIES[-1] + 1]
+        std = sigma[..., list(POSITION_ENTRIES)]
         return {
             "distance": delta * shapes.distance_to_goal(mass, self.goal),
             "off_screen": delta * (g.OFF_SCREEN_WEIGHT * off),
