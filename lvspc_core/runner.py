@@ -30,8 +30,10 @@ from typing import Any
 
 import numpy as np
 import torch
+from filelock import FileLock, Timeout
 from tqdm.auto import tqdm
 
+from lvspc_core import __version__
 from lvspc_core.config import RunConfig, config_to_dict
 from lvspc_core.control.mppi import MPPI
 from lvspc_core.devices import resolve_device, resolve_dtype
@@ -118,13 +120,17 @@ def default_cache_dir() -> Path:
 # ------------------------------------------------------------------------------------------- perception
 
 
-def perception_key(pairing: Pairing, config: RunConfig, versions: Mapping[str, str]) -> str:
-    """Digest of everything that determines the trained ensemble; equal keys can share one checkpoint."""
+def perception_key(pairing: Pairing, config: RunConfig) -> str:
+    """Digest of everything that determines the trained ensemble; equal keys can share one checkpoint.
+
+    The versions in it are lvspc-core's and those of the plugins that provide the model and the renderer (the
+    data and the network come from them only): releasing an unrelated plugin does not invalidate the cache.
+    """
     material = {
         "model": pairing.model.name,
         "renderer": pairing.renderer.name,
         "image": pairing.renderer.image_spec.to_dict(),
-        "versions": dict(sorted(versions.items())),
+        "providers": {"lvspc-core": __version__, **{k: pairing.providers[k] for k in ("model", "renderer")}},
         "perception": config.perception.model_dump(mode="json"),
         "seed": config.perception_seed,
     }
@@ -134,40 +140,54 @@ def perception_key(pairing: Pairing, config: RunConfig, versions: Mapping[str, s
 def ensure_perception(
     pairing: Pairing,
     config: RunConfig,
-    versions: Mapping[str, str],
     device: torch.device,
     progress: bool,
     log: Callable[[str], None],
 ) -> Path:
-    """The ensemble checkpoint for this run: given, cached, or collected and trained now."""
+    """The ensemble checkpoint for this run: given, cached, or collected and trained now.
+
+    A file lock in the cache folder makes concurrent runs with the same key (two ``lvspc run`` at once, or
+    sweep workers) train it once: the others wait for it and then reuse it, instead of writing the same
+    data chunks at the same time.
+    """
     if config.perception_checkpoint:
         path = Path(config.perception_checkpoint)
         if not path.exists():
             raise RunError(f"perception_checkpoint {str(path)!r} does not exist")
         return path
     cache = Path(config.cache_dir) if config.cache_dir else default_cache_dir()
-    folder = cache / "perception" / f"{pairing.model.name}-{pairing.renderer.name}-{perception_key(pairing, config, versions)}"
+    folder = cache / "perception" / f"{pairing.model.name}-{pairing.renderer.name}-{perception_key(pairing, config)}"
     ready = folder / "ready.json"
-    if ready.exists():
-        checkpoint = folder / json.loads(ready.read_text())["checkpoint"]
-        log(f"perception: reusing {checkpoint}")
-        return checkpoint
-    log(f"perception: collecting simple-model data and training the ensemble in {folder}")
-    data = collect_dataset(
-        pairing.model, pairing.renderer, config.perception, folder / "data", config.perception_seed, progress=progress
-    )
-    checkpoint = train_ensemble(
-        data,
-        pairing.model,
-        pairing.renderer.image_spec,
-        config.perception,
-        folder,
-        config.perception_seed,
-        device,
-        progress=progress,
-    )
-    atomic_write_json(ready, {"checkpoint": Path(checkpoint).relative_to(folder).as_posix()})
-    return Path(checkpoint)
+    folder.mkdir(parents=True, exist_ok=True)
+    lock = FileLock(folder / "training.lock")
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        log(f"perception: another process is training the ensemble in {folder}; waiting for it")
+        lock.acquire()
+    try:
+        if ready.exists():
+            checkpoint = folder / json.loads(ready.read_text())["checkpoint"]
+            log(f"perception: reusing {checkpoint}")
+            return checkpoint
+        log(f"perception: collecting simple-model data and training the ensemble in {folder}")
+        data = collect_dataset(
+            pairing.model, pairing.renderer, config.perception, folder / "data", config.perception_seed, progress=progress
+        )
+        checkpoint = train_ensemble(
+            data,
+            pairing.model,
+            pairing.renderer.image_spec,
+            config.perception,
+            folder,
+            config.perception_seed,
+            device,
+            progress=progress,
+        )
+        atomic_write_json(ready, {"checkpoint": Path(checkpoint).relative_to(folder).as_posix()})
+        return Path(checkpoint)
+    finally:
+        lock.release()
 
 
 # ------------------------------------------------------------------------------------------- the loop
@@ -472,7 +492,7 @@ def _run(config: RunConfig, out: Path, registry: Registry, resume: bool, progres
 
     timings: dict[str, float] = {"perception_s": 0.0, "rollout_s": 0.0, "sysid_s": 0.0, "gp_s": 0.0, "evaluation_s": 0.0}
     tick = time.perf_counter()
-    checkpoint = ensure_perception(pairing, config, versions, device, progress, log)
+    checkpoint = ensure_perception(pairing, config, device, progress, log)
     ensemble = load_ensemble(checkpoint, pairing.model, pairing.renderer.image_spec, device)
     timings["perception_s"] += time.perf_counter() - tick
     # Training the ensemble (or finding it cached) must not change what follows: reseed after it.

@@ -263,15 +263,14 @@ def prepare_perception(runs: Sequence[PlannedRun], registry: Any, log: Callable[
     from lvspc_core.devices import resolve_device
     from lvspc_core.runner import ensure_perception, perception_key
 
-    versions = registry.versions()
     seen: set[tuple[str, str, str | None]] = set()
     for r in runs:
         pairing = registry.pairing(r.model, r.env)
-        key = (perception_key(pairing, r.config, versions), str(r.config.cache_dir), r.config.perception_checkpoint)
+        key = (perception_key(pairing, r.config), str(r.config.cache_dir), r.config.perception_checkpoint)
         if key in seen:
             continue
         seen.add(key)
-        ensure_perception(pairing, r.config, versions, resolve_device(r.config.device), progress=True, log=log)
+        ensure_perception(pairing, r.config, resolve_device(r.config.device), progress=True, log=log)
 
 
 @dataclass

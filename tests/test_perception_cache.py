@@ -1,0 +1,63 @@
+"""The trained-ensemble cache: what its key depends on, and concurrent runs training one ensemble once."""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from _toy_run import toy_config, toy_registry
+from lvspc_core import runner
+from lvspc_core.testing.toys import TOY_ENV, TOY_MODEL
+
+
+def test_the_key_follows_the_model_and_renderer_providers_only(tmp_path: Path) -> None:
+    pairing = toy_registry().pairing(TOY_MODEL, TOY_ENV)
+    config = toy_config(tmp_path)
+    key = runner.perception_key(pairing, config)
+    others = dataclasses.replace(pairing, providers={**pairing.providers, "env": "lvspc-other 9.9", "cost": "lvspc-other 9.9"})
+    assert runner.perception_key(others, config) == key  # an env or cost release keeps the ensemble
+    for component in ("model", "renderer"):
+        newer = dataclasses.replace(pairing, providers={**pairing.providers, component: "lvspc-toy 0.1 (entry point 'toy')"})
+        assert runner.perception_key(newer, config) != key, component
+    assert runner.perception_key(pairing, toy_config(tmp_path, perception_seed=1)) != key
+
+
+def test_concurrent_runs_with_one_key_collect_and_train_it_once(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    torch.set_num_threads(1)
+    pairing = toy_registry().pairing(TOY_MODEL, TOY_ENV)
+    config = toy_config(tmp_path)
+    collected: list[str] = []
+    original = runner.collect_dataset
+
+    def slow_collect(*args, **kwargs):
+        collected.append(threading.current_thread().name)
+        time.sleep(0.5)  # the second run arrives while the first is still collecting
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(runner, "collect_dataset", slow_collect)
+    logs: dict[str, list[str]] = {"a": [], "b": []}
+    found: dict[str, Path] = {}
+    errors: list[BaseException] = []
+
+    def ensure(name: str) -> None:
+        try:
+            found[name] = runner.ensure_perception(pairing, config, torch.device("cpu"), False, logs[name].append)
+        except BaseException as exc:  # surfaced below, in the test's thread
+            errors.append(exc)
+
+    threads = [threading.Thread(target=ensure, args=(name,), name=name) for name in ("a", "b")]
+    threads[0].start()
+    time.sleep(0.1)
+    threads[1].start()
+    for t in threads:
+        t.join(timeout=300)
+    assert errors == []
+    assert collected == ["a"]
+    assert found["a"] == found["b"] and found["a"].exists()
+    assert any("another process is training" in line for line in logs["b"])
+    assert any("reusing" in line for line in logs["b"])
