@@ -122,6 +122,11 @@ class GPConfig(_Section):
     )
 
 
+#: RunConfig fields that do not change what a run computes (where files live, which device, what is recorded):
+#: a resumed run may take new values for them (``runner.run(..., resume_overrides=...)``, sweeps).
+RESUME_FREE_FIELDS = frozenset({"cache_dir", "device", "perception_checkpoint", "record_episodes"})
+
+
 class RunConfig(BaseModel):
     """Everything one ``lvspc run`` needs; stored resolved in the run directory."""
 

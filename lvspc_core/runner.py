@@ -34,7 +34,7 @@ from filelock import FileLock, Timeout
 from tqdm.auto import tqdm
 
 from lvspc_core import __version__
-from lvspc_core.config import RunConfig, config_to_dict
+from lvspc_core.config import RESUME_FREE_FIELDS, RunConfig, config_to_dict
 from lvspc_core.control.mppi import MPPI
 from lvspc_core.devices import resolve_device, resolve_dtype
 from lvspc_core.filtering.gpukf import GPUKF
@@ -455,8 +455,18 @@ def _set_global_rng_state(state: Mapping[str, Any]) -> None:
     random.setstate(state["python"])
 
 
-def run(config: RunConfig, out: Path, registry: Registry, resume: bool = False, progress: bool = True) -> dict[str, Any]:
+def run(
+    config: RunConfig,
+    out: Path,
+    registry: Registry,
+    resume: bool = False,
+    progress: bool = True,
+    resume_overrides: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
     """Run LVSPC (Algorithm 1) and write the run directory ``out``; returns the summary.
+
+    With ``resume``, ``config`` is ignored: the stored configuration is reloaded, and ``resume_overrides`` may
+    replace its :data:`~lvspc_core.config.RESUME_FREE_FIELDS` (any other field raises RunError).
 
     The run directory's lock is held throughout, so a second process (say, an orphaned sweep worker still
     running it) makes this raise :class:`~lvspc_core.results.RunBusyError` instead of interleaving writes.
@@ -466,17 +476,26 @@ def run(config: RunConfig, out: Path, registry: Registry, resume: bool = False, 
         raise RunError(f"--resume: {out} holds no run (no config.json); start one with --out {out}")
     with RunDirectory(out).lock():
         RunDirectory(out).remove_temporaries()
-        return _run(config, out, registry, resume, progress)
+        return _run(config, out, registry, resume, progress, dict(resume_overrides or {}))
 
 
-def _run(config: RunConfig, out: Path, registry: Registry, resume: bool, progress: bool) -> dict[str, Any]:
+def _run(
+    config: RunConfig, out: Path, registry: Registry, resume: bool, progress: bool, overrides: dict[str, Any]
+) -> dict[str, Any]:
     rundir = RunDirectory(out)
     log = (lambda msg: tqdm.write(msg)) if progress else (lambda msg: None)
+    if overrides and not resume:
+        raise RunError("resume_overrides apply to a resumed run only")
+    if not set(overrides) <= RESUME_FREE_FIELDS:
+        raise RunError(
+            f"resume_overrides: {sorted(set(overrides) - RESUME_FREE_FIELDS)} would change what the run computes; "
+            f"a resumed run may change {sorted(RESUME_FREE_FIELDS)} only"
+        )
     if resume:
         if not rundir.exists():
             raise RunError(f"--resume: {out} holds no run (no config.json); start one with --out {out}")
         stored = json.loads(rundir.config.read_text())
-        config = RunConfig.model_validate(stored)
+        config = RunConfig.model_validate({**stored, **overrides})
     elif rundir.exists() and (rundir.metrics.exists() or rundir.state.exists()):
         raise RunError(
             f"{out} already holds a run; continue it with `lvspc run --resume {out}` or choose another --out"

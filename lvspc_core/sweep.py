@@ -37,14 +37,21 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from lvspc_core.config import VARIANTS, ConfigError, PresetName, RunConfig, Variant, config_to_dict, load_toml, resolve_config
+from lvspc_core.config import (
+    RESUME_FREE_FIELDS,
+    VARIANTS,
+    ConfigError,
+    PresetName,
+    RunConfig,
+    Variant,
+    config_to_dict,
+    load_toml,
+    resolve_config,
+)
 from lvspc_core.results import RunBusyError, RunDirectory, atomic_write_json
 
 Backend = Literal["local", "ray"]
 SWEEP_FILE = "sweep.json"
-#: Fields of a run's config that may differ from the sweep's plan when a run is resumed (they do not change
-#: what is computed).
-_RESUME_FREE_FIELDS = frozenset({"cache_dir", "device", "perception_checkpoint", "record_episodes"})
 
 
 class SweepError(RuntimeError):
@@ -206,7 +213,7 @@ def run_status(run: PlannedRun) -> Literal["done", "partial", "new"]:
         return "new"
     stored = json.loads(rundir.config.read_text())
     planned = config_to_dict(run.config)
-    differ = sorted(k for k in set(stored) | set(planned) if k not in _RESUME_FREE_FIELDS and stored.get(k) != planned.get(k))
+    differ = sorted(k for k in set(stored) | set(planned) if k not in RESUME_FREE_FIELDS and stored.get(k) != planned.get(k))
     if differ:
         details = ", ".join(f"{k}: {stored.get(k)!r} (stored) vs {planned.get(k)!r} (sweep)" for k in differ)
         raise SweepError(
@@ -255,7 +262,11 @@ def execute_run(
     log.parent.mkdir(parents=True, exist_ok=True)
     with open(log, "a", buffering=1) as fh, contextlib.redirect_stdout(fh), contextlib.redirect_stderr(fh):
         print(f"--- {'resuming' if resume else 'starting'} (pid {os.getpid()}, {threads or torch.get_num_threads()} threads)")
-        return run(RunConfig.model_validate(dict(config)), Path(out), registry, resume=resume, progress=True)
+        planned = RunConfig.model_validate(dict(config))
+        # A resumed run keeps its stored configuration except where the sweep may differ (run_status checked
+        # the rest): a perception_checkpoint or device given now is the one used.
+        free = {k: v for k, v in config_to_dict(planned).items() if k in RESUME_FREE_FIELDS} if resume else None
+        return run(planned, Path(out), registry, resume=resume, progress=True, resume_overrides=free)
 
 
 def prepare_perception(runs: Sequence[PlannedRun], registry: Any, log: Callable[[str], None]) -> None:

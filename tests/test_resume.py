@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -12,7 +13,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from _toy_run import TESTS_DIR, read_lines, toy_config, toy_registry
+from _toy_run import REGISTRY_FACTORY, TESTS_DIR, read_lines, toy_config, toy_registry
 from lvspc_core.results import RunBusyError, RunDirectory
 from lvspc_core.runner import RunError, run
 
@@ -72,6 +73,39 @@ def test_resume_of_a_finished_run_changes_nothing_and_a_plain_rerun_is_refused(t
         run(toy_config(cache, episodes=1, eval_tasks=1), out, registry, progress=False)
     with pytest.raises(RunError, match="no config.json"):
         run(toy_config(cache), tmp_path / "nothing", registry, resume=True, progress=False)
+
+
+def test_a_resumed_sweep_run_uses_the_new_resume_free_values_and_refuses_others(
+    tmp_path: Path, cache: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A sweep rerun with, say, a perception_checkpoint resumes its stopped runs *with* it (they used to
+    reload their stored config whole and train an ensemble the sweep had been told not to)."""
+    from lvspc_core import runner
+    from lvspc_core.config import config_to_dict
+    from lvspc_core.sweep import execute_run
+
+    out = tmp_path / "run"
+    config = toy_config(cache, episodes=2, eval_tasks=1)
+    original = runner.Controller.learn
+
+    def interrupted(self: runner.Controller, data: list, progress: bool) -> dict:
+        if len(data) == 2:
+            raise KeyboardInterrupt
+        return original(self, data, progress)
+
+    monkeypatch.setattr(runner.Controller, "learn", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run(config, out, toy_registry(), progress=False)
+    monkeypatch.undo()
+    checkpoint = next(cache.glob("perception/*/ensemble.pt"))
+    planned = {**config_to_dict(config), "record_episodes": [2], "perception_checkpoint": str(checkpoint)}
+    summary = execute_run(planned, str(out), resume=True, registry_factory=REGISTRY_FACTORY)
+    assert summary["episodes"] == 2
+    assert (out / "episodes" / "episode-0002.npz").exists()
+    stored = json.loads((out / "config.json").read_text())
+    assert stored["perception_checkpoint"] == str(checkpoint) and stored["record_episodes"] == [2]
+    with pytest.raises(RunError, match=r"\['seed'\] would change what the run computes"):
+        run(config, out, toy_registry(), resume=True, progress=False, resume_overrides={"seed": 3})
 
 
 def test_a_run_held_by_a_live_process_is_not_entered(tmp_path: Path, cache: Path) -> None:
