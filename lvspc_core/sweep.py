@@ -28,9 +28,11 @@ import json
 import multiprocessing
 import os
 import re
+import signal
+import threading
 import time
 import traceback
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -341,8 +343,8 @@ def run_sweep(
 ) -> SweepResult:
     """Plan, prepare perception, execute what is not finished; returns one outcome per planned run.
 
-    Ctrl-C stops the sweep (running workers are interrupted; their last episode checkpoints stay valid) and
-    raises ``KeyboardInterrupt`` after ``sweep.json`` records what finished. Run the same command to continue.
+    Ctrl-C or SIGTERM stops the sweep (running workers are stopped; their last episode checkpoints stay valid)
+    and raises ``KeyboardInterrupt`` after ``sweep.json`` records what finished. Run the same command to continue.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -358,10 +360,11 @@ def run_sweep(
         prepare_perception(todo, _load_registry(registry_factory), log)
         execute = _execute_ray if spec.backend == "ray" else _execute_local
         try:
-            for outcome in execute(spec, todo, statuses, registry_factory):
-                outcomes[outcome.run.out] = outcome
-                _write_sweep_file(out, spec, runs, outcomes)
-                log(f"[{len(outcomes)}/{len(runs)}] {_describe(outcome)}")
+            with _sigterm_as_interrupt():
+                for outcome in execute(spec, todo, statuses, registry_factory):
+                    outcomes[outcome.run.out] = outcome
+                    _write_sweep_file(out, spec, runs, outcomes)
+                    log(f"[{len(outcomes)}/{len(runs)}] {_describe(outcome)}")
         except KeyboardInterrupt:
             for r in todo:
                 outcomes.setdefault(r.out, RunOutcome(r, "interrupted"))
@@ -369,6 +372,24 @@ def run_sweep(
             log(f"sweep interrupted: run the same command again to continue ({out / SWEEP_FILE})")
             raise
     return SweepResult(out, [outcomes[r.out] for r in runs])
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM (``kill``, a batch scheduler's stop) ends the sweep the way Ctrl-C does: the unfinished runs
+    are recorded as interrupted and the workers are stopped, instead of the parent dying alone."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signal handlers can only be set from the main thread
+        return
+
+    def interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _threads(spec: SweepSpec) -> int:
@@ -401,6 +422,10 @@ def _execute_local(spec: SweepSpec, todo: Sequence[PlannedRun], statuses: Mappin
             else:
                 yield RunOutcome(r, "done", summary=summary, wall_s=time.perf_counter() - t0)
     except BaseException:
+        # Stop the running runs too (they resume from their last episode checkpoint): left alone, a worker
+        # whose parent was stopped keeps computing its run, unseen, until it ends.
+        for process in list((getattr(pool, "_processes", None) or {}).values()):
+            process.terminate()
         pool.shutdown(wait=False, cancel_futures=True)
         raise
     pool.shutdown(wait=True)

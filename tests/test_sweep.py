@@ -193,6 +193,50 @@ def test_ctrl_c_marks_unfinished_runs_interrupted(tmp_path: Path, cache: Path, m
     assert statuses == ["done", "interrupted", "interrupted"]
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def test_sigterm_to_the_sweep_stops_its_workers_and_records_the_interruption(tmp_path: Path, cache: Path) -> None:
+    """``kill PID`` of the sweep (the parent only, as a scheduler or a user would) used to leave its pool
+    workers running their runs unseen; now they stop with it and the rerun continues."""
+    out = tmp_path / "sweep"
+    spec = toy_sweep_spec(cache, variants=["no-gp"], seeds="0-1", run={"episodes": 3})
+    first = plan(spec, out)[0]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": os.pathsep.join([str(TESTS_DIR), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.Popen([sys.executable, str(TESTS_DIR / "_toy_run.py"), "--sweep", str(out), str(cache)], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    metrics = first.out / "metrics.jsonl"
+    deadline = time.monotonic() + 240
+    try:
+        while not (metrics.exists() and read_lines(metrics)):
+            assert proc.poll() is None, proc.stderr.read().decode()[-2000:] if proc.stderr else ""
+            assert time.monotonic() < deadline, "no episode finished in time"
+            time.sleep(0.05)
+        worker = int((first.out / ".lock").read_text().split()[1])
+        assert worker != proc.pid and _alive(worker)
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=60)
+        stopped = time.monotonic() + 30
+        while _alive(worker) and time.monotonic() < stopped:
+            time.sleep(0.1)
+        assert not _alive(worker), "the pool worker outlived the stopped sweep"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    statuses = [r["status"] for r in json.loads((out / "sweep.json").read_text())["runs"]]
+    assert "interrupted" in statuses and set(statuses) <= {"interrupted", "done"}
+    result = run_sweep(spec, out, registry_factory=REGISTRY_FACTORY, log=lambda _: None)
+    assert result.ok
+    for r in plan(spec, out):
+        assert [m["episode"] for m in read_lines(r.out / "metrics.jsonl")] == [1, 2, 3]
+
+
 def test_a_sweep_killed_with_sigkill_continues_when_rerun(tmp_path: Path, cache: Path) -> None:
     """The whole process group (parent and pool worker) is killed mid-run, as a lost machine would be."""
     out = tmp_path / "sweep"
