@@ -97,6 +97,15 @@ class SysIdConfig(_Section):
     uncertainty_threshold: float = Field(0.05, gt=0, description="α: drop windows whose mean σʸ exceeds it")
     max_iterations: int = Field(200, ge=1, description="optimiser iterations")
     max_windows: int = Field(200, ge=1, description="most recent high-certainty windows used")
+    significance: float | None = Field(
+        0.05,
+        gt=0,
+        lt=1,
+        description=(
+            "keep the current ρ unless the likelihood-ratio test of the fitted ρ against it rejects it at this "
+            "level (χ² with dim ρ degrees of freedom); None: always take the maximum-likelihood ρ, as the paper"
+        ),
+    )
 
 
 class GPConfig(_Section):

@@ -357,6 +357,9 @@ class Controller:
                     "windows_dropped": result.windows_dropped,
                     "nll_before": result.nll_before,
                     "nll_after": result.nll_after,
+                    "p_value": result.p_value,
+                    "fitted_rho": result.fitted_rho.tolist(),
+                    "reason": result.reason,
                 }
         stats["sysid_time_s"] = time.perf_counter() - tick
         tick = time.perf_counter()

@@ -7,12 +7,13 @@ import math
 import casadi as ca
 import numpy as np
 import pytest
+import scipy.stats
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lvspc_core.config import SysIdConfig
-from lvspc_core.learning.sysid import SysIdResult, identify, select_windows, split_windows
+from lvspc_core.learning.sysid import SysIdResult, identify, likelihood_ratio_p_value, select_windows, split_windows
 from lvspc_core.plugins import load_plugins
 from lvspc_core.specs import SimpleModel
 from lvspc_core.symbolic import SymbolicDynamics
@@ -59,6 +60,7 @@ def test_recovers_cartpole_parameters_within_5_percent(cartpole: SimpleModel, re
     assert recovered.success and recovered.reason == ""
     assert recovered.windows_used == 8 * 3 and recovered.windows_dropped == 0
     assert recovered.nll_after < recovered.nll_before
+    assert recovered.p_value < 1e-9  # a real change is far past the likelihood-ratio test
     lo, hi = cartpole.parameter_bounds
     assert np.all(recovered.rho >= lo) and np.all(recovered.rho <= hi)
 
@@ -80,6 +82,26 @@ def test_reported_nll_matches_an_independent_rollout(
     observations = sum(w.mu_y.size for w in windows)
     expected = observations * (0.5 + math.log(NOISE) + 0.5 * math.log(2 * math.pi))
     assert recovered.nll_after == pytest.approx(expected, abs=0.1 * observations)
+
+
+@settings(max_examples=40, deadline=None)
+@given(statistic=st.floats(0.0, 80.0), dof=st.integers(1, 8))
+def test_likelihood_ratio_p_value_is_the_chi2_survival_function(statistic: float, dof: int) -> None:
+    assert likelihood_ratio_p_value(statistic, dof) == pytest.approx(scipy.stats.chi2.sf(statistic, dof), rel=1e-9, abs=1e-15)
+
+
+def test_an_insignificant_fit_keeps_rho_init_unless_significance_is_off(cartpole: SimpleModel) -> None:
+    """Two windows of data from the nominal ρ itself: the maximum-likelihood ρ wanders (noise), the test keeps ρ."""
+    rho_init = cartpole.nominal_parameters
+    data = synthetic(cartpole, np.random.default_rng(3), 1, 39, rho_init, NOISE, NOISE)
+    kept = identify(cartpole, data, CFG, rho_init)
+    np.testing.assert_array_equal(kept.rho, rho_init)
+    assert kept.p_value >= CFG.significance and "no significant improvement" in kept.reason
+    assert kept.nll_after == kept.nll_before and kept.windows_used == 2
+    assert np.abs(kept.fitted_rho - rho_init).max() > 1e-3  # there was a different maximum to refuse
+    plain = identify(cartpole, data, CFG.model_copy(update={"significance": None}), rho_init)
+    np.testing.assert_allclose(plain.rho, kept.fitted_rho, rtol=1e-9)
+    assert plain.nll_after < plain.nll_before
 
 
 def test_drops_windows_that_look_uncertain(cartpole: SimpleModel, clean: list[Trajectory], recovered: SysIdResult) -> None:

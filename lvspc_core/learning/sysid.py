@@ -28,6 +28,12 @@ linear in the unknown velocities, so zero is a good start there, and each longer
 previous answer. Started directly on full windows, a fast swing initialised at rest can settle in a wrong
 basin. The fit on full windows at ``rho_init`` is the best explanation of the data the current ρ gives
 (reported as ``nll_before``); the final solve frees ρ, warm-started from it.
+
+Not in the paper: the fitted ρ replaces ``rho_init`` only if it explains the data significantly better, by
+the likelihood-ratio test 2 (NLL(rho_init) − NLL(ρ̂)) ~ χ²_p at level ``cfg.significance``. After one tether
+episode (2–4 windows) the maximum-likelihood ρ sat on the box's edges (pole mass 0.05 kg against 0.5) for a
+gain of ~1 nat, and the next evaluation fell from 8/10 to 2/10 test tasks (docs/results/tether.md); later,
+with 50–85 windows, ρ moved the NLL by < 0.05 nats: the tether data barely identify ρ at all.
 """
 
 from __future__ import annotations
@@ -40,6 +46,7 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+import torch
 
 from lvspc_core.config import SysIdConfig
 from lvspc_core.specs import SimpleModel
@@ -77,10 +84,21 @@ class SysIdResult:
     windows_total: int = 0
     windows_old: int = 0  # high-certainty windows left out because only the most recent max_windows are used
     iterations: int = 0  # IPOPT iterations of the solve with ρ free
+    lr_statistic: float = float("nan")  # 2 (nll_before − NLL at the fitted ρ)
+    p_value: float = float("nan")  # of lr_statistic under χ²_p: small = the fitted ρ is a real improvement
+    fitted_rho: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the maximum-likelihood ρ, kept or not
     solver_status: str = ""
     success: bool = False
     reason: str = ""
     initial_states: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # [windows_used, n]
+
+
+def likelihood_ratio_p_value(statistic: float, dof: int) -> float:
+    """P(χ²_dof ≥ statistic): the regularised upper incomplete gamma Q(dof/2, statistic/2)."""
+    if statistic <= 0:
+        return 1.0
+    half = torch.tensor([dof / 2.0, statistic / 2.0], dtype=torch.float64)
+    return float(torch.special.gammaincc(half[0], half[1]))
 
 
 def split_windows(trajectories: Sequence[Trajectory], length: int) -> list[Window]:
@@ -286,6 +304,19 @@ def identify(
         return result(
             f"IPOPT did not improve on rho_init ({status}); keeping it",
             nll_after=nll_before,
+            initial_states=states,
+            **solver_fields,
+        )
+    statistic = 2.0 * (nll_before - nll_after)
+    p_value = likelihood_ratio_p_value(statistic, p)
+    solver_fields.update(lr_statistic=statistic, p_value=p_value, fitted_rho=rho_hat)
+    if cfg.significance is not None and not p_value < cfg.significance:
+        return result(
+            f"the fitted ρ {np.array2string(rho_hat, precision=3)} is no significant improvement "
+            f"(likelihood ratio {statistic:.3g}, p = {p_value:.2g} ≥ {cfg.significance}); keeping rho_init",
+            rho=rho_start.copy(),  # rho_init inside the box: where nll_before was evaluated
+            nll_after=nll_before,
+            success=success,
             initial_states=states,
             **solver_fields,
         )
