@@ -133,7 +133,7 @@ def main() -> None:
         "low-rank r=32": LowRankVariance(gp, 32),
         "gpytorch predictive": GpytorchVariance(gp),
     }
-    mppi_cfg = MPPIConfig(samples=1000, horizon=40)
+    mppi_cfg = MPPIConfig(samples=1000, horizon=40, temperature=pairing.cost.temperature)
     rows = []
     for threads in args.threads:
         torch.set_num_threads(threads)

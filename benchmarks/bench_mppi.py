@@ -122,7 +122,7 @@ def main() -> None:
     dyn = SymbolicDynamics.from_model(model)
     rho = torch.as_tensor(model.nominal_parameters, dtype=DTYPE)
     dynamics = lambda z, u: dyn(z, u, rho)  # noqa: E731
-    cfg = MPPIConfig(samples=args.samples, horizon=args.horizon)
+    cfg = MPPIConfig(samples=args.samples, horizon=args.horizon, temperature=spec.temperature)
     lower = torch.tensor(model.control_lower, dtype=DTYPE)
     upper = torch.tensor(model.control_upper, dtype=DTYPE)
     noise_std = cfg.noise_std * 0.5 * (upper - lower)

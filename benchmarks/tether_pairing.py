@@ -236,7 +236,7 @@ def oracle_outcomes(registry, model, dyn: SymbolicDynamics, seed: int, margin: f
     spec = registry.cost("tether", "cartpole")
     rows = []
     for i, task in enumerate(env.test_tasks()):
-        mppi = MPPI(lambda z, u: dyn(z, u, rho), model.control_lower, model.control_upper, MPPIConfig(),
+        mppi = MPPI(lambda z, u: dyn(z, u, rho), model.control_lower, model.control_upper, MPPIConfig(temperature=spec.temperature),
                     torch.Generator().manual_seed(seed + i), "cpu", torch.float32)
         if margin is None:
             cost = spec.factory(task, torch.device("cpu"), torch.float32)

@@ -82,7 +82,9 @@ class MPPIConfig(_Section):
 
     samples: int = Field(1000, ge=1, description="K sampled control sequences per command")
     horizon: int = Field(40, ge=1, description="T steps per sampled sequence")
-    temperature: float = Field(1.0, gt=0, description="λ of the path-integral weights")
+    temperature: float | None = Field(
+        None, gt=0, description="λ of the path-integral weights (None: the task cost's, TaskCostSpec.temperature)"
+    )
     noise_std: float = Field(0.5, gt=0, description="exploration std as a fraction of each control's half-range")
     iterations: int = Field(1, ge=1, description="MPPI refinement iterations per command")
     variance_stride: int = Field(

@@ -209,6 +209,8 @@ class Controller:
         self.generator = torch.Generator(device="cpu").manual_seed(config.seed)
         self.cost_spec = pairing.cost
         self.beta_max = config.beta_max if config.beta_max is not None else pairing.cost.beta_max
+        temperature = config.mppi.temperature if config.mppi.temperature is not None else pairing.cost.temperature
+        self.mppi_config = config.mppi.model_copy(update={"temperature": temperature})
         self.lower = torch.tensor(self.model.control_lower, dtype=dtype, device=device)
         self.upper = torch.tensor(self.model.control_upper, dtype=dtype, device=device)
 
@@ -232,7 +234,7 @@ class Controller:
             dynamics,
             self.model.control_lower,
             self.model.control_upper,
-            cfg.mppi,
+            self.mppi_config,
             generator=self.generator,
             device=self.device,
             dtype=self.dtype,
@@ -655,6 +657,9 @@ def _write_summary(rundir, config: RunConfig, metrics, evaluations, timings, con
         "evaluations": [{"episode": e["episode"], "success_rate": e["success_rate"]} for e in evaluations],
         "training_success_rate": (sum(m["success"] for m in metrics) / len(metrics)) if metrics else math.nan,
         "final_rho": controller.rho.tolist(),
+        # The values a None in config.json resolved to (the task cost's), as this run used them.
+        "beta_max": controller.beta_max,
+        "mppi_temperature": controller.mppi_config.temperature,
         "timings": timings,
         "perception_checkpoint": str(checkpoint),
     }

@@ -395,7 +395,9 @@ class TaskCostSpec:
 
     ``factory(task, device, dtype)`` builds the cost for one episode's task (``info["task"]`` of the env).
     ``beta_max`` is the paper's final uncertainty weight for this pair (2.0 tether, 1000 rope), reached by
-    the runner's linear ramp over the first episodes.
+    the runner's linear ramp over the first episodes. ``temperature`` is MPPI's λ for this cost: the weights
+    are exp(−S/λ), so λ only means something against the spread of this cost's trajectory totals, which the
+    cost's author knows (the paper gives none). The runner uses it unless ``mppi.temperature`` is set.
     """
 
     env: str
@@ -403,6 +405,7 @@ class TaskCostSpec:
     factory: Callable[[Mapping[str, Any], "torch.device", "torch.dtype"], TrajectoryCost]
     beta_max: float
     description: str = ""
+    temperature: float = 1.0
 
     def __post_init__(self) -> None:
         _check_name("TaskCostSpec.env", self.env)
@@ -412,6 +415,12 @@ class TaskCostSpec:
             "TaskCostSpec",
             f"{self.env}/{self.model}",
             "beta_max must be finite and >= 0",
+        )
+        _require(
+            self.temperature > 0 and math.isfinite(self.temperature),
+            "TaskCostSpec",
+            f"{self.env}/{self.model}",
+            "temperature must be finite and > 0",
         )
         _check_callable("TaskCostSpec", f"{self.env}/{self.model}", "factory", self.factory)
 

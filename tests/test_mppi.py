@@ -57,8 +57,16 @@ def lqr_plan(z0: np.ndarray, horizon: int, q: tuple[float, float], r: float) -> 
 
 
 def make(cfg: MPPIConfig, dynamics=double_integrator, lower=(-3.0,), upper=(3.0,), seed: int = 0, transition=None) -> MPPI:
+    """MPPI on a test problem; λ = 1 unless the test gives one (these costs are O(1) per step)."""
     gen = torch.Generator().manual_seed(seed)
+    if cfg.temperature is None:
+        cfg = cfg.model_copy(update={"temperature": 1.0})
     return MPPI(dynamics, lower, upper, cfg, gen, "cpu", DTYPE, transition=transition)
+
+
+def test_a_missing_temperature_is_refused_with_where_to_get_it() -> None:
+    with pytest.raises(ValueError, match="TaskCostSpec.temperature"):
+        MPPI(double_integrator, (-1.0,), (1.0,), MPPIConfig(), torch.Generator(), "cpu", DTYPE)
 
 
 def test_reaches_lqr_optimum_on_double_integrator() -> None:

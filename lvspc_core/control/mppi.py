@@ -62,6 +62,11 @@ class MPPI:
         dtype: torch.dtype,
         transition: TransitionModel | None = None,
     ) -> None:
+        if cfg.temperature is None:
+            raise ValueError(
+                "MPPIConfig.temperature is None: give MPPI its λ (the runner takes the task cost's "
+                "TaskCostSpec.temperature)"
+            )
         self.dynamics = dynamics
         self.cfg = cfg
         self.generator = generator
@@ -197,7 +202,7 @@ class MPPI:
                 u = self._sample(nominal)
                 z, sigma = self.rollout(z0, u, with_sigma=beta != 0, sigma_entries=entries)
                 costs = cost(z, sigma, u, beta)
-                w = self.weights(costs, self.cfg.temperature)
+                w = self.weights(costs, float(self.cfg.temperature))
                 nominal = torch.einsum("s,stc->tc", w, u)
         # Cloned outside inference mode: plain tensors that callers may use anywhere (autograd included).
         self.plan = nominal.clone()

@@ -25,6 +25,10 @@ from lvspc_rope.distance_field import rope_distance_field
 
 BETA_MAX = 1000.0
 COLLISION_WEIGHT = 100.0
+#: MPPI's λ for this cost. Trajectory totals here differ by tenths (0.2 m of distance per step), so the
+#: core's λ = 1 averaged the samples almost uniformly: MPPI on the env's true gripper positions then hovered
+#: above the gap and reached 0 of 2 test tasks in 75 steps; λ = 0.1 and 0.03 reached 5 of 5 in 18-46 steps.
+MPPI_TEMPERATURE = 0.1
 #: Length of the link in ``goal_state()``: the rope held at 92 % of its length, centred on the goal along x.
 GOAL_LINK_LENGTH = 0.92 * layout.ROPE_LENGTH
 

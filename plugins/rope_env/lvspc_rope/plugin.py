@@ -6,7 +6,7 @@ from __future__ import annotations
 from lvspc_core import hookimpl
 from lvspc_core.specs import EnvSpec, ImageSpec, TaskCostSpec
 from lvspc_rope.camera import Camera
-from lvspc_rope.cost import BETA_MAX, RopeRigidLinkCost
+from lvspc_rope.cost import BETA_MAX, MPPI_TEMPERATURE, RopeRigidLinkCost
 from lvspc_rope.env import MAX_STEPS, RopeEnv
 
 #: env name → image resolution (the 128×128 one is the paper's; 64×64 renders ~1.5× faster)
@@ -39,6 +39,7 @@ def lvspc_register_costs() -> list[TaskCostSpec]:
             model=MODEL,
             factory=RopeRigidLinkCost,
             beta_max=BETA_MAX,
+            temperature=MPPI_TEMPERATURE,
             description="grid distance of the link centre to the gap (δ_g) + β‖σᶻ‖ + 100·link collision",
         )
         for name in RESOLUTIONS

@@ -36,6 +36,7 @@ def lvspc_register_costs() -> list[TaskCostSpec]:
             model="cartpole",
             factory=CartpoleTetherCost.from_task,
             beta_max=g.BETA_MAX,
+            temperature=g.MPPI_TEMPERATURE,
             description=(
                 "delta_g*dist(mass, goal) + OffScreen + 10*pole-touched-target (memory) + beta*||sigma_pos||"
             ),
