@@ -1,0 +1,91 @@
+"""Can MPPI solve the rope task with the rigid-link model when it sees the true gripper positions?
+
+No perception, no filter, no GP: each step the env's true ``[p_L, p_R]`` is the state, MPPI (K = 1000,
+T = 40, the `quick` settings) plans on the rigid-link model with the registered `rope/rigid_link` cost at
+β = 0, and one action is executed. Per MPPI temperature λ: how many of the env's test tasks reach the goal
+within the env's 75-step limit, and in how many steps. This is the ceiling of LVSPC's episode 0 on this pair,
+and it is how the cost's λ (TaskCostSpec.temperature) was chosen. Writes the "True-state MPPI" section of
+docs/rope.md with ``--write``.
+
+    ./dev python benchmarks/rope_oracle.py --tasks 5 --temperatures 1 0.1 0.03 --write   # ~10 min loaded
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import publish  # noqa: E402
+
+from lvspc_core.config import MPPIConfig  # noqa: E402
+from lvspc_core.control.mppi import MPPI  # noqa: E402
+from lvspc_core.plugins import load_plugins  # noqa: E402
+from lvspc_core.symbolic import SymbolicDynamics  # noqa: E402
+
+
+def episode(pairing, dyn: SymbolicDynamics, env, task: dict, temperature: float, seed: int) -> tuple[bool, int, bool]:
+    """(goal reached, steps, snagged at some step) of one true-state MPPI episode."""
+    model = pairing.model
+    _, info = env.reset(seed=seed, options={"task": task})
+    cost = pairing.cost.factory(info["task"], torch.device("cpu"), torch.float32)
+    rho = torch.zeros(0, dtype=torch.float32)
+    cfg = MPPIConfig(samples=1000, horizon=40, temperature=temperature)
+    mppi = MPPI(lambda z, u: dyn(z, u, rho), model.control_lower, model.control_upper, cfg,
+                torch.Generator().manual_seed(seed), "cpu", torch.float32)
+    snagged = False
+    for step in range(1, env.max_steps + 1):
+        z = torch.as_tensor(info["gripper_positions"], dtype=torch.float32)
+        _, _, terminated, truncated, info = env.step(mppi.command(z, cost, beta=0.0).numpy())
+        snagged |= bool(info["events"]["snagged"])
+        if terminated or truncated:
+            return bool(info["events"]["goal_reached"]), step, snagged
+    return False, env.max_steps, snagged
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="rope")
+    parser.add_argument("--tasks", type=int, default=5, help="first N of the env's test tasks")
+    parser.add_argument("--temperatures", type=float, nargs="+", default=[1.0, 0.1, 0.03])
+    parser.add_argument("--write", action="store_true", help="record the result in docs/rope.md")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    load = os.getloadavg()[0]
+    pairing = load_plugins(strict=True).pairing("rigid_link", args.env)
+    dyn = SymbolicDynamics.from_model(pairing.model)
+    env = pairing.env.factory()
+    tasks = env.test_tasks()[: args.tasks]
+    rows = []
+    try:
+        for temperature in args.temperatures:
+            tick = time.perf_counter()
+            outcomes = [episode(pairing, dyn, env, task, temperature, seed=i) for i, task in enumerate(tasks)]
+            steps = [s for ok, s, _ in outcomes if ok]
+            rows.append((temperature, sum(ok for ok, _, _ in outcomes), steps,
+                         sum(sn for _, _, sn in outcomes), time.perf_counter() - tick))
+            print(rows[-1], flush=True)
+    finally:
+        env.close()
+    lines = [
+        f"MPPI on the env's true gripper positions (K = 1000, T = 40, noise 0.5 × half-range, one iteration, "
+        f"β = 0, the rigid-link model and the `{args.env}/rigid_link` cost; the registered λ is "
+        f"{pairing.cost.temperature}), first {len(tasks)} test tasks, {env.max_steps}-step limit:",
+        "",
+        "| λ | goal reached | steps to the goal | episodes with a snag | wall time (s) |",
+        "|---:|---:|---|---:|---:|",
+    ]
+    for temperature, reached, steps, snags, wall in rows:
+        listed = ", ".join(map(str, steps)) or "—"
+        lines.append(f"| {temperature:g} | {reached}/{len(tasks)} | {listed} | {snags} | {wall:.0f} |")
+    publish("True-state MPPI", lines, "rope.md", load, args.write)
+
+
+if __name__ == "__main__":
+    main()
