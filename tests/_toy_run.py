@@ -6,6 +6,7 @@ build the same in-process registry the tests use.
 
 from __future__ import annotations
 
+import copy
 import sys
 from pathlib import Path
 from typing import Any
@@ -43,6 +44,10 @@ TOY_RUN: dict[str, Any] = {
 }
 
 
+#: The grid of ``python _toy_run.py --sweep``, the driver the sweep-kill tests stop mid-run.
+SWEEP_DRIVER_SPEC: dict[str, Any] = {"variants": ["no-gp"], "seeds": "0-1", "run": {"episodes": 3}}
+
+
 def toy_registry() -> Registry:
     return load_plugins(strict=True, entry_points=[], extra=[(ToyPlugin(), Provider("toy", "lvspc-toy", "0.0", "toy"))])
 
@@ -69,7 +74,7 @@ def main(argv: list[str]) -> int:
     if argv[0] == "--sweep":
         from lvspc_core.sweep import run_sweep
 
-        spec = toy_sweep_spec(Path(argv[2]), variants=["no-gp"], seeds="0-1", run={"episodes": 3})
+        spec = toy_sweep_spec(Path(argv[2]), **copy.deepcopy(SWEEP_DRIVER_SPEC))
         run_sweep(spec, Path(argv[1]), registry_factory=REGISTRY_FACTORY)
         return 0
     out, cache = Path(argv[0]), Path(argv[1])

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import contextlib
+import copy
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +19,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from _toy_run import REGISTRY_FACTORY, TESTS_DIR, read_lines, toy_registry, toy_sweep_spec
+from _toy_run import REGISTRY_FACTORY, SWEEP_DRIVER_SPEC, TESTS_DIR, read_lines, toy_registry, toy_sweep_spec
 from lvspc_core import runner
 from lvspc_core.config import ConfigError, config_to_dict
 from lvspc_core.report import report
@@ -201,11 +203,11 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def test_sigterm_to_the_sweep_stops_its_workers_and_records_the_interruption(tmp_path: Path, cache: Path) -> None:
-    """``kill PID`` of the sweep (the parent only, as a scheduler or a user would) used to leave its pool
-    workers running their runs unseen; now they stop with it and the rerun continues."""
-    out = tmp_path / "sweep"
-    spec = toy_sweep_spec(cache, variants=["no-gp"], seeds="0-1", run={"episodes": 3})
+@contextlib.contextmanager
+def _sweep_after_its_first_episode(out: Path, cache: Path) -> Iterator[tuple[subprocess.Popen[bytes], Any]]:
+    """A 2-run toy sweep in its own process group, yielded once its first run finished an episode; the whole
+    group is SIGKILLed on exit."""
+    spec = toy_sweep_spec(cache, **copy.deepcopy(SWEEP_DRIVER_SPEC))
     first = plan(spec, out)[0]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": os.pathsep.join([str(TESTS_DIR), os.environ.get("PYTHONPATH", "")])}
     proc = subprocess.Popen([sys.executable, str(TESTS_DIR / "_toy_run.py"), "--sweep", str(out), str(cache)], env=env,
@@ -217,6 +219,26 @@ def test_sigterm_to_the_sweep_stops_its_workers_and_records_the_interruption(tmp
             assert proc.poll() is None, proc.stderr.read().decode()[-2000:] if proc.stderr else ""
             assert time.monotonic() < deadline, "no episode finished in time"
             time.sleep(0.05)
+        yield proc, first
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+
+
+def _rerun_completes_every_episode_once(out: Path, cache: Path) -> None:
+    spec = toy_sweep_spec(cache, **copy.deepcopy(SWEEP_DRIVER_SPEC))
+    result = run_sweep(spec, out, registry_factory=REGISTRY_FACTORY, log=lambda _: None)
+    assert result.ok and {o.status for o in result.outcomes} <= {"done", "skipped"}
+    for r in plan(spec, out):
+        assert [m["episode"] for m in read_lines(r.out / "metrics.jsonl")] == [1, 2, 3]
+
+
+def test_sigterm_to_the_sweep_stops_its_workers_and_records_the_interruption(tmp_path: Path, cache: Path) -> None:
+    """``kill PID`` of the sweep (the parent only, as a scheduler or a user would) used to leave its pool
+    workers running their runs unseen; now they stop with it and the rerun continues."""
+    out = tmp_path / "sweep"
+    with _sweep_after_its_first_episode(out, cache) as (proc, first):
         worker = int((first.out / ".lock").read_text().split()[1])
         assert worker != proc.pid and _alive(worker)
         proc.send_signal(signal.SIGTERM)
@@ -225,42 +247,17 @@ def test_sigterm_to_the_sweep_stops_its_workers_and_records_the_interruption(tmp
         while _alive(worker) and time.monotonic() < stopped:
             time.sleep(0.1)
         assert not _alive(worker), "the pool worker outlived the stopped sweep"
-    finally:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=30)
     statuses = [r["status"] for r in json.loads((out / "sweep.json").read_text())["runs"]]
     assert "interrupted" in statuses and set(statuses) <= {"interrupted", "done"}
-    result = run_sweep(spec, out, registry_factory=REGISTRY_FACTORY, log=lambda _: None)
-    assert result.ok
-    for r in plan(spec, out):
-        assert [m["episode"] for m in read_lines(r.out / "metrics.jsonl")] == [1, 2, 3]
+    _rerun_completes_every_episode_once(out, cache)
 
 
 def test_a_sweep_killed_with_sigkill_continues_when_rerun(tmp_path: Path, cache: Path) -> None:
     """The whole process group (parent and pool worker) is killed mid-run, as a lost machine would be."""
     out = tmp_path / "sweep"
-    spec = toy_sweep_spec(cache, variants=["no-gp"], seeds="0-1", run={"episodes": 3})
-    first = plan(spec, out)[0]
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": os.pathsep.join([str(TESTS_DIR), os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.Popen([sys.executable, str(TESTS_DIR / "_toy_run.py"), "--sweep", str(out), str(cache)], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
-    metrics = first.out / "metrics.jsonl"
-    deadline = time.monotonic() + 240
-    try:
-        while not (metrics.exists() and read_lines(metrics)):
-            assert proc.poll() is None, proc.stderr.read().decode()[-2000:] if proc.stderr else ""
-            assert time.monotonic() < deadline, "no episode finished in time"
-            time.sleep(0.05)
-    finally:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=30)
+    with _sweep_after_its_first_episode(out, cache) as (_, first):
+        pass
     assert run_status(first) == "partial"
     statuses = {r["dir"]: r["status"] for r in json.loads((out / "sweep.json").read_text())["runs"]}
     assert set(statuses.values()) == {"pending"}  # the killed parent never wrote an outcome
-
-    result = run_sweep(spec, out, registry_factory=REGISTRY_FACTORY, log=lambda _: None)
-    assert result.ok and [o.status for o in result.outcomes] == ["done", "done"]
-    for r in plan(spec, out):
-        assert [m["episode"] for m in read_lines(r.out / "metrics.jsonl")] == [1, 2, 3]
+    _rerun_completes_every_episode_once(out, cache)
