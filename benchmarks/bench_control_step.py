@@ -13,6 +13,7 @@ fitted briefly on simulated cart-pole episodes so that every cache is the real o
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -23,7 +24,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import machine_line, write_section  # noqa: E402
+from _report import publish  # noqa: E402
 
 from lvspc_core.config import PRESETS, FilterConfig, GPConfig, MPPIConfig, PerceptionConfig  # noqa: E402
 from lvspc_core.control.mppi import MPPI  # noqa: E402
@@ -97,6 +98,7 @@ def main() -> None:
     parser.add_argument("--write", action="store_true", help="record the result in docs/performance.md")
     args = parser.parse_args()
 
+    load = os.getloadavg()[0]
     registry = load_plugins(strict=True)
     pairing = registry.pairing("cartpole", "tether")
     model = pairing.model
@@ -169,10 +171,6 @@ def main() -> None:
     best = min(r[3]["total"] for r in rows if r[2].startswith("exact cached, the cost's"))
     slow = [r[3]["total"] for r in rows if r[2].startswith("gpytorch")]
     lines = [
-        f"Command: `./dev python benchmarks/bench_control_step.py --steps {args.steps} --threads {' '.join(map(str, args.threads))} --write`",
-        "",
-        machine_line(),
-        "",
         "One control step of the online loop: the ensemble on one 64×64 image, one GP-UKF predict+update with the "
         "GP's Q, and one MPPI command (K = 1000, T = 40, cart-pole dynamics, `tether/cartpole` cost, GP variance "
         f"at all 40,000 rollout points, 200 inducing points, float32; the cost reads σ at {read} state entries, "
@@ -186,12 +184,20 @@ def main() -> None:
         lines.append(
             f"| {threads} | {preset} | {label} | {med['ensemble']:.1f} | {med['gpukf']:.1f} | {med['mppi']:.1f} | {med['total']:.1f} |"
         )
+    lines.append("")
+    totals = {(t, p, label.split(" (")[0]): med["total"] for t, p, label, med in rows}
+    for threads in args.threads:
+        entries, every = totals.get((threads, "quick", "exact cached, the cost's σ entries")), totals.get(
+            (threads, "quick", f"exact cached, all {model.state_dim} outputs")
+        )
+        if entries and every:
+            lines.append(
+                f"{threads} thread(s), quick: computing only the cost's σ entries takes {entries:.1f} ms per step "
+                f"against {every:.1f} ms for all outputs ({every / entries:.2f}×)."
+            )
     if slow:
-        lines += ["", f"Best exact-path step: {best:.1f} ms; gpytorch's path: {min(slow):.0f} ms ({min(slow) / best:.1f}× slower)."]
-    text = "\n".join(lines)
-    print(text)
-    if args.write:
-        write_section("Control step (ensemble + GP-UKF + MPPI)", text)
+        lines.append(f"Best exact-path step: {best:.1f} ms; gpytorch's path: {min(slow):.0f} ms ({min(slow) / best:.1f}× slower).")
+    publish("Control step (ensemble + GP-UKF + MPPI)", lines, "performance.md", load, args.write)
 
 
 if __name__ == "__main__":
