@@ -496,9 +496,7 @@ def _run(
             f"resume_overrides: {sorted(set(overrides) - RESUME_FREE_FIELDS)} would change what the run computes; "
             f"a resumed run may change {sorted(RESUME_FREE_FIELDS)} only"
         )
-    if resume:
-        if not rundir.exists():
-            raise RunError(f"--resume: {out} holds no run (no config.json); start one with --out {out}")
+    if resume:  # run() has checked that the directory holds a run
         stored = json.loads(rundir.config.read_text())
         config = RunConfig.model_validate({**stored, **overrides})
     elif rundir.exists() and (rundir.metrics.exists() or rundir.state.exists()):
