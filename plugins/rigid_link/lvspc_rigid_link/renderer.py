@@ -8,12 +8,19 @@ gives the colour, a Lambert shade and the metric depth along the optical axis, n
 like the env's depth channel. Pixel-centre rays and no anti-aliasing, like PyBullet's TinyRenderer.
 
 Randomized per image (paper Fig. 4b: the link's dimensions, the obstacles' number, dimensions and location):
-the link radius and colour; 1–3 blocks around the gap (the env's two blocks, jittered in size, position and
+the link radius, colour and sag;  1–3 blocks around the gap (the env's two blocks, jittered in size, position and
 gap width, and an extra block anywhere), each inner face with a protrusion or not; the arm capsules (present
 or not, their size, direction, colour); table colour; light direction, ambient and diffuse strength; the
 camera pose (eye and target ±1 cm); pixel noise. Half of the images use colours near the env's own, half uniform
 random colours, so the data covers the env without depending on its exact look. The obstacle numbers are
 copied from the rope env's layout (``lvspc_rope/layout.py``), not imported.
+
+The link sags: it is drawn as ``LINK_SEGMENTS`` capsules along a parabola through the two grippers whose
+midpoint hangs ``link_sag`` metres below the chord, swung sideways by ``link_swing`` radians. The state is
+still the two gripper positions; the sag is appearance. Why: the env's capsule rope, held at 72–100 % of its
+length, hangs 1–13 cm below its chord (and swings ±4 cm sideways) in random-action rollouts of the test tasks
+(docs/rope.md), while a straight link taught the ensemble to read the grippers where the rope's pixels are:
+5–7 cm too low on env frames.
 """
 
 from __future__ import annotations
@@ -38,7 +45,10 @@ ENV_ARM = ((1.0, 0.42, 0.04), (0.5, 0.7, 1.0))
 
 BLOCKS = 3  # box slots 0-2: front block, back block, extra block
 BOXES = BLOCKS + 2  # slots 3-4: protrusions on the front and back blocks' inner faces
-CAPSULES = 5  # the link, then wrist and forearm of the left and right arm
+LINK_SEGMENTS = 4  # capsules along the sagging link
+CAPSULES = LINK_SEGMENTS + 4  # the link's segments, then wrist and forearm of the left and right arm
+MAX_SAG = 0.12  # metres below the chord at the link's midpoint (the env's rope: up to ~0.13)
+MAX_SWING = 0.6  # radians the sag plane turns away from the vertical about the chord
 CHUNK = 256  # images per ray-casting pass (bounds memory: about a hundred MB at 64×64)
 NOISE_FIELDS = 256
 NOISE_SEED = 1234
@@ -132,6 +142,8 @@ class RigidLinkRenderer:
             "eye": np.asarray(camera.EYE) + rng.uniform(-0.01, 0.01, size=(count, 3)),
             "target": np.asarray(camera.TARGET) + rng.uniform(-0.01, 0.01, size=(count, 3)),
             "link_radius": rng.uniform(0.007, 0.016, size=count),
+            "link_sag": rng.uniform(0.0, MAX_SAG, size=count),
+            "link_swing": rng.uniform(-MAX_SWING, MAX_SWING, size=count),
             "link_colour": _colour(rng, count, ENV_ROPE, near),
             "box_lower": boxes_lo,
             "box_upper": boxes_hi,
@@ -231,7 +243,9 @@ class RigidLinkRenderer:
         left, right = z[:, :3], z[:, 3:]
         up = torch.tensor([0.0, 1.0, 0.0], dtype=f32)
         arm_on = torch.as_tensor(app["arm_active"])
-        capsules = [(left, right, t("link_radius"), torch.ones(b, dtype=torch.bool))]
+        always = torch.ones(b, dtype=torch.bool)
+        points = sagging_link(left, right, t("link_sag"), t("link_swing"), LINK_SEGMENTS)
+        capsules = [(points[:, i], points[:, i + 1], t("link_radius"), always) for i in range(LINK_SEGMENTS)]
         for side, end in enumerate((left, right)):
             bottom = end + t("wrist_offset")[:, side, None] * up
             top = end + t("wrist_height")[:, side, None] * up
@@ -264,7 +278,7 @@ class RigidLinkRenderer:
         colours = torch.cat(
             [
                 t("table_colour")[:, None],
-                t("link_colour")[:, None],
+                t("link_colour")[:, None].expand(b, LINK_SEGMENTS, 3),
                 arm[:, 0:1].expand(b, 2, 3),
                 arm[:, 1:2].expand(b, 2, 3),
                 t("box_colour"),
@@ -283,6 +297,27 @@ class RigidLinkRenderer:
         amplitude = torch.stack([t("rgb_noise")] * 3 + [t("depth_noise")], dim=1)[..., None]
         image = (image + amplitude * noise).clamp_(0.0, 1.0)
         return image.reshape(b, 4, h, w).numpy()
+
+
+def sagging_link(
+    left: torch.Tensor, right: torch.Tensor, sag: torch.Tensor, swing: torch.Tensor, segments: int
+) -> torch.Tensor:
+    """``segments + 1`` points ``[B, segments + 1, 3]`` on the parabola ``a + s(b − a) + 4·sag·s(1 − s)·n``.
+
+    ``n`` is the unit vector perpendicular to the chord in the vertical plane through it, pointing down, turned
+    by ``swing`` about the chord; a vertical chord (never reached by the env) falls back to the x axis.
+    """
+    chord = right - left
+    axis = chord / torch.linalg.vector_norm(chord, dim=-1, keepdim=True).clamp_min(1e-9)
+    down = torch.tensor([0.0, -1.0, 0.0], dtype=left.dtype).expand_as(left)
+    normal = down - (down * axis).sum(-1, keepdim=True) * axis
+    length = torch.linalg.vector_norm(normal, dim=-1, keepdim=True)
+    fallback = torch.tensor([1.0, 0.0, 0.0], dtype=left.dtype).expand_as(left)
+    normal = torch.where(length > 1e-6, normal / length.clamp_min(1e-9), fallback)
+    side = torch.linalg.cross(axis, normal)
+    normal = torch.cos(swing)[:, None] * normal + torch.sin(swing)[:, None] * side
+    s = torch.linspace(0.0, 1.0, segments + 1, dtype=left.dtype)[None, :, None]
+    return left[:, None] + s * chord[:, None] + 4.0 * sag[:, None, None] * s * (1.0 - s) * normal[:, None]
 
 
 #: The 8 corners of a box as (upper?) flags per axis.

@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 from lvspc_rigid_link import camera
-from lvspc_rigid_link.renderer import BLOCKS, BOXES, RigidLinkRenderer
+import torch
+
+from lvspc_rigid_link.renderer import BLOCKS, BOXES, RigidLinkRenderer, sagging_link
 
 #: The same world point and expected pixel as plugins/rope_env/tests/test_rope_env.py (the env's camera):
 #: straight-down pinhole at height 1.25, 40° vertical FOV, image up = −z, 64×64.
@@ -24,12 +26,13 @@ def renderer() -> RigidLinkRenderer:
 
 
 def plain(renderer: RigidLinkRenderer, count: int = 1) -> dict[str, np.ndarray]:
-    """An appearance with nominal camera, no boxes, no arms, no noise, fixed light and colours."""
+    """An appearance with nominal camera, no boxes, no arms, no noise, no sag, fixed light and colours."""
     app = renderer.sample_appearance(np.random.default_rng(0), count)
     app["eye"][:] = camera.EYE
     app["target"][:] = camera.TARGET
     app["box_active"][:] = False
     app["arm_active"][:] = False
+    app["link_sag"][:] = 0.0
     app["rgb_noise"][:] = 0.0
     app["depth_noise"][:] = 0.0
     app["table_colour"][:] = (0.2, 0.2, 0.2)
@@ -86,3 +89,35 @@ def test_randomized_obstacles_and_arms(renderer: RigidLinkRenderer) -> None:
     front = app["box_active"][:, BLOCKS]
     np.testing.assert_allclose(app["box_upper"][front, BLOCKS, 2], app["box_lower"][front, 0, 2], atol=1e-12)
     assert 0.6 < app["arm_active"].mean() < 0.95
+
+
+def test_sagging_link_is_a_parabola_below_the_chord() -> None:
+    left = torch.tensor([[-0.2, 0.3, 0.05]], dtype=torch.float64)
+    right = torch.tensor([[0.2, 0.2, -0.05]], dtype=torch.float64)
+    for swing in (0.0, 0.5):
+        points = sagging_link(left, right, torch.tensor([0.08], dtype=torch.float64), torch.tensor([swing], dtype=torch.float64), 4)[0]
+        np.testing.assert_allclose(points[0], left[0]), np.testing.assert_allclose(points[-1], right[0])
+        offset = (points[2] - 0.5 * (left[0] + right[0])).numpy()
+        chord = (right - left)[0].numpy()
+        np.testing.assert_allclose(np.linalg.norm(offset), 0.08, atol=1e-12)
+        np.testing.assert_allclose(offset @ chord, 0.0, atol=1e-12)
+        # the sag plane turns by the swing from straight down (the down vector's part across the chord)
+        down = np.array([0.0, -1.0, 0.0]) - (np.array([0.0, -1.0, 0.0]) @ chord) / (chord @ chord) * chord
+        np.testing.assert_allclose(offset @ down / (0.08 * np.linalg.norm(down)), np.cos(swing), atol=1e-12)
+        # a quarter of the way along, a parabola hangs 4·s(1 − s) = 3/4 of its midpoint sag
+        quarter = (points[1] - (0.75 * left[0] + 0.25 * right[0])).numpy()
+        np.testing.assert_allclose(np.linalg.norm(quarter), 0.06, atol=1e-12)
+
+
+def test_sagging_link_is_drawn_below_the_straight_one(renderer: RigidLinkRenderer) -> None:
+    app = plain(renderer, 2)
+    app["link_radius"][:] = 0.012
+    app["link_sag"][1] = 0.05
+    app["link_swing"][:] = 0.0
+    # a link along x through POINT, seen from above: sag moves its middle towards the camera's far side in depth
+    state = np.concatenate([POINT - [0.15, 0, 0], POINT + [0.15, 0, 0]])
+    straight, sagging = renderer.render(np.stack([state, state]), app)
+    row, col = (int(v) for v in EXPECTED_ROW_COL_64)
+    np.testing.assert_allclose(straight[3, row, col], (1.25 - 0.112 - 0.5) / 1.0, atol=2e-3)
+    np.testing.assert_allclose(sagging[3, row, col], (1.25 - 0.062 - 0.5) / 1.0, atol=2e-3)
+    assert sagging[0, row, col] > 0.5 and sagging[1, row, col] < 0.1  # still the link's colour
