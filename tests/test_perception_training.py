@@ -55,6 +55,10 @@ def test_training_learns_the_toy_and_reports_it(toy_trained: tuple[Path, Path]) 
     for key in ("val_rmse", "val_nll", "calibration", "train_time_s", "train_images_per_s", "epochs", "members"):
         assert key in report, key
     assert report["members"] == 3 and 1 <= report["epochs"] <= 6 and report["cpu_threads"] == 1
+    # the per-epoch log holds the same history, line by line
+    lines = [json.loads(line) for line in (checkpoint.parent / "training.jsonl").read_text().splitlines()]
+    assert [{k: v for k, v in line.items() if k != "train_seconds"} for line in lines] == report["history"]
+    assert all(b["train_seconds"] >= a["train_seconds"] > 0 for a, b in zip(lines, lines[1:]))
     # Independent check of the reported RMSE: predict the validation frames with the loaded ensemble.
     ds = Dataset(data)
     val = validation_trajectories(ds.trajectories, TOY_CFG.val_fraction, 0)

@@ -51,6 +51,8 @@ from lvspc_core.specs import ImageSpec, SimpleModel
 
 CHECKPOINT = "ensemble.pt"
 METRICS = "perception.json"
+#: One JSON line per finished epoch, written as training goes: ``tail -f`` it, and it survives a killed run.
+EPOCH_LOG = "training.jsonl"
 EVAL_BATCH = 512
 
 
@@ -257,6 +259,8 @@ def _train(
     history: list[dict[str, float]] = []
     train_seconds, trained_images = 0.0, 0
     bar = _bar(progress, total=cfg.epochs * n_train, desc=f"train {arch.members} members ({backend})")
+    epoch_log = out / EPOCH_LOG
+    epoch_log.write_text("")
     for epoch in range(1, cfg.epochs + 1):
         tick = time.perf_counter()
         losses = []
@@ -272,6 +276,8 @@ def _train(
         current = trainer.current_members()
         ev = evaluate(current, dataset, val_mask, normaliser, device)
         history.append({"epoch": epoch, "train_nll": float(np.mean(losses)), "val_member_nll": ev.member_nll})
+        with epoch_log.open("a") as log:
+            log.write(json.dumps({**history[-1], "train_seconds": train_seconds}) + "\n")
         if ev.member_nll < best_nll:
             best_nll, best_epoch = ev.member_nll, epoch
             best_state = [copy.deepcopy(m.state_dict()) for m in current]
