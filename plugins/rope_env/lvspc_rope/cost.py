@@ -9,7 +9,9 @@
 * ``collision``: 100 per step at which the link (a segment of the rope's radius) meets an obstacle, a
   protrusion or the table (:mod:`lvspc_rope.collision`).
 
-β rises from 0 to ``BETA_MAX`` = 1000 over the first 10 episodes (the runner's ramp, paper value).
+β rises from 0 to ``BETA_MAX`` over the first 10 episodes (the runner's ramp). The paper's 1000 is in its own
+units; in ours (metres) it made β·‖σᶻ‖ 50× the distance term (docs/results/rope.md, "Uncertainty term"), so
+``BETA_MAX`` = 30 (``--set beta_max=1000`` restores the paper's number).
 """
 
 from __future__ import annotations
@@ -23,7 +25,9 @@ from lvspc_rope import layout
 from lvspc_rope.collision import box_bounds, segment_collides
 from lvspc_rope.distance_field import rope_distance_field
 
-BETA_MAX = 1000.0
+#: The GP's one-step ‖σᶻ‖ is 0.010-0.012 m on visited states; at 30 that is 0.30-0.36 per step, the scale of the
+#: distance term (0.21 ± 0.07 per step). At the paper's 1000 it was 10.9 ± 0.9, and MPPI ranked plans by σ's noise.
+BETA_MAX = 30.0
 COLLISION_WEIGHT = 100.0
 #: MPPI's λ for this cost. Trajectory totals here differ by tenths (0.2 m of distance per step), so the
 #: core's λ = 1 averaged the samples almost uniformly: MPPI on the env's true gripper positions then hovered

@@ -35,7 +35,7 @@ def test_both_resolutions_are_registered_alike() -> None:
     assert (ENV_128.name, ENV_128.camera, ENV_128.image_spec.shape) == ("rope128", "rope/overhead128", (4, 128, 128))
     assert ENV.image_spec.streams == (3, 1) and ENV.image_spec.stream_names == ("rgb", "depth")
     assert (COST.name, COST_128.name) == ("rope/rigid_link", "rope128/rigid_link")
-    assert COST.beta_max == COST_128.beta_max == 1000.0
+    assert COST.beta_max == COST_128.beta_max == 30.0  # the paper's 1000 rescaled to metres (lvspc_rope/cost.py)
 
 
 @pytest.mark.skipif(RIGID_LINK is None, reason="lvspc-rigid-link is not installed")
