@@ -2,7 +2,9 @@
 
 Loads a finished run directory (its config, its fitted GP and its data D), evaluates the GP's one-step
 standard deviation σᶻ at every visited (μʸ, u) of D, and the task cost's per-step terms there with
-β = the run's β_max. Needs a simple model observed whole (z = y, C = I, as the rigid link), because D holds
+β = the run's β_max; then σᶻ at the task's goal state (u = 0), which a run has rarely visited early on, and what
+that difference weighs in MPPI: β · Δ‖σᶻ‖ · T / λ over a horizon, in nats of the samples' weights. Needs a
+simple model observed whole (z = y, C = I, as the rigid link), because D holds
 μʸ only. Prints the table; with ``--write`` it becomes the "Uncertainty term" section of docs/results/<FILE>.
 
     ./dev python benchmarks/uncertainty_scale.py /work/runs/rope_l01/full/seed-0 --write rope.md
@@ -58,12 +60,21 @@ def main() -> None:
     terms = cost.terms(z.unsqueeze(1), sigma.unsqueeze(1), u.unsqueeze(1), beta)  # each state its own 1-step trajectory
     norm = torch.linalg.vector_norm(sigma, dim=-1)
     q = [float(norm.quantile(p)) for p in (0.1, 0.5, 0.9)]
+    at_goal = float(torch.linalg.vector_norm(gp.variance(cost.goal_state()[None], torch.zeros(1, model.control_dim)).sqrt()))
+    prior = float(gp.svgp.covar_module.outputscale.detach().sum().sqrt())
+    horizon, temperature = config.mppi.horizon, float(summary.get("mppi_temperature", pairing.cost.temperature))
+    nats = beta * (at_goal - q[1]) * horizon / temperature
     lines = [
         f"Run `{args.run}` ({config.model}/{config.env}, {config.variant}, seed {config.seed}, "
         f"{summary['episodes']} episodes), its GP at the {len(z)} visited (μʸ, u) of D, the cost of the first test "
         f"task at β = β_max = {beta:g}:",
         "",
-        f"One-step ‖σᶻ‖: 10th / 50th / 90th percentile {q[0]:.4f} / {q[1]:.4f} / {q[2]:.4f}.",
+        f"One-step ‖σᶻ‖: 10th / 50th / 90th percentile {q[0]:.4f} / {q[1]:.4f} / {q[2]:.4f}; at the goal state "
+        f"{at_goal:.4f}; the GP's prior level √(Σ outputscale) {prior:.4f}.",
+        "",
+        f"A plan that stays at the goal state for the whole horizon (T = {horizon}) instead of on visited states pays "
+        f"β · Δ‖σᶻ‖ · T = {beta * (at_goal - q[1]) * horizon:.3g} more, which with MPPI's λ = {temperature:g} is "
+        f"{nats:.3g} nats of its weight.",
         "",
         "| cost term | mean per step | std over the visited states |",
         "|---|---:|---:|",
