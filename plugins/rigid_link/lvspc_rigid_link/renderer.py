@@ -8,8 +8,8 @@ gives the colour, a Lambert shade and the metric depth along the optical axis, n
 like the env's depth channel. Pixel-centre rays and no anti-aliasing, like PyBullet's TinyRenderer.
 
 Randomized per image (paper Fig. 4b: the link's dimensions, the obstacles' number, dimensions and location):
-the link radius, colour and sag;  1–3 blocks around the gap (the env's two blocks, jittered in size, position and
-gap width, and an extra block anywhere), each inner face with a protrusion or not; the arm capsules (present
+the link radius, colour and sag; 1–3 blocks around the gap (the env's two blocks, jittered in size, position
+and gap width, and an extra block anywhere), each inner face with a protrusion or not; the arm capsules (present
 or not, their size, direction, colour); table colour; light direction, ambient and diffuse strength; the
 camera pose (eye and target ±1 cm); pixel noise. Half of the images use colours near the env's own, half uniform
 random colours, so the data covers the env without depending on its exact look. The obstacle numbers are
@@ -18,8 +18,8 @@ copied from the rope env's layout (``lvspc_rope/layout.py``), not imported.
 The link sags: it is drawn as ``LINK_SEGMENTS`` capsules along a parabola through the two grippers whose
 midpoint hangs ``link_sag`` metres below the chord, swung sideways by ``link_swing`` radians. The state is
 still the two gripper positions; the sag is appearance. Why: the env's capsule rope, held at 72–100 % of its
-length, hangs 1–13 cm below its chord (and swings ±4 cm sideways) in random-action rollouts of the test tasks
-(docs/rope.md), while a straight link taught the ensemble to read the grippers where the rope's pixels are:
+length, hangs 2–10 cm (10th–90th percentile, at most 13 cm) below its chord and swings ±4 cm sideways in
+random-action rollouts of the test tasks (``benchmarks/rope_sag.py``), while a straight link taught the ensemble to read the grippers where the rope's pixels are:
 5–7 cm too low on env frames.
 """
 
