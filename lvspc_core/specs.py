@@ -394,8 +394,9 @@ class TaskCostSpec:
     """The cost for one (environment, simple model) pair.
 
     ``factory(task, device, dtype)`` builds the cost for one episode's task (``info["task"]`` of the env).
-    ``beta_max`` is the paper's final uncertainty weight for this pair (2.0 tether, 1000 rope), reached by
-    the runner's linear ramp over the first episodes. ``temperature`` is MPPI's λ for this cost: the weights
+    ``beta_max`` is the final uncertainty weight for this pair, reached by the runner's linear ramp over the
+    first episodes. It only means something in the units of the cost's other terms: the paper's 2.0 (tether)
+    is kept, its 1000 (rope) became 30 in metres (lvspc_rope/cost.py). ``temperature`` is MPPI's λ for this cost: the weights
     are exp(−S/λ), so λ only means something against the spread of this cost's trajectory totals, which the
     cost's author knows (the paper gives none). The runner uses it unless ``mppi.temperature`` is set.
     """

@@ -15,6 +15,6 @@ def test_repository_plugins_load_strictly_and_pair() -> None:
     assert tether.cost.beta_max == 2.0
     rope = registry.pairing("rigid_link", "rope")
     assert rope.renderer.image_spec == rope.env.image_spec
-    assert rope.model.parameter_dim == 0 and rope.cost.beta_max == 1000.0
+    assert rope.model.parameter_dim == 0 and rope.cost.beta_max == 30.0  # the paper's 1000 in metres (lvspc_rope/cost.py)
     versions = registry.versions()
     assert {"lvspc-cartpole", "lvspc-tether", "lvspc-rigid-link", "lvspc-rope"} <= set(versions)
