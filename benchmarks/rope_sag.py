@@ -24,15 +24,17 @@ def measure(steps: int, every: int, seed: int) -> np.ndarray:
     env = RopeEnv(64)
     rng = np.random.default_rng(seed)
     rows = []
-    for task in env.test_tasks():
-        env.reset(options={"task": task})
-        for k in range(steps):
-            env.step(rng.uniform(-0.02, 0.02, 6))
-            if k % every == every - 1:
-                g = env.gripper_positions()
-                offset = env.rope_centre() - 0.5 * (g[:3] + g[3:])
-                rows.append((np.linalg.norm(g[3:] - g[:3]) / layout.ROPE_LENGTH, -offset[1], offset[2]))
-    env.close()
+    try:
+        for task in env.test_tasks():
+            env.reset(options={"task": task})
+            for k in range(steps):
+                env.step(rng.uniform(-0.02, 0.02, 6))
+                if k % every == every - 1:
+                    g = env.gripper_positions()
+                    offset = env.rope_centre() - 0.5 * (g[:3] + g[3:])
+                    rows.append((np.linalg.norm(g[3:] - g[:3]) / layout.ROPE_LENGTH, -offset[1], offset[2]))
+    finally:
+        env.close()
     return np.asarray(rows)
 
 

@@ -2,10 +2,9 @@
 
 Loads a finished run directory (its config, its fitted GP and its data D), evaluates the GP's one-step
 standard deviation σᶻ at every visited (μʸ, u) of D, and the task cost's per-step terms there with
-β = the run's β_max; then σᶻ at the task's goal state (u = 0), which a run has rarely visited early on, and what
-that difference weighs in MPPI: β · Δ‖σᶻ‖ · T / λ over a horizon, in nats of the samples' weights. Needs a
-simple model observed whole (z = y, C = I, as the rigid link), because D holds
-μʸ only. Prints the table; with ``--write`` it becomes the "Uncertainty term" section of docs/results/<FILE>.
+β = the run's β_max; then σᶻ at the task's goal state (u = 0), which a run has rarely visited early on, and
+what that difference weighs in MPPI: β · Δ‖σᶻ‖ · T / λ over a horizon, in nats of the samples' weights.
+Needs a simple model observed whole (z = y, C = I, as the rigid link), because D holds μʸ only. Prints the table; with ``--write`` it becomes the "Uncertainty term" section of docs/results/<FILE>.
 
     ./dev python benchmarks/uncertainty_scale.py /work/runs/rope_l01/full/seed-0 --write rope.md
 """
@@ -63,7 +62,7 @@ def main() -> None:
     at_goal = float(torch.linalg.vector_norm(gp.variance(cost.goal_state()[None], torch.zeros(1, model.control_dim)).sqrt()))
     prior = float(gp.svgp.covar_module.outputscale.detach().sum().sqrt())
     horizon, temperature = config.mppi.horizon, float(summary.get("mppi_temperature", pairing.cost.temperature))
-    nats = beta * (at_goal - q[1]) * horizon / temperature
+    extra = beta * (at_goal - q[1]) * horizon  # over one horizon, against the median visited state
     lines = [
         f"Run `{args.run}` ({config.model}/{config.env}, {config.variant}, seed {config.seed}, "
         f"{summary['episodes']} episodes), its GP at the {len(z)} visited (μʸ, u) of D, the cost of the first test "
@@ -73,8 +72,8 @@ def main() -> None:
         f"{at_goal:.4f}; the GP's prior level √(Σ outputscale) {prior:.4f}.",
         "",
         f"A plan that stays at the goal state for the whole horizon (T = {horizon}) instead of on visited states pays "
-        f"β · Δ‖σᶻ‖ · T = {beta * (at_goal - q[1]) * horizon:.3g} more, which with MPPI's λ = {temperature:g} is "
-        f"{nats:.3g} nats of its weight.",
+        f"β · Δ‖σᶻ‖ · T = {extra:.3g} more, which with MPPI's λ = {temperature:g} is "
+        f"{extra / temperature:.3g} nats of its weight.",
         "",
         "| cost term | mean per step | std over the visited states |",
         "|---|---:|---:|",
