@@ -1,6 +1,6 @@
 """How large is the cost's β·σ term against its other terms, on the states a run visited?
 
-Loads a finished run directory (its config, its fitted GP and its data D), evaluates the GP's one-step
+Loads a run directory (finished or interrupted) (its config, its fitted GP and its data D), evaluates the GP's one-step
 standard deviation σᶻ at every visited (μʸ, u) of D, and the task cost's per-step terms there with
 β = the run's β_max; then σᶻ at the task's goal state (u = 0), which a run has rarely visited early on, and
 what that difference weighs in MPPI: β · Δ‖σᶻ‖ · T / λ over a horizon, in nats of the samples' weights.
@@ -36,7 +36,6 @@ def main() -> None:
     torch.set_num_threads(1)
     load = os.getloadavg()[0]
     config = RunConfig.model_validate(json.loads((args.run / "config.json").read_text()))
-    summary = json.loads((args.run / "summary.json").read_text())
     pairing = load_plugins(strict=True).pairing(config.model, config.env)
     model = pairing.model
     if model.observation_dim != model.state_dim:
@@ -49,7 +48,7 @@ def main() -> None:
     z = torch.tensor(np.concatenate([np.asarray(t["mu_y"]) for t in state["data"]]), dtype=torch.float32)
     u = torch.tensor(np.concatenate([np.asarray(t["u"]) for t in state["data"]]), dtype=torch.float32)
     sigma = gp.variance(z, u).sqrt()
-    beta = float(summary.get("beta_max", pairing.cost.beta_max))
+    beta = float(config.beta_max if config.beta_max is not None else pairing.cost.beta_max)
     env = pairing.env.factory()
     try:
         task = env.test_tasks()[0]
@@ -61,11 +60,11 @@ def main() -> None:
     q = [float(norm.quantile(p)) for p in (0.1, 0.5, 0.9)]
     at_goal = float(torch.linalg.vector_norm(gp.variance(cost.goal_state()[None], torch.zeros(1, model.control_dim)).sqrt()))
     prior = float(gp.svgp.covar_module.outputscale.detach().sum().sqrt())
-    horizon, temperature = config.mppi.horizon, float(summary.get("mppi_temperature", pairing.cost.temperature))
+    horizon, temperature = config.mppi.horizon, float(config.mppi.temperature if config.mppi.temperature is not None else pairing.cost.temperature)
     extra = beta * (at_goal - q[1]) * horizon  # over one horizon, against the median visited state
     lines = [
         f"Run `{args.run}` ({config.model}/{config.env}, {config.variant}, seed {config.seed}, "
-        f"{summary['episodes']} episodes), its GP at the {len(z)} visited (μʸ, u) of D, the cost of the first test "
+        f"{len(state['data'])} episodes), its GP at the {len(z)} visited (μʸ, u) of D, the cost of the first test "
         f"task at β = β_max = {beta:g}:",
         "",
         f"One-step ‖σᶻ‖: 10th / 50th / 90th percentile {q[0]:.4f} / {q[1]:.4f} / {q[2]:.4f}; at the goal state "
