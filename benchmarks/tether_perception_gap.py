@@ -5,8 +5,8 @@ This runs the runner's own controller (``Controller.rollout``: GP-UKF → MPPI, 
 no GP, β = 0) on the 10 test tasks, with the ensemble replaced by an *oracle perception*: the env's true
 cart-pole observation y = [x_cart, x_mass, y_mass] as μʸ and a fixed σʸ, so that the filter's sampled
 observation is unbiased white noise of that σ. σʸ = 1 cm measures what the filter (velocities estimated from
-positions) costs; larger σʸ, what white perception noise of that size costs. ``--ensemble CHECKPOINT`` adds
-the real ensemble on the env's images, in the same run. Writes the "Perception gap" section of
+positions) costs; larger σʸ, what white perception noise of that size costs. ``--ensemble CHECKPOINT`` (repeatable)
+adds a trained ensemble on the env's images, in the same run, with its mass error in closed loop. Writes the "Perception gap" section of
 docs/results/tether.md with ``--write``.
 
     ./dev python benchmarks/tether_perception_gap.py --sigmas 0.01 0.03 0.06 --seeds 0 1 2 3 --write
@@ -138,9 +138,11 @@ def error_row(label: str, episodes: list[dict[str, np.ndarray]]) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sigmas", type=float, nargs="+", default=[0.01, 0.03, 0.06], help="oracle σʸ (m)")
+    parser.add_argument("--sigmas", type=float, nargs="*", default=[0.01, 0.03, 0.06], help="oracle σʸ (m); none: no oracle")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3], help="controller seeds")
-    parser.add_argument("--ensemble", type=Path, help="also evaluate this ensemble checkpoint on the env's images")
+    parser.add_argument(
+        "--ensemble", type=Path, action="append", default=[], help="also evaluate this ensemble checkpoint (repeatable)"
+    )
     parser.add_argument("--write", action="store_true", help="record the section in docs/results/tether.md")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -148,9 +150,9 @@ def main() -> None:
     started = time.perf_counter()
     pairing = load_plugins(strict=True).pairing("cartpole", "tether")
     modes: list[tuple[str, Any, bool]] = [(f"oracle, σʸ = {s:g} m", OraclePerception(s), True) for s in args.sigmas]
-    if args.ensemble is not None:
-        ensemble = load_ensemble(args.ensemble, pairing.model, pairing.renderer.image_spec, torch.device("cpu"))
-        modes.append((f"ensemble `{args.ensemble}`", ensemble, False))
+    for checkpoint in args.ensemble:
+        ensemble = load_ensemble(checkpoint, pairing.model, pairing.renderer.image_spec, torch.device("cpu"))
+        modes.append((f"ensemble `{checkpoint}`", ensemble, False))
     rows, error_rows = [], []
     for label, perception, oracle in modes:
         rates, failures, episodes = [], {}, []
