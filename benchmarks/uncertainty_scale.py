@@ -3,7 +3,8 @@
 Loads a run directory (finished or interrupted) (its config, its fitted GP and its data D), evaluates the GP's one-step
 standard deviation σᶻ at every visited (μʸ, u) of D, and the task cost's per-step terms there with
 β = the run's β_max; then σᶻ at the task's goal state (u = 0), which a run has rarely visited early on, and
-what that difference weighs in MPPI: β · Δ‖σᶻ‖ · T / λ over a horizon, in nats of the samples' weights.
+what that difference weighs in MPPI: β · Δ‖σᶻ‖ · T / λ over a horizon, in nats of the samples' weights; and
+σᶻ at the visited states with their actions scaled by 0, 1 and 2 (does the term favour slow plans?).
 Needs a simple model observed whole (z = y, C = I, as the rigid link), because D holds μʸ only. Prints the table; with ``--write`` it becomes the "Uncertainty term" section of docs/results/<FILE>.
 
     ./dev python benchmarks/uncertainty_scale.py /work/runs/rope_l01/full/seed-0 --write rope.md
@@ -62,6 +63,11 @@ def main() -> None:
     prior = float(gp.svgp.covar_module.outputscale.detach().sum().sqrt())
     horizon, temperature = config.mppi.horizon, float(config.mppi.temperature if config.mppi.temperature is not None else pairing.cost.temperature)
     extra = beta * (at_goal - q[1]) * horizon  # over one horizon, against the median visited state
+    # The same visited states under the actions taken, scaled: does the term favour slower or faster plans?
+    by_speed = {
+        scale: float(torch.linalg.vector_norm(gp.variance(z, scale * u).sqrt(), dim=-1).median()) for scale in (0.0, 1.0, 2.0)
+    }
+    faster = beta * (by_speed[2.0] - by_speed[1.0]) * horizon
     lines = [
         f"Run `{args.run}` ({config.model}/{config.env}, {config.variant}, seed {config.seed}, "
         f"{len(state['data'])} episodes), its GP at the {len(z)} visited (μʸ, u) of D, the cost of the first test "
@@ -73,6 +79,10 @@ def main() -> None:
         f"A plan that stays at the goal state for the whole horizon (T = {horizon}) instead of on visited states pays "
         f"β · Δ‖σᶻ‖ · T = {extra:.3g} more, which with MPPI's λ = {temperature:g} is "
         f"{extra / temperature:.3g} nats of its weight.",
+        "",
+        "Median ‖σᶻ‖ at the visited states with their actions scaled by 0 / 1 / 2: "
+        + " / ".join(f"{v:.4f}" for v in by_speed.values())
+        + f". A plan twice as fast as the visited ones pays β · Δ · T = {faster:.3g}, {faster / temperature:.3g} nats.",
         "",
         "| cost term | mean per step | std over the visited states |",
         "|---|---:|---:|",
