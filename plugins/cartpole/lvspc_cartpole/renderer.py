@@ -8,16 +8,26 @@ chunk are drawn at once with broadcasting, in float32 on the CPU; no OpenGL cont
 
 Domain randomization (paper, Sec. III-B and Fig. 3a: "dimensions and parameters of the system") is the
 appearance, sampled separately from the state so that ``render(states, appearance)`` is a pure function:
-cart size, pole length (carried by the state) and thickness, mass size, every intensity, a background level
+cart size, pole length (carried by the state), thickness and bend, mass size, every intensity, a background level
 with a gentle gradient, pixel noise, and 0–2 distractor disks or boxes that are not part of y, so that the
 target drawn by the tether env does not look like anything the CNN must track. Noise comes from a fixed
 bank of Gaussian tiles addressed by per-frame indices and shifts in the appearance: the same frame always
 gets the same noise, whatever batch it is rendered in.
 
+The pole is drawn bent in a share of the frames (``pole_bend``: the sideways offset of its midpoint, as a
+fraction of the cart–mass distance, on a parabola through both ends; 0 = the straight pole), while y stays
+the cart and mass positions. Why: the env's tether is slack in ~20 % of closed-loop steps, and there an
+ensemble trained on straight poles only was off by 14 cm (median) on the mass while reporting a σʸ of
+6.5 cm (2.6 cm and 3.6 cm when taut). Fed the true positions with 3 cm of white noise instead, the same
+controller reached 0.85 of the test tasks, against 0.68 (benchmarks/tether_perception_gap.py,
+docs/results/tether.md). Trained for 24 epochs with bent poles (the `quick` data otherwise), the ensemble's
+slack error fell to 6 cm, and the same controller reached 0.90. A slack tether of length L over a chord c sags by about √(3c(L − c)/8): 0.2–0.3
+of the chord at 90–80 % extension, the range drawn here.
+
 Appearance keys (arrays, first axis = frame; lengths in metres, intensities in [0, 1]):
 
 ``background``, ``gradient_x``, ``gradient_y`` (per metre), ``rail_intensity``, ``rail_half_width``,
-``cart_half_width``, ``cart_half_height``, ``cart_intensity``, ``pole_radius``, ``pole_intensity``,
+``cart_half_width``, ``cart_half_height``, ``cart_intensity``, ``pole_radius``, ``pole_bend``, ``pole_intensity``,
 ``mass_radius``, ``mass_intensity``, ``distractor_visible`` ``[B, K]`` (0/1), ``distractor_front`` ``[B, K]``
 (0/1: drawn over the cart-pole), ``distractor_x``, ``distractor_y``, ``distractor_half_width``,
 ``distractor_half_height``, ``distractor_corner`` (corner radius; a disk is a box whose corner radius is its
@@ -48,6 +58,7 @@ FLOAT_KEYS: tuple[str, ...] = (
     "cart_half_height",
     "cart_intensity",
     "pole_radius",
+    "pole_bend",
     "pole_intensity",
     "mass_radius",
     "mass_intensity",
@@ -64,6 +75,8 @@ DISTRACTOR_KEYS: tuple[str, ...] = (
     "distractor_intensity",
 )
 INT_KEYS: tuple[str, ...] = ("noise_tile", "noise_shift")
+#: Straight segments of the drawn pole (a bent pole is a polyline through points of its parabola).
+POLE_SEGMENTS = 4
 APPEARANCE_KEYS: tuple[str, ...] = FLOAT_KEYS + DISTRACTOR_KEYS + INT_KEYS
 
 
@@ -88,6 +101,9 @@ class AppearanceRanges:
     #: the pole is at most this fraction of the mass radius, so the mass always bulges out at the pole's end
     pole_to_mass_radius: float = 0.75
     pole_intensity: tuple[float, float] = (0.35, 1.0)
+    #: share of frames whose pole is drawn bent, and the |bend| range (midpoint offset / cart–mass distance)
+    pole_bend_probability: float = 0.3
+    pole_bend: tuple[float, float] = (0.05, 0.35)
     mass_radius: tuple[float, float] = (0.05, 0.14)
     mass_intensity: tuple[float, float] = (0.6, 1.0)
     max_distractors: int = 2
@@ -142,6 +158,8 @@ class CartPoleRenderer:
             return rng.uniform(bounds[0], bounds[1], shape).astype(np.float32)
 
         mass_radius = uniform(r.mass_radius)
+        bent = rng.random(count) < r.pole_bend_probability
+        bend = np.where(bent, uniform(r.pole_bend) * rng.choice([-1.0, 1.0], count), 0.0)
         pole_upper = np.maximum(np.minimum(r.pole_radius[1], r.pole_to_mass_radius * mass_radius), r.pole_radius[0])
         pole_radius = r.pole_radius[0] + rng.random(count) * (pole_upper - r.pole_radius[0])
         out: dict[str, np.ndarray] = {
@@ -154,6 +172,7 @@ class CartPoleRenderer:
             "cart_half_height": uniform(r.cart_half_height),
             "cart_intensity": uniform(r.cart_intensity),
             "pole_radius": pole_radius.astype(np.float32),
+            "pole_bend": bend.astype(np.float32),
             "pole_intensity": uniform(r.pole_intensity),
             "mass_radius": mass_radius,
             "mass_intensity": uniform(r.mass_intensity),
@@ -222,6 +241,17 @@ class CartPoleRenderer:
         shrunk = torch.sqrt(torch.clamp(radius * radius - pixel * pixel / 12.0, min=0.0))
         return torch.where(radius > 0, shrunk, radius)
 
+    def _segment_distance(
+        self, start: tuple[torch.Tensor, torch.Tensor], end: tuple[torch.Tensor, torch.Tensor]
+    ) -> torch.Tensor:
+        """Distance ``[B, H, W]`` of every pixel centre to the segments ``start → end`` (per frame ``[B, 1, 1]``)."""
+        bx, by = end[0] - start[0], end[1] - start[1]
+        inv_len2 = 1.0 / (bx * bx + by * by + 1e-12)
+        px = self._cols - start[0]
+        py = self._rows - start[1]
+        h = (px * (bx * inv_len2) + py * (by * inv_len2)).clamp_(0.0, 1.0)
+        return torch.hypot(torch.addcmul(px, h, bx, value=-1.0), torch.addcmul(py, h, by, value=-1.0))
+
     def _render_chunk(self, y: torch.Tensor, a: Mapping[str, torch.Tensor]) -> torch.Tensor:
         b = y.shape[0]
         xs, ys = self._cols, self._rows
@@ -255,15 +285,24 @@ class CartPoleRenderer:
         rail = self._coverage((ys - RAIL_Y).abs() - per_frame(a["rail_half_width"]))
         img.lerp_(per_frame(a["rail_intensity"]), rail.expand_as(img))
 
-        # Pole: capsule from the cart's centre to the mass.
+        # Pole: from the cart's centre to the mass, capsules along the parabola P(s) = pivot + s·c +
+        # 4s(1 − s)·bend·c⊥ (c the pivot-to-mass vector, c⊥ it turned by +90°); straight when bend = 0.
         x_cart = per_frame(y[:, 0])
-        bx = per_frame(y[:, 1]) - x_cart
-        by = per_frame(y[:, 2]) - RAIL_Y
-        inv_len2 = 1.0 / (bx * bx + by * by + 1e-12)
-        px = xs - x_cart
-        py = ys - RAIL_Y
-        h = (px * (bx * inv_len2) + py * (by * inv_len2)).clamp_(0.0, 1.0)
-        d = torch.hypot(torch.addcmul(px, h, bx, value=-1.0), torch.addcmul(py, h, by, value=-1.0))
+        cx = per_frame(y[:, 1]) - x_cart
+        cy = per_frame(y[:, 2]) - RAIL_Y
+        bend = per_frame(a["pole_bend"])
+
+        def pole_point(s: float) -> tuple[torch.Tensor, torch.Tensor]:
+            lift = 4.0 * s * (1.0 - s) * bend
+            return x_cart + s * cx - lift * cy, RAIL_Y + s * cy + lift * cx
+
+        d = None
+        start = pole_point(0.0)
+        for i in range(1, POLE_SEGMENTS + 1):
+            end = pole_point(i / POLE_SEGMENTS)
+            segment = self._segment_distance(start, end)
+            d = segment if d is None else torch.minimum(d, segment)
+            start = end
         img.lerp_(per_frame(a["pole_intensity"]), self._coverage(d.sub_(per_frame(a["pole_radius"]))))
 
         # Cart: a box centred on the rail.

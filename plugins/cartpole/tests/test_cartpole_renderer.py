@@ -30,7 +30,7 @@ def plain_appearance(count: int = 1, **overrides: float) -> dict[str, np.ndarray
     """A uniform background and no part at all; ``overrides`` set single values (e.g. bring one part back)."""
     a = RENDERER.sample_appearance(np.random.default_rng(0), count)
     a["background"][:] = BACKGROUND
-    for key in ("gradient_x", "gradient_y", "noise_std", "distractor_visible"):
+    for key in ("gradient_x", "gradient_y", "noise_std", "distractor_visible", "pole_bend"):
         a[key][:] = 0.0
     for key in ("rail_half_width", "cart_half_width", "cart_half_height", "pole_radius", "mass_radius"):
         a[key][:] = REMOVED
@@ -106,6 +106,29 @@ def test_pole_runs_from_the_cart_to_the_mass(theta: float) -> None:
     assert weights.sum() * PIXEL_AREA == pytest.approx(area, rel=0.05)
 
 
+@pytest.mark.parametrize("bend", [0.15, -0.3])
+def test_a_bent_pole_bows_sideways_by_its_bend_and_keeps_its_ends(bend: float) -> None:
+    """The drawn pole's centroid is that of the capsules along the polyline through its parabola's points (a
+    band of width 2r along it, plus half a disk at each end), pushed off the chord to the side the sign of the
+    bend says (+: the chord turned by +90°, here towards +x for a hanging pole)."""
+    x_cart, radius = 0.1, 0.03
+    x_mass, y_mass = 0.1, -0.9  # hanging straight down: the chord is -y, +90° of it is +x
+    weights = part([x_cart, x_mass, y_mass, 0.0, 0.0], pole_intensity=1.0, pole_radius=radius, pole_bend=bend)
+    weights /= 1.0 - BACKGROUND
+    s = np.linspace(0.0, 1.0, 5)
+    points = np.stack([x_cart + 4 * s * (1 - s) * bend * 0.9, y_mass * s], axis=1)
+    lengths = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    mids = 0.5 * (points[1:] + points[:-1])
+    body, cap = 2 * radius * lengths, 0.5 * math.pi * radius**2
+    expected = ((mids * body[:, None]).sum(axis=0) + cap * (points[0] + points[-1])) / (body.sum() + 2 * cap)
+    row, col = centroid(weights)
+    want_row, want_col = FRONT_VIEW.world_to_pixel(*expected)
+    assert col == pytest.approx(want_col, abs=0.15) and row == pytest.approx(want_row, abs=0.15)
+    assert (col - FRONT_VIEW.world_to_pixel(x_cart, 0.5 * y_mass)[1]) * np.sign(bend) > 1.0
+    area = 2 * radius * lengths.sum() + math.pi * radius**2
+    assert weights.sum() * PIXEL_AREA == pytest.approx(area, rel=0.06)
+
+
 def test_front_distractor_hides_the_mass_and_a_hidden_one_changes_nothing() -> None:
     state = np.array([[0.0, 0.5, -0.8, 0.0, 0.0]])
     look = plain_appearance(mass_intensity=1.0, mass_radius=0.08)
@@ -152,6 +175,9 @@ def test_appearance_has_every_key_with_one_row_per_frame_and_sensible_ranges() -
     assert np.all(a["mass_intensity"] > a["background"] + 0.25), "the mass must stand out of the background"
     assert np.all(a["pole_radius"] <= 0.75 * a["mass_radius"] + 1e-7), "the mass must be wider than the pole"
     assert np.all(a["cart_half_height"] > a["rail_half_width"]), "the cart must show above the rail"
+    bent = a["pole_bend"] != 0
+    assert 0.25 < bent.mean() < 0.35 and np.all(np.abs(a["pole_bend"][bent]) >= 0.05 - 1e-7)
+    assert np.all(np.abs(a["pole_bend"]) <= 0.35 + 1e-7) and 0.4 < (a["pole_bend"][bent] > 0).mean() < 0.6
     counts = a["distractor_visible"].sum(axis=1)
     assert set(np.unique(counts)) == {0.0, 1.0, 2.0}
 
