@@ -21,8 +21,9 @@ ensemble trained on straight poles only was off by 14 cm (median) on the mass wh
 6.5 cm (2.6 cm and 3.6 cm when taut). Fed the true positions with 3 cm of white noise instead, the same
 controller reached 0.85 of the test tasks, against 0.68 (benchmarks/tether_perception_gap.py,
 docs/results/tether.md). Trained for 24 epochs with bent poles (the `quick` data otherwise), the ensemble's
-slack error fell to 6 cm, and the same controller reached 0.90. A slack tether of length L over a chord c sags by about √(3c(L − c)/8): 0.2–0.3
-of the chord at 90–80 % extension, the range drawn here.
+slack error fell to 6 cm, and the same controller reached 0.90 (12 epochs were not enough: 0.72). A slack
+tether of length L over a chord c sags by about √(3c(L − c)/8): 0.2–0.3 of the chord at 90–80 % extension,
+the range drawn here.
 
 Appearance keys (arrays, first axis = frame; lengths in metres, intensities in [0, 1]):
 
@@ -244,7 +245,7 @@ class CartPoleRenderer:
     def _segment_distance(
         self, start: tuple[torch.Tensor, torch.Tensor], end: tuple[torch.Tensor, torch.Tensor]
     ) -> torch.Tensor:
-        """Distance ``[B, H, W]`` of every pixel centre to the segments ``start → end`` (per frame ``[B, 1, 1]``)."""
+        """Distance ``[B, H, W]`` of every pixel centre to the segment ``start → end`` (ends per frame, ``[B, 1, 1]``)."""
         bx, by = end[0] - start[0], end[1] - start[1]
         inv_len2 = 1.0 / (bx * bx + by * by + 1e-12)
         px = self._cols - start[0]
