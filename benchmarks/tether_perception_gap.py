@@ -165,8 +165,8 @@ def main() -> None:
                 if not task["success"]:
                     failures[task["failure_reason"]] = failures.get(task["failure_reason"], 0) + 1
             print(f"{label}, seed {seed}: {result['success_rate']:.1f}", file=sys.stderr)
-        n = 10 * len(rates)
-        mean = float(np.mean(rates))
+        n = len(episodes)
+        mean = sum(ep["success"] for ep in episodes) / n
         se = float(np.sqrt(mean * (1 - mean) / n))
         failed = ", ".join(f"{k} {v}" for k, v in sorted(failures.items(), key=str)) or "none"
         rows.append(f"| {label} | {', '.join(f'{r:.1f}' for r in rates)} | {mean:.2f} ± {se:.2f} | {failed} |")
