@@ -1,11 +1,12 @@
 """How large is the cost's β·σ term against its other terms, on the states a run visited?
 
-Loads a run directory (finished or interrupted) (its config, its fitted GP and its data D), evaluates the GP's one-step
-standard deviation σᶻ at every visited (μʸ, u) of D, and the task cost's per-step terms there with
+Loads a run directory, finished or interrupted (its config, its fitted GP and its data D), evaluates the
+GP's one-step standard deviation σᶻ at every visited (μʸ, u) of D, and the task cost's per-step terms there with
 β = the run's β_max; then σᶻ at the task's goal state (u = 0), which a run has rarely visited early on, and
 what that difference weighs in MPPI: β · Δ‖σᶻ‖ · T / λ over a horizon, in nats of the samples' weights; and
 σᶻ at the visited states with their actions scaled by 0, 1 and 2 (does the term favour slow plans?).
-Needs a simple model observed whole (z = y, C = I, as the rigid link), because D holds μʸ only. Prints the table; with ``--write`` it becomes the "Uncertainty term" section of docs/results/<FILE>.
+Needs a simple model observed whole (z = y, C = I, as the rigid link), because D holds μʸ only. Prints the
+table; with ``--write`` it becomes the "Uncertainty term" section of docs/results/<FILE>.
 
     ./dev python benchmarks/uncertainty_scale.py /work/runs/rope_l01/full/seed-0 --write rope.md
 """
@@ -27,6 +28,7 @@ from _report import publish  # noqa: E402
 from lvspc_core.config import RunConfig  # noqa: E402
 from lvspc_core.learning.gp import TransitionGP  # noqa: E402
 from lvspc_core.plugins import load_plugins  # noqa: E402
+from lvspc_core.runner import cost_weights  # noqa: E402
 
 
 def main() -> None:
@@ -49,7 +51,7 @@ def main() -> None:
     z = torch.tensor(np.concatenate([np.asarray(t["mu_y"]) for t in state["data"]]), dtype=torch.float32)
     u = torch.tensor(np.concatenate([np.asarray(t["u"]) for t in state["data"]]), dtype=torch.float32)
     sigma = gp.variance(z, u).sqrt()
-    beta = float(config.beta_max if config.beta_max is not None else pairing.cost.beta_max)
+    beta, temperature = cost_weights(config, pairing.cost)
     env = pairing.env.factory()
     try:
         task = env.test_tasks()[0]
@@ -61,7 +63,7 @@ def main() -> None:
     q = [float(norm.quantile(p)) for p in (0.1, 0.5, 0.9)]
     at_goal = float(torch.linalg.vector_norm(gp.variance(cost.goal_state()[None], torch.zeros(1, model.control_dim)).sqrt()))
     prior = float(gp.svgp.covar_module.outputscale.detach().sum().sqrt())
-    horizon, temperature = config.mppi.horizon, float(config.mppi.temperature if config.mppi.temperature is not None else pairing.cost.temperature)
+    horizon = config.mppi.horizon
     extra = beta * (at_goal - q[1]) * horizon  # over one horizon, against the median visited state
     # The same visited states under the actions taken, scaled: does the term favour slower or faster plans?
     by_speed = {

@@ -45,7 +45,7 @@ from lvspc_core.perception.ensemble import Ensemble, load_ensemble
 from lvspc_core.perception.training import train_ensemble
 from lvspc_core.plugins import Registry
 from lvspc_core.results import RunDirectory, atomic_write_json, plot_success
-from lvspc_core.specs import ComplexEnv, Pairing
+from lvspc_core.specs import ComplexEnv, Pairing, TaskCostSpec
 from lvspc_core.symbolic import SymbolicDynamics
 from lvspc_core.trajectory import Trajectory
 
@@ -111,6 +111,13 @@ def beta_for_episode(episode: int, beta_max: float, ramp_episodes: int) -> float
     if ramp_episodes <= 1:
         return beta_max
     return beta_max * min(1.0, max(0, episode - 1) / (ramp_episodes - 1))
+
+
+def cost_weights(config: RunConfig, cost: TaskCostSpec) -> tuple[float, float]:
+    """(β_max, MPPI's λ) of a run: the config's where set, else the task cost's own (TaskCostSpec)."""
+    beta_max = config.beta_max if config.beta_max is not None else cost.beta_max
+    temperature = config.mppi.temperature if config.mppi.temperature is not None else cost.temperature
+    return float(beta_max), float(temperature)
 
 
 def default_cache_dir() -> Path:
@@ -208,8 +215,7 @@ class Controller:
         self.gp: TransitionGP | None = None
         self.generator = torch.Generator(device="cpu").manual_seed(config.seed)
         self.cost_spec = pairing.cost
-        self.beta_max = config.beta_max if config.beta_max is not None else pairing.cost.beta_max
-        temperature = config.mppi.temperature if config.mppi.temperature is not None else pairing.cost.temperature
+        self.beta_max, temperature = cost_weights(config, pairing.cost)
         self.mppi_config = config.mppi.model_copy(update={"temperature": temperature})
         self.lower = torch.tensor(self.model.control_lower, dtype=dtype, device=device)
         self.upper = torch.tensor(self.model.control_upper, dtype=dtype, device=device)
