@@ -87,8 +87,18 @@ class MPPIConfig(_Section):
     )
     noise_std: float = Field(0.5, gt=0, description="exploration std as a fraction of each control's half-range")
     iterations: int = Field(1, ge=1, description="MPPI refinement iterations per command")
+    rollout_threads: int = Field(
+        1,
+        ge=0,
+        description=(
+            "torch threads for the mean rollout and the cost, elementwise ops on K values (0: torch's setting); "
+            "the GP variance, a matmul, keeps torch's setting (on 2 CPU cores a 2nd thread makes the rollout 3× slower)"
+        ),
+    )
     variance_stride: int = Field(
-        1, ge=1, description="evaluate the GP's σ on every s-th rollout step and hold it (1: every step, exact)"
+        1,
+        ge=1,
+        description="evaluate the GP's σ on every s-th rollout step and the last, interpolate between (1: exact)",
     )
 
 

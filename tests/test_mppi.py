@@ -302,8 +302,9 @@ def test_weights_are_softmax_and_ignore_non_finite_costs() -> None:
     np.testing.assert_allclose(big.numpy(), [1 / (1 + np.exp(-1.0)), np.exp(-1.0) / (1 + np.exp(-1.0))])
 
 
-@pytest.mark.parametrize("stride", [2, 3, 5])
-def test_variance_stride_holds_each_evaluated_sigma(stride: int) -> None:
+@pytest.mark.parametrize("stride", [2, 3, 5, 7])
+def test_variance_stride_interpolates_between_evaluated_steps(stride: int) -> None:
+    """σ is exact at steps 0, s, 2s, … and the last, and np.interp of those in between."""
     actions = torch.linspace(-1, 1, 7, dtype=DTYPE).reshape(1, 7, 1)
     cfg = MPPIConfig(samples=2, horizon=7)
     exact = make(cfg, dynamics=single_integrator, transition=QuadraticVariance(0.1))
@@ -311,9 +312,21 @@ def test_variance_stride_holds_each_evaluated_sigma(stride: int) -> None:
     z_exact, s_exact = exact.rollout(torch.tensor([0.3], dtype=DTYPE), actions)
     z_strided, s_strided = strided.rollout(torch.tensor([0.3], dtype=DTYPE), actions)
     torch.testing.assert_close(z_strided, z_exact)
-    held = s_exact[:, ::stride].repeat_interleave(stride, dim=1)[:, :7]
-    torch.testing.assert_close(s_strided, held)
+    knots = sorted(set(range(0, 7, stride)) | {6})
+    reference = np.interp(np.arange(7), knots, s_exact[0, knots, 0].numpy())
+    np.testing.assert_allclose(s_strided[0, :, 0].numpy(), reference, rtol=1e-12)
     assert not torch.equal(s_strided, s_exact)
+
+
+def test_variance_stride_is_exact_when_sigma_is_linear_in_time() -> None:
+    """Constant action, no drift: z and σ = |z| grow linearly, so interpolation loses nothing."""
+    actions = torch.full((1, 9, 1), 0.5, dtype=DTYPE)
+    cfg = MPPIConfig(samples=2, horizon=9)
+    exact = make(cfg, dynamics=single_integrator, transition=QuadraticVariance(0.0))
+    strided = make(cfg.model_copy(update={"variance_stride": 4}), dynamics=single_integrator, transition=QuadraticVariance(0.0))
+    _, s_exact = exact.rollout(torch.tensor([0.2], dtype=DTYPE), actions)
+    _, s_strided = strided.rollout(torch.tensor([0.2], dtype=DTYPE), actions)
+    torch.testing.assert_close(s_strided, s_exact, rtol=1e-12, atol=1e-14)
 
 
 class PerOutputVariance:
@@ -383,3 +396,32 @@ def test_zero_beta_skips_the_variance() -> None:
     assert Counting.calls == 0
     mppi.command(torch.zeros(2, dtype=DTYPE), cost, beta=1.0)
     assert Counting.calls == 1
+
+
+def test_rollout_runs_on_rollout_threads_and_variance_on_torchs_setting() -> None:
+    """The mean rollout and the cost on ``rollout_threads``; the GP variance (a matmul) on torch's own setting."""
+    seen: dict[str, set[int]] = {"dynamics": set(), "variance": set(), "cost": set()}
+
+    def dynamics(z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        seen["dynamics"].add(torch.get_num_threads())
+        return single_integrator(z, u)
+
+    class Variance(QuadraticVariance):
+        def variance(self, z: torch.Tensor, u: torch.Tensor, outputs=None) -> torch.Tensor:
+            seen["variance"].add(torch.get_num_threads())
+            return super().variance(z, u)
+
+    class Cost(QuadraticCost):
+        def __call__(self, z, sigma, u, beta):
+            seen["cost"].add(torch.get_num_threads())
+            return super().__call__(z, sigma, u, beta)
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        mppi = make(MPPIConfig(samples=8, horizon=4, rollout_threads=1), dynamics=dynamics, transition=Variance(0.0))
+        mppi.command(torch.tensor([0.5], dtype=DTYPE), Cost((1.0,), 0.1), beta=1.0)
+        assert seen == {"dynamics": {1}, "variance": {2}, "cost": {1}}
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)

@@ -21,12 +21,30 @@ import torch
 from torch import Tensor
 
 from lvspc_core.config import MPPIConfig
+from lvspc_core.devices import intra_op_threads
 from lvspc_core.specs import TrajectoryCost, sigma_entries_of
 
 if TYPE_CHECKING:  # pragma: no cover - typing only; the GP module pulls in gpytorch
     from lvspc_core.learning.gp import TransitionModel
 
 Dynamics = Callable[[Tensor, Tensor], Tensor]
+
+
+def variance_knots(steps: int, stride: int) -> list[int]:
+    """Rollout steps at which σ is evaluated: every ``stride``-th one and the last (so none is extrapolated)."""
+    knots = list(range(0, steps, stride))
+    if knots[-1] != steps - 1:
+        knots.append(steps - 1)
+    return knots
+
+
+def _interpolation(knots: list[int], steps: int, device: torch.device, dtype: torch.dtype) -> tuple[Tensor, Tensor]:
+    """For every step t, the knot ``left`` at or before it (never the last) and ``(t − k_left)/(k_right − k_left)``."""
+    k = torch.as_tensor(knots, device=device)
+    t = torch.arange(steps, device=device)
+    left = (torch.searchsorted(k, t, right=True) - 1).clamp(max=len(knots) - 2)
+    weight = (t - k[left]).to(dtype) / (k[left + 1] - k[left]).to(dtype)
+    return left, weight
 
 
 def _bound(values: Sequence[float] | Tensor, device: torch.device, dtype: torch.dtype) -> Tensor:
@@ -145,7 +163,7 @@ class MPPI:
 
         The variance does not change the mean, so it is evaluated once on all ``K·T`` flat (state, action)
         pairs after the mean rollout instead of step by step — or, with ``cfg.variance_stride = s > 1``, on
-        every s-th step, each value held over the s steps it starts (an approximation whose effect
+        every s-th step and the last one, σ linearly interpolated in between (an approximation whose error
         ``benchmarks/bench_control_step.py`` measures). ``with_sigma=False`` (β = 0: the cost ignores σ)
         skips it and returns zeros. With ``sigma_entries`` (the cost's declaration), only those entries' σ is
         computed and the others are NaN.
@@ -153,29 +171,32 @@ class MPPI:
         samples, steps, _ = u.shape
         z = z0.to(device=self.device, dtype=self.dtype).reshape(1, -1).expand(samples, -1)
         states = []
-        for t in range(steps):
-            u_t = u[:, t]
-            nxt = self.dynamics(z, u_t)
-            if self.transition is not None:
-                nxt = nxt + self.transition.mean_correction(z, u_t)
-            states.append(nxt)
-            z = nxt
+        with intra_op_threads(self.cfg.rollout_threads):
+            for t in range(steps):
+                u_t = u[:, t]
+                nxt = self.dynamics(z, u_t)
+                if self.transition is not None:
+                    nxt = nxt + self.transition.mean_correction(z, u_t)
+                states.append(nxt)
+                z = nxt
         after = torch.stack(states, dim=1)
         if self.transition is None or not with_sigma:
             return after, torch.zeros_like(after)
         before = torch.cat([z0.to(after).reshape(1, 1, -1).expand(samples, 1, -1), after[:, :-1]], dim=1)
-        stride = self.cfg.variance_stride
-        before, u_at = before[:, ::stride], u[:, ::stride]
-        n, evaluated = after.shape[-1], before.shape[1]
+        knots = variance_knots(steps, self.cfg.variance_stride)
+        index = torch.as_tensor(knots, device=after.device)
+        before, u_at = before[:, index], u[:, index]
+        n = after.shape[-1]
         flat_z, flat_u = before.reshape(-1, n), u_at.reshape(-1, self.control_dim)
         if sigma_entries is None:
             var = self.transition.variance(flat_z, flat_u)
         else:
             var = torch.full((flat_z.shape[0], n), float("nan"), device=after.device, dtype=after.dtype)
             var[:, list(sigma_entries)] = self.transition.variance(flat_z, flat_u, outputs=sigma_entries)
-        sigma = torch.sqrt(torch.clamp(var, min=0.0)).reshape(samples, evaluated, n)
-        if stride > 1:
-            sigma = sigma.repeat_interleave(stride, dim=1)[:, :steps]
+        sigma = torch.sqrt(torch.clamp(var, min=0.0)).reshape(samples, len(knots), n)
+        if len(knots) < steps:
+            left, weight = _interpolation(knots, steps, after.device, after.dtype)
+            sigma = torch.lerp(sigma[:, left], sigma[:, left + 1], weight.reshape(1, -1, 1))
         return after, sigma
 
     def _sample(self, nominal: Tensor) -> Tensor:
@@ -201,9 +222,10 @@ class MPPI:
             for _ in range(self.cfg.iterations):
                 u = self._sample(nominal)
                 z, sigma = self.rollout(z0, u, with_sigma=beta != 0, sigma_entries=entries)
-                costs = cost(z, sigma, u, beta)
-                w = self.weights(costs, float(self.cfg.temperature))
-                nominal = torch.einsum("s,stc->tc", w, u)
+                with intra_op_threads(self.cfg.rollout_threads):
+                    costs = cost(z, sigma, u, beta)
+                    w = self.weights(costs, float(self.cfg.temperature))
+                    nominal = torch.einsum("s,stc->tc", w, u)
         # Cloned outside inference mode: plain tensors that callers may use anywhere (autograd included).
         self.plan = nominal.clone()
         self._last = (z0.detach().clone(), cost, beta)

@@ -66,6 +66,7 @@ import torch
 from torch import Tensor
 
 from lvspc_core.config import FilterConfig, GPConfig
+from lvspc_core.devices import intra_op_threads
 from lvspc_core.filtering.gpukf import GPUKF, Belief
 from lvspc_core.trajectory import Trajectory
 
@@ -562,13 +563,8 @@ class TransitionGP(torch.nn.Module, TransitionModel):
         Runs with ``GPConfig.fit_threads`` torch threads: the fit is thousands of small ops, for which a second
         intra-op thread only adds synchronisation (on a loaded 2-core machine: 6 s with 1 thread, 83 s with 2).
         """
-        threads = torch.get_num_threads()
-        if self.cfg.fit_threads > 0:
-            torch.set_num_threads(self.cfg.fit_threads)
-        try:
+        with intra_op_threads(self.cfg.fit_threads):
             return self._fit(trajectories, dynamics, filter_cfg, unobserved_std, generator, progress)
-        finally:
-            torch.set_num_threads(threads)
 
     def _fit(
         self,

@@ -10,13 +10,12 @@ either form (:class:`~lvspc_core.perception.ensemble.Member` loop or
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import json
 import math
 import os
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,6 +24,7 @@ import numpy as np
 import torch
 
 from lvspc_core.config import PerceptionConfig
+from lvspc_core.devices import intra_op_threads
 from lvspc_core.perception.data import (
     MANIFEST,
     Dataset,
@@ -83,18 +83,6 @@ def choose_threads(arch: Architecture, batch_size: int, requested: int | None) -
         return 1
     busy = os.getloadavg()[0] >= cores - 0.5 if hasattr(os, "getloadavg") else False
     return 1 if busy else cores
-
-
-@contextlib.contextmanager
-def cpu_threads(threads: int, device: torch.device) -> Iterator[int]:
-    """Set torch's intra-op threads for CPU training; restores the previous setting after."""
-    before = torch.get_num_threads()
-    if device.type == "cpu":
-        torch.set_num_threads(threads)
-    try:
-        yield torch.get_num_threads()
-    finally:
-        torch.set_num_threads(before)
 
 
 class Trainer:
@@ -225,7 +213,7 @@ def train_ensemble(
     dataset = Dataset(Path(dataset_dir))
     dataset.check_compatible(model, image_spec)
     arch = Architecture.build(cfg, image_spec, outputs=len(dataset.label_names))
-    with cpu_threads(choose_threads(arch, cfg.batch_size, cfg.cpu_threads), device) as threads:
+    with intra_op_threads(choose_threads(arch, cfg.batch_size, cfg.cpu_threads) if device.type == "cpu" else None) as threads:
         return _train(dataset, model, image_spec, cfg, arch, Path(out), seed, device, progress, threads)
 
 
