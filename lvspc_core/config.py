@@ -161,6 +161,13 @@ class RunConfig(BaseModel):
     seed: int = Field(0, ge=0)
     device: Device = "auto"
     dtype: DType = "float32"
+    compile_dynamics: bool = Field(
+        False,
+        description=(
+            "run the generated dynamics through torch.compile (SymbolicDynamics.fused): rollouts ~3× faster, "
+            "compiled once per process and input kind (seconds from the on-disk cache), a C++ compiler on CPU"
+        ),
+    )
     eval_every: int = Field(5, ge=1, description="evaluate on the env's test tasks every N episodes")
     eval_tasks: int | None = Field(None, ge=1, description="first N test tasks per evaluation (None: all)")
     max_steps: int | None = Field(None, ge=1, description="episode time limit (None: the env's)")

@@ -223,7 +223,7 @@ class Controller:
     # the current transition distribution p_z ------------------------------------------------------
     def dynamics(self) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
         rho = torch.as_tensor(self.rho, dtype=self.dtype, device=self.device)
-        dyn = self.dyn
+        dyn = self.dyn.fused if self.config.compile_dynamics else self.dyn
         return lambda z, u: dyn(z, u, rho)
 
     def rollout(self, env: ComplexEnv, task: Mapping[str, Any] | None, seed: int, beta: float, max_steps: int, record: bool = False) -> EpisodeResult:

@@ -198,6 +198,34 @@ class SymbolicDynamics:
 
     def __call__(self, z: torch.Tensor, u: torch.Tensor, rho: torch.Tensor) -> torch.Tensor:
         """``z[..., n], u[..., k], rho[p] or rho[..., p] → z'[..., n]`` with autograd."""
+        return self._torch(*self._inputs(z, u, rho))
+
+    @functools.cached_property
+    def fused(self) -> Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]:
+        """:meth:`__call__` through ``torch.compile``: the instructions fused into a few kernels.
+
+        Each generated instruction is one small torch op, so an eager call costs ~1.5 µs per instruction
+        whatever the batch; fused, a 1000 × 40 cart-pole rollout takes ~3× less (``benchmarks/
+        bench_control_step.py``). The price: compiling once per process and input kind (rank, dtype, autograd
+        or not), 15–60 s cold and a few seconds from inductor's on-disk cache, and a C++ compiler on CPU.
+        """
+        compiled = torch.compile(self._torch, dynamic=True)
+
+        def call(z: torch.Tensor, u: torch.Tensor, rho: torch.Tensor) -> torch.Tensor:
+            try:
+                return compiled(*self._inputs(z, u, rho))
+            except torch._dynamo.exc.BackendCompilerFailed as exc:  # inductor: no C++ compiler, ...
+                cause = getattr(exc, "inner_exception", None) or exc
+                raise RuntimeError(
+                    f"{self.model.name}: torch.compile could not compile the dynamics "
+                    f"({type(cause).__name__}: {str(cause).strip()}); "
+                    "turn compile_dynamics off (--set compile_dynamics=false) or install a C++ compiler"
+                ) from exc
+
+        return call
+
+    def _inputs(self, z: torch.Tensor, u: torch.Tensor, rho: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Checked, dtype-matched arguments of the generated function (a dummy ρ column when p = 0)."""
         n, k, p = self.model.state_dim, self.model.control_dim, self.model.parameter_dim
         if z.shape[-1] != n or u.shape[-1] != k or rho.shape[-1] != p:
             raise ValueError(
@@ -208,7 +236,7 @@ class SymbolicDynamics:
         rho = rho.to(dtype=z.dtype)
         if p == 0:  # unbind of an empty last axis yields nothing; give the generated code a column to ignore
             rho = torch.zeros((*rho.shape[:-1], 1), dtype=z.dtype, device=z.device)
-        return self._torch(z, u, rho)
+        return z, u, rho
 
     def rollout(self, z0: torch.Tensor, controls: torch.Tensor, rho: torch.Tensor) -> torch.Tensor:
         """States ``[B, T+1, n]`` from ``z0[B, n]`` under ``controls[B, T, k]``."""

@@ -157,3 +157,38 @@ def test_unsupported_operation_is_named():
     f = ca.Function("f", [x], [ca.remainder(x[0], x[1])])
     with pytest.raises(UnsupportedOperation, match="OP_REMAINDER"):
         generate_torch_source(f)
+
+
+_TORCH_COMPILE_WARNINGS = pytest.mark.filterwarnings("ignore:`torch.jit.script_method` is deprecated:DeprecationWarning")
+
+
+@_TORCH_COMPILE_WARNINGS
+def test_fused_dynamics_equal_casadi_values_and_derivatives():
+    """torch.compile'd dynamics: same values and vector–Jacobian products as CasADi (float64, autograd)."""
+    dyn = SymbolicDynamics.from_model(_model())
+    rng = np.random.default_rng(3)
+    z, u, rho = rng.normal(size=(9, 4)), rng.normal(size=(9, 1)), np.array([0.8, 0.25])
+    zt = torch.tensor(z, requires_grad=True)
+    ut = torch.tensor(u, requires_grad=True)
+    out = dyn.fused(zt, ut, torch.tensor(rho))
+    np.testing.assert_allclose(out.detach().numpy(), _casadi_eval(dyn, z, u, rho), rtol=1e-12, atol=1e-12)
+    v = rng.normal(size=(9, 4))
+    gz, gu = torch.autograd.grad(out, (zt, ut), torch.from_numpy(v))
+    for i in range(9):
+        dz, du, _ = (np.asarray(m) for m in dyn.jacobian_function(z[i], u[i], rho))
+        np.testing.assert_allclose(gz[i].numpy(), dz.T @ v[i], rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(gu[i].numpy(), du.T @ v[i], rtol=1e-10, atol=1e-12)
+
+
+@_TORCH_COMPILE_WARNINGS
+def test_fused_dynamics_without_a_compiler_say_how_to_turn_it_off(monkeypatch):
+    import dataclasses
+
+    import torch._inductor.config as inductor_config
+
+    monkeypatch.setattr(inductor_config.cpp, "cxx", ("/nonexistent/c++",))
+    dyn = SymbolicDynamics.from_model(dataclasses.replace(_model(), name="test_no_compiler"))
+    z = torch.zeros(3, 4, dtype=torch.float32)
+    with pytest.raises(RuntimeError, match="compile_dynamics=false") as info:
+        dyn.fused(z, torch.zeros(3, 1), torch.tensor([1.0, 0.2]))
+    assert "C++ compiler" in str(info.value)
