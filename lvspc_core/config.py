@@ -143,9 +143,10 @@ class GPConfig(_Section):
     )
 
 
-#: RunConfig fields that do not change what a run computes (where files live, which device, what is recorded):
+#: RunConfig fields that do not change what a run computes (where files live, which device, what is recorded, how
+#: the dynamics are executed):
 #: a resumed run may take new values for them (``runner.run(..., resume_overrides=...)``, sweeps).
-RESUME_FREE_FIELDS = frozenset({"cache_dir", "device", "perception_checkpoint", "record_episodes"})
+RESUME_FREE_FIELDS = frozenset({"cache_dir", "compile_dynamics", "device", "perception_checkpoint", "record_episodes"})
 
 
 class RunConfig(BaseModel):
@@ -165,7 +166,8 @@ class RunConfig(BaseModel):
         False,
         description=(
             "run the generated dynamics through torch.compile (SymbolicDynamics.fused): rollouts ~3× faster, "
-            "compiled once per process and input kind (seconds from the on-disk cache), a C++ compiler on CPU"
+            "compiled once per process and input kind (seconds from the on-disk cache); needs a C++ compiler on "
+            "CPU, else it warns and runs eagerly"
         ),
     )
     eval_every: int = Field(5, ge=1, description="evaluate on the env's test tasks every N episodes")

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -205,22 +206,32 @@ class SymbolicDynamics:
         """:meth:`__call__` through ``torch.compile``: the instructions fused into a few kernels.
 
         Each generated instruction is one small torch op, so an eager call costs ~1.5 µs per instruction
-        whatever the batch; fused, a 1000 × 40 cart-pole rollout takes ~3× less (``benchmarks/
-        bench_control_step.py``). The price: compiling once per process and input kind (rank, dtype, autograd
-        or not), 15–60 s cold and a few seconds from inductor's on-disk cache, and a C++ compiler on CPU.
+        whatever the batch; fused, a 1000 × 40 cart-pole rollout takes ~3× less and its backward ~5× less
+        (``benchmarks/bench_symbolic.py``). The price: compiling once per process and input kind (rank, dtype,
+        autograd or not), 15–60 s cold and a few seconds from inductor's on-disk cache. Where inductor cannot
+        compile (no C++ compiler on CPU, ...), it warns once and falls back to the eager function: the
+        numbers are the same either way, only slower.
         """
         compiled = torch.compile(self._torch, dynamic=True)
+        state = {"eager": False}
 
         def call(z: torch.Tensor, u: torch.Tensor, rho: torch.Tensor) -> torch.Tensor:
-            try:
-                return compiled(*self._inputs(z, u, rho))
-            except torch._dynamo.exc.BackendCompilerFailed as exc:  # inductor: no C++ compiler, ...
-                cause = getattr(exc, "inner_exception", None) or exc
-                raise RuntimeError(
-                    f"{self.model.name}: torch.compile could not compile the dynamics "
-                    f"({type(cause).__name__}: {str(cause).strip()}); "
-                    "turn compile_dynamics off (--set compile_dynamics=false) or install a C++ compiler"
-                ) from exc
+            args = self._inputs(z, u, rho)
+            if not state["eager"]:
+                try:
+                    return compiled(*args)
+                except torch._dynamo.exc.BackendCompilerFailed as exc:
+                    cause = getattr(exc, "inner_exception", None) or exc
+                    warnings.warn(
+                        f"{self.model.name}: torch.compile could not compile the dynamics "
+                        f"({type(cause).__name__}: {str(cause).strip().splitlines()[0]}); using the eager "
+                        "dynamics instead (same numbers, ~3x slower rollouts). Install a C++ compiler, or set "
+                        "compile_dynamics=false to skip the attempt.",
+                        RuntimeWarning,
+                        stacklevel=2,
+                    )
+                    state["eager"] = True
+            return self._torch(*args)
 
         return call
 

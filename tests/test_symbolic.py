@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -181,14 +183,19 @@ def test_fused_dynamics_equal_casadi_values_and_derivatives():
 
 
 @_TORCH_COMPILE_WARNINGS
-def test_fused_dynamics_without_a_compiler_say_how_to_turn_it_off(monkeypatch):
+def test_fused_dynamics_without_a_compiler_warn_once_and_run_eagerly(monkeypatch):
     import dataclasses
 
     import torch._inductor.config as inductor_config
 
     monkeypatch.setattr(inductor_config.cpp, "cxx", ("/nonexistent/c++",))
     dyn = SymbolicDynamics.from_model(dataclasses.replace(_model(), name="test_no_compiler"))
-    z = torch.zeros(3, 4, dtype=torch.float32)
-    with pytest.raises(RuntimeError, match="compile_dynamics=false") as info:
-        dyn.fused(z, torch.zeros(3, 1), torch.tensor([1.0, 0.2]))
-    assert "C++ compiler" in str(info.value)
+    rng = np.random.default_rng(4)
+    z, u, rho = (torch.tensor(rng.normal(size=shape), dtype=torch.float32) for shape in ((3, 4), (3, 1), (2,)))
+    with pytest.warns(RuntimeWarning, match="compile_dynamics=false") as caught:
+        first = dyn.fused(z, u, rho)
+    assert "C++ compiler" in str(caught[0].message)
+    torch.testing.assert_close(first, dyn(z, u, rho), rtol=0, atol=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # once only: later calls go straight to the eager function
+        torch.testing.assert_close(dyn.fused(z, u, rho), dyn(z, u, rho), rtol=0, atol=0)
