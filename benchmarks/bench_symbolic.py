@@ -1,9 +1,11 @@
 """Generated torch dynamics versus the same cart-pole written by hand in torch: a 1000 × 40 rollout.
 
-    ./dev python benchmarks/bench_symbolic.py [--samples 1000] [--horizon 40] [--repeats 30] [--write]
+    ./dev python benchmarks/bench_symbolic.py [--samples 1000] [--horizon 40] [--repeats 30] [--threads 1 2] [--write]
 
 The hand-written version below follows the cart-pole plugin's equations (exact damping flow split around RK4,
-4 substeps, rotation of the cart-to-mass vector), so both compute the same numbers (checked before timing). ``--write`` records the
+4 substeps, rotation of the cart-to-mass vector), so both compute the same numbers (checked before timing).
+The generated function is also timed through torch.compile (``SymbolicDynamics.fused``, ``compile_dynamics``;
+compiled before timing), and everything at each torch thread count. ``--write`` records the
 result in docs/performance.md (section "Symbolic dynamics").
 """
 
@@ -92,6 +94,7 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=1000)
     parser.add_argument("--horizon", type=int, default=40)
     parser.add_argument("--repeats", type=int, default=30)
+    parser.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch intra-op thread counts")
     parser.add_argument("--write", action="store_true", help="record the result in docs/performance.md")
     args = parser.parse_args()
 
@@ -99,37 +102,51 @@ def main() -> None:
     dyn = SymbolicDynamics.from_model(model)
     gen = torch.Generator().manual_seed(0)
     rows = []
-    for dtype in (torch.float32, torch.float64):
-        z0 = torch.tensor([0.0, 0.3, -0.95, 0.0, 0.0], dtype=dtype).repeat(args.samples, 1)
-        z0 = z0 + 0.1 * torch.randn(z0.shape, generator=gen, dtype=dtype)
-        controls = torch.rand((args.samples, args.horizon, 1), generator=gen, dtype=dtype) * 2 - 1
-        rho = torch.as_tensor(model.nominal_parameters, dtype=dtype)
-        generated = rollout(dyn, z0, controls, rho)
-        by_hand = rollout(cartpole_by_hand, z0, controls, rho)
-        err = (generated - by_hand).abs().max().item()
-        tol = 1e-9 if dtype == torch.float64 else 1e-3
-        if not err <= tol:
-            raise SystemExit(f"generated and hand-written dynamics disagree by {err:g} in {dtype}")
-        with torch.inference_mode():
-            t_gen = time_it(lambda: rollout(dyn, z0, controls, rho), args.repeats)
-            t_hand = time_it(lambda: rollout(cartpole_by_hand, z0, controls, rho), args.repeats)
-        zg = z0.clone().requires_grad_(True)
-        t_grad = time_it(lambda: rollout(dyn, zg, controls, rho).sum().backward(), max(5, args.repeats // 3))
-        rows.append((str(dtype).replace("torch.", ""), t_gen, t_hand, t_gen / t_hand, t_grad, err))
+    for threads in args.threads:
+        torch.set_num_threads(threads)
+        for dtype in (torch.float32, torch.float64):
+            z0 = torch.tensor([0.0, 0.3, -0.95, 0.0, 0.0], dtype=dtype).repeat(args.samples, 1)
+            z0 = z0 + 0.1 * torch.randn(z0.shape, generator=gen, dtype=dtype)
+            controls = torch.rand((args.samples, args.horizon, 1), generator=gen, dtype=dtype) * 2 - 1
+            rho = torch.as_tensor(model.nominal_parameters, dtype=dtype)
+            generated = rollout(dyn, z0, controls, rho)
+            by_hand = rollout(cartpole_by_hand, z0, controls, rho)
+            err = (generated - by_hand).abs().max().item()
+            tol = 1e-9 if dtype == torch.float64 else 1e-3
+            if not err <= tol:
+                raise SystemExit(f"generated and hand-written dynamics disagree by {err:g} in {dtype}")
+            with torch.inference_mode():
+                fused_err = (rollout(dyn.fused, z0, controls, rho) - generated).abs().max().item()
+                t_gen = time_it(lambda: rollout(dyn, z0, controls, rho), args.repeats)
+                t_hand = time_it(lambda: rollout(cartpole_by_hand, z0, controls, rho), args.repeats)
+                t_fused = time_it(lambda: rollout(dyn.fused, z0, controls, rho), args.repeats)
+            zg = z0.clone().requires_grad_(True)
+            backward_repeats = max(5, args.repeats // 3)
+            t_grad = time_it(lambda: rollout(dyn, zg, controls, rho).sum().backward(), backward_repeats)
+            t_fused_grad = time_it(lambda: rollout(dyn.fused, zg, controls, rho).sum().backward(), backward_repeats)
+            row = (threads, str(dtype).replace("torch.", ""), t_gen, t_hand, t_fused, t_grad, t_fused_grad, err, fused_err)
+            rows.append(row)
+            print(row, flush=True)
 
     instructions = dyn.function.n_instructions()
     lines = [
-        f"Command: `./dev python benchmarks/bench_symbolic.py --samples {args.samples} --horizon {args.horizon} --repeats {args.repeats} --write`",
+        f"Command: `./dev python benchmarks/bench_symbolic.py --samples {args.samples} --horizon {args.horizon} "
+        f"--repeats {args.repeats} --threads {' '.join(map(str, args.threads))} --write`",
         "",
         machine_line(),
         "",
         f"Rollout of the `cartpole` model, {args.samples} samples × {args.horizon} steps (split RK4, 4 substeps per step; "
-        f"CasADi SX function of {instructions} instructions), median of {args.repeats} runs, under `torch.inference_mode()`.",
+        f"CasADi SX function of {instructions} instructions), median of {args.repeats} runs, under `torch.inference_mode()` "
+        "(forward+backward: with autograd). *fused*: the generated function through torch.compile "
+        "(`SymbolicDynamics.fused`), compiled before timing; its difference is to the eager generated rollout.",
         "",
-        "| dtype | generated from CasADi (ms) | hand-written torch (ms) | ratio | generated, forward+backward (ms) | max abs difference |",
-        "|---|---|---|---|---|---|",
+        "| torch threads | dtype | generated (ms) | hand-written (ms) | ratio | fused (ms) | generated, fwd+bwd (ms) | fused, fwd+bwd (ms) | max abs diff, generated vs hand-written | max abs diff, fused vs generated |",
+        "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    lines += [f"| {d} | {1e3 * g:.1f} | {1e3 * h:.1f} | {r:.2f}× | {1e3 * b:.1f} | {e:.1e} |" for d, g, h, r, b, e in rows]
+    lines += [
+        f"| {th} | {d} | {1e3 * g:.1f} | {1e3 * h:.1f} | {g / h:.2f}× | {1e3 * f:.1f} | {1e3 * b:.1f} | {1e3 * fb:.1f} | {e:.1e} | {fe:.1e} |"
+        for th, d, g, h, f, b, fb, e, fe in rows
+    ]
     text = "\n".join(lines)
     print(text)
     if args.write:
