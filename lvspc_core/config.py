@@ -196,9 +196,12 @@ class RunConfig(BaseModel):
 
 #: Preset overrides of the defaults above (the defaults are the paper's values where the paper gives one).
 PRESETS: dict[str, dict[str, Any]] = {
-    "paper": {"episodes": 20},
+    # compile_dynamics: rollouts 3× and the GP fit's backward 5× faster, for ~1–2 min of compiling on a machine's
+    # first run (seconds after, from inductor's cache; docs/performance.md). smoke, for tests, stays eager.
+    "paper": {"episodes": 20, "compile_dynamics": True},
     "quick": {
         "episodes": 10,
+        "compile_dynamics": True,
         "perception": {
             "trajectories": 1500,
             "steps": 20,

@@ -1,0 +1,95 @@
+"""What does the variance stride cost in success? A finished run's controller on its test tasks, per stride.
+
+``MPPIConfig.variance_stride = s`` evaluates the GP's σ on every s-th rollout step and interpolates between
+(``benchmarks/bench_control_step.py`` measures its error on σ, on the sample costs and on the command). This
+measures the closed-loop effect: it restores a finished run's controller (its ensemble, final ρ and fitted GP),
+evaluates it on the env's test tasks at the run's β_max with each stride and each controller seed, and reports
+the success rate and the wall time per step. Different strides drive different trajectories, so
+each evaluation is a sample: read differences against the spread over seeds.
+
+    ./dev python benchmarks/stride_success.py RUN_DIR --strides 1 4 --seeds 0 1 2 [--compile-dynamics] [--write]
+
+``--write`` records the section "Variance stride in closed loop" in docs/performance.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import publish  # noqa: E402
+
+from lvspc_core.config import RunConfig  # noqa: E402
+from lvspc_core.perception.ensemble import load_ensemble  # noqa: E402
+from lvspc_core.plugins import load_plugins  # noqa: E402
+from lvspc_core.runner import Controller, evaluate  # noqa: E402
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run", type=Path, help="a finished run directory of a variant with a GP")
+    parser.add_argument("--strides", type=int, nargs="+", default=[1, 4])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="controller seeds")
+    parser.add_argument("--compile-dynamics", action="store_true", help="compile_dynamics = true")
+    parser.add_argument("--write", action="store_true", help="record the section in docs/performance.md")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    load = os.getloadavg()[0]
+
+    stored = RunConfig.model_validate(json.loads((args.run / "config.json").read_text()))
+    state = torch.load(args.run / "state.pt", weights_only=False)
+    summary = json.loads((args.run / "summary.json").read_text())
+    if state["controller"]["gp"] is None:
+        parser.error(f"{args.run} has no fitted GP (variant {stored.variant}): the stride changes nothing there")
+    pairing = load_plugins().pairing(stored.model, stored.env)
+    ensemble = load_ensemble(Path(summary["perception_checkpoint"]), pairing.model, pairing.renderer.image_spec, torch.device("cpu"))
+    rows = []
+    for stride in args.strides:
+        rates, seconds, steps = [], 0.0, 0
+        for seed in args.seeds:
+            config = stored.model_copy(
+                update={
+                    "seed": seed,
+                    "compile_dynamics": args.compile_dynamics,
+                    "mppi": stored.mppi.model_copy(update={"variance_stride": stride}),
+                }
+            )
+            controller = Controller(pairing, config, ensemble, torch.device("cpu"), torch.float32)
+            controller.load_state_dict({**state["controller"], "generator": torch.Generator().manual_seed(seed).get_state()})
+            env = pairing.env.factory()
+            tick = time.perf_counter()
+            try:
+                result = evaluate(controller, env, env.test_tasks(), controller.beta_max, config.max_steps or pairing.env.max_steps)
+            finally:
+                env.close()
+            seconds += time.perf_counter() - tick
+            steps += sum(task["steps"] for task in result["tasks"])
+            rates.append(result["success_rate"])
+            print(f"stride {stride} seed {seed}: success {result['success_rate']:.0%}", flush=True)
+        rows.append((stride, rates, 1e3 * seconds / max(1, steps)))
+
+    lines = [
+        f"The controller of `{args.run}` ({stored.variant}, seed {stored.seed}, after {summary['episodes']} episodes: "
+        f"its ensemble, final ρ and GP with {stored.gp.inducing_points} inducing points) on the "
+        f"{len(pairing.env.factory().test_tasks())} test tasks at β = β_max = {summary['beta_max']:g}, "
+        f"controller seeds {', '.join(map(str, args.seeds))}, compile_dynamics = {str(args.compile_dynamics).lower()}, "
+        "1 torch thread.",
+        "",
+        "| variance stride | success per seed | mean | wall time per step (ms, env included) |",
+        "|---:|---|---:|---:|",
+    ]
+    for stride, rates, ms in rows:
+        lines.append(f"| {stride} | {', '.join(f'{r:.1f}' for r in rates)} | {statistics.mean(rates):.2f} | {ms:.0f} |")
+    publish("Variance stride in closed loop", lines, "performance.md", load, args.write)
+
+
+if __name__ == "__main__":
+    main()
