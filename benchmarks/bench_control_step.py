@@ -33,7 +33,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import publish  # noqa: E402
 
-from lvspc_core.config import PRESETS, FilterConfig, GPConfig, MPPIConfig, PerceptionConfig, RunConfig  # noqa: E402
+from lvspc_core.config import PRESETS, FilterConfig, GPConfig, MPPIConfig, PerceptionConfig, RunConfig, resolve_config  # noqa: E402
 from lvspc_core.control.mppi import MPPI, variance_knots  # noqa: E402
 from lvspc_core.filtering.gpukf import GPUKF  # noqa: E402
 from lvspc_core.learning.gp import TransitionGP  # noqa: E402
@@ -225,7 +225,7 @@ def main() -> None:
     gp = fitted_gp(model, dynamics, episodes, 200, dtype)
     fit_s = time.perf_counter() - tick
     quick_inducing = PRESETS["quick"]["gp"]["inducing_points"]
-    quick_stride = PRESETS["quick"]["mppi"]["variance_stride"]
+    quick_stride = resolve_config(preset="quick").mppi.variance_stride
     quick_gp = fitted_gp(model, dynamics, episodes, quick_inducing, dtype)
 
     y_seen = torch.tensor([0.2, 0.4, -0.9], dtype=dtype)

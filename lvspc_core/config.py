@@ -216,8 +216,9 @@ PRESETS: dict[str, dict[str, Any]] = {
             "nll_beta": 0.5,
         },
         # K and T as in the paper; the GP's σ is the CPU's bottleneck (docs/performance.md), so quick uses
-        # 100 inducing points and evaluates σ on every 2nd rollout step.
-        "mppi": {"samples": 1000, "horizon": 40, "variance_stride": 2},
+        # 100 inducing points. σ at every rollout step (exact): with the compiled dynamics that step fits in
+        # ~100 ms, and a stride of 2 scored 0.77 against 0.87 in closed loop (7 seeds, not settled; ibid.).
+        "mppi": {"samples": 1000, "horizon": 40},
         "gp": {"iterations": 150, "inducing_points": 100},
         "sysid": {"max_iterations": 100},
     },
