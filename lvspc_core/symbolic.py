@@ -208,7 +208,7 @@ class SymbolicDynamics:
         Each generated instruction is one small torch op, so an eager call costs ~1.5 µs per instruction
         whatever the batch; fused, a 1000 × 40 cart-pole rollout takes ~3× less and its backward ~5× less
         (``benchmarks/bench_symbolic.py``). The price: compiling once per process and input kind (rank, dtype,
-        autograd or not), 15–60 s cold and a few seconds from inductor's on-disk cache. Where inductor cannot
+        autograd or not), 15–75 s cold and a few seconds from inductor's on-disk cache. Where inductor cannot
         compile (no C++ compiler on CPU, ...), it warns once and falls back to the eager function: the
         numbers are the same either way, only slower.
         """
