@@ -3,7 +3,7 @@
 ``MPPIConfig.variance_stride = s`` evaluates the GP's σ on every s-th rollout step and interpolates between
 (``benchmarks/bench_control_step.py`` measures its error on σ, on the sample costs and on the command). This
 measures the closed-loop effect: it restores a finished run's controller (its ensemble, final ρ and fitted GP),
-evaluates it on the env's test tasks at the run's β_max with each stride and each controller seed, and reports
+evaluates it on the env's test tasks at the run's β_max (or ``--beta``) with each stride and each controller seed, and reports
 the success rate and the wall time per step. Different strides drive different trajectories, so
 each evaluation is a sample: read differences against the spread over seeds.
 
@@ -39,6 +39,7 @@ def main() -> None:
     parser.add_argument("--strides", type=int, nargs="+", default=[1, 4])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="controller seeds")
     parser.add_argument("--compile-dynamics", action="store_true", help="compile_dynamics = true")
+    parser.add_argument("--beta", type=float, help="the uncertainty weight (default: the run's β_max; 0: no σ term)")
     parser.add_argument("--write", action="store_true", help="record the section in docs/performance.md")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -51,6 +52,7 @@ def main() -> None:
         parser.error(f"{args.run} has no fitted GP (variant {stored.variant}): the stride changes nothing there")
     pairing = load_plugins().pairing(stored.model, stored.env)
     ensemble = load_ensemble(Path(summary["perception_checkpoint"]), pairing.model, pairing.renderer.image_spec, torch.device("cpu"))
+    beta = summary["beta_max"] if args.beta is None else args.beta
     rows = []
     for stride in args.strides:
         rates, seconds, steps = [], 0.0, 0
@@ -67,7 +69,7 @@ def main() -> None:
             env = pairing.env.factory()
             tick = time.perf_counter()
             try:
-                result = evaluate(controller, env, env.test_tasks(), controller.beta_max, config.max_steps or pairing.env.max_steps)
+                result = evaluate(controller, env, env.test_tasks(), beta, config.max_steps or pairing.env.max_steps)
             finally:
                 env.close()
             seconds += time.perf_counter() - tick
@@ -79,7 +81,7 @@ def main() -> None:
     lines = [
         f"The controller of `{args.run}` ({stored.variant}, seed {stored.seed}, after {summary['episodes']} episodes: "
         f"its ensemble, final ρ and GP with {stored.gp.inducing_points} inducing points) on the "
-        f"{len(pairing.env.factory().test_tasks())} test tasks at β = β_max = {summary['beta_max']:g}, "
+        f"{len(pairing.env.factory().test_tasks())} test tasks at β = {beta:g} (the run's β_max: {summary['beta_max']:g}), "
         f"controller seeds {', '.join(map(str, args.seeds))}, compile_dynamics = {str(args.compile_dynamics).lower()}, "
         "1 torch thread.",
         "",
