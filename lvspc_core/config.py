@@ -216,8 +216,8 @@ PRESETS: dict[str, dict[str, Any]] = {
             "nll_beta": 0.5,
         },
         # K and T as in the paper; the GP's σ is the CPU's bottleneck (docs/performance.md), so quick uses
-        # 100 inducing points. σ at every rollout step (exact): with the compiled dynamics that step fits in
-        # ~100 ms, and a stride of 2 scored 0.77 against 0.87 in closed loop (7 seeds, not settled; ibid.).
+        # 100 inducing points. σ at every rollout step (exact): with the compiled dynamics that step takes
+        # ~70 ms, so the stride (no measurable effect on success either; ibid.) is not needed.
         "mppi": {"samples": 1000, "horizon": 40},
         "gp": {"iterations": 150, "inducing_points": 100},
         "sysid": {"max_iterations": 100},
