@@ -11,9 +11,10 @@ rollout step only (``--strides``, `MPPIConfig.variance_stride`), and with the `q
 inducing points) at its stride. The GP is fitted briefly on simulated cart-pole episodes so that every cache is
 the real one.
 
-The stride is an approximation, so its error is measured too, at cart-pole states from those episodes: the
-relative error of σ over all rollout points, the change of each sample's cost in units of λ (what MPPI's
-weights exp(−S/λ) see), and the change of the command (one MPPI command from the same state and seed).
+The stride is an approximation, so its error is measured too, at cart-pole states of random-action rollouts
+with that GP, or (``--gp-run RUN``) at a finished run's filtered states with its learned GP: the relative
+error of σ over all rollout points, the change of each sample's cost in units of λ (what MPPI's weights
+exp(−S/λ) see), and the change of the command (one MPPI command from the same state and seed).
 """
 
 from __future__ import annotations

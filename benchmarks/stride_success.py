@@ -53,7 +53,7 @@ def main() -> None:
     pairing = load_plugins().pairing(stored.model, stored.env)
     ensemble = load_ensemble(Path(summary["perception_checkpoint"]), pairing.model, pairing.renderer.image_spec, torch.device("cpu"))
     beta = summary["beta_max"] if args.beta is None else args.beta
-    rows = []
+    rows, tasks = [], 0
     for stride in args.strides:
         rates, seconds, steps = [], 0.0, 0
         for seed in args.seeds:
@@ -74,6 +74,7 @@ def main() -> None:
                 env.close()
             seconds += time.perf_counter() - tick
             steps += sum(task["steps"] for task in result["tasks"])
+            tasks = len(result["tasks"])
             rates.append(result["success_rate"])
             print(f"stride {stride} seed {seed}: success {result['success_rate']:.0%}", flush=True)
         rows.append((stride, rates, 1e3 * seconds / max(1, steps)))
@@ -81,7 +82,7 @@ def main() -> None:
     lines = [
         f"The controller of `{args.run}` ({stored.variant}, seed {stored.seed}, after {summary['episodes']} episodes: "
         f"its ensemble, final ρ and GP with {stored.gp.inducing_points} inducing points) on the "
-        f"{len(pairing.env.factory().test_tasks())} test tasks at β = {beta:g} (the run's β_max: {summary['beta_max']:g}), "
+        f"{tasks} test tasks at β = {beta:g} (the run's β_max: {summary['beta_max']:g}), "
         f"controller seeds {', '.join(map(str, args.seeds))}, compile_dynamics = {str(args.compile_dynamics).lower()}, "
         "1 torch thread.",
         "",
