@@ -20,7 +20,6 @@ exp(−S/λ) see), and the change of the command (one MPPI command from the same
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import sys
@@ -34,12 +33,13 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import publish  # noqa: E402
 
-from lvspc_core.config import PRESETS, FilterConfig, GPConfig, MPPIConfig, PerceptionConfig, RunConfig, resolve_config  # noqa: E402
+from lvspc_core.config import PRESETS, FilterConfig, GPConfig, MPPIConfig, PerceptionConfig, resolve_config  # noqa: E402
 from lvspc_core.control.mppi import MPPI, variance_knots  # noqa: E402
 from lvspc_core.filtering.gpukf import GPUKF  # noqa: E402
 from lvspc_core.learning.gp import TransitionGP  # noqa: E402
 from lvspc_core.perception.ensemble import Architecture, Ensemble, Normaliser, make_members  # noqa: E402
 from lvspc_core.plugins import load_plugins  # noqa: E402
+from lvspc_core.results import RunDirectory  # noqa: E402
 from lvspc_core.specs import sigma_entries_of  # noqa: E402
 from lvspc_core.symbolic import SymbolicDynamics  # noqa: E402
 from lvspc_core.trajectory import Trajectory  # noqa: E402
@@ -109,7 +109,7 @@ def simulated_states(model, dyn, count: int) -> torch.Tensor:
 
 def run_gp_and_states(run: Path, model, dyn, count: int) -> tuple[TransitionGP, torch.Tensor, torch.Tensor]:
     """A finished run's GP, its ρ, and ``count`` filtered states of its data set D (simple-model GP-UKF, y = μʸ)."""
-    cfg = RunConfig.model_validate(json.loads((run / "config.json").read_text()))
+    cfg = RunDirectory(run).load_config()
     state = torch.load(run / "state.pt", weights_only=False)
     gp = TransitionGP.create(model.state_dim, model.control_dim, cfg.gp, free_mean=cfg.variant == "gp-mean", device="cpu", dtype=torch.float32)
     gp.load_state_dict(state["controller"]["gp"])

@@ -19,7 +19,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -31,10 +30,10 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import publish  # noqa: E402
 
-from lvspc_core.config import RunConfig  # noqa: E402
 from lvspc_core.filtering.gpukf import GPUKF  # noqa: E402
 from lvspc_core.learning.gp import TransitionGP, TransitionModel  # noqa: E402
 from lvspc_core.plugins import load_plugins  # noqa: E402
+from lvspc_core.results import RunDirectory  # noqa: E402
 from lvspc_core.symbolic import SymbolicDynamics  # noqa: E402
 from lvspc_core.trajectory import Trajectory  # noqa: E402
 
@@ -74,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     load_before = os.getloadavg()[0]
 
-    cfg = RunConfig.model_validate(json.loads((args.run / "config.json").read_text()))
+    cfg = RunDirectory(args.run).load_config()
     state = torch.load(args.run / "state.pt", weights_only=False)
     registry = load_plugins()
     model = registry.model(cfg.model)

@@ -27,9 +27,9 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import publish  # noqa: E402
 
-from lvspc_core.config import RunConfig  # noqa: E402
 from lvspc_core.perception.ensemble import load_ensemble  # noqa: E402
 from lvspc_core.plugins import load_plugins  # noqa: E402
+from lvspc_core.results import RunDirectory  # noqa: E402
 from lvspc_core.runner import Controller, evaluate  # noqa: E402
 
 
@@ -45,7 +45,7 @@ def main() -> None:
     torch.set_num_threads(1)
     load = os.getloadavg()[0]
 
-    stored = RunConfig.model_validate(json.loads((args.run / "config.json").read_text()))
+    stored = RunDirectory(args.run).load_config()
     state = torch.load(args.run / "state.pt", weights_only=False)
     summary = json.loads((args.run / "summary.json").read_text())
     if state["controller"]["gp"] is None:

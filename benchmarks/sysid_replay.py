@@ -13,7 +13,6 @@ run; ``--write`` records the table as the "System identification replay" section
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from pathlib import Path
@@ -27,6 +26,7 @@ from _report import publish  # noqa: E402
 from lvspc_core.config import RunConfig  # noqa: E402
 from lvspc_core.learning.sysid import identify  # noqa: E402
 from lvspc_core.plugins import load_plugins  # noqa: E402
+from lvspc_core.results import RunDirectory  # noqa: E402
 from lvspc_core.trajectory import Trajectory  # noqa: E402
 
 
@@ -59,7 +59,7 @@ def main() -> None:
     registry = load_plugins(strict=True)
     rows = []
     for run in args.runs:
-        config = RunConfig.model_validate(json.loads((run / "config.json").read_text()))
+        config = RunDirectory(run).load_config()
         model = registry.pairing(config.model, config.env).model
         data = [Trajectory.from_dict(t) for t in torch.load(run / "state.pt", weights_only=False)["data"]]
         cells = []

@@ -14,7 +14,6 @@ table; with ``--write`` it becomes the "Uncertainty term" section of docs/result
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from pathlib import Path
@@ -25,9 +24,9 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import publish  # noqa: E402
 
-from lvspc_core.config import RunConfig  # noqa: E402
 from lvspc_core.learning.gp import TransitionGP  # noqa: E402
 from lvspc_core.plugins import load_plugins  # noqa: E402
+from lvspc_core.results import RunDirectory  # noqa: E402
 from lvspc_core.runner import cost_weights  # noqa: E402
 
 
@@ -38,7 +37,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     load = os.getloadavg()[0]
-    config = RunConfig.model_validate(json.loads((args.run / "config.json").read_text()))
+    config = RunDirectory(args.run).load_config()
     pairing = load_plugins(strict=True).pairing(config.model, config.env)
     model = pairing.model
     if model.observation_dim != model.state_dim:

@@ -28,10 +28,13 @@ import os
 import tempfile
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from lvspc_core.config import RunConfig
 
 try:  # POSIX; elsewhere runs are not locked
     import fcntl
@@ -189,6 +192,12 @@ class RunDirectory:
         buffer = io.BytesIO()
         torch.save(dict(state), buffer)
         atomic_write_bytes(self.state, buffer.getvalue())
+
+    def load_config(self) -> RunConfig:
+        """The run's resolved configuration, as the runner stored it in ``config.json``."""
+        from lvspc_core.config import RunConfig
+
+        return RunConfig.model_validate(json.loads(self.config.read_text()))
 
     def load_state(self) -> dict[str, Any] | None:
         if not self.state.exists():

@@ -1,4 +1,4 @@
-"""What a toy run records of how it ran: an env's own time limit is a time limit; the λ MPPI used."""
+"""What a toy run records of how it ran: its configuration; an env's own time limit is a time limit; the λ MPPI used."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from _toy_run import toy_config, toy_registry
 from lvspc_core import hookimpl, runner
 from lvspc_core.control.mppi import MPPI
 from lvspc_core.plugins import Provider, load_plugins
+from lvspc_core.results import RunDirectory
 from lvspc_core.specs import TaskCostSpec
 from lvspc_core.testing.toys import ToyPlugin, ToyTrackEnv, toy_cost_spec
 
@@ -25,6 +26,7 @@ def test_env_truncation_is_reported_as_a_time_limit(tmp_path: Path, monkeypatch:
     [episode] = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     assert episode["steps"] == 2 and not episode["success"]
     assert episode["failure_reason"] == "time limit"
+    assert RunDirectory(tmp_path / "run").load_config() == config
 
 
 class _CoolCostPlugin(ToyPlugin):
