@@ -140,6 +140,7 @@ def stride_accuracy(
 
     half_range = 0.5 * (torch.as_tensor(model.control_upper) - torch.as_tensor(model.control_lower))
     entries = sigma_entries_of(cost, model.state_dim)
+    cols = list(entries) if entries else list(range(model.state_dim))
 
     def controller(stride: int, seed: int) -> MPPI:
         cfg = mppi_cfg.model_copy(update={"variance_stride": stride})
@@ -158,7 +159,6 @@ def stride_accuracy(
             with torch.inference_mode():
                 z, s_exact = exact.rollout(start, u, sigma_entries=entries)
                 _, s_approx = approx.rollout(start, u, sigma_entries=entries)
-                cols = list(entries) if entries else list(range(model.state_dim))
                 sigma_err.append(((s_approx - s_exact)[..., cols].abs() / s_exact[..., cols]).flatten())
                 c_exact, c_approx = cost(z, s_exact, u, 2.0), cost(z, s_approx, u, 2.0)
                 cost_err.append((c_approx - c_exact).abs() / mppi_cfg.temperature)

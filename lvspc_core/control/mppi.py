@@ -184,8 +184,10 @@ class MPPI:
             return after, torch.zeros_like(after)
         before = torch.cat([z0.to(after).reshape(1, 1, -1).expand(samples, 1, -1), after[:, :-1]], dim=1)
         knots = variance_knots(steps, self.cfg.variance_stride)
-        index = torch.as_tensor(knots, device=after.device)
-        before, u_at = before[:, index], u[:, index]
+        u_at = u
+        if len(knots) < steps:  # strided: only the knots (stride 1 takes every step as it is, without a copy)
+            index = torch.as_tensor(knots, device=after.device)
+            before, u_at = before[:, index], u[:, index]
         n = after.shape[-1]
         flat_z, flat_u = before.reshape(-1, n), u_at.reshape(-1, self.control_dim)
         if sigma_entries is None:
