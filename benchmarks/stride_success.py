@@ -15,7 +15,6 @@ each evaluation is a sample: read differences against the spread over seeds.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import sys
@@ -26,11 +25,9 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import publish  # noqa: E402
+from _runs import FinishedRun  # noqa: E402
 
-from lvspc_core.perception.ensemble import load_ensemble  # noqa: E402
-from lvspc_core.plugins import load_plugins  # noqa: E402
-from lvspc_core.results import RunDirectory  # noqa: E402
-from lvspc_core.runner import Controller, evaluate  # noqa: E402
+from lvspc_core.runner import evaluate  # noqa: E402
 
 
 def main() -> None:
@@ -45,27 +42,19 @@ def main() -> None:
     torch.set_num_threads(1)
     load = os.getloadavg()[0]
 
-    stored = RunDirectory(args.run).load_config()
-    state = torch.load(args.run / "state.pt", weights_only=False)
-    summary = json.loads((args.run / "summary.json").read_text())
-    if state["controller"]["gp"] is None:
+    run = FinishedRun(args.run)
+    stored, summary, pairing = run.config, run.summary, run.pairing
+    if not run.has_gp:
         parser.error(f"{args.run} has no fitted GP (variant {stored.variant}): the stride changes nothing there")
-    pairing = load_plugins().pairing(stored.model, stored.env)
-    ensemble = load_ensemble(Path(summary["perception_checkpoint"]), pairing.model, pairing.renderer.image_spec, torch.device("cpu"))
     beta = summary["beta_max"] if args.beta is None else args.beta
     rows, tasks = [], 0
     for stride in args.strides:
         rates, seconds, steps = [], 0.0, 0
         for seed in args.seeds:
             config = stored.model_copy(
-                update={
-                    "seed": seed,
-                    "compile_dynamics": args.compile_dynamics,
-                    "mppi": stored.mppi.model_copy(update={"variance_stride": stride}),
-                }
+                update={"compile_dynamics": args.compile_dynamics, "mppi": stored.mppi.model_copy(update={"variance_stride": stride})}
             )
-            controller = Controller(pairing, config, ensemble, torch.device("cpu"), torch.float32)
-            controller.load_state_dict({**state["controller"], "generator": torch.Generator().manual_seed(seed).get_state()})
+            controller = run.controller(seed, config)
             env = pairing.env.factory()
             tick = time.perf_counter()
             try:

@@ -434,7 +434,7 @@ def _episode_seed(run_seed: int, episode: int) -> int:
     return run_seed * 100_003 + episode
 
 
-def _evaluation_seed(task_index: int) -> int:
+def evaluation_seed(task_index: int) -> int:
     """Evaluations use the same reset seed per test task in every run, so runs compare like for like."""
     return 1_000_000 + task_index
 
@@ -443,7 +443,7 @@ def evaluate(controller: Controller, env: ComplexEnv, tasks: list[dict[str, Any]
     """Success rate of the current controller on the fixed test tasks (nothing is learned from them)."""
     outcomes = []
     for i, task in enumerate(tasks):
-        result = controller.rollout(env, task, _evaluation_seed(i), beta, max_steps)
+        result = controller.rollout(env, task, evaluation_seed(i), beta, max_steps)
         outcomes.append({"task": i, "success": result.success, "steps": result.steps, "failure_reason": result.failure_reason})
     rate = sum(o["success"] for o in outcomes) / max(1, len(outcomes))
     return {"success_rate": rate, "tasks": outcomes}

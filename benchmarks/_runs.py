@@ -1,0 +1,42 @@
+"""Shared by the benchmarks: bring a finished run's controller back, to evaluate it under other settings."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from lvspc_core.config import RunConfig
+from lvspc_core.perception.ensemble import Ensemble, load_ensemble
+from lvspc_core.plugins import load_plugins
+from lvspc_core.results import RunDirectory
+from lvspc_core.runner import Controller
+from lvspc_core.specs import Pairing
+
+
+class FinishedRun:
+    """A run directory's stored configuration, summary, learned state (ρ, GP) and ensemble, on the CPU."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self.config = RunDirectory(self.path).load_config()
+        self.summary: dict[str, Any] = json.loads((self.path / "summary.json").read_text())
+        self.state: dict[str, Any] = torch.load(self.path / "state.pt", weights_only=False)
+        self.pairing: Pairing = load_plugins().pairing(self.config.model, self.config.env)
+        self.ensemble: Ensemble = load_ensemble(
+            Path(self.summary["perception_checkpoint"]), self.pairing.model, self.pairing.renderer.image_spec, torch.device("cpu")
+        )
+
+    @property
+    def has_gp(self) -> bool:
+        return self.state["controller"]["gp"] is not None
+
+    def controller(self, seed: int, config: RunConfig | None = None, ensemble: Any = None) -> Controller:
+        """The run's final controller (ρ, GP) with its sampling seeded by ``seed``, under ``config`` (default:
+        the stored one) and ``ensemble`` (default: the run's; anything with ``predict`` will do)."""
+        config = (config or self.config).model_copy(update={"seed": seed})
+        controller = Controller(self.pairing, config, ensemble or self.ensemble, torch.device("cpu"), torch.float32)
+        controller.load_state_dict({**self.state["controller"], "generator": torch.Generator().manual_seed(seed).get_state()})
+        return controller
