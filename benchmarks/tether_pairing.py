@@ -219,12 +219,23 @@ def frames_figure(data: Episodes, renderer, path: Path, seed: int) -> None:
 
 MPPI_BEGIN, MPPI_END = "<!-- tether_mppi:begin -->", "<!-- tether_mppi:end -->"
 MARGIN_BEGIN, MARGIN_END = "<!-- tether_margin:begin -->", "<!-- tether_margin:end -->"
+SLACK_BEGIN, SLACK_END = "<!-- tether_slack:begin -->", "<!-- tether_slack:end -->"
 
 
-def oracle_outcomes(registry, model, dyn: SymbolicDynamics, seed: int, margin: float | None = None) -> list[tuple]:
+def _slack_setting(value: str) -> tuple[str, dict]:
+    """``off`` (no slack term) or a tension threshold in m/s², at the registered weight; ``@M`` sets the
+    collision margin (e.g. ``0@0.075``; default the registered one)."""
+    tension, _, margin = value.partition("@")
+    options = {"slack_weight": 0.0} if tension == "off" else {"slack_tension": float(tension)}
+    if margin:
+        options["margin"] = float(margin)
+    return value, options
+
+
+def oracle_outcomes(registry, model, dyn: SymbolicDynamics, seed: int, cost_options: dict | None = None) -> list[tuple]:
     """MPPI (K = 1000, T = 40, nominal ρ, no GP, β = 0) on the *true* cart-pole state of the env, over the 10
-    test tasks: ``(goal, outcome, steps)`` per task. ``margin``: the task cost's collision margin (None: the
-    registered cost's)."""
+    test tasks: ``(goal, outcome, steps)`` per task. ``cost_options``: keyword arguments of the task cost
+    (``margin``, ``slack_weight``, ``slack_tension``; None: the registered cost)."""
     from lvspc_core.config import MPPIConfig
     from lvspc_core.control.mppi import MPPI
     from lvspc_tether.costs import CartpoleTetherCost
@@ -238,10 +249,10 @@ def oracle_outcomes(registry, model, dyn: SymbolicDynamics, seed: int, margin: f
     for i, task in enumerate(env.test_tasks()):
         mppi = MPPI(lambda z, u: dyn(z, u, rho), model.control_lower, model.control_upper, MPPIConfig(temperature=spec.temperature),
                     torch.Generator().manual_seed(seed + i), "cpu", torch.float32)
-        if margin is None:
+        if cost_options is None:
             cost = spec.factory(task, torch.device("cpu"), torch.float32)
         else:
-            cost = CartpoleTetherCost(Task.from_dict(task), "cpu", torch.float32, margin)
+            cost = CartpoleTetherCost(Task.from_dict(task), "cpu", torch.float32, **cost_options)
         _, info = env.reset(seed=seed + 100 + i, options={"task": task})
         for t in range(env.max_steps):
             u = mppi.command(torch.as_tensor(cartpole_state(info), dtype=torch.float32), cost, 0.0).numpy()
@@ -274,22 +285,24 @@ def oracle_mppi(registry, model, dyn: SymbolicDynamics, seed: int) -> str:
     return "\n".join(lines)
 
 
-def margin_study(registry, model, dyn: SymbolicDynamics, margins: list[float], seeds: list[int]) -> str:
-    """True-state MPPI success per collision margin of the task cost (the env's touch test is fixed)."""
+def cost_study(registry, model, dyn: SymbolicDynamics, header: str, settings: list[tuple[str, dict]], seeds: list[int]) -> str:
+    """True-state MPPI success per task-cost setting (``(label, cost keyword arguments)``; the env's touch test
+    is fixed)."""
     start = time.perf_counter()
     lines = [
-        f"True-state MPPI (K = 1000, T = 40, nominal ρ, β = 0) on the 10 test tasks, per collision margin of the "
-        f"task cost; seeds {seeds[0]}–{seeds[-1]}:",
+        f"True-state MPPI (K = 1000, T = 40, nominal ρ, β = 0) on the 10 test tasks, per task-cost setting; "
+        f"seeds {seeds[0]}–{seeds[-1]}:",
         "",
-        "| margin (m) | " + " | ".join(f"seed {s}" for s in seeds) + " | total | tether touches |",
+        f"| {header} | " + " | ".join(f"seed {s}" for s in seeds) + " | total | tether touches |",
         "|---:|" + "---:|" * len(seeds) + "---:|---:|",
     ]
-    for margin in margins:
-        per_seed = [oracle_outcomes(registry, model, dyn, s, margin) for s in seeds]
+    for label, options in settings:
+        per_seed = [oracle_outcomes(registry, model, dyn, s, options) for s in seeds]
         wins = [sum(outcome == "goal" for _, outcome, _ in rows) for rows in per_seed]
         touches = sum(outcome == "tether_collision" for rows in per_seed for _, outcome, _ in rows)
         total = sum(len(rows) for rows in per_seed)
-        lines.append(f"| {margin:g} | " + " | ".join(f"{w}/10" for w in wins) + f" | {sum(wins)}/{total} | {touches} |")
+        lines.append(f"| {label} | " + " | ".join(f"{w}/10" for w in wins) + f" | {sum(wins)}/{total} | {touches} |")
+        print(lines[-1], flush=True)
     lines += ["", f"{time.perf_counter() - start:.0f} s in all."]
     return "\n".join(lines)
 
@@ -307,8 +320,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-write", action="store_true", help="print only; leave docs/ alone")
     p.add_argument("--mppi", action="store_true", help="also run true-state MPPI on the 10 test tasks (~2 min)")
-    p.add_argument("--margins", help="only the collision-margin study: comma-separated margins (m), e.g. 0,0.1")
-    p.add_argument("--margin-seeds", default="0-3", help="MPPI seeds of the margin study, as A-B")
+    p.add_argument("--margins", help="only the collision-margin study (no slack term): comma-separated margins (m), e.g. 0,0.1")
+    p.add_argument("--slack", help="only the slack-term study: comma-separated tension thresholds (m/s²) or off, each with an optional @margin, e.g. off,0,0@0.075")
+    p.add_argument("--margin-seeds", default="0-3", help="MPPI seeds of the margin and slack studies, as A-B")
     args = p.parse_args(argv)
 
     registry = load_plugins(strict=True)
@@ -316,13 +330,20 @@ def main(argv: list[str] | None = None) -> int:
     env_spec = registry.env("tether")
     renderer = registry.renderer_for("cartpole", "tether").factory()
     dyn = SymbolicDynamics.from_model(model)
-    if args.margins:
+    studies = {
+        "margins": ("margin (m)", MARGIN_BEGIN, MARGIN_END, lambda m: (f"{float(m):g}", {"margin": float(m), "slack_weight": 0.0})),
+        "slack": ("slack tension (m/s²) @ margin (m)", SLACK_BEGIN, SLACK_END, _slack_setting),
+    }
+    for name, (header, begin, end, setting) in studies.items():
+        values = getattr(args, name)
+        if not values:
+            continue
         first, last = (int(v) for v in args.margin_seeds.split("-"))
-        block = margin_study(registry, model, dyn, [float(m) for m in args.margins.split(",")], list(range(first, last + 1)))
-        block += f"\n\nCommand: `./dev python benchmarks/tether_pairing.py --margins {args.margins} --margin-seeds {args.margin_seeds}`"
+        block = cost_study(registry, model, dyn, header, [setting(v) for v in values.split(",")], list(range(first, last + 1)))
+        block += f"\n\nCommand: `./dev python benchmarks/tether_pairing.py --{name} {values} --margin-seeds {args.margin_seeds}`"
         print(block)
         if not args.no_write:
-            DOC.write_text(_replace_block(DOC.read_text(), MARGIN_BEGIN, MARGIN_END, block))
+            DOC.write_text(_replace_block(DOC.read_text(), begin, end, block))
         return 0
     taut_fraction = 0.97
 

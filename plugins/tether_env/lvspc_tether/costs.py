@@ -18,6 +18,12 @@ How the terms are read here (and why):
   needs no gradient, and the perception cannot see what is off screen, so a hard edge is the honest cost).
 * distance, collision and off-screen all stop once the goal is reached: the real episode ends there, so
   nothing predicted after it can cost (a mass swinging through the target is followed by its tether).
+* ``slack``: SLACK_WEIGHT while the pole's tension per unit mass, ``L·θ̇² + g·cos θ − ẍ_cart·sin θ`` (the
+  radial force balance of the mass on a pole whose pivot accelerates at ẍ_cart), is below SLACK_TENSION
+  (−4 m/s²): there a rigid pole pushes the mass hard where the real tether goes slack and folds, so the
+  prediction, and the collision check on it, no longer hold. Not the paper's: its tether collisions came
+  from slack tethers (benchmarks/tether_collisions.py), which the cart-pole can name from its own state. ẍ_cart is the backward difference of the cart velocity over one
+  control period (the first step repeats the second's: the trajectory starts after the first action).
 * ``uncertainty``: β·‖σᶻ[..., :3]‖₂, the norm of the one-step standard deviation over the position
   entries (cart x, mass x, mass y). They are in metres, the unit of the distance term, so β weighs an expected
   prediction error against distance to the goal directly; velocities (m/s, rad/s) would mix units, and their
@@ -88,6 +94,8 @@ class CartpoleTetherCost:
         device: torch.device | str = "cpu",
         dtype: torch.dtype = torch.float32,
         margin: float = g.COLLISION_MARGIN,
+        slack_weight: float = g.SLACK_WEIGHT,
+        slack_tension: float = g.SLACK_TENSION,
     ):
         if not 0.0 <= margin < 2 * g.MASS_RADIUS - g.TETHER_RADIUS:
             raise ValueError(
@@ -100,6 +108,10 @@ class CartpoleTetherCost:
         self.goal = torch.tensor(task.goal, device=self.device, dtype=dtype)
         self.radius = float(task.radius)
         self.margin = float(margin)
+        if slack_weight < 0:
+            raise ValueError(f"slack weight {slack_weight} must be ≥ 0 (0 leaves slack unpriced)")
+        self.slack_weight = float(slack_weight)
+        self.slack_tension = float(slack_tension)
 
     @classmethod
     def from_task(cls, task: Mapping[str, Any], device: torch.device | str, dtype: torch.dtype) -> CartpoleTetherCost:
@@ -125,6 +137,16 @@ class CartpoleTetherCost:
             cart, self.goal, self.radius
         )
 
+    def tension(self, z: torch.Tensor) -> torch.Tensor:
+        """Tension per unit mass ``[..., T]`` (m/s²) the straight pole carries; below 0 it would push."""
+        cart, mass = self._positions(z)
+        dx, dy = mass[..., 0] - cart[..., 0], mass[..., 1] - cart[..., 1]
+        length = torch.hypot(dx, dy).clamp_min(1e-6)
+        v = z[..., CART_VX]
+        accel = torch.diff(v, dim=-1) / g.CONTROL_DT
+        accel = torch.cat([accel[..., :1], accel], dim=-1) if accel.shape[-1] else torch.zeros_like(v)
+        return length * z[..., THETA_DOT].square() - (g.GRAVITY * dy + accel * dx) / length
+
     def goal_memory(self, z: torch.Tensor) -> torch.Tensor:
         """δ_g ``[..., T]``: 0 where the goal was reached at an earlier step of the trajectory, else 1."""
         return (~_exclusive_any(self.reached(z))).to(z.dtype)
@@ -140,6 +162,7 @@ class CartpoleTetherCost:
             "distance": delta * shapes.distance_to_goal(mass, self.goal),
             "off_screen": delta * (g.OFF_SCREEN_WEIGHT * off),
             "collision": delta * (g.COLLISION_WEIGHT * touched),
+            "slack": delta * (self.slack_weight * (self.tension(z) < self.slack_tension).to(z.dtype)),
             "uncertainty": float(beta) * torch.linalg.vector_norm(std, dim=-1),
         }
 

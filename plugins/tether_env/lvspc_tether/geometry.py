@@ -113,6 +113,15 @@ MAX_STEPS = 100
 #: window between touching and reaching gets too narrow); docs/tether.md. The env's own test has no margin.
 COLLISION_MARGIN = 0.1
 
+#: The task cost's ``slack`` term: a cart-pole step whose pole would have to *push* the mass (tension per unit
+#: mass below SLACK_TENSION, m/s²) costs SLACK_WEIGHT; a tether cannot push, so there it goes slack and folds,
+#: and the straight-pole prediction (and its collision check) stops holding. At a threshold of 0 the jittery
+#: MPPI samples of every swing count as slack and plans stop swinging (14 of 30 perception test episodes ran
+#: out of time); at −4 the learned controllers collided in 5 of 90 test episodes instead of 14, succeeding in
+#: 81 instead of 75; true-state MPPI 35/40 against 37/40 without the term (docs/results/tether.md, docs/tether.md).
+SLACK_TENSION = -4.0
+SLACK_WEIGHT = 1.0
+
 #: Environment cost weights: c_env = δ_g·dist + OFF_SCREEN_WEIGHT·OffScreen + COLLISION_WEIGHT·collision.
 COLLISION_WEIGHT = 10.0
 OFF_SCREEN_WEIGHT = 1.0

@@ -97,6 +97,47 @@ def test_uncertainty_is_beta_times_the_norm_of_the_position_std(sigma: list[floa
     assert term.item() == pytest.approx(beta * float(np.linalg.norm(sigma[:3])), rel=1e-12, abs=1e-12)
 
 
+@settings(max_examples=60, deadline=None)
+@given(
+    st.floats(0.1, 1.4) | st.floats(-1.4, -0.1),
+    st.floats(-4.0, 4.0),
+    st.floats(-1.0, 1.0),
+    st.floats(0.5, 1.0),
+    st.floats(0.3, 3.0),
+    st.floats(0.1, 1.0),
+)
+def test_tension_is_what_the_cart_feels_through_the_pole(
+    theta: float, omega: float, u: float, length: float, m_cart: float, m_pole: float
+) -> None:
+    """The mass's radial balance L·θ̇² + g·cos θ − ẍ·sin θ (the cost) equals the tension per unit mass the cart's
+    own balance m_c·ẍ = F + T·sin θ gives, with ẍ from the point-mass cart-pole's Lagrangian."""
+    s, c = np.sin(theta), np.cos(theta)
+    force = g.FORCE_GEAR * u
+    accel = (force + m_pole * s * (length * omega**2 + g.GRAVITY * c)) / (m_cart + m_pole * s**2)
+    state = [0.2, 0.2 + length * s, g.RAIL_Y - length * c, 0.3, omega]
+    later = [*state[:3], 0.3 + accel * g.CONTROL_DT, omega]  # the velocity one period later, positions held
+    z = torch.tensor([[state, later]], dtype=F64)
+    reference = (m_cart * accel - force) / (m_pole * s)
+    assert _cost().tension(z)[0, 1].item() == pytest.approx(reference, rel=1e-9, abs=1e-9)
+
+
+def test_slack_costs_its_weight_where_the_pole_would_push() -> None:
+    """A mass 60° out, pivot accelerating toward it: below the threshold once ẍ > (g·cos 60° − threshold)/sin 60°."""
+    cost = CartpoleTetherCost(tasks.Task.from_dict(TASK), "cpu", F64, slack_weight=1.5)
+    assert cost.slack_tension == g.SLACK_TENSION  # the registered threshold
+    theta = np.pi / 3
+    critical = (g.GRAVITY * np.cos(theta) - g.SLACK_TENSION) / np.sin(theta)
+    positions = [-0.8, -0.8 + np.sin(theta), -np.cos(theta)]
+    velocities = np.cumsum([0.0, 0.9 * critical, 1.1 * critical, -1.0]) * g.CONTROL_DT
+    z = torch.tensor([[[*positions, v, 0.0] for v in velocities]], dtype=F64)
+    terms = cost.terms(z, torch.zeros_like(z), torch.zeros(1, 4, 1, dtype=F64), 0.0)
+    assert terms["slack"][0].tolist() == [0.0, 0.0, 1.5, 0.0]  # the first step repeats the second's ẍ
+    off = CartpoleTetherCost(tasks.Task.from_dict(TASK), "cpu", F64, slack_weight=0.0)
+    assert off.terms(z, torch.zeros_like(z), torch.zeros(1, 4, 1, dtype=F64), 0.0)["slack"].abs().sum() == 0
+    with pytest.raises(ValueError, match="slack weight"):
+        CartpoleTetherCost(tasks.Task.from_dict(TASK), "cpu", F64, slack_weight=-1.0)
+
+
 def test_goal_state_of_every_test_task_reaches_without_touching() -> None:
     for task in tasks.test_tasks():
         cost = _cost(task)
