@@ -340,7 +340,7 @@ def main(argv: list[str] | None = None) -> int:
             continue
         first, last = (int(v) for v in args.margin_seeds.split("-"))
         block = cost_study(registry, model, dyn, header, [setting(v) for v in values.split(",")], list(range(first, last + 1)))
-        block += f"\n\nCommand: `./dev python benchmarks/tether_pairing.py --{name} {values} --margin-seeds {args.margin_seeds}`"
+        block += f"\n\nCommand: `./dev python benchmarks/tether_pairing.py --{name}={values} --margin-seeds {args.margin_seeds}`"
         print(block)
         if not args.no_write:
             DOC.write_text(_replace_block(DOC.read_text(), begin, end, block))
