@@ -21,9 +21,10 @@ How the terms are read here (and why):
 * ``slack``: SLACK_WEIGHT while the pole's tension per unit mass, ``L·θ̇² + g·cos θ − ẍ_cart·sin θ`` (the
   radial force balance of the mass on a pole whose pivot accelerates at ẍ_cart), is below SLACK_TENSION
   (−4 m/s²): there a rigid pole pushes the mass hard where the real tether goes slack and folds, so the
-  prediction, and the collision check on it, no longer hold. Not the paper's: its tether collisions came
-  from slack tethers (benchmarks/tether_collisions.py), which the cart-pole can name from its own state. ẍ_cart is the backward difference of the cart velocity over one
-  control period (the first step repeats the second's: the trajectory starts after the first action).
+  prediction, and the collision check on it, no longer hold. Not in the paper's cost: most tether collisions
+  came from slack tethers (benchmarks/tether_collisions.py), which the cart-pole can name from its own state.
+  ẍ_cart is the backward difference of the cart velocity over one control period (the first step repeats
+  the second's: the trajectory starts after the first action).
 * ``uncertainty``: β·‖σᶻ[..., :3]‖₂, the norm of the one-step standard deviation over the position
   entries (cart x, mass x, mass y). They are in metres, the unit of the distance term, so β weighs an expected
   prediction error against distance to the goal directly; velocities (m/s, rad/s) would mix units, and their
