@@ -6,6 +6,7 @@ import datetime as _dt
 import os
 import platform
 import re
+import shlex
 import sys
 from pathlib import Path
 
@@ -64,7 +65,7 @@ def write_section(title: str, body: str, file: str | Path = "performance.md") ->
 def publish(title: str, lines: list[str], file: str, load_before: float, write: bool) -> str:
     """Print a measured section with its command (this script and its arguments) and machine; with ``write``,
     replace ``## title`` in docs/<file>."""
-    command = f"./dev python benchmarks/{Path(sys.argv[0]).name} {' '.join(sys.argv[1:])}".rstrip()
+    command = f"./dev python benchmarks/{Path(sys.argv[0]).name} {shlex.join(sys.argv[1:])}".rstrip()
     body = "\n".join([*lines, *shared_footer(command, load_before, os.getloadavg()[0])])
     print(body)
     if write:
