@@ -91,15 +91,14 @@ def load_run(root: Path) -> RunRecord:
 
 
 def find_runs(path: Path) -> list[RunRecord]:
-    """The runs under ``path``: itself, those listed in its ``sweep.json``, or every run directory below it."""
+    """The runs under ``path``: itself, or those listed in its ``sweep.json`` (in grid order) and then every
+    other run directory below it (a second sweep on the same ``--out`` rewrites ``sweep.json`` with its own grid)."""
     path = Path(path)
     if RunDirectory(path).exists():
         return [load_run(path)]
     sweep = path / "sweep.json"
-    if sweep.exists():
-        dirs = [path / r["dir"] for r in json.loads(sweep.read_text())["runs"]]
-    else:
-        dirs = sorted(p.parent for p in path.rglob("config.json"))
+    listed = [path / r["dir"] for r in json.loads(sweep.read_text())["runs"]] if sweep.exists() else []
+    dirs = listed + sorted({p.parent for p in path.rglob("config.json")} - set(listed))
     runs = [load_run(d) for d in dirs if RunDirectory(d).exists()]
     if not runs:
         raise ReportError(f"{path} holds no run (no config.json in it or below it); point it at a run or sweep directory")

@@ -57,6 +57,15 @@ def test_a_run_stopped_before_its_first_evaluation_adds_no_seed(tmp_path: Path) 
     np.testing.assert_array_equal(c.count, [1, 1, 1])
 
 
+def test_runs_of_two_sweeps_on_one_out_are_all_found(tmp_path: Path) -> None:
+    """The second sweep's ``sweep.json`` lists only its grid; the first one's runs still count, listed runs first."""
+    for variant, seed in (("full", 0), ("full", 1), ("gp-mean", 0)):
+        _fake_run(tmp_path / variant / f"seed-{seed}", variant, seed, [0.5, 0.6, 0.7])
+    atomic_write_json(tmp_path / "sweep.json", {"spec": {}, "runs": [{"dir": "gp-mean/seed-0"}]})
+    runs = find_runs(tmp_path)
+    assert [(r.config["variant"], r.config["seed"]) for r in runs] == [("gp-mean", 0), ("full", 0), ("full", 1)]
+
+
 def test_sweep_report_table_figure_and_partial_runs(tmp_path: Path) -> None:
     _fake_run(tmp_path / "full" / "seed-0", "full", 0, [0.0, 0.4, 0.8])
     _fake_run(tmp_path / "full" / "seed-1", "full", 1, [0.2, 0.6, 1.0])
