@@ -12,7 +12,9 @@ seed-<s>/`` when the grid has several tasks), trains each distinct perception en
 Re-running the same command is how a stopped sweep continues: a run whose ``summary.json`` shows all its
 episodes is skipped, a run with a ``config.json`` is resumed from its last checkpoint, and a new one starts.
 Each run holds a lock on its directory while it executes, so a worker orphaned by a killed parent and the
-restarted sweep never write the same run at once.
+restarted sweep never write the same run at once. Several sweeps may share one ``OUT`` (say, a second one for
+a slower variant): each run's status is checked again when it starts, so a run another sweep finished since
+the plan is left alone and one it started is resumed (or reported busy while it runs).
 
 Workers build their plugin registry with :func:`lvspc_core.plugins.load_plugins` unless a
 ``registry_factory`` (``"module:function"``, importable in the worker) is given — the hook tests use.
@@ -265,6 +267,12 @@ def execute_run(
     with open(log, "a", buffering=1) as fh, contextlib.redirect_stdout(fh), contextlib.redirect_stderr(fh):
         print(f"--- {'resuming' if resume else 'starting'} (pid {os.getpid()}, {threads or torch.get_num_threads()} threads)")
         planned = RunConfig.model_validate(dict(config))
+        # Another sweep on the same --out may have finished or started this run since it was planned.
+        now = run_status(PlannedRun(planned.model, planned.env, planned.variant, planned.seed, planned, Path(out)))
+        if now == "done":
+            print("--- finished by another process since it was planned: nothing to do")
+            return json.loads(RunDirectory(Path(out)).summary.read_text())
+        resume = resume or now == "partial"
         # A resumed run keeps its stored configuration except where the sweep may differ (run_status checked
         # the rest): a perception_checkpoint or device given now is the one used.
         free = {k: v for k, v in config_to_dict(planned).items() if k in RESUME_FREE_FIELDS} if resume else None

@@ -23,7 +23,7 @@ from _toy_run import REGISTRY_FACTORY, SWEEP_DRIVER_SPEC, TESTS_DIR, read_lines,
 from lvspc_core import runner
 from lvspc_core.config import ConfigError, config_to_dict
 from lvspc_core.report import report
-from lvspc_core.sweep import SweepError, make_spec, parse_seeds, plan, run_status, run_sweep
+from lvspc_core.sweep import SweepError, execute_run, make_spec, parse_seeds, plan, run_status, run_sweep
 
 
 @pytest.fixture(scope="module")
@@ -131,6 +131,32 @@ def test_local_pool_sweep_shares_perception_resumes_a_stopped_run_and_skips_fini
     assert sorted(v.relative_to(out).as_posix() for v in files.videos) == sorted(
         f"videos/{r.variant}/seed-{r.seed}/episode-0001.gif" for r in runs
     )
+
+
+def test_a_run_another_sweep_started_or_finished_since_the_plan_is_continued_not_redone(
+    tmp_path: Path, cache: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Two sweeps on one --out: a run planned as new that the other one started is resumed, one it finished is
+    left alone (before, the first raised "already holds a run")."""
+    (planned,) = plan(_spec(cache, variants=["full"], seeds="0"), tmp_path / "sweep")
+    original = runner.Controller.learn
+
+    def interrupted(self: runner.Controller, data: list[Any], progress: bool) -> dict[str, Any]:
+        if len(data) == 2:
+            raise KeyboardInterrupt
+        return original(self, data, progress)
+
+    monkeypatch.setattr(runner.Controller, "learn", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        runner.run(planned.config, planned.out, toy_registry(), progress=False)
+    monkeypatch.undo()
+    assert run_status(planned) == "partial"
+
+    summary = execute_run(config_to_dict(planned.config), str(planned.out), False, REGISTRY_FACTORY)  # planned as new
+    assert [m["episode"] for m in read_lines(planned.out / "metrics.jsonl")] == [1, 2]
+    stamp = (planned.out / "summary.json").stat().st_mtime_ns
+    assert execute_run(config_to_dict(planned.config), str(planned.out), False, REGISTRY_FACTORY) == summary
+    assert (planned.out / "summary.json").stat().st_mtime_ns == stamp
 
 
 # ----------------------------------------------------------------------------------------------- ray
