@@ -23,7 +23,7 @@ from _toy_run import REGISTRY_FACTORY, SWEEP_DRIVER_SPEC, TESTS_DIR, read_lines,
 from lvspc_core import runner
 from lvspc_core.config import ConfigError, config_to_dict
 from lvspc_core.report import report
-from lvspc_core.sweep import SweepError, execute_run, make_spec, parse_seeds, plan, run_status, run_sweep
+from lvspc_core.sweep import PlannedRun, SweepError, execute_run, make_spec, parse_seeds, plan, run_status, run_sweep
 
 
 @pytest.fixture(scope="module")
@@ -81,15 +81,8 @@ def test_sweep_file_and_options_plan_the_grid(tmp_path: Path) -> None:
 # ----------------------------------------------------------------------------------------------- local pool
 
 
-def test_local_pool_sweep_shares_perception_resumes_a_stopped_run_and_skips_finished_ones(
-    tmp_path: Path, cache: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    out = tmp_path / "sweep"
-    spec = _spec(cache, variants=["full", "no-gp"], seeds="0", workers=2, run={"record_episodes": [1]})
-    runs = plan(spec, out)
-
-    # One run stopped by Ctrl-C during episode 2, as a killed sweep would leave it; the other is new.
-    stopped = runs[1]
+def _stop_during_episode_2(planned: PlannedRun, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Run ``planned`` in this process until Ctrl-C arrives during episode 2, as a killed sweep leaves a run."""
     original = runner.Controller.learn
 
     def interrupted(self: runner.Controller, data: list[Any], progress: bool) -> dict[str, Any]:
@@ -99,8 +92,20 @@ def test_local_pool_sweep_shares_perception_resumes_a_stopped_run_and_skips_fini
 
     monkeypatch.setattr(runner.Controller, "learn", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        runner.run(stopped.config, stopped.out, toy_registry(), progress=False)
+        runner.run(planned.config, planned.out, toy_registry(), progress=False)
     monkeypatch.undo()
+
+
+def test_local_pool_sweep_shares_perception_resumes_a_stopped_run_and_skips_finished_ones(
+    tmp_path: Path, cache: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out = tmp_path / "sweep"
+    spec = _spec(cache, variants=["full", "no-gp"], seeds="0", workers=2, run={"record_episodes": [1]})
+    runs = plan(spec, out)
+
+    # One run stopped by Ctrl-C during episode 2, as a killed sweep would leave it; the other is new.
+    stopped = runs[1]
+    _stop_during_episode_2(stopped, monkeypatch)
     assert [m["episode"] for m in read_lines(stopped.out / "metrics.jsonl")] == [1]
     assert run_status(stopped) == "partial" and run_status(runs[0]) == "new"
 
@@ -139,17 +144,7 @@ def test_a_run_another_sweep_started_or_finished_since_the_plan_is_continued_not
     """Two sweeps on one --out: a run planned as new that the other one started is resumed, one it finished is
     left alone (before, the first raised "already holds a run")."""
     (planned,) = plan(_spec(cache, variants=["full"], seeds="0"), tmp_path / "sweep")
-    original = runner.Controller.learn
-
-    def interrupted(self: runner.Controller, data: list[Any], progress: bool) -> dict[str, Any]:
-        if len(data) == 2:
-            raise KeyboardInterrupt
-        return original(self, data, progress)
-
-    monkeypatch.setattr(runner.Controller, "learn", interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        runner.run(planned.config, planned.out, toy_registry(), progress=False)
-    monkeypatch.undo()
+    _stop_during_episode_2(planned, monkeypatch)
     assert run_status(planned) == "partial"
 
     summary = execute_run(config_to_dict(planned.config), str(planned.out), False, REGISTRY_FACTORY)  # planned as new
