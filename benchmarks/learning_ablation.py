@@ -80,15 +80,15 @@ def main() -> None:
     load = os.getloadavg()[0]
 
     rows = []
-    nominal: dict[tuple[str, str, int], dict] = {}  # episode 0's controller: one per ensemble, settings and seed
+    nominal: dict[tuple[str, str, int], dict] = {}  # results of episode 0's controller, evaluated once per key
     for path in args.runs:
         run = FinishedRun(path)
         names = [s for s in args.settings if run.has_gp or s not in WITH_GP]
         for setting in names:
             rates, reasons = [], Counter()
             for seed in args.seeds:
-                settings = run.config.model_copy(update={"variant": "no-gp", "seed": 0}).model_dump_json()
-                key = (run.summary["perception_checkpoint"], settings, seed)
+                shared = run.config.model_copy(update={"variant": "no-gp", "seed": 0}).model_dump_json()
+                key = (run.summary["perception_checkpoint"], shared, seed)  # what episode 0's controller depends on
                 result = nominal.get(key) if setting == "nominal" else None
                 if result is None:
                     env = run.pairing.env.factory()
