@@ -21,9 +21,13 @@ class FinishedRun:
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
-        self.config = RunDirectory(self.path).load_config()
-        self.summary: dict[str, Any] = json.loads((self.path / "summary.json").read_text())
-        self.state: dict[str, Any] = torch.load(self.path / "state.pt", weights_only=False)
+        rundir = RunDirectory(self.path)
+        state = rundir.load_state()
+        if state is None or not rundir.summary.exists():
+            raise SystemExit(f"{self.path} is not a finished run (no state.pt or summary.json): finish it with `lvspc run --resume {self.path}`")
+        self.config = rundir.load_config()
+        self.summary: dict[str, Any] = json.loads(rundir.summary.read_text())
+        self.state: dict[str, Any] = state
         self.pairing: Pairing = load_plugins().pairing(self.config.model, self.config.env)
         self.ensemble: Ensemble = load_ensemble(
             Path(self.summary["perception_checkpoint"]), self.pairing.model, self.pairing.renderer.image_spec, torch.device("cpu")
