@@ -204,7 +204,9 @@ def test_objective_gradient_matches_finite_differences(objective: str) -> None:
     gp.svgp.train()
 
     def loss() -> torch.Tensor:
-        return getattr(gp, objective)(kf, data, eps, 1.0, 100)
+        if objective == "_negative_marginal":
+            return gp._negative_marginal(kf, data, 1.0, 100)
+        return gp._negative_elbo(kf, data, eps, 1.0, 100)
 
     params = [
         gp.svgp.covar_module.raw_outputscale,
@@ -228,32 +230,30 @@ def test_objective_gradient_matches_finite_differences(objective: str) -> None:
 
 
 def test_marginal_objective_equals_the_kalman_likelihood() -> None:
-    """On a linear-Gaussian model with constant Q the objective is −log N(y_2:W | y_1) in closed (batch) form."""
+    """On a linear-Gaussian model with constant Q the objective is −log N(μʸ_2:W | μʸ_1) in closed (batch) form."""
     gp = _random_posterior(1, 1, 8, free_mean=False, seed=5)
     with torch.no_grad():  # lengthscales far beyond the data: Q(z, u) is one constant
         gp.svgp.covar_module.base_kernel.lengthscale = torch.full((1, 1, 2), 1e5, dtype=F64)
     gp._refresh_cache()
     data = _Windows.cut(_region_data(3, 0.05, 0.0)[:2], 8, torch.device("cpu")).take(torch.arange(3))
     assert bool(data.mask.all())
-    eps = torch.randn(2, *data.mu_y.shape, generator=torch.Generator().manual_seed(4), dtype=F64)
     kf = GPUKF(_one_d, 1, FilterConfig(), None, state_dim=1)
     with torch.no_grad():
-        got = float(gp._negative_marginal(kf, data, eps, 1.0, 100))
+        got = float(gp._negative_marginal(kf, data, 1.0, 100))
 
     q = float(gp.variance(torch.zeros(1, 1, dtype=F64), torch.zeros(1, 1, dtype=F64))[0, 0]) + FilterConfig().process_noise_floor
-    y = (data.mu_y + data.var_y.sqrt() * eps)[..., 0].numpy()  # [S, B, W]
+    y = data.mu_y[..., 0].numpy()  # [B, W]
     r = data.var_y[..., 0].numpy()
     u = data.u[..., 0].numpy()
     total, count = 0.0, 0
-    for s in range(y.shape[0]):
-        for b in range(y.shape[1]):
-            # z_1 ~ N(y_1, r_1) (the filter's first belief), z_t = z_1 + DT·Σu + Σw, y_t = z_t + v_t
-            mean = y[s, b, 0] + DT * np.cumsum(u[b, :-1])
-            steps = np.arange(1, y.shape[2])
-            cov = r[b, 0] + q * np.minimum.outer(steps, steps) + np.diag(r[b, 1:])
-            total += scipy.stats.multivariate_normal(mean, cov).logpdf(y[s, b, 1:])
-            count += len(steps)
-    want = -total / count + float(inducing_kl(gp.svgp).sum()) / 100
+    for b in range(y.shape[0]):
+        # z_1 ~ N(y_1, r_1) (the filter's first belief), z_t = z_1 + DT·Σu + Σw, y_t = z_t + v_t
+        mean = y[b, 0] + DT * np.cumsum(u[b, :-1])
+        steps = np.arange(1, y.shape[1])
+        cov = r[b, 0] + q * np.minimum.outer(steps, steps) + np.diag(r[b, 1:])
+        total += scipy.stats.multivariate_normal(mean, cov).logpdf(y[b, 1:])
+        count += len(steps)
+    want = -total / count + float(inducing_kl(gp.svgp).sum().detach()) / 100
     assert got == pytest.approx(want, rel=1e-7, abs=1e-9)
 
 
@@ -262,21 +262,24 @@ def _double_integrator(z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
     return torch.stack([z[..., 0] + DT * z[..., 1], z[..., 1] + DT * u[..., 0]], dim=-1)
 
 
-def test_marginal_objective_recovers_q_on_an_unobserved_state() -> None:
-    """True system: the double integrator plus N(0, 0.05²) on the unobserved velocity only. The marginal
-    objective learns √Q_v ≈ 0.05 (and Q_p at the floor); the filtering ELBO, measured the same way, learns
-    √Q_v ≈ 0.3-0.45, growing with iterations (docs/results/tether.md)."""
+@pytest.mark.parametrize("observation_std", [0.01, 0.05])
+def test_marginal_objective_recovers_q_on_an_unobserved_state(observation_std: float) -> None:
+    """True system: the double integrator plus N(0, 0.05²) on the unobserved velocity only, observed with
+    the noise the ensemble reports (σʸ). The marginal objective learns √Q_v ≈ 0.05 and leaves Q_p near the
+    floor, also when σʸ is as large as the velocity noise: σʸ is observation noise, not model error. (Averaged
+    over samples of y, it learned √Q_p ≈ σʸ and √Q_v ≈ 0.1 at σʸ = 0.05; the filtering ELBO, measured the same
+    way at σʸ = 0.01, √Q_v ≈ 0.3-0.45, growing with iterations: docs/results/tether.md.)"""
     rng = np.random.default_rng(0)
     trajs = []
     for _ in range(10):
         p, v, mus, us = rng.uniform(-1, 1), 0.0, [], []
         for _ in range(30):
             u = float(np.clip(-3 * p - 2 * v + rng.normal(0, 2.0), -5, 5))
-            mus.append([p + rng.normal(0, 0.01)])
+            mus.append([p + rng.normal(0, observation_std)])
             us.append([u])
             p, v = p + DT * v, v + DT * u + rng.normal(0, 0.05)
-        trajs.append(Trajectory(np.array(mus), np.full((30, 1), 1e-4), np.array(us)))
-    cfg = GPConfig(inducing_points=24, iterations=100, window=15, batch_windows=16, observation_samples=2)
+        trajs.append(Trajectory(np.array(mus), np.full((30, 1), observation_std**2), np.array(us)))
+    cfg = GPConfig(inducing_points=24, iterations=300, window=15, batch_windows=16)
     assert cfg.objective == "marginal"
     gp = TransitionGP.create(2, 1, cfg, False, "cpu", F64)
     gp.fit(trajs, _double_integrator, FilterConfig(), 1.0, torch.Generator().manual_seed(0))
@@ -284,4 +287,4 @@ def test_marginal_objective_recovers_q_on_an_unobserved_state() -> None:
     u = torch.randn(500, 1, generator=torch.Generator().manual_seed(2), dtype=F64)
     std = gp.variance(z, u).mean(0).sqrt()
     assert 0.05 / 1.5 < float(std[1]) < 0.05 * 1.5, std
-    assert float(std[0]) < 0.02, std  # no noise on p: Q_p stays near zero
+    assert float(std[0]) < 0.6 * observation_std + 0.005, std  # no noise on p: Q_p well below σʸ

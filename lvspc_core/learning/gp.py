@@ -26,15 +26,16 @@ exactly the Q the filter uses (evaluating Q at every sigma point would cost 2n +
 step for a correction that vanishes as q(z_{t−1}) narrows). Gradients flow through the filter into Q.
 
 **The default objective is not this ELBO** (``GPConfig.objective = "marginal"``): it is the quantity the
-ELBO bounds, the paper's ``log p(y_1:T | u_1:T)``, evaluated by the GP-UKF's innovations,
-``Σ_t log N(y_t | C μ_t|t−1, C P_t|t−1 Cᵀ + diag σʸ²_t)`` (exact for a linear-Gaussian model). Why: with
+ELBO bounds, the paper's ``log p(y_1:T | u_1:T)``, evaluated by the GP-UKF's innovations at the ensemble's
+means, ``Σ_t log N(μʸ_t | C μ_t|t−1, C P_t|t−1 Cᵀ + diag σʸ²_t)`` (exact for a linear-Gaussian model). Why: with
 q(z_t) the *filtering* distribution, the ELBO hardly constrains Q on unobserved states. A larger Q there
 widens q(z_t) as much as the prior, so the KL term does not grow, while the filter follows the observations
 more closely. Measured: on a double integrator with a true √Q_v = 0.05, the ELBO learns √Q_v = 0.28–0.45 (more
 with more iterations), the marginal objective 0.04–0.056. On tether data, the ELBO gives √Q = 0.63 m/s and
 0.85 rad/s per step on the velocities, and mean normalised innovations of 0.05–0.13 (0.3–0.75 with Q at its
 floor; ~1 is consistent); the marginal objective gives 0.07–0.09 and 0.17–0.40 (docs/results/tether.md).
-``"elbo"`` keeps the paper's objective.
+``"elbo"`` keeps the paper's objective. The marginal is *not* averaged over samples of y: see
+:meth:`TransitionGP._negative_marginal` for why that would make Q absorb the ensemble's own σʸ.
 
 Trajectories are cut into windows of ``GPConfig.window`` steps (overlapping by one step, so every transition
 is in some window); each Adam step uses ``GPConfig.batch_windows`` random windows, so one fit costs the same
@@ -484,10 +485,15 @@ class TransitionGP(torch.nn.Module, TransitionModel):
             means.append(belief.mean)
         return torch.stack(means, dim=1)
 
-    def _sampled_windows(self, kf: GPUKF, batch: _Windows, eps: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """Point the filter at the current posterior; ``y = μʸ + σʸ ε`` with its σʸ², u and mask, ``[S, B, W, ·]``."""
+    def _filter_inputs(
+        self, kf: GPUKF, batch: _Windows, eps: Tensor | None
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Point the filter at the current posterior; y, σʸ², u and mask as ``[S, B, W, ·]``.
+
+        ``y = μʸ + σʸ ε`` for samples ``eps[S, B, W, m]``, or ``y = μʸ`` (S = 1) for ``eps=None``.
+        """
         kf.transition = _LiveTransition(self, posterior_terms(self.svgp, self.free_mean))
-        y = batch.mu_y + batch.var_y.sqrt() * eps
+        y = batch.mu_y.unsqueeze(0) if eps is None else batch.mu_y + batch.var_y.sqrt() * eps
         var_y = batch.var_y.expand_as(y)
         u = batch.u.expand(y.shape[0], *batch.u.shape)
         mask = batch.mask.to(_FIT_DTYPE).expand(y.shape[:-1])
@@ -497,7 +503,7 @@ class TransitionGP(torch.nn.Module, TransitionModel):
         self, kf: GPUKF, batch: _Windows, eps: Tensor, unobserved_std: float, data_size: int
     ) -> Tensor:
         """−ELBO per data point for one minibatch of windows and reparameterised samples ``eps[S, B, W, m]``."""
-        y, var_y, u, mask = self._sampled_windows(kf, batch, eps)
+        y, var_y, u, mask = self._filter_inputs(kf, batch, eps)
         m = kf.observation_dim
         belief = kf.initial_belief(y[..., 0, :], var_y[..., 0, :], unobserved_std)
         total = -_gaussian_kl_to_standard(belief) * mask[..., 0]
@@ -521,16 +527,21 @@ class TransitionGP(torch.nn.Module, TransitionModel):
         kl_gamma = inducing_kl(self.svgp).sum()
         return -(total.sum() / steps) + kl_gamma / data_size
 
-    def _negative_marginal(
-        self, kf: GPUKF, batch: _Windows, eps: Tensor, unobserved_std: float, data_size: int
-    ) -> Tensor:
-        """−log p(y_2:W | y_1, u) per data point, by the filter's innovations, for sampled ``y`` as above.
+    def _negative_marginal(self, kf: GPUKF, batch: _Windows, unobserved_std: float, data_size: int) -> Tensor:
+        """−log p(y_2:W | y_1, u) per data point, by the filter's innovations at ``y = μʸ``.
 
-        ``log p(y_t | y_<t) = log N(y_t | C μ_t|t−1, C P_t|t−1 Cᵀ + diag σʸ²_t)``: exact for a linear-Gaussian
+        ``log p(y_t | y_<t) = log N(μʸ_t | C μ_t|t−1, C P_t|t−1 Cᵀ + diag σʸ²_t)``: exact for a linear-Gaussian
         model, the UKF's approximation otherwise. Unlike the filtering ELBO, too large a Q costs here: it
         widens every later innovation's covariance, also through unobserved states that feed the observed ones.
+
+        The ensemble's N(μʸ, σʸ²) is already in the likelihood, as observation noise, so y is not sampled.
+        Averaging over samples ``y = μʸ + σʸ ε`` would give ``log N(μʸ | m, S) − ½ tr(S⁻¹ diag σʸ²)``, counting
+        σʸ² twice: that bound grows with S, so Q would absorb the whole innovation power, σʸ² included, in every
+        state. Measured with σʸ = σ of the true observation noise and a true √Q = (0, 0.05) on a double
+        integrator (100 Adam steps): sampled, √Q_p ≈ σʸ (0.011 / 0.032 / 0.052 for σʸ = 0.01 / 0.03 / 0.05) and
+        √Q_v 0.049 / 0.075 / 0.097; at μʸ, √Q_p 0.007 / 0.014 / 0.022 and √Q_v 0.047 / 0.071 / 0.090.
         """
-        y, var_y, u, mask = self._sampled_windows(kf, batch, eps)
+        y, var_y, u, mask = self._filter_inputs(kf, batch, None)
         m = kf.observation_dim
         belief = kf.initial_belief(y[..., 0, :], var_y[..., 0, :], unobserved_std)
         total = y.new_zeros(y.shape[:-2])
@@ -596,7 +607,6 @@ class TransitionGP(torch.nn.Module, TransitionModel):
         optimiser = torch.optim.Adam(params, lr=cfg.lr)
         batch = min(cfg.batch_windows, data.mask.shape[0])
         data_size = max(1, int(data.mask.sum()))
-        objective = self._negative_marginal if cfg.objective == "marginal" else self._negative_elbo
         losses: list[float] = []
         self.svgp.train()
         steps = range(cfg.iterations)
@@ -607,10 +617,13 @@ class TransitionGP(torch.nn.Module, TransitionModel):
         for _ in steps:
             index = torch.randperm(data.mask.shape[0], generator=generator)[:batch].to(self.device)
             chosen = data.take(index)
-            shape = (cfg.observation_samples, *chosen.mu_y.shape)
-            eps = torch.randn(shape, generator=generator, dtype=_FIT_DTYPE).to(self.device)
             optimiser.zero_grad(set_to_none=True)
-            loss = objective(kf, chosen, eps, unobserved_std, data_size)
+            if cfg.objective == "marginal":
+                loss = self._negative_marginal(kf, chosen, unobserved_std, data_size)
+            else:
+                shape = (cfg.observation_samples, *chosen.mu_y.shape)
+                eps = torch.randn(shape, generator=generator, dtype=_FIT_DTYPE).to(self.device)
+                loss = self._negative_elbo(kf, chosen, eps, unobserved_std, data_size)
             loss.backward()
             optimiser.step()
             losses.append(float(loss.detach()))
