@@ -111,6 +111,7 @@ def test_state_dict_round_trip_and_unfitted_error() -> None:
     fresh.load_state_dict(gp.state_dict())
     torch.testing.assert_close(fresh.variance(z, u), gp.variance(z, u), rtol=0, atol=0)
     torch.testing.assert_close(fresh.mean_correction(z, u), gp.mean_correction(z, u), rtol=0, atol=0)
+    assert not fresh.svgp.training  # restored to predict, as fit() leaves a GP
     assert isinstance(fresh, TransitionModel)
 
 

@@ -451,6 +451,7 @@ class TransitionGP(torch.nn.Module, TransitionModel):
 
     def load_state_dict(self, state_dict: Mapping[str, Any], strict: bool = True, assign: bool = False) -> Any:
         result = super().load_state_dict(state_dict, strict=strict, assign=assign)
+        self.svgp.eval()  # as fit() leaves it: a restored GP is one to predict with
         self._refresh_cache()
         return result
 
@@ -536,8 +537,8 @@ class TransitionGP(torch.nn.Module, TransitionModel):
 
         The ensemble's N(μʸ, σʸ²) is already in the likelihood, as observation noise, so y is not sampled.
         Averaging over samples ``y = μʸ + σʸ ε`` would give ``log N(μʸ | m, S) − ½ tr(S⁻¹ diag σʸ²)``, counting
-        σʸ² twice: that bound grows with S, so Q would absorb the whole innovation power, σʸ² included, in every
-        state. Measured with σʸ = σ of the true observation noise and a true √Q = (0, 0.05) on a double
+        σʸ² twice. Per dimension its optimum is ``C P Cᵀ = (μʸ − C μ)²``, the whole innovation power, where the
+        exact one is its excess over σʸ²: the sampled objective puts into Q what σʸ already explains. Measured with σʸ = σ of the true observation noise and a true √Q = (0, 0.05) on a double
         integrator (100 Adam steps): sampled, √Q_p ≈ σʸ (0.011 / 0.032 / 0.052 for σʸ = 0.01 / 0.03 / 0.05) and
         √Q_v 0.049 / 0.075 / 0.097; at μʸ, √Q_p 0.007 / 0.014 / 0.022 and √Q_v 0.047 / 0.071 / 0.090.
         """
