@@ -28,14 +28,15 @@ step for a correction that vanishes as q(z_{t−1}) narrows). Gradients flow thr
 **The default objective is not this ELBO** (``GPConfig.objective = "marginal"``): it is the quantity the
 ELBO bounds, the paper's ``log p(y_1:T | u_1:T)``, evaluated by the GP-UKF's innovations at the ensemble's
 means, ``Σ_t log N(μʸ_t | C μ_t|t−1, C P_t|t−1 Cᵀ + diag σʸ²_t)`` (exact for a linear-Gaussian model).
-Why: with q(z_t) the *filtering* distribution, the ELBO hardly constrains Q on unobserved states. A larger Q there
-widens q(z_t) as much as the prior, so the KL term does not grow, while the filter follows the observations
-more closely. Measured: on a double integrator with a true √Q_v = 0.05, the ELBO learns √Q_v = 0.28–0.45 (more
-with more iterations), the marginal objective 0.04–0.056. On tether data, the ELBO gives √Q = 0.63 m/s and
-0.85 rad/s per step on the velocities, and mean normalised innovations of 0.05–0.13 (0.3–0.75 with Q at its
-floor; ~1 is consistent); the marginal objective, then averaged over samples of y, 0.07–0.09 and 0.17–0.40
-(docs/results/tether.md). ``"elbo"`` keeps the paper's objective. The marginal is *not* averaged over
-samples of y: see :meth:`TransitionGP._negative_marginal` for why that would make Q absorb the ensemble's σʸ.
+Why: with q(z_t) the *filtering* distribution, the ELBO hardly constrains Q on unobserved states. A larger Q
+there widens q(z_t) as much as the prior, so the KL term does not grow, while the filter follows the
+observations more closely. Measured: on a double integrator with a true √Q_v = 0.05, the ELBO learns √Q_v =
+0.28–0.45 (more with more iterations), the marginal objective 0.04–0.056. On tether data, the ELBO gives √Q =
+0.63 m/s and 0.85 rad/s per step on the velocities, and mean normalised innovations of 0.05–0.13 (0.3–0.75
+with Q at its floor; ~1 is consistent); the marginal objective, then averaged over samples of y, 0.07–0.09 and
+0.17–0.40 (docs/results/tether.md). ``"elbo"`` keeps the paper's objective. The marginal is *not* averaged
+over samples of y: see :meth:`TransitionGP._negative_marginal` for why that would make Q absorb the ensemble's
+σʸ.
 
 Trajectories are cut into windows of ``GPConfig.window`` steps (overlapping by one step, so every transition
 is in some window); each Adam step uses ``GPConfig.batch_windows`` random windows, so one fit costs the same
@@ -538,8 +539,9 @@ class TransitionGP(torch.nn.Module, TransitionModel):
         The ensemble's N(μʸ, σʸ²) is already in the likelihood, as observation noise, so y is not sampled.
         Averaging over samples ``y = μʸ + σʸ ε`` would give ``log N(μʸ | m, S) − ½ tr(S⁻¹ diag σʸ²)``, counting
         σʸ² twice. Per dimension its optimum is ``C P Cᵀ = (μʸ − C μ)²``, the whole innovation power, where the
-        exact one is its excess over σʸ²: the sampled objective puts into Q what σʸ already explains. Measured with σʸ = σ of the true observation noise and a true √Q = (0, 0.05) on a double
-        integrator (100 Adam steps): sampled, √Q_p ≈ σʸ (0.011 / 0.032 / 0.052 for σʸ = 0.01 / 0.03 / 0.05) and
+        exact one is its excess over σʸ²: the sampled objective puts into Q what σʸ already explains.
+        Measured with σʸ = σ of the true observation noise and a true √Q = (0, 0.05) on a double integrator
+        (100 Adam steps): sampled, √Q_p ≈ σʸ (0.011 / 0.032 / 0.052 for σʸ = 0.01 / 0.03 / 0.05) and
         √Q_v 0.049 / 0.075 / 0.097; at μʸ, √Q_p 0.007 / 0.014 / 0.022 and √Q_v 0.047 / 0.071 / 0.090.
         """
         y, var_y, u, mask = self._filter_inputs(kf, batch, None)
