@@ -1,4 +1,5 @@
-"""Shared by the benchmarks: bring a finished run's controller back, to evaluate it under other settings."""
+"""Shared by the benchmarks: bring a finished run's controller back, to evaluate it under other settings, and
+record the env's info beside each decision."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from lvspc_core.config import RunConfig
@@ -44,3 +46,24 @@ class FinishedRun:
         controller = Controller(self.pairing, config, ensemble or self.ensemble, torch.device("cpu"), torch.float32)
         controller.load_state_dict({**self.state["controller"], "generator": torch.Generator().manual_seed(seed).get_state()})
         return controller
+
+
+class Observed:
+    """Keeps the env's info of every reset and step, so each decision pairs with the true state it acted on."""
+
+    def __init__(self, env: Any) -> None:
+        self.env = env
+        self.infos: list[dict[str, Any]] = []
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.env, name)
+
+    def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        self.infos = [info]
+        return obs, info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.infos.append(info)
+        return obs, reward, terminated, truncated, info

@@ -40,7 +40,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import publish  # noqa: E402
-from _runs import FinishedRun  # noqa: E402
+from _runs import FinishedRun, Observed  # noqa: E402
 
 from lvspc_core.runner import evaluation_seed  # noqa: E402
 from lvspc_tether import shapes  # noqa: E402
@@ -51,27 +51,6 @@ from lvspc_tether.tasks import Task  # noqa: E402
 CLASSES = ("bent", "unforeseen", "foreseen")
 #: Decisions before the touch whose plans' σᶻ are averaged.
 LAST_PLANS = 5
-
-
-class Observed:
-    """Keeps the env's info of every reset and step, so each decision pairs with the true state it acted on."""
-
-    def __init__(self, env: Any) -> None:
-        self.env = env
-        self.infos: list[dict[str, Any]] = []
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.env, name)
-
-    def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
-        obs, info = self.env.reset(**kwargs)
-        self.infos = [info]
-        return obs, info
-
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        self.infos.append(info)
-        return obs, reward, terminated, truncated, info
 
 
 def sigma_norm(frame: dict[str, Any], entries: tuple[int, ...]) -> float:
