@@ -11,11 +11,13 @@ import numpy as np
 import torch
 
 from lvspc_core.config import RunConfig
+from lvspc_core.learning.gp import TransitionGP
 from lvspc_core.perception.ensemble import Ensemble, load_ensemble
 from lvspc_core.plugins import load_plugins
 from lvspc_core.results import RunDirectory
 from lvspc_core.runner import Controller
-from lvspc_core.specs import Pairing
+from lvspc_core.specs import Pairing, SimpleModel
+from lvspc_core.trajectory import Trajectory
 
 
 class FinishedRun:
@@ -46,6 +48,16 @@ class FinishedRun:
         controller = Controller(self.pairing, config, ensemble or self.ensemble, torch.device("cpu"), torch.float32)
         controller.load_state_dict({**self.state["controller"], "generator": torch.Generator().manual_seed(seed).get_state()})
         return controller
+
+
+def fit_gp(model: SimpleModel, config: RunConfig, dynamics: Any, data: list[Trajectory], objective: str, seed: int) -> TransitionGP:
+    """A transition GP fitted afresh (float64, CPU) on ``data`` with ``objective``, the other settings ``config``'s."""
+    gp = TransitionGP.create(
+        model.state_dim, model.control_dim, config.gp.model_copy(update={"objective": objective}),
+        free_mean=config.variant == "gp-mean", device=torch.device("cpu"), dtype=torch.float64,
+    )
+    gp.fit(data, dynamics, config.filter, model.unobserved_initial_std, torch.Generator().manual_seed(seed))
+    return gp
 
 
 class Observed:

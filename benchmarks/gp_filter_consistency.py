@@ -29,9 +29,10 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import publish  # noqa: E402
+from _runs import fit_gp  # noqa: E402
 
 from lvspc_core.filtering.gpukf import GPUKF  # noqa: E402
-from lvspc_core.learning.gp import TransitionGP, TransitionModel  # noqa: E402
+from lvspc_core.learning.gp import TransitionModel  # noqa: E402
 from lvspc_core.plugins import load_plugins  # noqa: E402
 from lvspc_core.results import RunDirectory  # noqa: E402
 from lvspc_core.symbolic import SymbolicDynamics  # noqa: E402
@@ -90,12 +91,8 @@ def main(argv: list[str] | None = None) -> int:
 
     rows: list[tuple[str, TransitionModel | None, float]] = [("none (Q at the floor)", None, 0.0)]
     for objective in args.objectives.split(","):
-        gp = TransitionGP.create(
-            model.state_dim, model.control_dim, cfg.gp.model_copy(update={"objective": objective}),
-            free_mean=cfg.variant == "gp-mean", device=torch.device("cpu"), dtype=F64,
-        )
         tick = time.perf_counter()
-        gp.fit(data, dynamics, cfg.filter, model.unobserved_initial_std, torch.Generator().manual_seed(args.seed))
+        gp = fit_gp(model, cfg, dynamics, data, objective, args.seed)
         rows.append((f"`{objective}`", gp, time.perf_counter() - tick))
 
     lines = [

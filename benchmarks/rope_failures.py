@@ -38,7 +38,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import publish  # noqa: E402
-from _runs import FinishedRun, Observed  # noqa: E402
+from _runs import FinishedRun, Observed, fit_gp  # noqa: E402
 
 from lvspc_core.learning.gp import TransitionGP  # noqa: E402
 from lvspc_core.runner import evaluation_seed  # noqa: E402
@@ -67,16 +67,10 @@ def auc(positive: np.ndarray, negative: np.ndarray) -> float:
 
 def refit_gp(run: FinishedRun, objective: str, seed: int) -> TransitionGP:
     """A GP fitted with ``objective`` on the run's D and final ρ, its other settings the run's."""
-    model = run.pairing.model
-    dyn = SymbolicDynamics.from_model(model)
+    dyn = SymbolicDynamics.from_model(run.pairing.model)
     rho = torch.as_tensor(np.asarray(run.state["controller"]["rho"]), dtype=F64)
     data = [Trajectory.from_dict(d) if isinstance(d, dict) else d for d in run.state["data"]]
-    gp = TransitionGP.create(
-        model.state_dim, model.control_dim, run.config.gp.model_copy(update={"objective": objective}),
-        free_mean=run.config.variant == "gp-mean", device=torch.device("cpu"), dtype=F64,
-    )
-    gp.fit(data, lambda z, u: dyn(z, u, rho), run.config.filter, model.unobserved_initial_std, torch.Generator().manual_seed(seed))
-    return gp
+    return fit_gp(run.pairing.model, run.config, lambda z, u: dyn(z, u, rho), data, objective, seed)
 
 
 def in_collision(cost: Any, z: np.ndarray) -> bool:
