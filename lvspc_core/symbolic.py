@@ -170,12 +170,39 @@ def generate_torch_source(function: ca.Function, name: str = "dynamics") -> str:
 
 
 def compile_torch(function: ca.Function, name: str = "dynamics") -> Callable[..., torch.Tensor]:
-    source = generate_torch_source(function, name)
+    return _exec_source(generate_torch_source(function, name), name)
+
+
+def _fresh_copy(fn: Callable[..., torch.Tensor]) -> Callable[..., torch.Tensor]:
+    """A new function object, with its own code object, from the source of a generated function."""
+    return _exec_source(fn.__lvspc_source__, fn.__name__)  # type: ignore[attr-defined]
+
+
+def _exec_source(source: str, name: str) -> Callable[..., torch.Tensor]:
     namespace: dict[str, object] = {"torch": torch}
     exec(compile(source, f"<lvspc generated {name}>", "exec"), namespace)  # noqa: S102 - our own generated code
     fn = namespace[name]
     fn.__lvspc_source__ = source  # type: ignore[attr-defined]
     return fn  # type: ignore[return-value]
+
+
+def _compile(fn: Callable[..., torch.Tensor]) -> Callable[..., torch.Tensor]:
+    return torch.compile(fn, dynamic=True)
+
+
+def _call_kind(z: torch.Tensor, u: torch.Tensor, rho: torch.Tensor) -> tuple[object, ...]:
+    """What dynamo's guards on a call of the generated function mostly tell apart (see ``fused``)."""
+    return (
+        torch.is_inference_mode_enabled(),
+        torch.is_grad_enabled(),
+        torch.get_num_threads(),
+        z.dtype,
+        z.device,
+        z.dim(),
+        rho.dim(),
+        z.requires_grad or u.requires_grad or rho.requires_grad,
+        z.is_inference(),
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -211,15 +238,23 @@ class SymbolicDynamics:
         autograd or not), 15–75 s cold and a few seconds from inductor's on-disk cache. Where inductor cannot
         compile (no C++ compiler on CPU, ...), it warns once and falls back to the eager function: the
         numbers are the same either way, only slower.
+
+        Every kind (:func:`_call_kind`) gets its own copy of the generated function, so its own dynamo cache:
+        dynamo keeps at most ``recompile_limit`` (8) graphs per code object and runs every later kind
+        eagerly, and one run's filter, MPPI, evaluation and GP fit (inference mode or not, with or without
+        autograd, float32 or float64, 1 to 4 dimensions, 1 or 2 threads) passed 8 within its first episodes.
         """
-        compiled = torch.compile(self._torch, dynamic=True)
+        compiled: dict[tuple[object, ...], Callable[..., torch.Tensor]] = {}
         state = {"eager": False}
 
         def call(z: torch.Tensor, u: torch.Tensor, rho: torch.Tensor) -> torch.Tensor:
             args = self._inputs(z, u, rho)
             if not state["eager"]:
+                kind = _call_kind(*args)
+                if kind not in compiled:
+                    compiled[kind] = _compile(_fresh_copy(self._torch))
                 try:
-                    return compiled(*args)
+                    return compiled[kind](*args)
                 except torch._dynamo.exc.BackendCompilerFailed as exc:
                     cause = getattr(exc, "inner_exception", None) or exc
                     warnings.warn(

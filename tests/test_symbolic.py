@@ -199,3 +199,39 @@ def test_fused_dynamics_without_a_compiler_warn_once_and_run_eagerly(monkeypatch
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # once only: later calls go straight to the eager function
         torch.testing.assert_close(dyn.fused(z, u, rho), dyn(z, u, rho), rtol=0, atol=0)
+
+
+@_TORCH_COMPILE_WARNINGS
+def test_fused_dynamics_compile_every_input_kind_within_dynamos_recompile_limit(monkeypatch):
+    """Each kind of call (dtype, rank, autograd, inference mode, threads) stays compiled, never eager.
+
+    dynamo keeps at most ``recompile_limit`` graphs per code object and silently runs every later kind
+    eagerly; a quick run reached 9 kinds. The limit is set to 1 here, so one shared code object would fail.
+    """
+    import dataclasses
+
+    from torch._dynamo.utils import counters
+
+    import lvspc_core.symbolic as symbolic
+
+    monkeypatch.setattr(symbolic, "_compile", lambda fn: torch.compile(fn, backend="eager", dynamic=True))
+    dyn = SymbolicDynamics.from_model(dataclasses.replace(_model(), name="test_kinds"))
+    rng = np.random.default_rng(5)
+    counters.clear()
+    with torch._dynamo.config.patch(recompile_limit=1):
+        for dtype in (torch.float32, torch.float64):
+            for batch in ((7,), (5, 7), (3, 5, 7)):
+                z = torch.tensor(rng.normal(size=(*batch, 4)), dtype=dtype)
+                u = torch.tensor(rng.normal(size=(*batch, 1)), dtype=dtype)
+                rho = torch.tensor([0.8, 0.25], dtype=dtype)
+                with torch.inference_mode():
+                    torch.testing.assert_close(dyn.fused(z, u, rho), dyn(z, u, rho), rtol=0, atol=0)
+                with torch.no_grad():
+                    torch.testing.assert_close(dyn.fused(z, u, rho), dyn(z, u, rho), rtol=0, atol=0)
+                zg = z.clone().requires_grad_(True)
+                (gf,) = torch.autograd.grad(dyn.fused(zg, u, rho).sum(), zg)
+                (ge,) = torch.autograd.grad(dyn(zg, u, rho).sum(), zg)
+                torch.testing.assert_close(gf, ge, rtol=0, atol=0)
+    limited = [reason for reason in counters["unimplemented"] if "recompile limit" in reason.lower()]
+    assert not limited, limited
+    assert counters["stats"]["unique_graphs"] >= 18  # 6 shapes × 3 modes, each compiled
