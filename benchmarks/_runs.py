@@ -4,6 +4,7 @@ record the env's info beside each decision."""
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,7 @@ from lvspc_core.plugins import load_plugins
 from lvspc_core.results import RunDirectory
 from lvspc_core.runner import Controller
 from lvspc_core.specs import Pairing, SimpleModel
+from lvspc_core.symbolic import SymbolicDynamics
 from lvspc_core.trajectory import Trajectory
 
 
@@ -48,6 +50,18 @@ class FinishedRun:
         controller = Controller(self.pairing, config, ensemble or self.ensemble, torch.device("cpu"), torch.float32)
         controller.load_state_dict({**self.state["controller"], "generator": torch.Generator().manual_seed(seed).get_state()})
         return controller
+
+
+def stored_data(state: dict[str, Any]) -> list[Trajectory]:
+    """The episodes D of a run's stored state."""
+    return [Trajectory.from_dict(d) if isinstance(d, dict) else d for d in state["data"]]
+
+
+def learned_dynamics(model: SimpleModel, state: dict[str, Any]) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    """The simple model's dynamics at the run's final ρ, in float64 (as the GP fits run)."""
+    dyn = SymbolicDynamics.from_model(model)
+    rho = torch.as_tensor(np.asarray(state["controller"]["rho"]), dtype=torch.float64)
+    return lambda z, u: dyn(z, u, rho)
 
 
 def fit_gp(model: SimpleModel, config: RunConfig, dynamics: Any, data: list[Trajectory], objective: str, seed: int) -> TransitionGP:

@@ -29,13 +29,12 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import publish  # noqa: E402
-from _runs import fit_gp  # noqa: E402
+from _runs import fit_gp, learned_dynamics, stored_data  # noqa: E402
 
 from lvspc_core.filtering.gpukf import GPUKF  # noqa: E402
 from lvspc_core.learning.gp import TransitionModel  # noqa: E402
 from lvspc_core.plugins import load_plugins  # noqa: E402
 from lvspc_core.results import RunDirectory  # noqa: E402
-from lvspc_core.symbolic import SymbolicDynamics  # noqa: E402
 from lvspc_core.trajectory import Trajectory  # noqa: E402
 
 F64 = torch.float64
@@ -78,13 +77,8 @@ def main(argv: list[str] | None = None) -> int:
     state = torch.load(args.run / "state.pt", weights_only=False)
     registry = load_plugins()
     model = registry.model(cfg.model)
-    dyn = SymbolicDynamics.from_model(model)
-    rho = torch.as_tensor(np.asarray(state["controller"]["rho"]), dtype=F64)
-
-    def dynamics(z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        return dyn(z, u, rho)
-
-    data = [Trajectory.from_dict(d) if isinstance(d, dict) else d for d in state["data"]]
+    dynamics = learned_dynamics(model, state)
+    data = stored_data(state)
     transitions = sum(len(t) - 1 for t in data)
     names = list(model.state_names)
     observed = names[: model.observation_dim]
@@ -108,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     header = [
         f"Data: D of `{args.run}` ({cfg.variant}, seed {cfg.seed}, {len(data)} episodes, {transitions} "
-        f"transitions), final ρ = [{_fmt(rho.numpy())}]; each GP refitted on all of D with `{cfg.preset}` "
+        f"transitions), final ρ = [{_fmt(np.asarray(state['controller']['rho']))}]; each GP refitted on all of D with `{cfg.preset}` "
         f"settings ({cfg.gp.iterations} iterations, {cfg.gp.inducing_points} inducing points).",
         "",
     ]

@@ -38,12 +38,10 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import publish  # noqa: E402
-from _runs import FinishedRun, Observed, fit_gp  # noqa: E402
+from _runs import FinishedRun, Observed, fit_gp, learned_dynamics, stored_data  # noqa: E402
 
 from lvspc_core.learning.gp import TransitionGP  # noqa: E402
 from lvspc_core.runner import evaluation_seed  # noqa: E402
-from lvspc_core.symbolic import SymbolicDynamics  # noqa: E402
-from lvspc_core.trajectory import Trajectory  # noqa: E402
 
 F64 = torch.float64
 
@@ -67,10 +65,8 @@ def auc(positive: np.ndarray, negative: np.ndarray) -> float:
 
 def refit_gp(run: FinishedRun, objective: str, seed: int) -> TransitionGP:
     """A GP fitted with ``objective`` on the run's D and final ρ, its other settings the run's."""
-    dyn = SymbolicDynamics.from_model(run.pairing.model)
-    rho = torch.as_tensor(np.asarray(run.state["controller"]["rho"]), dtype=F64)
-    data = [Trajectory.from_dict(d) if isinstance(d, dict) else d for d in run.state["data"]]
-    return fit_gp(run.pairing.model, run.config, lambda z, u: dyn(z, u, rho), data, objective, seed)
+    model = run.pairing.model
+    return fit_gp(model, run.config, learned_dynamics(model, run.state), stored_data(run.state), objective, seed)
 
 
 def in_collision(cost: Any, z: np.ndarray) -> bool:
