@@ -241,8 +241,9 @@ class SymbolicDynamics:
 
         Every kind (:func:`_call_kind`) gets its own copy of the generated function, so its own dynamo cache:
         dynamo keeps at most ``recompile_limit`` (8) graphs per code object and runs every later kind
-        eagerly, and one run's filter, MPPI, evaluation and GP fit (inference mode or not, with or without
-        autograd, float32 or float64, 1 to 4 dimensions, 1 or 2 threads) passed 8 within its first episodes.
+        eagerly. A run's filter, MPPI, evaluation and GP fit (inference mode or not, with or without
+        autograd, float32 or float64, 1 to 4 dimensions, 1 or 2 threads, and sizes of 1, which dynamo
+        specialises) needed 7 to 9 graphs, so some tether sweeps hit the limit.
         """
         compiled: dict[tuple[object, ...], Callable[..., torch.Tensor]] = {}
         state = {"eager": False}

@@ -203,10 +203,10 @@ def test_fused_dynamics_without_a_compiler_warn_once_and_run_eagerly(monkeypatch
 
 @_TORCH_COMPILE_WARNINGS
 def test_fused_dynamics_compile_every_input_kind_within_dynamos_recompile_limit(monkeypatch):
-    """Each kind of call (dtype, rank, autograd, inference mode, threads) stays compiled, never eager.
+    """Each kind of call (dtype, rank, autograd, inference mode) stays compiled, never eager.
 
     dynamo keeps at most ``recompile_limit`` graphs per code object and silently runs every later kind
-    eagerly; a quick run reached 9 kinds. The limit is set to 1 here, so one shared code object would fail.
+    eagerly; a tether sweep's worker needed 9. The limit is set to 1 here, so one shared code object fails.
     """
     import dataclasses
 
