@@ -125,7 +125,14 @@ def sagging_rope(p_left: np.ndarray, p_right: np.ndarray, length: float, segment
 class RopeEnv:
     """The rope task (registered as ``rope`` at 64×64 and ``rope128`` at 128×128)."""
 
-    def __init__(self, resolution: int = 64, max_steps: int = MAX_STEPS) -> None:
+    def __init__(
+        self, resolution: int = 64, max_steps: int = MAX_STEPS, taut: tuple[float, float] = layout.TAUT_RANGE
+    ) -> None:
+        """``taut``: the starts' gripper distance as a range of fractions of the rope's length (training
+        episodes and test tasks alike); the registered envs keep the default, nearly taut one."""
+        if not 0.0 < taut[0] <= taut[1] <= 1.0:
+            raise ValueError(f"taut={taut}: it must be a range (low, high) with 0 < low <= high <= 1 (fractions of the rope's length)")
+        self.taut = (float(taut[0]), float(taut[1]))
         self.camera = Camera(resolution, resolution)
         self.image_spec = ImageSpec(resolution, resolution, streams=(3, 1), stream_names=("rgb", "depth"))
         self.action_low = np.full(6, -layout.MAX_STEP)
@@ -144,14 +151,14 @@ class RopeEnv:
 
     # ----------------------------------------------------------------------------------- protocol
     def test_tasks(self) -> list[dict[str, Any]]:
-        return [make_task(left, right, i) for i, (left, right) in enumerate(layout.test_starts(10))]
+        return [make_task(left, right, i) for i, (left, right) in enumerate(layout.test_starts(10, self.taut))]
 
     def reset(
         self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         task = (options or {}).get("task")
         if task is None:
-            left, right = layout.start_distribution(np.random.default_rng(seed))
+            left, right = layout.start_distribution(np.random.default_rng(seed), self.taut)
             task = make_task(left, right)
         self._task = {  # JSON-able: arrays become lists of floats
             k: ([float(x) for x in v] if isinstance(v, (list, tuple, np.ndarray)) else v) for k, v in task.items()

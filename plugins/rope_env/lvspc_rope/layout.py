@@ -81,16 +81,24 @@ FIELD_UPPER: tuple[float, float, float] = (0.50, 0.56, 0.46)
 FIELD_RESOLUTION = 0.02
 
 
-def start_distribution(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """One start (p_L, p_R): the rope nearly taut, above and in front of the near (front) block.
+#: Gripper distance of the starts as a fraction of the rope's length: nearly taut, so the rope sags 5–8 cm.
+TAUT_RANGE: tuple[float, float] = (0.93, 0.99)
 
-    Gripper distance 93–99 % of the rope length, so the rope sags 5–8 cm (the rigid-link
-    approximation is fair but not exact); the link is roughly along x with a few centimetres of skew.
+
+def start_distribution(
+    rng: np.random.Generator, taut: tuple[float, float] = TAUT_RANGE
+) -> tuple[np.ndarray, np.ndarray]:
+    """One start (p_L, p_R): the rope above and in front of the near (front) block, its grippers ``taut``
+    (a range of fractions of the rope's length) apart.
+
+    At the default 93–99 % the rope sags 5–8 cm (the rigid-link approximation is fair but not exact); at 80 %
+    it sags ~12 cm. The link is roughly along x with a few centimetres of skew. Every ``taut`` draws the same
+    random numbers, so the same seed gives the same centres and skews at any slack.
     """
     centre = np.array(
         [rng.uniform(-0.06, 0.06), rng.uniform(0.26, 0.38), rng.uniform(0.20, 0.30)], dtype=np.float64
     )
-    half = 0.5 * ROPE_LENGTH * rng.uniform(0.93, 0.99)
+    half = 0.5 * ROPE_LENGTH * rng.uniform(*taut)
     skew = np.array([0.0, rng.uniform(-0.03, 0.03), rng.uniform(-0.05, 0.05)])
     direction = np.array([1.0, 0.0, 0.0]) * half + 0.5 * skew
     direction *= half / np.linalg.norm(direction)
@@ -100,7 +108,7 @@ def start_distribution(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray
 TEST_TASK_SEED = 20210406
 
 
-def test_starts(count: int = 10) -> list[tuple[np.ndarray, np.ndarray]]:
+def test_starts(count: int = 10, taut: tuple[float, float] = TAUT_RANGE) -> list[tuple[np.ndarray, np.ndarray]]:
     """The fixed, seeded set of evaluation starts (identical on every call and machine)."""
     rng = np.random.default_rng(TEST_TASK_SEED)
-    return [start_distribution(rng) for _ in range(count)]
+    return [start_distribution(rng, taut) for _ in range(count)]

@@ -114,3 +114,27 @@ def test_test_starts_are_fixed_and_spread() -> None:
     assert np.ptp(centres, axis=0).min() > 0.02
     ratio = np.array([np.linalg.norm(r - l) for l, r in starts]) / layout.ROPE_LENGTH
     assert np.all((ratio >= 0.93 - 1e-9) & (ratio <= 0.99 + 1e-9))
+
+
+def test_slack_starts_keep_the_default_centres_at_their_own_distance() -> None:
+    taut, slack = layout.test_starts(10), layout.test_starts(10, (0.6, 0.8))
+    for (left, right), (s_left, s_right) in zip(taut, slack):
+        np.testing.assert_allclose(0.5 * (s_left + s_right), 0.5 * (left + right), atol=1e-12)
+    ratio = np.array([np.linalg.norm(r - l) for l, r in slack]) / layout.ROPE_LENGTH
+    assert np.all((ratio >= 0.6 - 1e-9) & (ratio <= 0.8 + 1e-9)) and np.ptp(ratio) > 0.05
+
+
+def test_a_slack_start_sags_as_its_catenary_says(env: RopeEnv) -> None:
+    left, right = layout.test_starts(10, (0.8, 0.8))[0]
+    _, info = env.reset(options={"task": make_task(left, right)})
+    chord = np.linalg.norm(right - left)
+    # a shallow parabola of arc length L over chord c sags sqrt(3c(L − c)/8): 12.2 cm at c = 0.8 L
+    expected = np.sqrt(3.0 * chord * (layout.ROPE_LENGTH - chord) / 8.0)
+    sag = 0.5 * (left + right)[1] - info["rope_centre"][1]
+    assert abs(sag - expected) < 0.2 * expected
+
+
+@pytest.mark.parametrize("taut", [(0.9, 0.8), (0.0, 0.5), (0.9, 1.1)])
+def test_a_taut_range_that_is_no_range_of_fractions_is_refused(taut: tuple[float, float]) -> None:
+    with pytest.raises(ValueError, match="taut=.*fractions of the rope's length"):
+        RopeEnv(64, taut=taut)
