@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import publish  # noqa: E402
 from _runs import FinishedRun  # noqa: E402
 
-from lvspc_core.runner import evaluation_seed  # noqa: E402
+from lvspc_core.runner import evaluate  # noqa: E402
 from lvspc_rope import layout  # noqa: E402
 from lvspc_rope.env import RopeEnv  # noqa: E402
 
@@ -71,29 +71,24 @@ def main() -> None:
         max_steps = run.config.max_steps or run.pairing.env.max_steps
         for taut in args.taut:
             env = RopeEnv(run.pairing.env.image_spec.height, taut=taut)
-            rates, failures, steps, snagged, total, with_snag = [], Counter(), [], 0, 0, 0
+            tasks = env.test_tasks()
+            rates, outcomes = [], []
             try:
                 for seed in args.seeds:
-                    controller = run.controller(seed)
-                    wins = 0
-                    for i, task in enumerate(env.test_tasks()):  # runner.evaluate's loop, keeping the events
-                        result = controller.rollout(env, task, evaluation_seed(i), beta, max_steps)
-                        wins += result.success
-                        if result.success:
-                            steps.append(result.steps)
-                        else:
-                            failures[result.failure_reason] += 1
-                        snags = result.events.get("snagged", 0)
-                        snagged, total, with_snag = snagged + snags, total + result.steps, with_snag + (snags > 0)
-                    rates.append(wins / len(env.test_tasks()))
+                    result = evaluate(run.controller(seed), env, tasks, beta, max_steps)
+                    rates.append(result["success_rate"])
+                    outcomes += result["tasks"]
                     print(f"{path} taut {taut[0]:g}-{taut[1]:g} seed {seed}: {rates[-1]:.0%}", flush=True)
             finally:
                 env.close()
-            episodes = len(rates) * 10
+            failures = Counter(o["failure_reason"] for o in outcomes if not o["success"])
+            steps = [o["steps"] for o in outcomes if o["success"]]
+            snags = [o["events"].get("snagged", 0) for o in outcomes]
             lines.append(
                 f"| `{path.parent.name}/{path.name}` | {taut[0]:g}–{taut[1]:g} | {', '.join(f'{r:.1f}' for r in rates)} | "
-                f"{round(sum(rates) * 10)} / {episodes} | {', '.join(f'{k} {v}' for k, v in sorted(failures.items())) or '—'} | "
-                f"{statistics.median(steps) if steps else float('nan'):.0f} | {snagged / max(1, total):.2f} | {with_snag} / {episodes} |"
+                f"{len(steps)} / {len(outcomes)} | {', '.join(f'{k} {v}' for k, v in sorted(failures.items())) or '—'} | "
+                f"{statistics.median(steps) if steps else float('nan'):.0f} | "
+                f"{sum(snags) / max(1, sum(o['steps'] for o in outcomes)):.2f} | {sum(n > 0 for n in snags)} / {len(outcomes)} |"
             )
     publish("Slack starts", lines, "results/rope.md", load, args.write)
 

@@ -440,11 +440,14 @@ def evaluation_seed(task_index: int) -> int:
 
 
 def evaluate(controller: Controller, env: ComplexEnv, tasks: list[dict[str, Any]], beta: float, max_steps: int) -> dict[str, Any]:
-    """Success rate of the current controller on the fixed test tasks (nothing is learned from them)."""
+    """Success rate of the current controller on the fixed test tasks (nothing is learned from them), and each
+    task's outcome with its env events (steps on which each happened, e.g. the rope's snags)."""
     outcomes = []
     for i, task in enumerate(tasks):
         result = controller.rollout(env, task, evaluation_seed(i), beta, max_steps)
-        outcomes.append({"task": i, "success": result.success, "steps": result.steps, "failure_reason": result.failure_reason})
+        outcomes.append(
+            {"task": i, "success": result.success, "steps": result.steps, "failure_reason": result.failure_reason, "events": result.events}
+        )
     rate = sum(o["success"] for o in outcomes) / max(1, len(outcomes))
     return {"success_rate": rate, "tasks": outcomes}
 
