@@ -44,8 +44,9 @@ class RopeRigidLinkCost:
         self.device, self.dtype = torch.device(device), dtype
         self.goal = torch.as_tensor(task.get("goal", layout.GOAL), device=self.device, dtype=dtype)
         self.radius = float(task.get("goal_radius", layout.GOAL_RADIUS))
-        self.field = rope_distance_field().torch(self.device, dtype)
-        self.lower, self.upper = box_bounds(layout.OBSTACLES, layout.ROPE_RADIUS, self.device, dtype)
+        obstacles = layout.task_obstacles(task)
+        self.field = rope_distance_field(obstacles=obstacles).torch(self.device, dtype)
+        self.lower, self.upper = box_bounds(obstacles, layout.ROPE_RADIUS, self.device, dtype)
         self.floor = layout.TABLE_TOP + layout.ROPE_RADIUS  # the table is a half-space: one comparison
 
     def reached(self, z: torch.Tensor) -> torch.Tensor:

@@ -154,10 +154,12 @@ def compute_distance_field(
 
 
 @functools.lru_cache(maxsize=4)
-def rope_distance_field(resolution: float = layout.FIELD_RESOLUTION) -> DistanceField:
-    """The rope task's field (fixed layout), computed once per process."""
+def rope_distance_field(
+    resolution: float = layout.FIELD_RESOLUTION, obstacles: tuple[layout.Box, ...] = layout.OBSTACLES
+) -> DistanceField:
+    """The rope task's field (the task's obstacles unless told otherwise), computed once per process."""
     return compute_distance_field(
-        layout.OBSTACLES + (layout.TABLE,),
+        obstacles + (layout.TABLE,),
         layout.GOAL,
         layout.FIELD_LOWER,
         layout.FIELD_UPPER,

@@ -61,7 +61,6 @@ ROPE_MASS = 0.02  # kg per segment
 ROPE_COLOUR = (0.85, 0.15, 0.1, 1.0)
 OBSTACLE_COLOUR = (0.35, 0.45, 0.6, 1.0)
 TABLE_COLOUR = (0.75, 0.7, 0.6, 1.0)
-_SNAG_NAMES = frozenset(b.name for b in layout.OBSTACLES if b.snag)
 
 
 @dataclass(frozen=True)
@@ -73,9 +72,15 @@ class StepTimings:
     render: float
 
 
-def make_task(start_left: np.ndarray, start_right: np.ndarray, index: int | None = None) -> dict[str, Any]:
-    """A task as JSON-able values (``info["task"]``): the fixed goal and one pair of gripper starts."""
-    return {
+def make_task(
+    start_left: np.ndarray,
+    start_right: np.ndarray,
+    index: int | None = None,
+    obstacles: tuple[layout.Box, ...] = layout.OBSTACLES,
+) -> dict[str, Any]:
+    """A task as JSON-able values (``info["task"]``): the fixed goal and one pair of gripper starts, and the
+    obstacles where they are not the task's own (so the cost checks collisions against what the env built)."""
+    task: dict[str, Any] = {
         "goal": list(layout.GOAL),
         "goal_radius": layout.GOAL_RADIUS,
         "start_left": [float(v) for v in start_left],
@@ -83,6 +88,9 @@ def make_task(start_left: np.ndarray, start_right: np.ndarray, index: int | None
         "rope_length": layout.ROPE_LENGTH,
         "index": index,
     }
+    if obstacles != layout.OBSTACLES:
+        task["obstacles"] = layout.boxes_to_json(obstacles)
+    return task
 
 
 def _quat_between(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float, float]:
@@ -126,19 +134,26 @@ class RopeEnv:
     """The rope task (registered as ``rope`` at 64×64 and ``rope128`` at 128×128)."""
 
     def __init__(
-        self, resolution: int = 64, max_steps: int = MAX_STEPS, taut: tuple[float, float] = layout.TAUT_RANGE
+        self,
+        resolution: int = 64,
+        max_steps: int = MAX_STEPS,
+        taut: tuple[float, float] = layout.TAUT_RANGE,
+        obstacles: tuple[layout.Box, ...] = layout.OBSTACLES,
     ) -> None:
         """``taut``: the starts' gripper distance as a range of fractions of the rope's length (training
-        episodes and test tasks alike); the registered envs keep the default, nearly taut one."""
+        episodes and test tasks alike); ``obstacles``: the boxes to build (``layout.obstacles(...)`` varies the
+        protrusions). The registered envs keep the defaults: nearly taut starts, the task's own obstacles."""
         if not 0.0 < taut[0] <= taut[1] <= 1.0:
             raise ValueError(f"taut={taut}: it must be a range (low, high) with 0 < low <= high <= 1 (fractions of the rope's length)")
         self.taut = (float(taut[0]), float(taut[1]))
+        self.obstacles = tuple(obstacles)
+        self._snag_names = frozenset(b.name for b in self.obstacles if b.snag)
         self.camera = Camera(resolution, resolution)
         self.image_spec = ImageSpec(resolution, resolution, streams=(3, 1), stream_names=("rgb", "depth"))
         self.action_low = np.full(6, -layout.MAX_STEP)
         self.action_high = np.full(6, layout.MAX_STEP)
         self.max_steps = max_steps
-        self.field = rope_distance_field()
+        self.field = rope_distance_field(obstacles=self.obstacles)
         self._client = pb.connect(pb.DIRECT)
         self._view = self.camera.view_matrix()
         self._proj = self.camera.projection_matrix()
@@ -151,7 +166,9 @@ class RopeEnv:
 
     # ----------------------------------------------------------------------------------- protocol
     def test_tasks(self) -> list[dict[str, Any]]:
-        return [make_task(left, right, i) for i, (left, right) in enumerate(layout.test_starts(10, self.taut))]
+        return [
+            make_task(left, right, i, self.obstacles) for i, (left, right) in enumerate(layout.test_starts(10, self.taut))
+        ]
 
     def reset(
         self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
@@ -159,10 +176,19 @@ class RopeEnv:
         task = (options or {}).get("task")
         if task is None:
             left, right = layout.start_distribution(np.random.default_rng(seed), self.taut)
-            task = make_task(left, right)
-        self._task = {  # JSON-able: arrays become lists of floats
-            k: ([float(x) for x in v] if isinstance(v, (list, tuple, np.ndarray)) else v) for k, v in task.items()
+            task = make_task(left, right, obstacles=self.obstacles)
+        elif layout.task_obstacles(task) != self.obstacles:
+            raise ValueError(
+                "the task's obstacles are not the ones this env built: make the task with make_task(..., "
+                "obstacles=env.obstacles), or build RopeEnv(obstacles=...) with the task's"
+            )
+        self._task = {  # JSON-able: arrays become lists of floats, the obstacles a list of box dicts
+            k: ([float(x) for x in v] if isinstance(v, (list, tuple, np.ndarray)) else v)
+            for k, v in task.items()
+            if k != "obstacles"
         }
+        if self.obstacles != layout.OBSTACLES:
+            self._task["obstacles"] = layout.boxes_to_json(self.obstacles)
         self._build(np.asarray(task["start_left"], dtype=np.float64), np.asarray(task["start_right"], dtype=np.float64))
         self._steps = 0
         contacts = self._contacts()
@@ -292,7 +318,7 @@ class RopeEnv:
         )
         pb.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=c)
         self._box(layout.TABLE, TABLE_COLOUR)
-        self._obstacles = {self._box(b, OBSTACLE_COLOUR): b for b in layout.OBSTACLES}
+        self._obstacles = {self._box(b, OBSTACLE_COLOUR): b for b in self.obstacles}
 
         self._arms = []
         for base, yaw in zip(ARM_BASES, (0.0, math.pi)):
@@ -396,7 +422,7 @@ class RopeEnv:
         centre = nodes[len(nodes) // 2]
         grippers = self.gripper_positions()
         reached = bool(np.linalg.norm(centre - self._goal) <= layout.GOAL_RADIUS)
-        snags = sorted([seg, name] for seg, name in contacts if name in _SNAG_NAMES)
+        snags = sorted([seg, name] for seg, name in contacts if name in self._snag_names)
         events = {"goal_reached": reached, "snagged": bool(snags), "obstacle_contact": bool(contacts)}
         return {
             "goal_reached": reached,
@@ -408,6 +434,7 @@ class RopeEnv:
             "task": dict(self._task or {}),
             "rope_centre": centre,
             "gripper_positions": grippers,
+            "gripper_targets": np.concatenate(self._targets),  # where the arms were told to hold the rope
             "contacts": len(contacts),
             "snag_contacts": snags,
         }

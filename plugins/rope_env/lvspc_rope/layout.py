@@ -18,7 +18,9 @@ Layout (top view, camera looking down −y)::
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -43,14 +45,50 @@ class Box:
 
 TABLE_TOP = 0.0
 
-#: Two blocks forming a narrow slot along x, and one small protrusion on each inner face near the top of the
-#: slot, staggered in x: a rope lowered at an angle, or sagging, catches on them.
-OBSTACLES: tuple[Box, ...] = (
-    Box("front_block", (0.0, 0.10, 0.10), (0.12, 0.10, 0.06)),
-    Box("back_block", (0.0, 0.10, -0.10), (0.12, 0.10, 0.06)),
-    Box("front_protrusion", (-0.06, 0.18, 0.03), (0.02, 0.02, 0.01), snag=True),
-    Box("back_protrusion", (0.06, 0.18, -0.03), (0.02, 0.02, 0.01), snag=True),
-)
+GAP_HALF_WIDTH = 0.04  # the slot between the blocks: z ∈ [-0.04, 0.04]
+
+
+def obstacles(protrusion_x: float = 0.06, protrusion_length: float = 0.04, protrusion_depth: float = 0.02) -> tuple[Box, ...]:
+    """The two blocks forming the slot, and one protrusion on each inner face at the top of the slot.
+
+    The protrusions are staggered: the front one centred at x = −``protrusion_x``, the back one at +``protrusion_x``,
+    each ``protrusion_length`` long in x and reaching ``protrusion_depth`` into the 8 cm slot. The defaults are
+    the task's; the others exist to probe what makes a snag hold (``benchmarks/rope_protrusions.py``).
+    """
+    if not 0.0 < protrusion_depth < GAP_HALF_WIDTH:
+        raise ValueError(f"protrusion_depth={protrusion_depth}: it must be in (0, {GAP_HALF_WIDTH}) m, or the slot closes")
+    if protrusion_length <= 0.0 or abs(protrusion_x) + 0.5 * protrusion_length > 0.12:
+        raise ValueError(
+            f"protrusion_x={protrusion_x}, protrusion_length={protrusion_length}: a protrusion must have a positive "
+            "length and lie on its block's face, |x| + length/2 <= 0.12 m"
+        )
+    half = (0.5 * protrusion_length, 0.02, 0.5 * protrusion_depth)
+    inner = GAP_HALF_WIDTH - 0.5 * protrusion_depth
+    return (
+        Box("front_block", (0.0, 0.10, 0.10), (0.12, 0.10, 0.06)),
+        Box("back_block", (0.0, 0.10, -0.10), (0.12, 0.10, 0.06)),
+        Box("front_protrusion", (-protrusion_x, 0.18, inner), half, snag=True),
+        Box("back_protrusion", (protrusion_x, 0.18, -inner), half, snag=True),
+    )
+
+
+#: The task's obstacles: a rope lowered at an angle, or sagging, catches on the protrusions.
+OBSTACLES: tuple[Box, ...] = obstacles()
+
+
+def boxes_to_json(boxes: tuple[Box, ...]) -> list[dict[str, object]]:
+    """Boxes as JSON-able values (a task's ``obstacles``)."""
+    return [{"name": b.name, "centre": list(b.centre), "half_extents": list(b.half_extents), "snag": b.snag} for b in boxes]
+
+
+def task_obstacles(task: Mapping[str, Any]) -> tuple[Box, ...]:
+    """The obstacles of a task dict: its ``obstacles`` if it names them, else the task's fixed ones."""
+    if "obstacles" not in task:
+        return OBSTACLES
+    return tuple(
+        Box(str(b["name"]), tuple(map(float, b["centre"])), tuple(map(float, b["half_extents"])), bool(b["snag"]))
+        for b in task["obstacles"]
+    )
 
 #: The table, as a box whose top face is the floor of the workspace (collision check and distance field).
 TABLE = Box("table", (0.0, TABLE_TOP - 0.05, 0.0), (1.2, 0.05, 1.2))

@@ -73,3 +73,15 @@ def test_goal_memory_switches_off_the_distance_after_a_visit() -> None:
     traj[0, 2] = COST.goal_state()
     goal = COST.terms(traj, torch.zeros_like(traj), torch.zeros_like(traj), 0.0)["goal"][0]
     assert goal[0] == goal[1] > 0 and goal[2] == 0 and goal[3] == goal[4] == 0
+
+
+def test_the_collision_check_uses_the_obstacles_the_task_names() -> None:
+    # a link along x at z = 8 mm, at the protrusions' height: clear of the task's 2 cm protrusions (inflated by
+    # the rope's radius they start at z = 10 mm), inside the 3 cm ones (from 0 mm)
+    deep = layout.obstacles(protrusion_depth=0.03)
+    link = torch.tensor([[-0.2, 0.18, 0.008, 0.2, 0.18, 0.008]], dtype=torch.float64)
+    zero = torch.zeros(1, 6, dtype=torch.float64)
+    for obstacles, expected in ((layout.OBSTACLES, 0.0), (deep, COLLISION_WEIGHT)):
+        task = make_task(np.array([-0.23, 0.3, 0.25]), np.array([0.23, 0.3, 0.25]), obstacles=obstacles)
+        cost = RopeRigidLinkCost(task, torch.device("cpu"), torch.float64)
+        assert float(cost.terms(link, zero, zero, 0.0)["collision"][0]) == expected

@@ -138,3 +138,45 @@ def test_a_slack_start_sags_as_its_catenary_says(env: RopeEnv) -> None:
 def test_a_taut_range_that_is_no_range_of_fractions_is_refused(taut: tuple[float, float]) -> None:
     with pytest.raises(ValueError, match="taut=.*fractions of the rope's length"):
         RopeEnv(64, taut=taut)
+
+
+def test_the_default_obstacles_are_the_task_layout() -> None:
+    assert layout.OBSTACLES == (
+        layout.Box("front_block", (0.0, 0.10, 0.10), (0.12, 0.10, 0.06)),
+        layout.Box("back_block", (0.0, 0.10, -0.10), (0.12, 0.10, 0.06)),
+        layout.Box("front_protrusion", (-0.06, 0.18, 0.03), (0.02, 0.02, 0.01), snag=True),
+        layout.Box("back_protrusion", (0.06, 0.18, -0.03), (0.02, 0.02, 0.01), snag=True),
+    )
+    assert "obstacles" not in RopeEnv(64).test_tasks()[0]  # the registered env's tasks stay as they were
+
+
+def test_deeper_protrusions_catch_a_rope_the_task_layout_lets_pass(env: RopeEnv) -> None:
+    # a rope along x at z = 8 mm spans z in [-2, 18] mm: clear of the 2 cm protrusions (from z = ±20 mm),
+    # on the 3 cm ones (from ±10 mm)
+    deep = RopeEnv(64, obstacles=layout.obstacles(protrusion_depth=0.03))
+    try:
+        left, right = np.array([-0.24, 0.25, 0.008]), np.array([0.24, 0.25, 0.008])
+        _, info = env.reset(options={"task": make_task(left, right)})
+        assert not info["events"]["snagged"]
+        _, info = deep.reset(options={"task": make_task(left, right, obstacles=deep.obstacles)})
+        assert info["events"]["snagged"] and {name for _, name in info["snag_contacts"]} == {"front_protrusion"}
+        assert layout.task_obstacles(info["task"]) == deep.obstacles  # the task names what the env built
+        with pytest.raises(ValueError, match="obstacles are not the ones this env built"):
+            deep.reset(options={"task": make_task(left, right)})
+    finally:
+        deep.close()
+
+
+def test_info_reports_the_gripper_targets(env: RopeEnv) -> None:
+    task = env.test_tasks()[3]
+    env.reset(options={"task": task})
+    move = np.array([0.01, -0.02, 0.0, -0.01, -0.02, 0.01])
+    for _ in range(2):
+        _, _, _, _, info = env.step(move)
+    np.testing.assert_allclose(info["gripper_targets"], np.array(task["start_left"] + task["start_right"]) + 2 * move, atol=1e-9)
+
+
+@pytest.mark.parametrize("kwargs", [{"protrusion_depth": 0.04}, {"protrusion_depth": 0.0}, {"protrusion_x": 0.11}, {"protrusion_length": 0.0}])
+def test_protrusions_off_their_faces_are_refused(kwargs: dict[str, float]) -> None:
+    with pytest.raises(ValueError, match="protrusion"):
+        layout.obstacles(**kwargs)
