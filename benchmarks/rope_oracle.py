@@ -19,6 +19,7 @@ import argparse
 import os
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -34,11 +35,22 @@ from lvspc_core.plugins import load_plugins  # noqa: E402
 from lvspc_core.symbolic import SymbolicDynamics  # noqa: E402
 
 
+@dataclass
+class OracleEpisode:
+    """One true-state MPPI episode: its outcome, and per step whether the rope touched a protrusion and how
+    far the grippers were from where they were told to be (m, both arms together)."""
+
+    reached: bool
+    steps: int
+    snagged: list[bool] = field(default_factory=list)
+    lag: list[float] = field(default_factory=list)
+
+
 def episode(
     pairing, dyn: SymbolicDynamics, env, task: dict, temperature: float, seed: int, ensemble: Ensemble | None, errors: list
-) -> tuple[bool, int, bool]:
-    """(goal reached, steps, snagged at some step) of one true-state MPPI episode; with an ensemble, its
-    (μʸ − true state, σʸ) on every frame is appended to ``errors``."""
+) -> OracleEpisode:
+    """One true-state MPPI episode; with an ensemble, its (μʸ − true state, σʸ) on every frame is appended to
+    ``errors``."""
     model = pairing.model
     frame, info = env.reset(seed=seed, options={"task": task})
     cost = pairing.cost.factory(info["task"], torch.device("cpu"), torch.float32)
@@ -46,17 +58,19 @@ def episode(
     cfg = MPPIConfig(samples=1000, horizon=40, temperature=temperature)
     mppi = MPPI(lambda z, u: dyn(z, u, rho), model.control_lower, model.control_upper, cfg,
                 torch.Generator().manual_seed(seed), "cpu", torch.float32)
-    snagged = False
+    out = OracleEpisode(False, env.max_steps)
     for step in range(1, env.max_steps + 1):
         z = torch.as_tensor(info["gripper_positions"], dtype=torch.float32)
         if ensemble is not None:
             mu, var = ensemble.predict(torch.as_tensor(frame).unsqueeze(0))
             errors.append((mu[0].numpy() - z.numpy(), var[0].sqrt().numpy()))
         frame, _, terminated, truncated, info = env.step(mppi.command(z, cost, beta=0.0).numpy())
-        snagged |= bool(info["events"]["snagged"])
+        out.snagged.append(bool(info["events"]["snagged"]))
+        out.lag.append(float(np.linalg.norm(info["gripper_targets"] - info["gripper_positions"])))
         if terminated or truncated:
-            return bool(info["events"]["goal_reached"]), step, snagged
-    return False, env.max_steps, snagged
+            out.reached, out.steps = bool(info["events"]["goal_reached"]), step
+            break
+    return out
 
 
 def main() -> None:
@@ -82,9 +96,9 @@ def main() -> None:
             tick = time.perf_counter()
             reader = ensemble if temperature == pairing.cost.temperature else None  # frames at the registered λ
             outcomes = [episode(pairing, dyn, env, task, temperature, i, reader, errors) for i, task in enumerate(tasks)]
-            steps = [s for ok, s, _ in outcomes if ok]
-            rows.append((temperature, sum(ok for ok, _, _ in outcomes), steps,
-                         sum(sn for _, _, sn in outcomes), time.perf_counter() - tick))
+            steps = [o.steps for o in outcomes if o.reached]
+            rows.append((temperature, sum(o.reached for o in outcomes), steps,
+                         sum(any(o.snagged) for o in outcomes), time.perf_counter() - tick))
             print(rows[-1], flush=True)
     finally:
         env.close()
