@@ -104,7 +104,7 @@ class AppearanceRanges:
     pole_intensity: tuple[float, float] = (0.35, 1.0)
     #: share of frames whose pole is drawn bent, and the |bend| range (midpoint offset / cart–mass distance)
     pole_bend_probability: float = 0.3
-    pole_bend: tuple[float, float] = (0.05, 0.6)
+    pole_bend: tuple[float, float] = (0.05, 0.35)
     mass_radius: tuple[float, float] = (0.05, 0.14)
     mass_intensity: tuple[float, float] = (0.6, 1.0)
     max_distractors: int = 2
