@@ -19,8 +19,12 @@ NEAR = 0.5
 FAR = 1.5
 
 
-def camera_name(resolution: int) -> str:
-    return f"rope/overhead{resolution}"
+#: Suffix of the camera name of the rope env's views without the arms (``rope_armless``).
+ARMLESS = "-armless"
+
+
+def camera_name(resolution: int, arms: bool = True) -> str:
+    return f"rope/overhead{resolution}" + ("" if arms else ARMLESS)
 
 
 def camera_axes(eye: torch.Tensor, target: torch.Tensor, up: torch.Tensor) -> torch.Tensor:

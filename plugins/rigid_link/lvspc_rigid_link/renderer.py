@@ -65,12 +65,15 @@ def _colour(rng: np.random.Generator, count: int, nominal: tuple[float, float, f
 class RigidLinkRenderer:
     """Renders ``z = [p_L, p_R]`` as RGB (3 channels) + normalised depth (1 channel), ``float32 [B, 4, H, W]``.
 
-    ``threads``: torch intra-op threads while rendering (None: leave torch's setting alone).
+    ``threads``: torch intra-op threads while rendering (None: leave torch's setting alone). ``arms``: draw the
+    arm capsules (in 85 % of the images, per side); False for the env's views without the arms, where the
+    grippers must be read from the link itself.
     """
 
-    def __init__(self, resolution: int = 64, threads: int | None = 1) -> None:
+    def __init__(self, resolution: int = 64, threads: int | None = 1, arms: bool = True) -> None:
         self.resolution = resolution
         self.threads = threads
+        self.arms = arms
         self.image_spec = ImageSpec(resolution, resolution, streams=(3, 1), stream_names=("rgb", "depth"))
         h = w = resolution
         self._tan = float(np.tan(np.deg2rad(camera.FOV_DEG) / 2.0))
@@ -149,7 +152,7 @@ class RigidLinkRenderer:
             "box_upper": boxes_hi,
             "box_active": active,
             "box_colour": box_colour,
-            "arm_active": rng.random((count, 2)) < 0.85,
+            "arm_active": (rng.random((count, 2)) < 0.85) & self.arms,  # drawn either way: same numbers after it
             "wrist_radius": rng.uniform(0.035, 0.065, size=(count, 2)),
             "wrist_offset": rng.uniform(0.0, 0.06, size=(count, 2)),
             "wrist_height": rng.uniform(0.10, 0.30, size=(count, 2)),

@@ -91,6 +91,15 @@ def test_randomized_obstacles_and_arms(renderer: RigidLinkRenderer) -> None:
     assert 0.6 < app["arm_active"].mean() < 0.95
 
 
+def test_the_armless_renderer_draws_no_arms_and_the_same_scene_otherwise(renderer: RigidLinkRenderer) -> None:
+    armless = RigidLinkRenderer(64, arms=False)
+    with_arms = renderer.sample_appearance(np.random.default_rng(5), 50)
+    without = armless.sample_appearance(np.random.default_rng(5), 50)
+    assert with_arms["arm_active"].any() and not without["arm_active"].any()
+    for key in set(with_arms) - {"arm_active"}:  # the same random numbers, whether the arms are drawn or not
+        np.testing.assert_array_equal(with_arms[key], without[key])
+
+
 def test_sagging_link_is_a_parabola_below_the_chord() -> None:
     left = torch.tensor([[-0.2, 0.3, 0.05]], dtype=torch.float64)
     right = torch.tensor([[0.2, 0.2, -0.05]], dtype=torch.float64)

@@ -139,14 +139,17 @@ class RopeEnv:
         max_steps: int = MAX_STEPS,
         taut: tuple[float, float] = layout.TAUT_RANGE,
         obstacles: tuple[layout.Box, ...] = layout.OBSTACLES,
+        show_arms: bool = True,
     ) -> None:
         """``taut``: the starts' gripper distance as a range of fractions of the rope's length (training
         episodes and test tasks alike); ``obstacles``: the boxes to build (``layout.obstacles(...)`` varies the
-        protrusions). The registered envs keep the defaults: nearly taut starts, the task's own obstacles."""
+        protrusions); ``show_arms``: False hides the arms from the camera (RGB and depth), so the grippers must be read
+        from the rope. ``rope`` and ``rope128`` keep the defaults; ``rope_armless`` hides the arms."""
         if not 0.0 < taut[0] <= taut[1] <= 1.0:
             raise ValueError(f"taut={taut}: it must be a range (low, high) with 0 < low <= high <= 1 (fractions of the rope's length)")
         self.taut = (float(taut[0]), float(taut[1]))
         self.obstacles = tuple(obstacles)
+        self.show_arms = show_arms
         self._snag_names = frozenset(b.name for b in self.obstacles if b.snag)
         self.camera = Camera(resolution, resolution)
         self.image_spec = ImageSpec(resolution, resolution, streams=(3, 1), stream_names=("rgb", "depth"))
@@ -325,6 +328,9 @@ class RopeEnv:
             # yaw about the URDF's own z (the world's y) so each arm's x axis points at the gap
             orn = pb.multiplyTransforms([0, 0, 0], _Z_TO_Y, [0, 0, 0], pb.getQuaternionFromEuler([0, 0, yaw]))[1]
             arm = pb.loadURDF(ARM_URDF, base, orn, useFixedBase=True, physicsClientId=c)
+            if not self.show_arms:  # alpha 0: the TinyRenderer draws neither colour nor depth for them
+                for link in range(-1, ARM_JOINTS):
+                    pb.changeVisualShape(arm, link, rgbaColor=[1.0, 1.0, 1.0, 0.0], physicsClientId=c)
             self._arms.append(arm)
         info = [pb.getJointInfo(self._arms[0], j, physicsClientId=c) for j in range(ARM_JOINTS)]
         self._lower = [float(i[8]) for i in info]

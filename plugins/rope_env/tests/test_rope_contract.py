@@ -13,8 +13,8 @@ from lvspc_core.testing import BoundCheck, Subject, parametrize_with_checks
 
 from lvspc_rope import plugin
 
-ENV, ENV_128 = plugin.lvspc_register_envs()
-COST, COST_128 = plugin.lvspc_register_costs()
+ENV, ENV_128, ENV_ARMLESS = plugin.lvspc_register_envs()
+COST, COST_128, COST_ARMLESS = plugin.lvspc_register_costs()
 _INSTALLED = load_plugins()
 RIGID_LINK = _INSTALLED.model("rigid_link") if "rigid_link" in _INSTALLED.names("model") else None
 
@@ -30,8 +30,10 @@ def test_cost_contract(subject: Subject, check: BoundCheck) -> None:
     check(subject)
 
 
-def test_both_resolutions_are_registered_alike() -> None:
+def test_every_view_is_registered_alike() -> None:
     assert (ENV.name, ENV.camera, ENV.image_spec.shape) == ("rope", "rope/overhead64", (4, 64, 64))
+    assert (ENV_ARMLESS.name, ENV_ARMLESS.camera, ENV_ARMLESS.image_spec) == ("rope_armless", "rope/overhead64-armless", ENV.image_spec)
+    assert COST_ARMLESS.name == "rope_armless/rigid_link" and COST_ARMLESS.beta_max == COST.beta_max
     assert (ENV_128.name, ENV_128.camera, ENV_128.image_spec.shape) == ("rope128", "rope/overhead128", (4, 128, 128))
     assert ENV.image_spec.streams == (3, 1) and ENV.image_spec.stream_names == ("rgb", "depth")
     assert (COST.name, COST_128.name) == ("rope/rigid_link", "rope128/rigid_link")
@@ -40,6 +42,6 @@ def test_both_resolutions_are_registered_alike() -> None:
 
 @pytest.mark.skipif(RIGID_LINK is None, reason="lvspc-rigid-link is not installed")
 def test_installed_pairs_wire() -> None:
-    for env in ("rope", "rope128"):
+    for env in ("rope", "rope128", "rope_armless"):
         pairing = _INSTALLED.pairing("rigid_link", env)
         assert pairing.renderer.camera == pairing.env.camera

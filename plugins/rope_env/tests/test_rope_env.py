@@ -176,6 +176,22 @@ def test_info_reports_the_gripper_targets(env: RopeEnv) -> None:
     np.testing.assert_allclose(info["gripper_targets"], np.array(task["start_left"] + task["start_right"]) + 2 * move, atol=1e-9)
 
 
+def test_the_armless_view_hides_the_arms_and_nothing_else(env: RopeEnv) -> None:
+    armless = RopeEnv(64, show_arms=False)
+    try:
+        task = env.test_tasks()[0]
+        seen, _ = env.reset(options={"task": task})
+        hidden, info = armless.reset(options={"task": task})
+        np.testing.assert_allclose(info["gripper_positions"], env.gripper_positions(), atol=1e-9)  # same physics
+        rgb_seen, rgb_hidden = seen[:3].transpose(1, 2, 0), hidden[:3].transpose(1, 2, 0)
+        arm = np.abs(rgb_seen - np.array([1.0, 0.42, 0.04])).max(axis=-1) < 0.25  # the KUKA's orange links
+        assert arm.sum() > 50 and not (np.abs(rgb_hidden - np.array([1.0, 0.42, 0.04])).max(axis=-1) < 0.25).any()
+        changed = np.abs(hidden - seen).max(axis=0) > 0.02
+        assert changed[arm].all() and (hidden[3][changed] >= seen[3][changed] - 1e-6).all()  # farther: the table shows
+    finally:
+        armless.close()
+
+
 @pytest.mark.parametrize("kwargs", [{"protrusion_depth": 0.04}, {"protrusion_depth": 0.0}, {"protrusion_x": 0.11}, {"protrusion_length": 0.0}])
 def test_protrusions_off_their_faces_are_refused(kwargs: dict[str, float]) -> None:
     with pytest.raises(ValueError, match="protrusion"):
