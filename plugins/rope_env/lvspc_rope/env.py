@@ -131,7 +131,8 @@ def sagging_rope(p_left: np.ndarray, p_right: np.ndarray, length: float, segment
 
 
 class RopeEnv:
-    """The rope task (registered as ``rope`` at 64×64 and ``rope128`` at 128×128)."""
+    """The rope task (registered as ``rope`` at 64×64, ``rope128`` at 128×128 and ``rope_armless``, 64×64 with the
+    arms hidden from the camera)."""
 
     def __init__(
         self,
