@@ -10,7 +10,7 @@ failures still on one at the end, and the grippers' lag behind their targets on 
 That lag is what the GP could see of a snag: z is the grippers, so a snag enters the simple model's
 prediction error only if it holds them back.
 
-    ./dev python benchmarks/rope_protrusions.py --protrusions 0.06:0.04:0.02 0.025:0.05:0.03 [--tasks 10] [--write]
+    ./dev python benchmarks/rope_protrusions.py --protrusions 0.06:0.04:0.02 0.025:0.05:0.03 [--arms registered iiwa] [--tasks 10] [--write]
 
 ``X:LENGTH:DEPTH`` (m): the protrusions centred at x = ∓X on the front and back faces, LENGTH long in x,
 reaching DEPTH into the 8 cm slot; ``0.06:0.04:0.02`` is the task's. ``--write`` records the section
@@ -36,9 +36,11 @@ from rope_oracle import episode  # noqa: E402
 from lvspc_core.plugins import load_plugins  # noqa: E402
 from lvspc_core.symbolic import SymbolicDynamics  # noqa: E402
 from lvspc_rope import layout  # noqa: E402
-from lvspc_rope.env import RopeEnv  # noqa: E402
+from lvspc_rope.env import ARM_JOINTS, IIWA_TORQUE_LIMITS, JOINT_FORCE, RopeEnv  # noqa: E402
 
 TASK_GEOMETRY = "0.06:0.04:0.02"
+#: ``--arms`` choices: the position controllers' force limit per joint
+ARMS = {"registered": (JOINT_FORCE,) * ARM_JOINTS, "iiwa": IIWA_TORQUE_LIMITS}
 
 
 def geometry(text: str) -> tuple[float, float, float]:
@@ -55,6 +57,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--protrusions", type=geometry, nargs="+", default=[geometry(TASK_GEOMETRY)], metavar="X:LENGTH:DEPTH")
     parser.add_argument("--tasks", type=int, default=10, help="first N of the env's test tasks")
+    parser.add_argument(
+        "--arms", nargs="+", choices=sorted(ARMS), default=["registered"],
+        help="joint force limits: the env's (300 N·m each) and/or the real iiwa's (176-40 N·m)",
+    )
     parser.add_argument("--write", action="store_true", help="record the section in docs/results/rope.md")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -67,12 +73,12 @@ def main() -> None:
         "per protrusion geometry. *Snagged*: steps with the rope on a protrusion. *Lag*: ‖gripper targets − "
         "grippers‖ (both arms, m), median [max] over the steps.",
         "",
-        "| protrusions x : length : depth (m) | success | median steps of successes | snagged steps (median per episode) | "
+        "| protrusions x : length : depth (m) | arms | success | median steps of successes | snagged steps (median per episode) | "
         "failures on a protrusion at the end | lag on snagged steps | lag on free steps | wall time (s) |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for x, length, depth in args.protrusions:
-        env = RopeEnv(pairing.env.image_spec.height, obstacles=layout.obstacles(x, length, depth))
+    for (x, length, depth), arms in ((g, a) for g in args.protrusions for a in args.arms):
+        env = RopeEnv(pairing.env.image_spec.height, obstacles=layout.obstacles(x, length, depth), joint_forces=ARMS[arms])
         tick = time.perf_counter()
         try:
             outcomes = [episode(pairing, dyn, env, task, pairing.cost.temperature, i, None, []) for i, task in enumerate(env.test_tasks()[: args.tasks])]
@@ -89,7 +95,7 @@ def main() -> None:
 
         name = f"{x:g} : {length:g} : {depth:g}" + (" (the task's)" if (x, length, depth) == geometry(TASK_GEOMETRY) else "")
         lines.append(
-            f"| {name} | {len(steps)} / {len(outcomes)} | {statistics.median(steps) if steps else float('nan'):.0f} | "
+            f"| {name} | {arms} | {len(steps)} / {len(outcomes)} | {statistics.median(steps) if steps else float('nan'):.0f} | "
             f"{statistics.median(sum(o.snagged) for o in outcomes):.0f} | {held} / {len(outcomes) - len(steps)} | "
             f"{lag(snag_lag)} | {lag(free_lag)} | {wall:.0f} |"
         )

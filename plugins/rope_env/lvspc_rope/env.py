@@ -49,6 +49,9 @@ EE_LINK = 6
 TOOL_OFFSET = 0.05  # the rope is held this far beyond the flange, along the flange's axis
 POSITION_GAIN = 0.3  # FIELD-NOTES: 0.05 was sluggish, 0.3 tracked well
 JOINT_FORCE = 300.0
+#: The real LBR iiwa 7 R800's maximum joint torques (N·m, joints 1-7, KUKA's data sheet): an arm that a caught
+#: rope could hold back sooner than the default's 300 on every joint (``benchmarks/rope_protrusions.py``).
+IIWA_TORQUE_LIMITS: tuple[float, ...] = (176.0, 176.0, 110.0, 110.0, 110.0, 40.0, 40.0)
 #: Arm bases on the table, left and right of the gap, facing each other (world frame).
 ARM_BASES: tuple[tuple[float, float, float], tuple[float, float, float]] = ((-0.75, 0.0, 0.05), (0.75, 0.0, 0.05))
 #: URDF z-up → world y-up: a rotation of −90° about x, then a yaw so the arms face the gap.
@@ -141,14 +144,19 @@ class RopeEnv:
         taut: tuple[float, float] = layout.TAUT_RANGE,
         obstacles: tuple[layout.Box, ...] = layout.OBSTACLES,
         show_arms: bool = True,
+        joint_forces: tuple[float, ...] = (JOINT_FORCE,) * ARM_JOINTS,
     ) -> None:
         """``taut``: the starts' gripper distance as a range of fractions of the rope's length (training
         episodes and test tasks alike); ``obstacles``: the boxes to build (``layout.obstacles(...)`` varies the
         protrusions); ``show_arms``: False hides the arms from the camera (RGB and depth), so the grippers must be read
-        from the rope. ``rope`` and ``rope128`` keep the defaults; ``rope_armless`` hides the arms."""
+        from the rope; ``joint_forces``: the position controllers' force limit per joint (``IIWA_TORQUE_LIMITS`` for
+        the real arm's). ``rope`` and ``rope128`` keep the defaults; ``rope_armless`` hides the arms."""
         if not 0.0 < taut[0] <= taut[1] <= 1.0:
             raise ValueError(f"taut={taut}: it must be a range (low, high) with 0 < low <= high <= 1 (fractions of the rope's length)")
         self.taut = (float(taut[0]), float(taut[1]))
+        if len(joint_forces) != ARM_JOINTS or min(joint_forces) <= 0.0:
+            raise ValueError(f"joint_forces={joint_forces}: give {ARM_JOINTS} positive force limits (N·m), one per joint")
+        self.joint_forces = tuple(float(f) for f in joint_forces)
         self.obstacles = tuple(obstacles)
         self.show_arms = show_arms
         self._snag_names = frozenset(b.name for b in self.obstacles if b.snag)
@@ -301,7 +309,7 @@ class RopeEnv:
             pb.POSITION_CONTROL,
             targetPositions=q,
             positionGains=[POSITION_GAIN] * ARM_JOINTS,
-            forces=[JOINT_FORCE] * ARM_JOINTS,
+            forces=list(self.joint_forces),
             physicsClientId=self._client,
         )
 

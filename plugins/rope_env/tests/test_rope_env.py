@@ -13,7 +13,7 @@ import pytest
 
 from lvspc_rope import layout
 from lvspc_rope.camera import Camera
-from lvspc_rope.env import RopeEnv, make_task
+from lvspc_rope.env import IIWA_TORQUE_LIMITS, RopeEnv, make_task
 
 #: The same world point and expected pixel as plugins/rigid_link/tests/test_rigid_link_renderer.py:
 #: straight-down pinhole at height 1.25, 40° vertical FOV, image up = −z, 64×64.
@@ -190,6 +190,23 @@ def test_the_armless_view_hides_the_arms_and_nothing_else(env: RopeEnv) -> None:
         assert changed[arm].all() and (hidden[3][changed] >= seen[3][changed] - 1e-6).all()  # farther: the table shows
     finally:
         armless.close()
+
+
+def test_the_real_iiwa_torque_limits_still_track_the_grippers() -> None:
+    weaker = RopeEnv(64, joint_forces=IIWA_TORQUE_LIMITS)
+    try:
+        task = weaker.test_tasks()[1]
+        weaker.reset(options={"task": task})
+        move = np.array([0.02, -0.02, -0.01, -0.01, -0.02, -0.01])
+        for _ in range(4):
+            _, _, _, _, info = weaker.step(move)
+        for _ in range(3):
+            _, _, _, _, info = weaker.step(np.zeros(6))
+        np.testing.assert_allclose(info["gripper_positions"], info["gripper_targets"], atol=5e-3)
+    finally:
+        weaker.close()
+    with pytest.raises(ValueError, match="joint_forces=.*7 positive force limits"):
+        RopeEnv(64, joint_forces=(100.0,) * 6)
 
 
 @pytest.mark.parametrize("kwargs", [{"protrusion_depth": 0.04}, {"protrusion_depth": 0.0}, {"protrusion_x": 0.11}, {"protrusion_length": 0.0}])
