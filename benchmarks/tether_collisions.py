@@ -41,12 +41,11 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import publish  # noqa: E402
 from _runs import FinishedRun, Observed  # noqa: E402
+from tether_cost_settings import cost_with  # noqa: E402
 
 from lvspc_core.runner import evaluation_seed  # noqa: E402
 from lvspc_tether import shapes  # noqa: E402
-from lvspc_tether.costs import CartpoleTetherCost  # noqa: E402
 from lvspc_tether.env import COLLISION  # noqa: E402
-from lvspc_tether.tasks import Task  # noqa: E402
 
 CLASSES = ("bent", "unforeseen", "foreseen")
 #: Decisions before the touch whose plans' σᶻ are averaged.
@@ -56,11 +55,6 @@ LAST_PLANS = 5
 def sigma_norm(frame: dict[str, Any], entries: tuple[int, ...]) -> float:
     """Mean over a plan's steps of the one-step ‖σᶻ‖ on the cost's σ entries."""
     return float(np.linalg.norm(frame["plan_sigma"][:, list(entries)], axis=1).mean())
-
-
-def slack_cost(weight: float, tension: float, task: dict[str, Any], device: Any, dtype: torch.dtype) -> CartpoleTetherCost:
-    """The registered task cost with another slack weight and tension threshold."""
-    return CartpoleTetherCost(Task.from_dict(task), device, dtype, slack_weight=weight, slack_tension=tension)
 
 
 def classify(frames: list[dict[str, Any]], infos: list[dict[str, Any]], cost: Any) -> dict[str, Any]:
@@ -98,7 +92,8 @@ def main() -> None:
             controller = run.controller(seed)
             if args.slack:
                 weight, tension = (float(v) for v in args.slack.split("@"))
-                controller.cost_spec = dataclasses.replace(controller.cost_spec, factory=functools.partial(slack_cost, weight, tension))
+                knobs = {"slack_weight": weight, "slack_tension": tension}
+                controller.cost_spec = dataclasses.replace(controller.cost_spec, factory=functools.partial(cost_with, knobs))
             env = Observed(run.pairing.env.factory())
             try:
                 for i, task in enumerate(env.test_tasks()):
