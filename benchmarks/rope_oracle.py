@@ -37,13 +37,15 @@ from lvspc_core.symbolic import SymbolicDynamics  # noqa: E402
 
 @dataclass
 class OracleEpisode:
-    """One true-state MPPI episode: its outcome, and per step whether the rope touched a protrusion and how
-    far the grippers were from where they were told to be (m, both arms together)."""
+    """One true-state MPPI episode: its outcome, and per step whether the rope touched a protrusion, how
+    far the grippers were from where they were told to be (m, both arms together) and the height of their
+    midpoint, the rigid link's centre (m)."""
 
     reached: bool
     steps: int
     snagged: list[bool] = field(default_factory=list)
     lag: list[float] = field(default_factory=list)
+    link_height: list[float] = field(default_factory=list)
 
 
 def episode(
@@ -67,6 +69,7 @@ def episode(
         frame, _, terminated, truncated, info = env.step(mppi.command(z, cost, beta=0.0).numpy())
         out.snagged.append(bool(info["events"]["snagged"]))
         out.lag.append(float(np.linalg.norm(info["gripper_targets"] - info["gripper_positions"])))
+        out.link_height.append(float(0.5 * (info["gripper_positions"][1] + info["gripper_positions"][4])))
         if terminated or truncated:
             out.reached, out.steps = bool(info["events"]["goal_reached"]), step
             break

@@ -42,10 +42,11 @@ class RopeRigidLinkCost:
 
     def __init__(self, task: Mapping[str, Any], device: torch.device, dtype: torch.dtype) -> None:
         self.device, self.dtype = torch.device(device), dtype
-        self.goal = torch.as_tensor(task.get("goal", layout.GOAL), device=self.device, dtype=dtype)
+        goal = tuple(float(v) for v in task.get("goal", layout.GOAL))
+        self.goal = torch.as_tensor(goal, device=self.device, dtype=dtype)
         self.radius = float(task.get("goal_radius", layout.GOAL_RADIUS))
         obstacles = layout.task_obstacles(task)
-        self.field = rope_distance_field(obstacles=obstacles).torch(self.device, dtype)
+        self.field = rope_distance_field(obstacles=obstacles, goal=goal).torch(self.device, dtype)
         self.lower, self.upper = box_bounds(obstacles, layout.ROPE_RADIUS, self.device, dtype)
         self.floor = layout.TABLE_TOP + layout.ROPE_RADIUS  # the table is a half-space: one comparison
 

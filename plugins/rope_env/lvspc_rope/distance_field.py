@@ -155,12 +155,14 @@ def compute_distance_field(
 
 @functools.lru_cache(maxsize=4)
 def rope_distance_field(
-    resolution: float = layout.FIELD_RESOLUTION, obstacles: tuple[layout.Box, ...] = layout.OBSTACLES
+    resolution: float = layout.FIELD_RESOLUTION,
+    obstacles: tuple[layout.Box, ...] = layout.OBSTACLES,
+    goal: tuple[float, float, float] = layout.GOAL,
 ) -> DistanceField:
-    """The rope task's field (the task's obstacles unless told otherwise), computed once per process."""
+    """The rope task's field (the task's obstacles and goal unless told otherwise), computed once per process."""
     return compute_distance_field(
         obstacles + (layout.TABLE,),
-        layout.GOAL,
+        goal,
         layout.FIELD_LOWER,
         layout.FIELD_UPPER,
         resolution,

@@ -10,7 +10,8 @@ motion is smooth. Every reset rebuilds the simulation from scratch, which makes 
 
 Episode rules (what the runner and the metrics rely on):
 
-* ``terminated`` when the rope's centre comes within ``GOAL_RADIUS`` of the gap centre (the paper's episodes
+* ``terminated`` when the rope's centre comes within the goal radius of the goal, by default ``GOAL_RADIUS`` of
+  the gap centre (the paper's episodes
   end when the goal is reached);
 * ``truncated`` after ``max_steps`` (default 75 = 7.5 s; the test starts' link centres are 0.39–0.48 m
   of path from the goal, 13–16 steps at full speed, so the limit leaves a 5× margin for detours around the protrusions);
@@ -80,12 +81,14 @@ def make_task(
     start_right: np.ndarray,
     index: int | None = None,
     obstacles: tuple[layout.Box, ...] = layout.OBSTACLES,
+    goal: tuple[float, float, float] = layout.GOAL,
+    goal_radius: float = layout.GOAL_RADIUS,
 ) -> dict[str, Any]:
-    """A task as JSON-able values (``info["task"]``): the fixed goal and one pair of gripper starts, and the
+    """A task as JSON-able values (``info["task"]``): the goal and one pair of gripper starts, and the
     obstacles where they are not the task's own (so the cost checks collisions against what the env built)."""
     task: dict[str, Any] = {
-        "goal": list(layout.GOAL),
-        "goal_radius": layout.GOAL_RADIUS,
+        "goal": [float(v) for v in goal],
+        "goal_radius": float(goal_radius),
         "start_left": [float(v) for v in start_left],
         "start_right": [float(v) for v in start_right],
         "rope_length": layout.ROPE_LENGTH,
@@ -145,18 +148,30 @@ class RopeEnv:
         obstacles: tuple[layout.Box, ...] = layout.OBSTACLES,
         show_arms: bool = True,
         joint_forces: tuple[float, ...] = (JOINT_FORCE,) * ARM_JOINTS,
+        goal: tuple[float, float, float] = layout.GOAL,
+        goal_radius: float = layout.GOAL_RADIUS,
     ) -> None:
         """``taut``: the starts' gripper distance as a range of fractions of the rope's length (training
         episodes and test tasks alike); ``obstacles``: the boxes to build (``layout.obstacles(...)`` varies the
         protrusions); ``show_arms``: False hides the arms from the camera (RGB and depth), so the grippers must be read
         from the rope; ``joint_forces``: the position controllers' force limit per joint (``IIWA_TORQUE_LIMITS`` for
-        the real arm's). ``rope`` and ``rope128`` keep the defaults; ``rope_armless`` hides the arms."""
+        the real arm's); ``goal``, ``goal_radius``: where the rope's centre must come (the gap's centre by default;
+        ``benchmarks/rope_protrusions.py --goal`` probes a deeper one). ``rope`` and ``rope128`` keep the
+        defaults; ``rope_armless`` hides the arms."""
         if not 0.0 < taut[0] <= taut[1] <= 1.0:
             raise ValueError(f"taut={taut}: it must be a range (low, high) with 0 < low <= high <= 1 (fractions of the rope's length)")
         self.taut = (float(taut[0]), float(taut[1]))
         if len(joint_forces) != ARM_JOINTS or min(joint_forces) <= 0.0:
             raise ValueError(f"joint_forces={joint_forces}: give {ARM_JOINTS} positive force limits (N·m), one per joint")
         self.joint_forces = tuple(float(f) for f in joint_forces)
+        lower, upper = np.asarray(layout.WORKSPACE_LOWER), np.asarray(layout.WORKSPACE_UPPER)
+        if len(goal) != 3 or np.any(np.asarray(goal) < lower) or np.any(np.asarray(goal) > upper) or goal_radius <= 0.0:
+            raise ValueError(
+                f"goal={goal}, goal_radius={goal_radius}: the goal must be a point (x, y, z) inside the workspace "
+                f"{layout.WORKSPACE_LOWER}..{layout.WORKSPACE_UPPER} and the radius positive (m)"
+            )
+        self.goal = tuple(float(v) for v in goal)
+        self.goal_radius = float(goal_radius)
         self.obstacles = tuple(obstacles)
         self.show_arms = show_arms
         self._snag_names = frozenset(b.name for b in self.obstacles if b.snag)
@@ -165,13 +180,12 @@ class RopeEnv:
         self.action_low = np.full(6, -layout.MAX_STEP)
         self.action_high = np.full(6, layout.MAX_STEP)
         self.max_steps = max_steps
-        self.field = rope_distance_field(obstacles=self.obstacles)
+        self.field = rope_distance_field(obstacles=self.obstacles, goal=self.goal)
         self._client = pb.connect(pb.DIRECT)
         self._view = self.camera.view_matrix()
         self._proj = self.camera.projection_matrix()
         self._ws_lo = np.asarray(layout.WORKSPACE_LOWER)
         self._ws_hi = np.asarray(layout.WORKSPACE_UPPER)
-        self._goal = np.asarray(layout.GOAL)
         self._task: dict[str, Any] | None = None
         self._steps = 0
         self.timings = StepTimings(0.0, 0.0, 0.0)
@@ -179,7 +193,8 @@ class RopeEnv:
     # ----------------------------------------------------------------------------------- protocol
     def test_tasks(self) -> list[dict[str, Any]]:
         return [
-            make_task(left, right, i, self.obstacles) for i, (left, right) in enumerate(layout.test_starts(10, self.taut))
+            make_task(left, right, i, self.obstacles, self.goal, self.goal_radius)
+            for i, (left, right) in enumerate(layout.test_starts(10, self.taut))
         ]
 
     def reset(
@@ -188,11 +203,19 @@ class RopeEnv:
         task = (options or {}).get("task")
         if task is None:
             left, right = layout.start_distribution(np.random.default_rng(seed), self.taut)
-            task = make_task(left, right, obstacles=self.obstacles)
+            task = make_task(left, right, obstacles=self.obstacles, goal=self.goal, goal_radius=self.goal_radius)
         elif layout.task_obstacles(task) != self.obstacles:
             raise ValueError(
                 "the task's obstacles are not the ones this env built: make the task with make_task(..., "
                 "obstacles=env.obstacles), or build RopeEnv(obstacles=...) with the task's"
+            )
+        elif (
+            tuple(float(v) for v in task.get("goal", layout.GOAL)) != self.goal
+            or float(task.get("goal_radius", layout.GOAL_RADIUS)) != self.goal_radius
+        ):
+            raise ValueError(
+                f"the task's goal {task.get('goal')} (radius {task.get('goal_radius')}) is not this env's {self.goal} "
+                f"(radius {self.goal_radius}): make the task with make_task(..., goal=env.goal, goal_radius=env.goal_radius)"
             )
         self._task = {  # JSON-able: arrays become lists of floats, the obstacles a list of box dicts
             k: ([float(x) for x in v] if isinstance(v, (list, tuple, np.ndarray)) else v)
@@ -436,7 +459,7 @@ class RopeEnv:
         nodes = self.rope_nodes()
         centre = nodes[len(nodes) // 2]
         grippers = self.gripper_positions()
-        reached = bool(np.linalg.norm(centre - self._goal) <= layout.GOAL_RADIUS)
+        reached = bool(np.linalg.norm(centre - np.asarray(self.goal)) <= self.goal_radius)
         snags = sorted([seg, name] for seg, name in contacts if name in self._snag_names)
         events = {"goal_reached": reached, "snagged": bool(snags), "obstacle_contact": bool(contacts)}
         return {

@@ -10,9 +10,11 @@ from collections.abc import Iterator
 import numpy as np
 import pybullet as pb
 import pytest
+import torch
 
 from lvspc_rope import layout
 from lvspc_rope.camera import Camera
+from lvspc_rope.cost import RopeRigidLinkCost
 from lvspc_rope.env import IIWA_TORQUE_LIMITS, RopeEnv, make_task
 
 #: The same world point and expected pixel as plugins/rigid_link/tests/test_rigid_link_renderer.py:
@@ -213,3 +215,23 @@ def test_the_real_iiwa_torque_limits_still_track_the_grippers() -> None:
 def test_protrusions_off_their_faces_are_refused(kwargs: dict[str, float]) -> None:
     with pytest.raises(ValueError, match="protrusion"):
         layout.obstacles(**kwargs)
+
+
+def test_a_deeper_goal_is_what_the_tasks_the_field_and_the_cost_aim_at() -> None:
+    goal, radius = (0.0, 0.06, 0.0), 0.03
+    deep = RopeEnv(64, goal=goal, goal_radius=radius)
+    try:
+        task = deep.test_tasks()[0]
+        assert task["goal"] == list(goal) and task["goal_radius"] == radius
+        assert deep.field(np.asarray(goal)) == 0.0 and deep.field(np.asarray(layout.GOAL)) > 0.02
+        cost = RopeRigidLinkCost(task, torch.device("cpu"), torch.float64)
+        np.testing.assert_allclose(cost.goal.numpy(), goal)
+        centre = torch.tensor([0.0, 0.06, 0.0], dtype=torch.float64)
+        np.testing.assert_allclose(float(cost.field(centre)), 0.0, atol=1e-12)
+        # the registered task (goal 0.09 high) is not this env's
+        with pytest.raises(ValueError, match="goal .* is not this env's"):
+            deep.reset(options={"task": task | {"goal": list(layout.GOAL)}})
+    finally:
+        deep.close()
+    with pytest.raises(ValueError, match="inside the workspace"):
+        RopeEnv(64, goal=(0.0, 0.0, 0.0))
