@@ -25,18 +25,10 @@ slack error fell to 6 cm, and the same controller reached 0.90 (12 epochs were n
 tether of length L over a chord c sags by about √(3c(L − c)/8): 0.2–0.3 of the chord at 90–80 % extension,
 the range drawn here.
 
-A tether folds further than that: the env's slack frames show U- and hook-shaped tethers with the mass
-0.44–0.86 m from the pivot (the tether collisions come there, docs/results/tether.md). So a pole whose
-cart–mass distance is shorter than its frame's drawn tether length (``pole_fold_length``, 0 for none) is
-drawn, in the share ``pole_fold_probability`` of frames, as that length of tether hanging slack: the parabola
-through both ends with that arc length, bulging downward (:func:`fold_bend`). The data's pole lengths reach
-down to 0.4 m (``sampling.LENGTH_RANGE``) so that such frames exist.
-
 Appearance keys (arrays, first axis = frame; lengths in metres, intensities in [0, 1]):
 
 ``background``, ``gradient_x``, ``gradient_y`` (per metre), ``rail_intensity``, ``rail_half_width``,
-``cart_half_width``, ``cart_half_height``, ``cart_intensity``, ``pole_radius``, ``pole_bend``, ``pole_fold_length``,
-``pole_intensity``,
+``cart_half_width``, ``cart_half_height``, ``cart_intensity``, ``pole_radius``, ``pole_bend``, ``pole_intensity``,
 ``mass_radius``, ``mass_intensity``, ``distractor_visible`` ``[B, K]`` (0/1), ``distractor_front`` ``[B, K]``
 (0/1: drawn over the cart-pole), ``distractor_x``, ``distractor_y``, ``distractor_half_width``,
 ``distractor_half_height``, ``distractor_corner`` (corner radius; a disk is a box whose corner radius is its
@@ -68,7 +60,6 @@ FLOAT_KEYS: tuple[str, ...] = (
     "cart_intensity",
     "pole_radius",
     "pole_bend",
-    "pole_fold_length",
     "pole_intensity",
     "mass_radius",
     "mass_intensity",
@@ -85,9 +76,8 @@ DISTRACTOR_KEYS: tuple[str, ...] = (
     "distractor_intensity",
 )
 INT_KEYS: tuple[str, ...] = ("noise_tile", "noise_shift")
-#: Straight segments of the drawn pole (a bent pole is a polyline through points of its parabola; a folded
-#: one bulges by up to 1.3 chords, which 4 segments drew as a triangle).
-POLE_SEGMENTS = 8
+#: Straight segments of the drawn pole (a bent pole is a polyline through points of its parabola).
+POLE_SEGMENTS = 4
 APPEARANCE_KEYS: tuple[str, ...] = FLOAT_KEYS + DISTRACTOR_KEYS + INT_KEYS
 
 
@@ -115,10 +105,6 @@ class AppearanceRanges:
     #: share of frames whose pole is drawn bent, and the |bend| range (midpoint offset / cart–mass distance)
     pole_bend_probability: float = 0.3
     pole_bend: tuple[float, float] = (0.05, 0.35)
-    #: share of frames whose pole, if shorter than the drawn tether length, is drawn folded to that length
-    pole_fold_probability: float = 0.8
-    #: the drawn tether length (m) of a folded pole: the env's 1 m tether, give or take
-    pole_fold_length: tuple[float, float] = (0.95, 1.05)
     mass_radius: tuple[float, float] = (0.05, 0.14)
     mass_intensity: tuple[float, float] = (0.6, 1.0)
     max_distractors: int = 2
@@ -128,26 +114,6 @@ class AppearanceRanges:
     distractor_half_size: tuple[float, float] = (0.05, 0.25)
     distractor_intensity: tuple[float, float] = (0.2, 0.8)
     noise_std: tuple[float, float] = (0.0, 0.05)
-
-
-def parabola_arc_ratio(bend: torch.Tensor) -> torch.Tensor:
-    """Arc length over chord of the parabola 4s(1 − s)·bend·c⊥ + s·c: ½√(1 + 16b²) + asinh(4b)/(8b)."""
-    b = bend.abs().clamp(min=1e-6)
-    return 0.5 * torch.sqrt(1.0 + 16.0 * b * b) + torch.asinh(4.0 * b) / (8.0 * b)
-
-
-def fold_bend(chord: torch.Tensor, length: torch.Tensor, iterations: int = 40) -> torch.Tensor:
-    """The bend ≥ 0 whose parabola over ``chord`` has arc length ``length`` (0 where length ≤ chord).
-
-    Bisection on the monotone :func:`parabola_arc_ratio`; the ratio exceeds 2b, so b ≤ length/(2·chord)
-    brackets it."""
-    ratio = (length / chord.clamp(min=1e-6)).clamp(min=1.0).double()
-    low, high = torch.zeros_like(ratio), 0.5 * ratio
-    for _ in range(iterations):
-        mid = 0.5 * (low + high)
-        longer = parabola_arc_ratio(mid) > ratio
-        low, high = torch.where(longer, low, mid), torch.where(longer, mid, high)
-    return (0.5 * (low + high)).to(chord.dtype)
 
 
 class CartPoleRenderer:
@@ -231,10 +197,6 @@ class CartPoleRenderer:
         out["noise_shift"] = np.stack(
             [rng.integers(0, v.height, count), rng.integers(0, v.width, count)], axis=1
         ).astype(np.int64)
-        # drawn last, so that every other key is the same random draw as without folds
-        folded = rng.random(count) < r.pole_fold_probability
-        fold_length = uniform(r.pole_fold_length)
-        out["pole_fold_length"] = np.where(folded, fold_length, 0.0).astype(np.float32)
         return out
 
     # ----------------------------------------------------------------------------------------- render
@@ -329,11 +291,7 @@ class CartPoleRenderer:
         x_cart = per_frame(y[:, 0])
         cx = per_frame(y[:, 1]) - x_cart
         cy = per_frame(y[:, 2]) - RAIL_Y
-        fold = a["pole_fold_length"]
-        chord = torch.hypot(y[:, 1] - y[:, 0], y[:, 2] - RAIL_Y)
-        # a folded tether hangs: its bulge (the chord turned by +90°, times the bend) points down, -y
-        down = torch.where(y[:, 1] - y[:, 0] > 0, -1.0, 1.0)
-        bend = per_frame(torch.where(fold > chord, down * fold_bend(chord, fold), a["pole_bend"]))
+        bend = per_frame(a["pole_bend"])
 
         def pole_point(s: float) -> tuple[torch.Tensor, torch.Tensor]:
             lift = 4.0 * s * (1.0 - s) * bend

@@ -23,9 +23,8 @@ from lvspc_cartpole.dynamics import PARAMETERS, RAIL_Y
 
 #: Cart travel of the tether env's slider (joint limits).
 CART_RANGE = 1.2
-#: Pole lengths the data covers: a 1 m tether, shorter when slack (down to the 0.44 m at which the env's
-#: tether collisions were seen; the renderer draws those poles folded), slightly longer when it stretches.
-LENGTH_RANGE = (0.4, 1.3)
+#: Pole lengths the data covers: a 1 m tether, shorter when slack, slightly longer when it stretches.
+LENGTH_RANGE = (0.7, 1.3)
 #: Cart speeds (m/s) and angular speeds (rad/s) of initial states: what swinging a 1 m tether by hand
 #: with a 20 N slider reaches in about a second.
 CART_SPEED = 1.5

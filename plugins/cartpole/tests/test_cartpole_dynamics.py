@@ -63,9 +63,7 @@ STATES = CARTPOLE_MODEL.sample_states(RNG, 32)
     [
         ([1.0, 0.5, 0.0], 1e-5),  # nominal
         ([5.0, 0.05, 0.0], 1e-5),  # heavy cart, light mass
-        # the stiffest corner of the parameter box (mass/cart = 5), with the data's poles down to 0.4 m: RK4's
-        # drift there is 1.6 % over 10 s, against under 1 % when the poles were 0.7 m and longer
-        ([0.3, 1.5, 0.0], 2e-2),
+        ([0.3, 1.5, 0.0], 1e-2),  # the stiffest corner of the parameter box (mass/cart = 5)
     ],
 )
 def test_energy_is_conserved_without_force_and_damping(rho: list[float], tolerance: float) -> None:

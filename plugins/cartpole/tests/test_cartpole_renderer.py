@@ -16,9 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lvspc_cartpole.camera import FRONT_VIEW
-import torch
-
-from lvspc_cartpole.renderer import APPEARANCE_KEYS, POLE_SEGMENTS, CartPoleRenderer, fold_bend
+from lvspc_cartpole.renderer import APPEARANCE_KEYS, CartPoleRenderer
 
 RENDERER = CartPoleRenderer()
 BACKGROUND = 0.2
@@ -32,7 +30,7 @@ def plain_appearance(count: int = 1, **overrides: float) -> dict[str, np.ndarray
     """A uniform background and no part at all; ``overrides`` set single values (e.g. bring one part back)."""
     a = RENDERER.sample_appearance(np.random.default_rng(0), count)
     a["background"][:] = BACKGROUND
-    for key in ("gradient_x", "gradient_y", "noise_std", "distractor_visible", "pole_bend", "pole_fold_length"):
+    for key in ("gradient_x", "gradient_y", "noise_std", "distractor_visible", "pole_bend"):
         a[key][:] = 0.0
     for key in ("rail_half_width", "cart_half_width", "cart_half_height", "pole_radius", "mass_radius"):
         a[key][:] = REMOVED
@@ -117,7 +115,7 @@ def test_a_bent_pole_bows_sideways_by_its_bend_and_keeps_its_ends(bend: float) -
     x_mass, y_mass = 0.1, -0.9  # hanging straight down: the chord is -y, +90° of it is +x
     weights = part([x_cart, x_mass, y_mass, 0.0, 0.0], pole_intensity=1.0, pole_radius=radius, pole_bend=bend)
     weights /= 1.0 - BACKGROUND
-    s = np.linspace(0.0, 1.0, POLE_SEGMENTS + 1)
+    s = np.linspace(0.0, 1.0, 5)
     points = np.stack([x_cart + 4 * s * (1 - s) * bend * 0.9, y_mass * s], axis=1)
     lengths = np.linalg.norm(np.diff(points, axis=0), axis=1)
     mids = 0.5 * (points[1:] + points[:-1])
@@ -129,43 +127,6 @@ def test_a_bent_pole_bows_sideways_by_its_bend_and_keeps_its_ends(bend: float) -
     assert (col - FRONT_VIEW.world_to_pixel(x_cart, 0.5 * y_mass)[1]) * np.sign(bend) > 1.0
     area = 2 * radius * lengths.sum() + math.pi * radius**2
     assert weights.sum() * PIXEL_AREA == pytest.approx(area, rel=0.06)
-
-
-def parabola_arc(chord: float, bend: float) -> float:
-    """Arc length of the parabola s·c + 4s(1 − s)·bend·c⊥ by summing 20,001 chords (the reference)."""
-    s = np.linspace(0.0, 1.0, 20001)
-    points = np.stack([chord * s, 4 * s * (1 - s) * bend * chord], axis=1)
-    return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
-
-
-@settings(max_examples=30, deadline=None)
-@given(chord=st.floats(0.2, 1.2), length=st.floats(0.9, 1.1))
-def test_fold_bend_gives_the_parabola_its_drawn_length(chord: float, length: float) -> None:
-    bend = float(fold_bend(torch.tensor([chord]), torch.tensor([length]))[0])
-    if length <= chord:
-        assert bend == pytest.approx(0.0, abs=1e-6)
-    else:
-        assert parabola_arc(chord, bend) == pytest.approx(length, rel=1e-4)
-
-
-@pytest.mark.parametrize("x_mass", [0.45, -0.45])
-def test_a_pole_shorter_than_its_tether_is_drawn_hanging_folded_to_that_length(x_mass: float) -> None:
-    """The mass 0.45 m beside the cart, the tether 1 m: the pole is the 1 m parabola through both ends,
-    bulging below the rail (the cart is at the rail, so the rows below it are the fold), with the area of
-    a 1 m band of the pole's width; a tether no longer than the chord draws the straight pole."""
-    x_cart, radius = 0.0, 0.03
-    state = [x_cart, x_mass, 0.0, 0.0, 0.0]
-    folded = part(state, pole_intensity=1.0, pole_radius=radius, pole_fold_length=1.0) / (1.0 - BACKGROUND)
-    straight = part(state, pole_intensity=1.0, pole_radius=radius, pole_fold_length=0.4) / (1.0 - BACKGROUND)
-    bend = float(fold_bend(torch.tensor([0.45]), torch.tensor([1.0]))[0])
-    s = np.linspace(0.0, 1.0, POLE_SEGMENTS + 1)
-    drawn = np.linalg.norm(np.diff(np.stack([0.45 * s, 4 * s * (1 - s) * bend * 0.45], axis=1), axis=0), axis=1).sum()
-    assert folded.sum() * PIXEL_AREA == pytest.approx(2 * radius * drawn + math.pi * radius**2, rel=0.06)
-    assert straight.sum() * PIXEL_AREA == pytest.approx(2 * radius * 0.45 + math.pi * radius**2, rel=0.06)
-    rail_row = FRONT_VIEW.world_to_pixel(0.0, 0.0)[0]
-    assert centroid(folded)[0] > rail_row + 2.0, "the fold hangs below the rail"
-    deepest = FRONT_VIEW.world_to_pixel(0.0, -bend * 0.45)[0]
-    assert np.nonzero(folded.max(axis=1) > 0.5)[0].max() == pytest.approx(deepest, abs=1.5)
 
 
 def test_front_distractor_hides_the_mass_and_a_hidden_one_changes_nothing() -> None:
@@ -217,22 +178,8 @@ def test_appearance_has_every_key_with_one_row_per_frame_and_sensible_ranges() -
     bent = a["pole_bend"] != 0
     assert 0.25 < bent.mean() < 0.35 and np.all(np.abs(a["pole_bend"][bent]) >= 0.05 - 1e-7)
     assert np.all(np.abs(a["pole_bend"]) <= 0.35 + 1e-7) and 0.4 < (a["pole_bend"][bent] > 0).mean() < 0.6
-    folds = a["pole_fold_length"][a["pole_fold_length"] != 0]
-    assert 0.75 < folds.size / 2000 < 0.85 and folds.min() >= 0.95 - 1e-6 and folds.max() <= 1.05 + 1e-6
     counts = a["distractor_visible"].sum(axis=1)
     assert set(np.unique(counts)) == {0.0, 1.0, 2.0}
-
-
-def test_folds_leave_every_other_key_drawn_as_without_them() -> None:
-    """The fold keys are the appearance's last random draw, so renders of the other keys stay comparable."""
-    from dataclasses import replace
-
-    plain = CartPoleRenderer(ranges=replace(RENDERER.ranges, pole_fold_probability=0.0))
-    a, b = (r.sample_appearance(np.random.default_rng(5), 50) for r in (RENDERER, plain))
-    assert not b["pole_fold_length"].any()
-    for key in APPEARANCE_KEYS:
-        if key != "pole_fold_length":
-            np.testing.assert_array_equal(a[key], b[key])
 
 
 def test_render_rejects_mismatched_inputs() -> None:
