@@ -10,9 +10,8 @@ motion is smooth. Every reset rebuilds the simulation from scratch, which makes 
 
 Episode rules (what the runner and the metrics rely on):
 
-* ``terminated`` when the rope's centre comes within the goal radius of the goal, by default ``GOAL_RADIUS`` of
-  the gap centre (the paper's episodes
-  end when the goal is reached);
+* ``terminated`` when the rope's centre comes within the goal radius of the goal, by default ``GOAL_RADIUS``
+  of the gap centre (the paper's episodes end when the goal is reached);
 * ``truncated`` after ``max_steps`` (default 75 = 7.5 s; the test starts' link centres are 0.39–0.48 m
   of path from the goal, 13–16 steps at full speed, so the limit leaves a 5× margin for detours around the protrusions);
 * nothing counts as a failure: a snag (rope touching a protrusion) is an *event* reported every step, not a
@@ -156,7 +155,7 @@ class RopeEnv:
         protrusions); ``show_arms``: False hides the arms from the camera (RGB and depth), so the grippers must be read
         from the rope; ``joint_forces``: the position controllers' force limit per joint (``IIWA_TORQUE_LIMITS`` for
         the real arm's); ``goal``, ``goal_radius``: where the rope's centre must come (the gap's centre by default;
-        ``benchmarks/rope_protrusions.py --goal`` probes a deeper one). ``rope`` and ``rope128`` keep the
+        ``benchmarks/rope_protrusions.py --goals`` probes a deeper one). ``rope`` and ``rope128`` keep the
         defaults; ``rope_armless`` hides the arms."""
         if not 0.0 < taut[0] <= taut[1] <= 1.0:
             raise ValueError(f"taut={taut}: it must be a range (low, high) with 0 < low <= high <= 1 (fractions of the rope's length)")
