@@ -59,11 +59,10 @@ def geometry(text: str) -> tuple[float, float, float]:
 
 
 def goal(text: str) -> tuple[float, float]:
-    """``HEIGHT:RADIUS`` → (height, radius), checked by ``RopeEnv``'s rule (inside the workspace, radius > 0)."""
+    """``HEIGHT:RADIUS`` → (height, radius), checked by ``layout.check_goal`` (the goal at x = z = 0)."""
     try:
         height, radius = (float(v) for v in text.split(":"))
-        if not layout.WORKSPACE_LOWER[1] <= height <= layout.WORKSPACE_UPPER[1] or radius <= 0.0:
-            raise ValueError(f"the height must be in [{layout.WORKSPACE_LOWER[1]}, {layout.WORKSPACE_UPPER[1]}] and the radius positive")
+        layout.check_goal((0.0, height, 0.0), radius)
     except ValueError as err:
         raise argparse.ArgumentTypeError(f"{text!r}: give HEIGHT:RADIUS in metres, e.g. {TASK_GOAL} ({err})") from None
     return height, radius

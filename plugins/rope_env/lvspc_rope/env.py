@@ -163,14 +163,7 @@ class RopeEnv:
         if len(joint_forces) != ARM_JOINTS or min(joint_forces) <= 0.0:
             raise ValueError(f"joint_forces={joint_forces}: give {ARM_JOINTS} positive force limits (N·m), one per joint")
         self.joint_forces = tuple(float(f) for f in joint_forces)
-        lower, upper = np.asarray(layout.WORKSPACE_LOWER), np.asarray(layout.WORKSPACE_UPPER)
-        if len(goal) != 3 or np.any(np.asarray(goal) < lower) or np.any(np.asarray(goal) > upper) or goal_radius <= 0.0:
-            raise ValueError(
-                f"goal={goal}, goal_radius={goal_radius}: the goal must be a point (x, y, z) inside the workspace "
-                f"{layout.WORKSPACE_LOWER}..{layout.WORKSPACE_UPPER} and the radius positive (m)"
-            )
-        self.goal = tuple(float(v) for v in goal)
-        self.goal_radius = float(goal_radius)
+        self.goal, self.goal_radius = layout.check_goal(goal, goal_radius)
         self.obstacles = tuple(obstacles)
         self.show_arms = show_arms
         self._snag_names = frozenset(b.name for b in self.obstacles if b.snag)

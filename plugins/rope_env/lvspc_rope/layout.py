@@ -113,6 +113,18 @@ MAX_GRIPPER_DISTANCE = ROPE_LENGTH
 #: Largest gripper displacement per 0.1 s control step (m): 0.3 m/s keeps the rope's swing small.
 MAX_STEP = 0.03
 
+def check_goal(goal: tuple[float, float, float], radius: float) -> tuple[tuple[float, float, float], float]:
+    """``(goal, radius)`` as floats, or ValueError unless the goal is a point inside the workspace and the
+    radius positive (``RopeEnv(goal=...)`` and ``benchmarks/rope_protrusions.py --goals``)."""
+    point = np.asarray(goal, dtype=np.float64)
+    if point.shape != (3,) or np.any(point < WORKSPACE_LOWER) or np.any(point > WORKSPACE_UPPER) or radius <= 0.0:
+        raise ValueError(
+            f"goal={tuple(goal)}, goal_radius={radius}: the goal must be a point (x, y, z) inside the workspace "
+            f"{WORKSPACE_LOWER}..{WORKSPACE_UPPER} and the radius positive (m)"
+        )
+    return (float(point[0]), float(point[1]), float(point[2])), float(radius)
+
+
 #: Bounding box of the distance field (a margin around the workspace so rope centres outside it stay finite).
 FIELD_LOWER: tuple[float, float, float] = (-0.50, 0.0, -0.36)
 FIELD_UPPER: tuple[float, float, float] = (0.50, 0.56, 0.46)
