@@ -5,7 +5,7 @@ For a sweep (``sweep.json``) or any folder of run directories, and for a single 
 * ``report-success.png`` — success rate on the test tasks versus training episodes, one panel per task and
   one line per variant: the mean over seeds with a min/max band (the paper's Figure 3);
 * ``report.md`` — the same numbers as a Markdown table, then plugin versions, the configuration, time spent
-  per stage, and why episodes failed;
+  per stage, why episodes failed, and how often each test task failed (a hard task shows there);
 * ``videos/…/episode-NNNN.gif`` — for every recorded episode (``record_episodes``): the observation, the
   ensemble's estimate μʸ ± σʸ over time with the MPPI plan for the next steps, and, for observed
   coordinates that come as x/y pairs (names differing only in an ``x`` ↔ ``y`` token, e.g. ``p_x_mass`` /
@@ -255,6 +255,11 @@ def _stage_table(runs: Sequence[RunRecord]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _reason(text: object) -> str:
+    """A failure reason without its step number, so that equal causes count together."""
+    return re.sub(r" at step \d+", "", str(text or "unknown"))
+
+
 def _failure_table(runs: Sequence[RunRecord]) -> str:
     counts: dict[str, int] = {}
     learning: dict[str, int] = {}
@@ -263,7 +268,7 @@ def _failure_table(runs: Sequence[RunRecord]) -> str:
         for m in r.metrics:
             total += 1
             if not m.get("success"):
-                reason = re.sub(r" at step \d+", "", str(m.get("failure_reason") or "unknown"))
+                reason = _reason(m.get("failure_reason"))
                 counts[reason] = counts.get(reason, 0) + 1
             for key in ("sysid_failure", "gp_failure"):
                 if m.get(key):
@@ -276,6 +281,39 @@ def _failure_table(runs: Sequence[RunRecord]) -> str:
         lines.append("")
         lines.append("Learning steps skipped after a numerical failure: " + ", ".join(f"{k} {v}" for k, v in learning.items()) + ".")
     return "\n".join(lines) + "\n"
+
+
+def _test_task_table(runs: Sequence[RunRecord]) -> str:
+    """Per (model, env), failed test episodes per test task and variant, over every evaluation of every seed.
+
+    Why: a success rate hides whether failures are spread out or come from one hard task; a task that fails
+    in every variant points at the controller or the task, one that fails in a single variant at its learning.
+    """
+    groups: dict[tuple[str, str], dict[str, dict[int, list[str | None]]]] = {}
+    for r in runs:
+        per_task = groups.setdefault(r.task, {}).setdefault(r.variant, {})
+        for e in r.evaluations:
+            for t in e.get("tasks", []):
+                per_task.setdefault(int(t["task"]), []).append(None if t["success"] else _reason(t.get("failure_reason")))
+    groups = {task: variants for task, variants in groups.items() if any(variants.values())}
+    if not groups:
+        return "No evaluation recorded its test tasks yet.\n"
+    out = []
+    for (model, env), variants in sorted(groups.items()):
+        names = _variant_order(variants)
+        out.append(f"**{model} / {env}** — failed / evaluated test episodes per test task, every evaluation of every seed\n")
+        out.append("| test task | " + " | ".join(names) + " |")
+        out.append("|---:|" + "---|" * len(names))
+        for index in sorted({i for v in variants.values() for i in v}):
+            cells = []
+            for name in names:
+                outcomes = variants[name].get(index, [])
+                failed = [o for o in outcomes if o is not None]
+                reasons = ", ".join(f"{k} {failed.count(k)}" for k in sorted(set(failed), key=lambda k: (-failed.count(k), k)))
+                cells.append((f"{len(failed)} / {len(outcomes)}" + (f" ({reasons})" if reasons else "")) if outcomes else "—")
+            out.append(f"| {index} | " + " | ".join(cells) + " |")
+        out.append("")
+    return "\n".join(out)
 
 
 def _versions(runs: Sequence[RunRecord]) -> str:
@@ -500,6 +538,8 @@ def report(path: str | Path, video: bool = True, episodes: Sequence[int] | None 
         _runs_table(runs, root),
         "## Why episodes failed\n",
         _failure_table(runs),
+        "## Test tasks\n",
+        _test_task_table(runs),
         "## Time per stage\n",
         _stage_table(runs),
         "## Plugin versions\n",

@@ -137,3 +137,27 @@ def test_one_panel_and_one_table_per_task(tmp_path: Path) -> None:
     assert "| 10 | 0.20 [0.20, 0.20] |" in text and "| 10 | 1.00 [1.00, 1.00] |" in text
     both = iio.imread(files.plot)
     assert both.shape[1] > 1.8 * one.shape[1]  # two panels side by side
+
+
+def test_test_task_table_counts_failures_per_task_and_variant(tmp_path: Path) -> None:
+    """Counted against a hand tally: task 1 fails twice in `full` (two reasons), once in `no-gp`; task 0 never."""
+    def outcome(task: int, reason: str | None) -> dict[str, object]:
+        return {"task": task, "success": reason is None, "failure_reason": reason}
+
+    plan = {
+        ("full", 0): [[outcome(0, None), outcome(1, "tether_collision at step 9")], [outcome(0, None), outcome(1, None)]],
+        ("full", 1): [[outcome(0, None), outcome(1, "time limit")], [outcome(0, None), outcome(1, None)]],
+        ("no-gp", 0): [[outcome(0, None), outcome(1, "tether_collision at step 3")], [outcome(0, None), outcome(1, None)]],
+    }
+    for (variant, seed), evaluations in plan.items():
+        rd = RunDirectory(_fake_run(tmp_path / variant / f"seed-{seed}", variant, seed, [0.5, 1.0]))
+        rd.write_lines(rd.evaluations, [{"episode": k, "success_rate": 0.5, "tasks": t} for k, t in zip(EPISODES, evaluations)])
+    text = report(tmp_path, video=False).markdown.read_text()
+    assert "| test task | full | no-gp |" in text
+    assert "| 0 | 0 / 4 | 0 / 2 |" in text
+    assert "| 1 | 2 / 4 (tether_collision 1, time limit 1) | 1 / 2 (tether_collision 1) |" in text
+
+
+def test_test_task_table_says_when_no_evaluation_recorded_tasks(tmp_path: Path) -> None:
+    _fake_run(tmp_path / "full" / "seed-0", "full", 0, [0.5, 0.6, 0.7])  # evaluations with "tasks": []
+    assert "No evaluation recorded its test tasks yet." in report(tmp_path, video=False).markdown.read_text()
