@@ -11,7 +11,7 @@ and GP) runs every task under each setting with each controller seed, at the run
         --settings registered slack_tension=-2 slack_tension=-3,slack_weight=2 [--write]
 
 A setting is ``registered`` or comma-separated ``key=value`` of :class:`lvspc_tether.costs.CartpoleTetherCost`'s
-``margin``, ``slack_weight`` and ``slack_tension``. ``--write`` records the section "Cost settings on held-out
+``margin``, ``slack_weight``, ``slack_tension`` and ``stop_weight``. ``--write`` records the section "Cost settings on held-out
 tasks" in docs/results/tether.md.
 """
 
@@ -41,7 +41,7 @@ from lvspc_tether.tasks import Task, sample_task  # noqa: E402
 #: run seeds below 9), evaluations 10⁶ + task index.
 HELD_OUT_TASK_SEED = 777
 HELD_OUT_RESET_SEED = 5_000_000
-KNOBS = ("margin", "slack_weight", "slack_tension")
+KNOBS = ("margin", "slack_weight", "slack_tension", "stop_weight")
 
 
 def setting(text: str) -> dict[str, float]:

@@ -25,6 +25,13 @@ How the terms are read here (and why):
   came from slack tethers (benchmarks/tether_collisions.py), which the cart-pole can name from its own state.
   ẍ_cart is the backward difference of the cart velocity over one control period (the first step repeats
   the second's: the trajectory starts after the first action).
+* ``end_stop``: STOP_WEIGHT·[the cart went beyond the slider's travel (SLIDER_RANGE) at or before t]. The
+  cart-pole's rail is endless, the env's slider has stops: a plan that drives the cart past one counts on a
+  state the env cannot reach, and the real cart stops dead there and whips its tether into the target (a
+  traced true-state episode of test task 5 hit the stop at 4 m/s one step before the touch). A memory, like
+  ``collision``, and as costly: nothing the plan predicts after the stop holds. Not in the paper's cost,
+  whose rail presumably spans the view; here the view (±1.6 m) is wider than the travel (±1.2 m), so the
+  off-screen term never priced it.
 * ``uncertainty``: β·‖σᶻ[..., :3]‖₂, the norm of the one-step standard deviation over the position
   entries (cart x, mass x, mass y). They are in metres, the unit of the distance term, so β weighs an expected
   prediction error against distance to the goal directly; velocities (m/s, rad/s) would mix units, and their
@@ -97,6 +104,7 @@ class CartpoleTetherCost:
         margin: float = g.COLLISION_MARGIN,
         slack_weight: float = g.SLACK_WEIGHT,
         slack_tension: float = g.SLACK_TENSION,
+        stop_weight: float = g.STOP_WEIGHT,
     ):
         if not 0.0 <= margin < 2 * g.MASS_RADIUS - g.TETHER_RADIUS:
             raise ValueError(
@@ -113,6 +121,9 @@ class CartpoleTetherCost:
             raise ValueError(f"slack weight {slack_weight} must be ≥ 0 (0 leaves slack unpriced)")
         self.slack_weight = float(slack_weight)
         self.slack_tension = float(slack_tension)
+        if stop_weight < 0:
+            raise ValueError(f"end-stop weight {stop_weight} must be ≥ 0 (0 leaves the slider's stops unpriced)")
+        self.stop_weight = float(stop_weight)
 
     @classmethod
     def from_task(cls, task: Mapping[str, Any], device: torch.device | str, dtype: torch.dtype) -> CartpoleTetherCost:
@@ -137,6 +148,11 @@ class CartpoleTetherCost:
         return shapes.pole_hits_target(cart, mass, self.goal, self.radius + self.margin) | shapes.cart_hits_target(
             cart, self.goal, self.radius
         )
+
+    def beyond_stops(self, z: torch.Tensor) -> torch.Tensor:
+        """Bool ``[..., T]``: the cart is outside the slider's travel, where the env's cart cannot go."""
+        x = z[..., CART_X]
+        return (x < g.SLIDER_RANGE[0]) | (x > g.SLIDER_RANGE[1])
 
     def tension(self, z: torch.Tensor) -> torch.Tensor:
         """Tension per unit mass ``[..., T]`` (m/s²) the straight pole carries; below 0 it would push."""
@@ -164,6 +180,7 @@ class CartpoleTetherCost:
             "off_screen": delta * (g.OFF_SCREEN_WEIGHT * off),
             "collision": delta * (g.COLLISION_WEIGHT * touched),
             "slack": delta * (self.slack_weight * (self.tension(z) < self.slack_tension).to(z.dtype)),
+            "end_stop": delta * (self.stop_weight * _so_far(self.beyond_stops(z)).to(z.dtype)),
             "uncertainty": float(beta) * torch.linalg.vector_norm(std, dim=-1),
         }
 

@@ -122,6 +122,13 @@ COLLISION_MARGIN = 0.1
 SLACK_TENSION = -4.0
 SLACK_WEIGHT = 1.0
 
+#: The task cost's ``end_stop`` term: at every step from the first one with the cart-pole's cart beyond
+#: SLIDER_RANGE (the env's slider stops; the cart-pole's rail has none), a plan pays STOP_WEIGHT, as much as
+#: a touch. Without it, plans drove the cart past a stop at up to 4 m/s; the real cart stopped dead and its
+#: tether whipped into the target. True-state MPPI on the test tasks (6 seeds, random starts): 53/60 without
+#: the term, 60/60 with it; finished `no-gp` controllers on 60 held-out tasks: 51 → 60 of 60 (docs/tether.md).
+STOP_WEIGHT = 10.0
+
 #: Environment cost weights: c_env = δ_g·dist + OFF_SCREEN_WEIGHT·OffScreen + COLLISION_WEIGHT·collision.
 COLLISION_WEIGHT = 10.0
 OFF_SCREEN_WEIGHT = 1.0

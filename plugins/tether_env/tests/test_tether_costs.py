@@ -138,6 +138,20 @@ def test_slack_costs_its_weight_where_the_pole_would_push() -> None:
         CartpoleTetherCost(tasks.Task.from_dict(TASK), "cpu", F64, slack_weight=-1.0)
 
 
+def test_the_cart_beyond_a_slider_stop_costs_the_weight_from_then_on() -> None:
+    """The cart-pole's rail is endless, the env's slider is not: past either stop a plan pays at every step."""
+    cost = CartpoleTetherCost(tasks.Task.from_dict(TASK), "cpu", F64, stop_weight=4.0)
+    lo, hi = g.SLIDER_RANGE
+    xs = [0.0, lo + 0.01, lo - 0.01, 0.0, hi + 0.01]
+    z = torch.tensor([[_state(x, (x, -1.0)) for x in xs]], dtype=F64)
+    assert cost.beyond_stops(z)[0].tolist() == [False, False, True, False, True]
+    terms = cost.terms(z, torch.zeros_like(z), torch.zeros(1, 5, 1, dtype=F64), 0.0)
+    assert terms["end_stop"][0].tolist() == [0.0, 0.0, 4.0, 4.0, 4.0]  # back inside, the plan has still hit it
+    assert _cost().stop_weight == g.STOP_WEIGHT  # the registered weight
+    with pytest.raises(ValueError, match="end-stop weight"):
+        CartpoleTetherCost(tasks.Task.from_dict(TASK), "cpu", F64, stop_weight=-1.0)
+
+
 def test_goal_state_of_every_test_task_reaches_without_touching() -> None:
     for task in tasks.test_tasks():
         cost = _cost(task)
