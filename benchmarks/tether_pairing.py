@@ -15,6 +15,7 @@ results block in docs/tether.md.
     ./dev python benchmarks/tether_pairing.py            # ~1 min on a loaded 2-core machine
     ./dev python benchmarks/tether_pairing.py --episodes 8 --no-write   # quick look
     ./dev python benchmarks/tether_pairing.py --mppi     # + true-state MPPI on the test tasks (~2 min more)
+    ./dev python benchmarks/tether_pairing.py --stop 0,10 --margin-seeds 0-3   # one cost study (also --margins, --slack)
 """
 
 from __future__ import annotations
@@ -220,6 +221,7 @@ def frames_figure(data: Episodes, renderer, path: Path, seed: int) -> None:
 MPPI_BEGIN, MPPI_END = "<!-- tether_mppi:begin -->", "<!-- tether_mppi:end -->"
 MARGIN_BEGIN, MARGIN_END = "<!-- tether_margin:begin -->", "<!-- tether_margin:end -->"
 SLACK_BEGIN, SLACK_END = "<!-- tether_slack:begin -->", "<!-- tether_slack:end -->"
+STOP_BEGIN, STOP_END = "<!-- tether_stop:begin -->", "<!-- tether_stop:end -->"
 
 
 def _slack_setting(value: str) -> tuple[str, dict]:
@@ -322,7 +324,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--mppi", action="store_true", help="also run true-state MPPI on the 10 test tasks (~2 min)")
     p.add_argument("--margins", help="only the collision-margin study (no slack term): comma-separated margins (m), e.g. 0,0.1")
     p.add_argument("--slack", help="only the slack-term study: comma-separated tension thresholds (m/s²) or off, each with an optional @margin, e.g. off,0,0@0.075")
-    p.add_argument("--margin-seeds", default="0-3", help="MPPI seeds of the margin and slack studies, as A-B")
+    p.add_argument("--stop", help="only the end-stop study: comma-separated weights of the task cost's end_stop term, e.g. 0,10")
+    p.add_argument("--margin-seeds", default="0-3", help="MPPI seeds of the cost studies (--margins, --slack, --stop), as A-B")
     args = p.parse_args(argv)
 
     registry = load_plugins(strict=True)
@@ -333,6 +336,7 @@ def main(argv: list[str] | None = None) -> int:
     studies = {
         "margins": ("margin (m)", MARGIN_BEGIN, MARGIN_END, lambda m: (f"{float(m):g}", {"margin": float(m), "slack_weight": 0.0})),
         "slack": ("slack tension (m/s²) @ margin (m)", SLACK_BEGIN, SLACK_END, _slack_setting),
+        "stop": ("end-stop weight", STOP_BEGIN, STOP_END, lambda w: (f"{float(w):g}", {"stop_weight": float(w)})),
     }
     for name, (header, begin, end, setting) in studies.items():
         values = getattr(args, name)
