@@ -20,6 +20,7 @@ from __future__ import annotations
 import io
 import json
 import re
+from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -308,9 +309,9 @@ def _test_task_table(runs: Sequence[RunRecord]) -> str:
             cells = []
             for name in names:
                 outcomes = variants[name].get(index, [])
-                failed = [o for o in outcomes if o is not None]
-                reasons = ", ".join(f"{k} {failed.count(k)}" for k in sorted(set(failed), key=lambda k: (-failed.count(k), k)))
-                cells.append((f"{len(failed)} / {len(outcomes)}" + (f" ({reasons})" if reasons else "")) if outcomes else "—")
+                failed = Counter(o for o in outcomes if o is not None)
+                reasons = ", ".join(f"{k} {n}" for k, n in sorted(failed.items(), key=lambda kv: (-kv[1], kv[0])))
+                cells.append((f"{failed.total()} / {len(outcomes)}" + (f" ({reasons})" if reasons else "")) if outcomes else "—")
             out.append(f"| {index} | " + " | ".join(cells) + " |")
         out.append("")
     return "\n".join(out)

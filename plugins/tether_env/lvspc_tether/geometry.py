@@ -126,7 +126,8 @@ SLACK_WEIGHT = 1.0
 #: SLIDER_RANGE (the env's slider stops; the cart-pole's rail has none), a plan pays STOP_WEIGHT, as much as
 #: a touch. Without it, plans drove the cart past a stop at up to 4 m/s; the real cart stopped dead and its
 #: tether whipped into the target. True-state MPPI on the test tasks (6 seeds, random starts): 53/60 without
-#: the term, 60/60 with it; finished `no-gp` controllers on 60 held-out tasks: 51 → 60 of 60 (docs/tether.md).
+#: the term, 60/60 with it; three finished `no-gp` controllers on 60 held-out tasks: 155 → 179 of 180
+#: (docs/tether.md, docs/results/tether.md).
 STOP_WEIGHT = 10.0
 
 #: Environment cost weights: c_env = δ_g·dist + OFF_SCREEN_WEIGHT·OffScreen + COLLISION_WEIGHT·collision.
