@@ -136,8 +136,7 @@ def sagging_rope(p_left: np.ndarray, p_right: np.ndarray, length: float, segment
 
 
 class RopeEnv:
-    """The rope task (registered as ``rope`` at 64×64, ``rope128`` at 128×128 and ``rope_armless``, 64×64 with the
-    arms hidden from the camera)."""
+    """The rope task (registered as ``rope`` and in the settings of :data:`lvspc_rope.plugin.ENVS`)."""
 
     def __init__(
         self,
@@ -155,8 +154,8 @@ class RopeEnv:
         protrusions); ``show_arms``: False hides the arms from the camera (RGB and depth), so the grippers must be read
         from the rope; ``joint_forces``: the position controllers' force limit per joint (``IIWA_TORQUE_LIMITS`` for
         the real arm's); ``goal``, ``goal_radius``: where the rope's centre must come (the gap's centre by default;
-        ``benchmarks/rope_protrusions.py --goals`` probes a deeper one). ``rope`` and ``rope128`` keep the
-        defaults; ``rope_armless`` hides the arms."""
+        ``benchmarks/rope_protrusions.py --goals`` probes a deeper one). The registered envs set these in
+        :data:`lvspc_rope.plugin.ENVS`."""
         if not 0.0 < taut[0] <= taut[1] <= 1.0:
             raise ValueError(f"taut={taut}: it must be a range (low, high) with 0 < low <= high <= 1 (fractions of the rope's length)")
         self.taut = (float(taut[0]), float(taut[1]))

@@ -98,6 +98,11 @@ GOAL: tuple[float, float, float] = (0.0, 0.09, 0.0)
 #: 5 cm: a taut rope still sags ~4.5 cm below its ends, so the rope centre is inside the radius when the
 #: grippers' midpoint is at the goal (the rigid-link picture), and the gap's walls bound it in z anyway.
 GOAL_RADIUS = 0.05
+#: A goal below the protrusions (their underside is at 0.16 m), so the rope must pass them (``rope_armless_deep``):
+#: there the true-state rigid-link controller fails as the paper's rigid-link-only one does, mostly by snagging
+#: (6 / 10 test tasks; docs/results/rope.md, *Deeper goals at the true state*).
+DEEP_GOAL: tuple[float, float, float] = (0.0, 0.07, 0.0)
+DEEP_GOAL_RADIUS = 0.03
 
 ROPE_LENGTH = 0.5
 ROPE_RADIUS = 0.01

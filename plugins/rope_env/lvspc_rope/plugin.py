@@ -1,38 +1,65 @@
-"""The lvspc hooks of lvspc-rope: the rope env (64×64 as ``rope``, 128×128 as ``rope128``, 64×64 with the
-arms hidden from the camera as ``rope_armless``) and its task cost for the ``rigid_link`` model (which lives
-in the lvspc-rigid-link plugin; nothing here imports it)."""
+"""The lvspc hooks of lvspc-rope: the rope env in its registered settings (:data:`ENVS`) and their task cost
+for the ``rigid_link`` model (which lives in the lvspc-rigid-link plugin; nothing here imports it)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from lvspc_core import hookimpl
 from lvspc_core.specs import EnvSpec, ImageSpec, TaskCostSpec
+from lvspc_rope import layout
 from lvspc_rope.camera import Camera
 from lvspc_rope.cost import BETA_MAX, MPPI_TEMPERATURE, RopeRigidLinkCost
 from lvspc_rope.env import MAX_STEPS, RopeEnv
 
-#: env name → (image resolution, arms seen by the camera); the 128×128 one is the paper's, 64×64 renders
-#: ~1.5× faster. Without the arms the grippers must be read from the rope, so a snag that bends it biases y.
-VIEWS: dict[str, tuple[int, bool]] = {"rope": (64, True), "rope128": (128, True), "rope_armless": (64, False)}
+
+@dataclass(frozen=True)
+class RopeSetting:
+    """What a registered rope env changes from the task: the image size, whether the camera sees the arms,
+    and the goal."""
+
+    resolution: int = 64
+    arms: bool = True
+    goal: tuple[float, float, float] = layout.GOAL
+    goal_radius: float = layout.GOAL_RADIUS
+
+    def describe(self) -> str:
+        text = f"two KUKA iiwa arms moving a rope into a narrow gap (PyBullet), RGBD {self.resolution}x{self.resolution}"
+        if not self.arms:
+            text += ", the arms hidden from the camera"
+        if (self.goal, self.goal_radius) != (layout.GOAL, layout.GOAL_RADIUS):
+            text += f", the goal at height {self.goal[1]:g} m (radius {self.goal_radius:g} m), below the protrusions"
+        return text
+
+
+#: env name → setting. ``rope`` is the task; ``rope128`` the paper's image size (64×64 renders ~1.5× faster);
+#: ``rope_armless`` hides the arms, so the grippers must be read from the rope and a snag that bends it could
+#: bias y; ``rope_armless_deep`` also moves the goal below the protrusions, so the rope must pass them.
+ENVS: dict[str, RopeSetting] = {
+    "rope": RopeSetting(),
+    "rope128": RopeSetting(resolution=128),
+    "rope_armless": RopeSetting(arms=False),
+    "rope_armless_deep": RopeSetting(arms=False, goal=layout.DEEP_GOAL, goal_radius=layout.DEEP_GOAL_RADIUS),
+}
 ARMLESS = "-armless"  # camera-name suffix of the views without the arms (lvspc_rigid_link.camera.ARMLESS)
 MODEL = "rigid_link"
 
 
-def _env_spec(name: str, resolution: int, arms: bool) -> EnvSpec:
+def _env_spec(name: str, setting: RopeSetting) -> EnvSpec:
     return EnvSpec(
         name=name,
-        camera=Camera(resolution, resolution).name + ("" if arms else ARMLESS),
-        image_spec=ImageSpec(resolution, resolution, streams=(3, 1), stream_names=("rgb", "depth")),
+        camera=Camera(setting.resolution, setting.resolution).name + ("" if setting.arms else ARMLESS),
+        image_spec=ImageSpec(setting.resolution, setting.resolution, streams=(3, 1), stream_names=("rgb", "depth")),
         control_dim=6,
         max_steps=MAX_STEPS,
-        factory=lambda: RopeEnv(resolution, show_arms=arms),
-        description=f"two KUKA iiwa arms moving a rope into a narrow gap (PyBullet), RGBD {resolution}x{resolution}"
-        + ("" if arms else ", the arms hidden from the camera"),
+        factory=lambda: RopeEnv(setting.resolution, show_arms=setting.arms, goal=setting.goal, goal_radius=setting.goal_radius),
+        description=setting.describe(),
     )
 
 
 @hookimpl
 def lvspc_register_envs() -> list[EnvSpec]:
-    return [_env_spec(name, res, arms) for name, (res, arms) in VIEWS.items()]
+    return [_env_spec(name, setting) for name, setting in ENVS.items()]
 
 
 @hookimpl
@@ -46,5 +73,5 @@ def lvspc_register_costs() -> list[TaskCostSpec]:
             temperature=MPPI_TEMPERATURE,
             description="grid distance of the link centre to the gap (δ_g) + β‖σᶻ‖ + 100·link collision",
         )
-        for name in VIEWS
+        for name in ENVS
     ]

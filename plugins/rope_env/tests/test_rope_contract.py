@@ -11,10 +11,10 @@ import pytest
 from lvspc_core.plugins import load_plugins
 from lvspc_core.testing import BoundCheck, Subject, parametrize_with_checks
 
-from lvspc_rope import plugin
+from lvspc_rope import layout, plugin
 
-ENV, ENV_128, ENV_ARMLESS = plugin.lvspc_register_envs()
-COST, COST_128, COST_ARMLESS = plugin.lvspc_register_costs()
+ENV, ENV_128, ENV_ARMLESS, ENV_DEEP = plugin.lvspc_register_envs()
+COST, COST_128, COST_ARMLESS, COST_DEEP = plugin.lvspc_register_costs()
 _INSTALLED = load_plugins()
 RIGID_LINK = _INSTALLED.model("rigid_link") if "rigid_link" in _INSTALLED.names("model") else None
 
@@ -38,10 +38,25 @@ def test_every_view_is_registered_alike() -> None:
     assert ENV.image_spec.streams == (3, 1) and ENV.image_spec.stream_names == ("rgb", "depth")
     assert (COST.name, COST_128.name) == ("rope/rigid_link", "rope128/rigid_link")
     assert COST.beta_max == COST_128.beta_max == 30.0  # the paper's 1000 rescaled to metres (lvspc_rope/cost.py)
+    assert (ENV_DEEP.name, ENV_DEEP.camera, COST_DEEP.name) == ("rope_armless_deep", ENV_ARMLESS.camera, "rope_armless_deep/rigid_link")
+
+
+def test_the_deep_variant_moves_the_goal_and_nothing_else() -> None:
+    """Its tasks are the armless view's with the goal below the protrusions, and its cost aims there."""
+    armless, deep = ENV_ARMLESS.factory(), ENV_DEEP.factory()
+    try:
+        assert (deep.goal, deep.goal_radius) == (layout.DEEP_GOAL, layout.DEEP_GOAL_RADIUS)
+        assert deep.goal[1] + deep.goal_radius < min(b.centre[1] - b.half_extents[1] for b in layout.OBSTACLES if b.snag)
+        for a, d in zip(armless.test_tasks(), deep.test_tasks(), strict=True):
+            assert {**a, "goal": d["goal"], "goal_radius": d["goal_radius"]} == d
+            assert d["goal"] == list(layout.DEEP_GOAL)
+    finally:
+        armless.close()
+        deep.close()
 
 
 @pytest.mark.skipif(RIGID_LINK is None, reason="lvspc-rigid-link is not installed")
 def test_installed_pairs_wire() -> None:
-    for env in ("rope", "rope128", "rope_armless"):
+    for env in plugin.ENVS:
         pairing = _INSTALLED.pairing("rigid_link", env)
         assert pairing.renderer.camera == pairing.env.camera
