@@ -20,9 +20,9 @@ then pays 100 a step wherever it goes), and how close each centre came to the go
 run's data set D and final ρ, and reports its one-step ‖σᶻ‖ at the same decisions (belief mean, action
 taken): would a GP trained that way mark the snagged frames?
 
-    ./dev python benchmarks/rope_failures.py RUN_DIR [RUN_DIR ...] --seeds 0 1 [--refit elbo] [--write]
+    ./dev python benchmarks/rope_failures.py RUN_DIR [RUN_DIR ...] --seeds 0 1 [--refit elbo] [--write [--section TITLE]]
 
-``--write`` records the section "Why rope episodes fail" in docs/results/rope.md.
+``--write`` records the section "Why rope episodes fail" (or ``--section``'s) in docs/results/rope.md.
 """
 
 from __future__ import annotations
@@ -124,7 +124,8 @@ def main() -> None:
     parser.add_argument("runs", type=Path, nargs="+", help="finished rigid_link/rope run directories")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0], help="controller seeds per run")
     parser.add_argument("--refit", metavar="OBJECTIVE", help="also refit each run's GP with this objective (e.g. elbo)")
-    parser.add_argument("--write", action="store_true", help='record the section "Why rope episodes fail" in docs/results/rope.md')
+    parser.add_argument("--write", action="store_true", help="record the section --section in docs/results/rope.md")
+    parser.add_argument("--section", default="Why rope episodes fail", help="the section's title (default: %(default)s)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     load = os.getloadavg()[0]
@@ -155,16 +156,16 @@ def main() -> None:
         f"Controllers: {', '.join(f'`{p}`' for p in args.runs)}; controller seeds {', '.join(map(str, args.seeds))}; "
         f"each at its run's β_max{f'; GP refitted with `{args.refit}`' if args.refit else ''}. {len(rows)} decisions, {len(snagged)} of them on a snagged frame.",
         "",
-        "| outcome | episodes | with a snag | decisions snagged | belief's centre in the goal, rope's not | "
+        "| outcome | episodes | with a snag | snagged at the last decision | decisions snagged | belief's centre in the goal, rope's not | "
         "true grippers' midpoint in the goal, rope's not | belief's link in collision | true link in collision | "
         "closest approach, belief's centre / rope's centre (m, median) | belief's centre height there (m, median) |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for name, group in outcomes.items():
         flat = [r for episode in group for r in episode]
         share = lambda key: sum(r[key] and not r["rope_in_goal"] for r in flat) / max(1, len(flat))  # noqa: E731
         lines.append(
-            f"| {name} | {len(group)} | {sum(any(r['snagged'] for r in e) for e in group)} | "
+            f"| {name} | {len(group)} | {sum(any(r['snagged'] for r in e) for e in group)} | {sum(e[-1]['snagged'] for e in group if e)} | "
             f"{sum(r['snagged'] for r in flat) / max(1, len(flat)):.2f} | {share('belief_in_goal'):.2f} | {share('midpoint_in_goal'):.2f} | "
             f"{sum(r['belief_collides'] for r in flat) / max(1, len(flat)):.2f} | {sum(r['link_collides'] for r in flat) / max(1, len(flat)):.2f} | "
             f"{closest(group, 'belief_goal_distance')} / {closest(group, 'rope_goal_distance')} | "
@@ -188,7 +189,7 @@ def main() -> None:
         lines.append("")
         lines.append(f"Spearman correlation of ‖σʸ‖ with {MEASURES[key]} over all decisions: "
                      f"{np.corrcoef(np.argsort(np.argsort(sig)), np.argsort(np.argsort(other)))[0, 1]:.2f}.")
-    publish("Why rope episodes fail", lines, "results/rope.md", load, args.write)
+    publish(args.section, lines, "results/rope.md", load, args.write)
 
 
 if __name__ == "__main__":
