@@ -28,7 +28,8 @@ class RopeSetting:
         if not self.arms:
             text += ", the arms hidden from the camera"
         if (self.goal, self.goal_radius) != (layout.GOAL, layout.GOAL_RADIUS):
-            text += f", the goal at height {self.goal[1]:g} m (radius {self.goal_radius:g} m), below the protrusions"
+            goal = ", ".join(f"{v:g}" for v in self.goal)
+            text += f", the goal at ({goal}) m, radius {self.goal_radius:g} m"
         return text
 
 
