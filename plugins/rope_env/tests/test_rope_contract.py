@@ -7,6 +7,7 @@ plugins (as ``lvspc check`` does), never imported.
 from __future__ import annotations
 
 import pytest
+import torch
 
 from lvspc_core.plugins import load_plugins
 from lvspc_core.testing import BoundCheck, Subject, parametrize_with_checks
@@ -50,6 +51,8 @@ def test_the_deep_variant_moves_the_goal_and_nothing_else() -> None:
         for a, d in zip(armless.test_tasks(), deep.test_tasks(), strict=True):
             assert {**a, "goal": d["goal"], "goal_radius": d["goal_radius"]} == d
             assert d["goal"] == list(layout.DEEP_GOAL)
+        cost = COST_DEEP.factory(deep.test_tasks()[0], torch.device("cpu"), torch.float32)
+        assert cost.goal.tolist() == pytest.approx(list(layout.DEEP_GOAL)) and cost.radius == layout.DEEP_GOAL_RADIUS
     finally:
         armless.close()
         deep.close()
