@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import pluggy
 
-from lvspc_core.specs import EnvSpec, RendererSpec, SimpleModel, TaskCostSpec
+from lvspc_core.specs import BaselineSpec, EnvSpec, RendererSpec, SimpleModel, TaskCostSpec
 
 PROJECT_NAME = "lvspc"
 
@@ -63,4 +63,15 @@ def lvspc_register_costs() -> list[TaskCostSpec]:
 
     Return a list of :class:`~lvspc_core.specs.TaskCostSpec`: the pair it serves, the final uncertainty
     weight β_max, and a factory that builds the batched trajectory cost c(z, σᶻ, u) for one task.
+    """
+
+
+@hookspec
+def lvspc_register_baselines() -> list[BaselineSpec]:
+    """RL baselines this plugin provides, trained directly on a complex env by ``lvspc baseline``.
+
+    Return a list of :class:`~lvspc_core.specs.BaselineSpec`: a factory that builds a
+    :class:`~lvspc_core.specs.BaselineAgent` from a :class:`~lvspc_core.specs.BaselineContext` (the
+    Gymnasium bridge's uint8 observation shape, the action bounds, the chosen hyperparameters, seed and
+    device), and the ``smoke``, ``quick`` and ``paper`` presets of its hyperparameters.
     """

@@ -21,8 +21,9 @@ import pluggy
 
 from lvspc_core import hookspecs
 from lvspc_core.specs import (
-    KINDS,
-    SPEC_TYPES,
+    REGISTRY_KINDS,
+    REGISTRY_TYPES,
+    BaselineSpec,
     EnvSpec,
     Pairing,
     RendererSpec,
@@ -40,6 +41,7 @@ HOOK_KINDS: dict[str, str] = {
     "lvspc_register_renderers": "renderer",
     "lvspc_register_envs": "env",
     "lvspc_register_costs": "cost",
+    "lvspc_register_baselines": "baseline",
 }
 
 
@@ -89,7 +91,7 @@ class Registry:
     """The loaded plugins: components by kind and name, and the failures met while loading."""
 
     manager: pluggy.PluginManager
-    components: dict[str, dict[str, Component]] = field(default_factory=lambda: {k: {} for k in KINDS})
+    components: dict[str, dict[str, Component]] = field(default_factory=lambda: {k: {} for k in REGISTRY_KINDS})
     failures: list[LoadFailure] = field(default_factory=list)
 
     # ----------------------------------------------------------------------------------- lookup
@@ -98,7 +100,7 @@ class Registry:
 
     def get(self, kind: str, name: str) -> Component:
         if kind not in self.components:
-            raise LookupFailed(f"unknown component kind {kind!r}; kinds are {list(KINDS)}")
+            raise LookupFailed(f"unknown component kind {kind!r}; kinds are {list(REGISTRY_KINDS)}")
         table = self.components[kind]
         if name in table:
             return table[name]
@@ -128,6 +130,9 @@ class Registry:
 
     def cost(self, env: str, model: str) -> TaskCostSpec:
         return self.get("cost", f"{env}/{model}").spec
+
+    def baseline(self, name: str) -> BaselineSpec:
+        return self.get("baseline", name).spec
 
     def renderer_for(self, model: str, env: str) -> RendererSpec:
         """The renderer of ``model`` whose camera and image spec match those of ``env``."""
@@ -205,13 +210,13 @@ class Registry:
             if not isinstance(result, (list, tuple)):
                 raise PluginLoadError(
                     f"plugin {provider.plugin!r}: hook {hook_name} must return a list of "
-                    f"{SPEC_TYPES[kind].__name__}, got {type(result).__name__}"
+                    f"{REGISTRY_TYPES[kind].__name__}, got {type(result).__name__}"
                 )
             for item in result:
-                if not isinstance(item, SPEC_TYPES[kind]):
+                if not isinstance(item, REGISTRY_TYPES[kind]):
                     raise PluginLoadError(
                         f"plugin {provider.plugin!r}: hook {hook_name} returned a {type(item).__name__}; "
-                        f"expected lvspc_core.specs.{SPEC_TYPES[kind].__name__}"
+                        f"expected lvspc_core.specs.{REGISTRY_TYPES[kind].__name__}"
                     )
                 name = item.name
                 clash = self.components[kind].get(name) or next(

@@ -430,6 +430,102 @@ class TaskCostSpec:
         return f"{self.env}/{self.model}"
 
 
+# --------------------------------------------------------------------------------------------- baselines
+
+
+@dataclass(frozen=True)
+class BaselineContext:
+    """What a baseline agent is built from: the env's spaces as the Gymnasium bridge exposes them."""
+
+    observation_shape: tuple[int, int, int]  # (C, H, W) of ONE uint8 frame (the rope: RGBD as 4 channels)
+    action_low: np.ndarray  # float32 [k]
+    action_high: np.ndarray  # float32 [k]
+    hyperparameters: Mapping[str, Any]  # the chosen preset's values after --set overrides
+    seed: int
+    device: torch.device
+
+
+@runtime_checkable
+class BaselineAgent(Protocol):
+    """A model-free or model-based RL agent trained directly on the complex env, one decision at a time.
+
+    Observations are the Gymnasium bridge's ``uint8 [C, H, W]`` frames. The harness repeats each action
+    ``action_repeat`` env steps and passes the summed reward; evaluations call only ``reset`` and
+    ``act(explore=False)``, never ``observe``. ``state_dict`` holds ONLY nested dict/list/tuple of torch
+    tensors, numpy arrays and str/int/float/bool/None (networks, optimisers, replay buffer, RNG states,
+    counters), so a run resumes from a file that cannot execute code.
+    """
+
+    action_repeat: int
+
+    def reset(self, observation: np.ndarray) -> None:
+        """Start of an episode (frame stacks restart)."""
+        ...
+
+    def act(self, observation: np.ndarray, explore: bool) -> np.ndarray:
+        """``uint8 [C, H, W]`` → an action inside the env's bounds."""
+        ...
+
+    def observe(
+        self, action: np.ndarray, reward: float, next_observation: np.ndarray, terminated: bool, truncated: bool
+    ) -> dict[str, float]:
+        """Store one decision's transition and run the gradient updates due now; returns their losses."""
+        ...
+
+    def end_episode(self) -> dict[str, float]:
+        """Updates due at an episode's end (PlaNet); returns their losses."""
+        ...
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None: ...
+
+
+#: The presets every baseline provides, as ``lvspc baseline --preset`` names them.
+BASELINE_PRESETS: tuple[str, ...] = ("smoke", "quick", "paper")
+
+_HYPERPARAMETER_TYPES = (bool, int, float, str, type(None))
+
+
+@dataclass(frozen=True)
+class BaselineSpec:
+    """An RL baseline trained directly on a complex env (the paper's CURL and PlaNet).
+
+    ``presets`` maps each of :data:`BASELINE_PRESETS` to hyperparameters; every preset has the same keys,
+    so ``--set key=value`` means the same thing under each, and values are JSON scalars (they are stored in
+    the run's config.json).
+    """
+
+    name: str
+    factory: Callable[[BaselineContext], BaselineAgent]
+    presets: Mapping[str, Mapping[str, Any]]
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        _check_name("BaselineSpec", self.name)
+        _check_callable("BaselineSpec", self.name, "factory", self.factory)
+        _require(isinstance(self.presets, Mapping), "BaselineSpec", self.name, "presets must be a mapping")
+        missing = [p for p in BASELINE_PRESETS if p not in self.presets]
+        _require(not missing, "BaselineSpec", self.name, f"presets {missing} are missing; provide {list(BASELINE_PRESETS)}")
+        keys = {name: set(values) for name, values in self.presets.items()}
+        first = keys[BASELINE_PRESETS[0]]
+        for preset, values in self.presets.items():
+            _require(
+                keys[preset] == first,
+                "BaselineSpec",
+                self.name,
+                f"preset {preset!r} has keys {sorted(keys[preset] ^ first)} that preset {BASELINE_PRESETS[0]!r} "
+                "does not share; every preset needs the same keys",
+            )
+            bad = sorted(k for k, v in values.items() if not isinstance(v, _HYPERPARAMETER_TYPES))
+            _require(
+                not bad,
+                "BaselineSpec",
+                self.name,
+                f"preset {preset!r}: values of {bad} must be bool, int, float, str or None",
+            )
+
+
 #: The four component kinds, as the CLI and the contract suite name them.
 KINDS: tuple[str, ...] = ("model", "renderer", "env", "cost")
 
@@ -441,6 +537,12 @@ SPEC_TYPES: Mapping[str, type] = {
     "env": EnvSpec,
     "cost": TaskCostSpec,
 }
+
+
+#: Every kind the plugin registry holds: the four contract kinds and the baselines compared against LVSPC.
+REGISTRY_KINDS: tuple[str, ...] = (*KINDS, "baseline")
+
+REGISTRY_TYPES: Mapping[str, type] = {**SPEC_TYPES, "baseline": BaselineSpec}
 
 
 def kind_of(spec: object) -> str:

@@ -63,6 +63,7 @@ def test_good_plugin_is_discovered_with_its_distribution(fake_dist) -> None:
         "renderer": ["toy_dot"],
         "env": ["toy_track"],
         "cost": ["toy_track/toy_integrator"],
+        "baseline": [],
     }
     provider = registry.get("model", "toy_integrator").provider
     assert (provider.plugin, provider.distribution, provider.version) == ("toy", "lvspc-toy", "1.2.3")
