@@ -25,13 +25,14 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import tempfile
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
+
+from lvspc_core.safe_io import atomic_write_bytes
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from lvspc_core.config import RunConfig
@@ -44,31 +45,6 @@ except ImportError:  # pragma: no cover - Windows
 
 class RunBusyError(RuntimeError):
     """Another live process holds this run directory's lock (e.g. a worker orphaned by a killed sweep)."""
-
-
-def _file_mode() -> int:
-    """The mode ``open()`` would give a new file (mkstemp's is 0600: results must be readable by others)."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
-_MODE = _file_mode()
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, _MODE)
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def atomic_write_json(path: Path, value: Any) -> None:
