@@ -287,6 +287,29 @@ def cmd_report(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+# --------------------------------------------------------------------------------------------- diagnose
+
+
+def cmd_diagnose(args: argparse.Namespace) -> int:
+    from lvspc_core import diagnostics
+    from lvspc_core.diagnostics._load import RunLoadError
+
+    if args.list or not args.name:
+        for name in diagnostics.names():
+            print(f"{name}  {diagnostics.load(name).DESCRIPTION}")
+        return EXIT_OK
+    try:
+        module = diagnostics.load(args.name)
+    except LookupError as exc:
+        raise UsageError(str(exc)) from None
+    parser = argparse.ArgumentParser(prog=f"lvspc diagnose {args.name}", description=module.DESCRIPTION)
+    module.add_arguments(parser)
+    try:
+        return int(module.run(parser.parse_args(args.arguments)))
+    except RunLoadError as exc:
+        raise UsageError(str(exc)) from None
+
+
 # --------------------------------------------------------------------------------------------- parser
 
 
@@ -364,6 +387,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", help="comma-separated episode numbers to render (default: every recorded one)")
     p.add_argument("--fps", type=float, default=10.0, help="frames per second of the GIFs")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("diagnose", help="study finished run folders (what the learned parts do, why episodes fail, ...)", description="Run the diagnostic NAME on finished run folders; `lvspc diagnose NAME --help` lists its options, `--list` the diagnostics.")
+    p.add_argument("--list", action="store_true", help="list the installed diagnostics")
+    p.add_argument("name", nargs="?", metavar="NAME", help="the diagnostic (see --list)")
+    p.add_argument("arguments", nargs=argparse.REMAINDER, metavar="RUN_DIR [options]", help="the diagnostic's run folders and options")
+    p.set_defaults(func=cmd_diagnose)
     return parser
 
 

@@ -1,0 +1,113 @@
+"""A finished run folder read back for a diagnostic: its stored configuration, records and learned controller.
+
+Everything comes through the public API: :class:`~lvspc_core.results.RunDirectory` for the files (the learned
+state through ``load_state``, never a raw ``torch.load``), the plugin registry for the (model, env) pairing, and
+the runner's controller with ``load_state_dict`` to restore ρ and the GP.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import torch
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from lvspc_core.config import RunConfig
+    from lvspc_core.perception.ensemble import Ensemble
+    from lvspc_core.plugins import Registry
+    from lvspc_core.runner import Controller
+    from lvspc_core.specs import Pairing
+    from lvspc_core.trajectory import Trajectory
+
+
+class RunLoadError(ValueError):
+    """A run folder a diagnostic cannot use; the message names the problem and the fix."""
+
+
+@dataclass(eq=False)
+class FinishedRun:
+    """One finished run: what ``lvspc run`` wrote into ``path``, on the CPU."""
+
+    path: Path
+    config: RunConfig
+    pairing: Pairing
+    summary: dict[str, Any]
+    metrics: list[dict[str, Any]]
+    evaluations: list[dict[str, Any]]
+    state: dict[str, Any] = field(repr=False)
+
+    @property
+    def has_gp(self) -> bool:
+        return self.state["controller"]["gp"] is not None
+
+    @property
+    def max_steps(self) -> int:
+        return self.config.max_steps or self.pairing.env.max_steps
+
+    @property
+    def label(self) -> str:
+        """``parent/name`` of the run folder: enough to tell a sweep's runs apart in a table."""
+        return f"{self.path.parent.name}/{self.path.name}"
+
+    @cached_property
+    def ensemble(self) -> Ensemble:
+        """The perception ensemble the run used (the checkpoint its summary names)."""
+        from lvspc_core.perception.ensemble import load_ensemble
+
+        checkpoint = Path(self.summary["perception_checkpoint"])
+        if not checkpoint.exists():
+            raise RunLoadError(
+                f"{self.path}: its perception ensemble {checkpoint} is gone; retrain it with the run's settings "
+                f"(`lvspc train --config ...`) at that path, or rerun the run"
+            )
+        return load_ensemble(checkpoint, self.pairing.model, self.pairing.renderer.image_spec, torch.device("cpu"))
+
+    def data(self) -> list[Trajectory]:
+        """The episodes D the run learned from."""
+        from lvspc_core.trajectory import Trajectory
+
+        return [Trajectory.from_dict(d) for d in self.state["data"]]
+
+    def controller(self, seed: int, config: RunConfig | None = None, ensemble: Any = None) -> Controller:
+        """The run's final controller (ρ, GP), its sampling seeded by ``seed``, under ``config`` (default: the
+        stored one) and ``ensemble`` (default: the run's; anything with ``predict`` will do)."""
+        from lvspc_core.runner import Controller
+
+        config = (config or self.config).model_copy(update={"seed": seed})
+        controller = Controller(self.pairing, config, ensemble or self.ensemble, torch.device("cpu"), torch.float32)
+        generator = torch.Generator().manual_seed(seed).get_state()
+        controller.load_state_dict({**self.state["controller"], "generator": generator})
+        return controller
+
+
+def load_run(run_dir: Path, registry: Registry | None = None) -> FinishedRun:
+    """Read a finished run folder; :class:`RunLoadError` when it is not one or its plugins are missing."""
+    from lvspc_core.plugins import LookupFailed, load_plugins
+    from lvspc_core.results import RunDirectory, read_jsonl
+
+    path = Path(run_dir)
+    rundir = RunDirectory(path)
+    if not rundir.exists():
+        raise RunLoadError(f"{path} holds no run (no config.json): pass a folder written by `lvspc run`")
+    state = rundir.load_state()
+    if state is None or not rundir.summary.exists():
+        raise RunLoadError(f"{path} is not a finished run (no state or summary.json): finish it with `lvspc run --resume {path}`")
+    config = rundir.load_config()
+    registry = registry if registry is not None else load_plugins()
+    try:
+        pairing = registry.pairing(config.model, config.env)
+    except LookupFailed as exc:
+        raise RunLoadError(f"{path}: {exc}") from None
+    return FinishedRun(
+        path=path,
+        config=config,
+        pairing=pairing,
+        summary=json.loads(rundir.summary.read_text()),
+        metrics=read_jsonl(rundir.metrics),
+        evaluations=read_jsonl(rundir.evaluations),
+        state=dict(state),
+    )
