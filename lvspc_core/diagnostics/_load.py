@@ -49,6 +49,11 @@ class FinishedRun:
         return self.config.max_steps or self.pairing.env.max_steps
 
     @property
+    def beta_max(self) -> float:
+        """The β the run ended at (the task cost's when the configuration left it unset)."""
+        return float(self.summary["beta_max"])
+
+    @property
     def label(self) -> str:
         """``parent/name`` of the run folder: enough to tell a sweep's runs apart in a table."""
         return f"{self.path.parent.name}/{self.path.name}"
@@ -111,3 +116,26 @@ def load_run(run_dir: Path, registry: Registry | None = None) -> FinishedRun:
         evaluations=read_jsonl(rundir.evaluations),
         state=dict(state),
     )
+
+
+class Observed:
+    """An env wrapper keeping the info of every reset and step, so each decision pairs with the info of the
+    observation it read: ``infos[t]`` came with the frame of decision ``t`` (``infos[0]`` is the reset's)."""
+
+    def __init__(self, env: Any) -> None:
+        self.env = env
+        self.infos: list[dict[str, Any]] = []
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.env, name)
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        self.infos = [info]
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.infos.append(info)
+        return obs, reward, terminated, truncated, info
+
