@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
@@ -339,6 +339,27 @@ class EnvSpec:
         _require(self.control_dim > 0, "EnvSpec", self.name, "control_dim must be > 0")
         _require(self.max_steps > 0, "EnvSpec", self.name, "max_steps must be > 0")
         _check_callable("EnvSpec", self.name, "factory", self.factory)
+
+
+# --------------------------------------------------------------------------------------------- learned transition
+
+
+@runtime_checkable
+class TransitionModel(Protocol):
+    """What the filter and MPPI consume: the learned correction to the simple model's transition.
+
+    It lives here, below ``filtering``, ``control`` and ``learning``, so that the filter and the planner take
+    any such model (the GP of :mod:`lvspc_core.learning.gp`, a fixed noise in tests) without importing learning.
+    """
+
+    def mean_correction(self, z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """``μ_f(z[N, n], u[N, k]) → [N, n]``; exactly zero for the full variant."""
+        ...
+
+    def variance(self, z: torch.Tensor, u: torch.Tensor, outputs: Sequence[int] | None = None) -> torch.Tensor:
+        """``diag Q(z[N, n], u[N, k]) → [N, n]`` through the fast cached path; with ``outputs``, only those
+        columns ``[N, len(outputs)]`` (each output is its own GP, so the others are not computed)."""
+        ...
 
 
 # --------------------------------------------------------------------------------------------- task cost

@@ -15,17 +15,13 @@ Indexing: the cost sees the states *after* each action, ``z[:, t] = z_{t+1}`` fo
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor
 
 from lvspc_core.config import MPPIConfig
 from lvspc_core.devices import intra_op_threads
-from lvspc_core.specs import TrajectoryCost, sigma_entries_of
-
-if TYPE_CHECKING:  # pragma: no cover - typing only; the GP module pulls in gpytorch
-    from lvspc_core.learning.gp import TransitionModel
+from lvspc_core.specs import TrajectoryCost, TransitionModel, sigma_entries_of
 
 Dynamics = Callable[[Tensor, Tensor], Tensor]
 

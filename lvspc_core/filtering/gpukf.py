@@ -16,16 +16,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor
 
 from lvspc_core.config import FilterConfig
 from lvspc_core.filtering.unscented import SigmaWeights, sigma_points, unscented_moments
-
-if TYPE_CHECKING:  # pragma: no cover - typing only
-    from lvspc_core.learning.gp import TransitionModel
+from lvspc_core.specs import TransitionModel
 
 Dynamics = Callable[[Tensor, Tensor], Tensor]
 

@@ -61,7 +61,7 @@ import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import gpytorch
 import torch
@@ -70,25 +70,12 @@ from torch import Tensor
 from lvspc_core.config import FilterConfig, GPConfig
 from lvspc_core.devices import intra_op_threads
 from lvspc_core.filtering.gpukf import GPUKF, Belief
+from lvspc_core.specs import TransitionModel
 from lvspc_core.trajectory import Trajectory
 
 _FIT_DTYPE = torch.float64
 #: Rows of the flat input evaluated at once by the cached path: bounds the [n, chunk, M] feature block.
 _CHUNK = 4096
-
-
-@runtime_checkable
-class TransitionModel(Protocol):
-    """What the filter and MPPI consume: the learned correction to the simple model's transition."""
-
-    def mean_correction(self, z: Tensor, u: Tensor) -> Tensor:
-        """``μ_f(z[N, n], u[N, k]) → [N, n]``; exactly zero for the full variant."""
-        ...
-
-    def variance(self, z: Tensor, u: Tensor, outputs: Sequence[int] | None = None) -> Tensor:
-        """``diag Q(z[N, n], u[N, k]) → [N, n]`` through the fast cached path; with ``outputs``, only those
-        columns ``[N, len(outputs)]`` (each output is its own GP, so the others are not computed)."""
-        ...
 
 
 @dataclass(frozen=True)
