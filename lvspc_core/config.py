@@ -60,7 +60,7 @@ class PerceptionConfig(_Section):
     )
     shuffle_buffer_chunks: int = Field(4, ge=1, description="dataset chunks decompressed and shuffled together")
     cpu_threads: int | None = Field(
-        None, ge=1, description="torch threads for CPU training (None: 1 for tiny nets or a busy machine, else all)"
+        None, ge=1, description="torch threads for CPU training (None: 1 for tiny nets, else every core; set it on shared cores)"
     )
 
 

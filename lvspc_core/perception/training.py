@@ -69,20 +69,15 @@ SINGLE_THREAD_MACS = 2e8
 
 
 def choose_threads(arch: Architecture, batch_size: int, requested: int | None) -> int:
-    """CPU threads for training: ``requested`` if given; else 1 for tiny nets or when the 1-minute load
-    average says other processes already fill the cores, else all cores.
-
-    Measured on the shared 2-core machine (docs/perception.md): with the cores busy, two threads made a
-    quick-sized optimiser step 16× *slower* than one (threads wait for each other at every barrier), while
-    on an idle machine two threads are ~2× faster.
+    """CPU threads for training: ``requested`` (``perception.cpu_threads``) if given; else 1 for tiny nets,
+    else every core this process may use. It depends on the network and the configuration only, never on how
+    busy the machine is: on cores shared with other work, set ``perception.cpu_threads`` (docs/perception.md).
     """
     if requested is not None:
         return requested
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     if arch.macs_per_image() * batch_size * arch.members < SINGLE_THREAD_MACS:
         return 1
-    busy = os.getloadavg()[0] >= cores - 0.5 if hasattr(os, "getloadavg") else False
-    return 1 if busy else cores
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 class Trainer:
