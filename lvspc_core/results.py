@@ -8,7 +8,8 @@ Layout of ``OUT/``::
     evaluations.jsonl  one JSON line per evaluation on the env's fixed test tasks
     timings.jsonl      one JSON line per training episode: wall-clock seconds per stage (never deterministic)
     summary.json       evaluations [{"episode": k, "success_rate": r}, ...], timings, final ρ
-    state.pt           the learned state after the last completed episode (ρ, GP, data D, RNG states)
+    state.safetensors  the learned state after the last completed episode (ρ, GP, data D, RNG states), through
+                       lvspc_core.safe_io: a non-executable format (an old pickle-based state.pt is refused)
     success.png        success rate on the test tasks versus training episodes
     episodes/          episode-NNNN.npz: recorded frames of the episodes in ``record_episodes`` (for videos)
     .lock              held (flock) by the process running the run, so two never write it at once
@@ -30,9 +31,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 
-from lvspc_core.safe_io import atomic_write_bytes
+from lvspc_core.safe_io import ArtifactError, atomic_write_bytes, load_tree, save_tree
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from lvspc_core.config import RunConfig
@@ -85,7 +85,8 @@ class RunDirectory:
     metrics = property(lambda self: self.root / "metrics.jsonl")
     evaluations = property(lambda self: self.root / "evaluations.jsonl")
     summary = property(lambda self: self.root / "summary.json")
-    state = property(lambda self: self.root / "state.pt")
+    state = property(lambda self: self.root / "state.safetensors")
+    legacy_state = property(lambda self: self.root / "state.pt")
     plot = property(lambda self: self.root / "success.png")
     timings = property(lambda self: self.root / "timings.jsonl")
     episodes = property(lambda self: self.root / "episodes")
@@ -163,22 +164,47 @@ class RunDirectory:
         atomic_write_bytes(path, text.encode())
 
     def save_state(self, state: Mapping[str, Any]) -> None:
-        import io
+        save_tree(self.state, dict(state))
 
-        buffer = io.BytesIO()
-        torch.save(dict(state), buffer)
-        atomic_write_bytes(self.state, buffer.getvalue())
+    def stored_config(self) -> dict[str, Any]:
+        """``config.json`` as stored (an :class:`~lvspc_core.safe_io.ArtifactError` if it is not JSON)."""
+        try:
+            stored = json.loads(self.config.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise ArtifactError(f"{self.config} is not valid JSON ({exc}); {self._rerun}") from None
+        if not isinstance(stored, dict):
+            raise ArtifactError(f"{self.config} does not hold a configuration; {self._rerun}")
+        return stored
 
     def load_config(self) -> RunConfig:
         """The run's resolved configuration, as the runner stored it in ``config.json``."""
+        from pydantic import ValidationError
+
         from lvspc_core.config import RunConfig
 
-        return RunConfig.model_validate(json.loads(self.config.read_text()))
+        try:
+            return RunConfig.model_validate(self.stored_config())
+        except ValidationError as exc:
+            raise ArtifactError(f"{self.config} is not a valid run configuration ({exc.errors()[0]['msg']}); {self._rerun}") from None
+
+    @property
+    def _rerun(self) -> str:
+        return f"this run cannot be continued: start it again with another --out (or delete {self.root})"
 
     def load_state(self) -> dict[str, Any] | None:
+        """The last checkpoint, or None before the first episode ended. Never unpickles anything: a
+        ``state.pt`` of an older lvspc is refused with an :class:`~lvspc_core.safe_io.ArtifactError`."""
         if not self.state.exists():
+            if self.legacy_state.exists():
+                raise ArtifactError(
+                    f"{self.legacy_state} is in the old pickle-based format, which lvspc no longer loads because "
+                    f"loading it could run code; {self._rerun}"
+                )
             return None
-        return torch.load(self.state, map_location="cpu", weights_only=False)
+        state = load_tree(self.state, self._rerun)
+        if not isinstance(state, dict) or not {"episode", "controller", "rng", "data", "metrics"} <= set(state):
+            raise ArtifactError(f"{self.state} is not an lvspc run state; {self._rerun}")
+        return state
 
 
 def plot_success(evaluations: list[Mapping[str, Any]], path: Path, title: str) -> None:

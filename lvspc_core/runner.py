@@ -17,6 +17,7 @@ Wall-clock figures go to ``timings.jsonl`` only, so ``metrics.jsonl`` is reprodu
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import json
 import math
@@ -34,7 +35,7 @@ from filelock import FileLock, Timeout
 from tqdm.auto import tqdm
 
 from lvspc_core import __version__
-from lvspc_core.config import RESUME_FREE_FIELDS, RunConfig, config_to_dict
+from lvspc_core.config import RESUME_FREE_FIELDS, ConfigError, RunConfig, config_to_dict, resolve_config
 from lvspc_core.control.mppi import MPPI
 from lvspc_core.devices import resolve_device, resolve_dtype
 from lvspc_core.filtering.gpukf import GPUKF
@@ -44,7 +45,8 @@ from lvspc_core.perception.data import collect_dataset
 from lvspc_core.perception.ensemble import Ensemble, load_ensemble
 from lvspc_core.perception.training import train_ensemble
 from lvspc_core.plugins import Registry
-from lvspc_core.results import RunDirectory, atomic_write_json, plot_success
+from lvspc_core.results import RunDirectory, atomic_write_json, plot_success, read_jsonl
+from lvspc_core.safe_io import ArtifactError, contained, sha256_file
 from lvspc_core.specs import ComplexEnv, Pairing, TaskCostSpec
 from lvspc_core.symbolic import SymbolicDynamics
 from lvspc_core.trajectory import Trajectory
@@ -174,7 +176,7 @@ def ensure_perception(
         lock.acquire()
     try:
         if ready.exists():
-            checkpoint = folder / json.loads(ready.read_text())["checkpoint"]
+            checkpoint = verified_checkpoint(folder)
             log(f"perception: reusing {checkpoint}")
             return checkpoint
         log(f"perception: collecting simple-model data and training the ensemble in {folder}")
@@ -191,10 +193,33 @@ def ensure_perception(
             device,
             progress=progress,
         )
-        atomic_write_json(ready, {"checkpoint": Path(checkpoint).relative_to(folder).as_posix()})
+        atomic_write_json(
+            ready, {"checkpoint": Path(checkpoint).relative_to(folder).as_posix(), "sha256": sha256_file(checkpoint)}
+        )
         return Path(checkpoint)
     finally:
         lock.release()
+
+
+def verified_checkpoint(folder: Path) -> Path:
+    """The checkpoint a cache entry's ``ready.json`` names, once it is shown to lie inside the entry and to
+    match the sha256 recorded when it was trained (a cache may be shared: nothing else is loaded from it)."""
+    ready = folder / "ready.json"
+    rebuild = f"delete {folder} and run again to retrain it"
+    try:
+        entry = json.loads(ready.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ArtifactError(f"{ready} is not valid JSON ({exc}); {rebuild}") from None
+    if not isinstance(entry, dict) or not isinstance(entry.get("checkpoint"), str):
+        raise ArtifactError(f"{ready} names no checkpoint; {rebuild}")
+    if "sha256" not in entry:
+        raise ArtifactError(f"{ready} was written by an older lvspc (pickle-based checkpoint, no sha256); {rebuild}")
+    checkpoint = contained(folder, entry["checkpoint"])
+    if not checkpoint.is_file():
+        raise ArtifactError(f"{checkpoint}, named by {ready}, does not exist; {rebuild}")
+    if sha256_file(checkpoint) != entry["sha256"]:
+        raise ArtifactError(f"{checkpoint} does not match the sha256 recorded in {ready} (changed or damaged); {rebuild}")
+    return checkpoint
 
 
 # ------------------------------------------------------------------------------------------- the loop
@@ -479,8 +504,10 @@ def run(
 ) -> dict[str, Any]:
     """Run LVSPC (Algorithm 1) and write the run directory ``out``; returns the summary.
 
-    With ``resume``, ``config`` is ignored: the stored configuration is reloaded, and ``resume_overrides`` may
-    replace its :data:`~lvspc_core.config.RESUME_FREE_FIELDS` (any other field raises RunError).
+    With ``resume``, ``config`` is ignored: the stored configuration is reloaded, and ``resume_overrides``
+    (top-level or dotted keys, as ``--set`` takes them) may replace its
+    :data:`~lvspc_core.config.RESUME_FREE_FIELDS` and raise ``episodes`` (which extends a finished run); an
+    override that would change any other field raises RunError naming it, rather than being dropped.
 
     The run directory's lock is held throughout, so a second process (say, an orphaned sweep worker still
     running it) makes this raise :class:`~lvspc_core.results.RunBusyError` instead of interleaving writes.
@@ -493,6 +520,41 @@ def run(
         return _run(config, out, registry, resume, progress, dict(resume_overrides or {}))
 
 
+def _flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        if isinstance(value, Mapping):
+            out.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+#: What a resumed run may change besides the resume-free fields: more episodes extend it.
+RESUME_EXTENDS = frozenset({"episodes"})
+
+
+def _resumed_config(rundir: RunDirectory, overrides: Mapping[str, Any]) -> RunConfig:
+    """The stored configuration with ``overrides`` applied, refusing any that changes what the run computes."""
+    stored = rundir.load_config()
+    try:
+        config = resolve_config(preset=stored.preset, overrides={**_flatten(config_to_dict(stored)), **overrides})
+    except ConfigError as exc:
+        raise RunError(f"--resume {rundir.root}: {exc}") from None
+    before, after = _flatten(config_to_dict(stored)), _flatten(config_to_dict(config))
+    changed = sorted(k for k in after if after[k] != before.get(k) and k not in RESUME_FREE_FIELDS | RESUME_EXTENDS)
+    if changed:
+        what = ", ".join(f"{k}={before.get(k)!r} (asked: {after[k]!r})" for k in changed)
+        raise RunError(
+            f"--resume {rundir.root}: the run was made with {what}; a resumed run keeps its configuration except "
+            f"{sorted(RESUME_FREE_FIELDS | RESUME_EXTENDS)}: drop those options, or start a new run with another --out"
+        )
+    done = len(read_jsonl(rundir.metrics))
+    if config.episodes < done:
+        raise RunError(f"--resume {rundir.root}: it has {done} episodes already; --episodes must be at least {done}")
+    return config
+
+
 def _run(
     config: RunConfig, out: Path, registry: Registry, resume: bool, progress: bool, overrides: dict[str, Any]
 ) -> dict[str, Any]:
@@ -500,14 +562,8 @@ def _run(
     log = (lambda msg: tqdm.write(msg)) if progress else (lambda msg: None)
     if overrides and not resume:
         raise RunError("resume_overrides apply to a resumed run only")
-    if not set(overrides) <= RESUME_FREE_FIELDS:
-        raise RunError(
-            f"resume_overrides: {sorted(set(overrides) - RESUME_FREE_FIELDS)} would change what the run computes; "
-            f"a resumed run may change {sorted(RESUME_FREE_FIELDS)} only"
-        )
     if resume:  # run() has checked that the directory holds a run
-        stored = json.loads(rundir.config.read_text())
-        config = RunConfig.model_validate({**stored, **overrides})
+        config = _resumed_config(rundir, overrides)
     elif rundir.exists() and (rundir.metrics.exists() or rundir.state.exists()):
         raise RunError(
             f"{out} already holds a run; continue it with `lvspc run --resume {out}` or choose another --out"
@@ -533,6 +589,7 @@ def _run(
     env = pairing.env.factory()
     max_steps = config.max_steps or pairing.env.max_steps
     tasks = env.test_tasks()[: config.eval_tasks] if config.eval_tasks else env.test_tasks()
+    _check_first_image(ensemble, env, _episode_seed(config.seed, 1), checkpoint)
 
     data: list[Trajectory] = []
     metrics: list[dict[str, Any]] = []
@@ -613,6 +670,19 @@ def _run(
     return summary
 
 
+def _check_first_image(ensemble: Ensemble, env: ComplexEnv, seed: int, checkpoint: Path) -> None:
+    """Stop before the first episode if the ensemble's output on the env's first image is not finite: a broken
+    ensemble would otherwise fail every episode and still "complete" the run."""
+    obs, _ = env.reset(seed=seed)
+    with torch.inference_mode():
+        mu, var = ensemble.predict(torch.as_tensor(obs, dtype=torch.float32, device=ensemble.device).unsqueeze(0))
+    if not (_finite(mu) and _finite(var)):
+        raise RunError(
+            f"the perception ensemble {checkpoint} gives non-finite output (μʸ={mu[0].tolist()}, σʸ²={var[0].tolist()}) "
+            "on the environment's first image; retrain it (delete its cache entry, or pass another perception_checkpoint)"
+        )
+
+
 def _episode_meta(config: RunConfig, controller: Controller, result: EpisodeResult, episode: int, beta: float) -> dict[str, Any]:
     """What a video needs besides the frames: names, the task, the outcome."""
     model = controller.model
@@ -641,7 +711,7 @@ def _save(rundir: RunDirectory, controller: Controller, data, metrics, evaluatio
             "episode": episode,
             "controller": controller.state_dict(),
             "rng": _global_rng_state(),
-            "data": [t.to_dict() for t in data],
+            "data": [dataclasses.asdict(t) for t in data],  # arrays, stored as tensors (Trajectory.from_dict reads both)
             "metrics": metrics,
             "evaluations": evaluations,
             "timings": timings,

@@ -11,7 +11,7 @@ is the format torch users already know, and it reads tensors without a zip layer
 (complex128, strings or objects in an array) is refused with a :class:`TypeError` at save time, as is every
 other type, instead of being coerced.
 
-Round trips are exact: dtypes (numpy byte order included), shapes, tuples vs lists, int vs float vs bool,
+An ``OrderedDict`` (a module's ``state_dict()``) comes back as one. Round trips are exact: dtypes (numpy byte order included), shapes, tuples vs lists, int vs float vs bool,
 numpy scalars vs Python scalars, and dict keys that are not strings (an optimizer's ``state_dict()`` keys its
 ``state`` by parameter index). Tensors come back on the CPU, detached; two entries that shared memory come
 back as independent copies.
@@ -25,6 +25,7 @@ import json
 import math
 import os
 import tempfile
+from collections import OrderedDict
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -164,8 +165,8 @@ class _Encoder:
             return _scalar(value, where)
         if type(value) in (list, tuple):
             return {type(value).__name__: [self.encode(v, f"{where}[{i}]") for i, v in enumerate(value)]}
-        if type(value) is dict:
-            return {"dict": [[_encode_key(k, where), self.encode(v, f"{where}[{k!r}]")] for k, v in value.items()]}
+        if type(value) in (dict, OrderedDict):
+            return {"dict" if type(value) is dict else "odict": [[_encode_key(k, where), self.encode(v, f"{where}[{k!r}]")] for k, v in value.items()]}
         raise TypeError(
             f"{where}: {type(value).__module__}.{type(value).__qualname__} cannot be saved; lvspc stores only dicts, "
             "lists, tuples, torch tensors, numpy arrays and str/int/float/bool/None"
@@ -178,8 +179,9 @@ def _decode(node: Any, tensors: dict[str, torch.Tensor]) -> Any:
     if not isinstance(node, dict) or len(node) not in (1, 2):
         raise ValueError(f"unexpected node {node!r}")
     tag, payload = next(iter(node.items()))
-    if tag == "dict":
-        return {_decode(k, tensors): _decode(v, tensors) for k, v in payload}
+    if tag in ("dict", "odict"):
+        items = ((_decode(k, tensors), _decode(v, tensors)) for k, v in payload)
+        return dict(items) if tag == "dict" else OrderedDict(items)
     if tag == "list":
         return [_decode(v, tensors) for v in payload]
     if tag == "tuple":

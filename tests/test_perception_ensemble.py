@@ -30,6 +30,7 @@ from lvspc_core.perception.ensemble import (
     unstack_members,
 )
 from lvspc_core.perception.training import Trainer
+from lvspc_core.safe_io import ArtifactError, save_tree
 from lvspc_core.specs import ImageSpec
 from lvspc_core.testing.toys import toy_model
 
@@ -210,5 +211,8 @@ def test_loading_for_another_model_or_image_is_a_clear_error(tmp_path: Path) -> 
         load_ensemble(path, toy_model(), ImageSpec(32, 32), torch.device("cpu"))
     junk = tmp_path / "junk.pt"
     torch.save({"weights": 1}, junk)
-    with pytest.raises(EnsembleMismatchError, match="not an lvspc ensemble checkpoint"):
+    with pytest.raises(ArtifactError, match="old pickle-based format.*train a new one"):
         load_ensemble(junk, toy_model(), spec, torch.device("cpu"))
+    save_tree(tmp_path / "tree", {"weights": 1})
+    with pytest.raises(ArtifactError, match="not an lvspc ensemble checkpoint"):
+        load_ensemble(tmp_path / "tree", toy_model(), spec, torch.device("cpu"))

@@ -97,14 +97,14 @@ def test_a_resumed_sweep_run_uses_the_new_resume_free_values_and_refuses_others(
     with pytest.raises(KeyboardInterrupt):
         run(config, out, toy_registry(), progress=False)
     monkeypatch.undo()
-    checkpoint = next(cache.glob("perception/*/ensemble.pt"))
+    checkpoint = next(cache.glob("perception/*/ensemble.safetensors"))
     planned = {**config_to_dict(config), "record_episodes": [2], "perception_checkpoint": str(checkpoint)}
     summary = execute_run(planned, str(out), resume=True, registry_factory=REGISTRY_FACTORY)
     assert summary["episodes"] == 2
     assert (out / "episodes" / "episode-0002.npz").exists()
     stored = json.loads((out / "config.json").read_text())
     assert stored["perception_checkpoint"] == str(checkpoint) and stored["record_episodes"] == [2]
-    with pytest.raises(RunError, match=r"\['seed'\] would change what the run computes"):
+    with pytest.raises(RunError, match=r"the run was made with seed=0 \(asked: 3\)"):
         run(config, out, toy_registry(), resume=True, progress=False, resume_overrides={"seed": 3})
 
 

@@ -31,7 +31,7 @@ def test_smoke_run_cartpole_tether(tmp_path: Path) -> None:
     assert [e["episode"] for e in summary["evaluations"]] == [0, config["episodes"]]
     assert all(0.0 <= e["success_rate"] <= 1.0 for e in summary["evaluations"])
     assert (out / "success.png").stat().st_size > 1000
-    assert (out / "state.pt").exists()
+    assert (out / "state.safetensors").exists()
     # the perception ensemble was trained once into the cache, and a second run reuses it
     cached = list((tmp_path / "cache" / "perception").glob("*/ready.json"))
     assert len(cached) == 1

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import pickle
 import random
+from collections import OrderedDict
 from pathlib import Path
 from typing import Any
 
@@ -64,7 +65,7 @@ tensors = st.builds(_tensor, st.sampled_from(TORCH_DTYPES), st.lists(st.integers
 leaves = st.one_of(scalars, arrays, tensors, st.sampled_from(NUMPY_DTYPES[:12]).map(lambda dt: np.dtype(dt).type(1)))
 trees = st.recursive(leaves, lambda children: st.one_of(
     st.lists(children, max_size=4), st.lists(children, max_size=4).map(tuple),
-    st.dictionaries(keys, children, max_size=4)), max_leaves=12)
+    st.dictionaries(keys, children, max_size=4), st.dictionaries(keys, children, max_size=3).map(OrderedDict)), max_leaves=12)
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
@@ -80,7 +81,7 @@ def test_optimizer_rng_states_and_a_large_uint8_buffer_round_trip(tmp_path: Path
     model(torch.randn(4, 3)).sum().backward()
     opt.step()
     buffer = np.random.default_rng(0).integers(0, 256, (200, 3, 64, 64), dtype=np.uint8)
-    tree = {"opt": opt.state_dict(), "python": random.getstate(), "numpy": np.random.get_state(),
+    tree = {"opt": opt.state_dict(), "module": model.state_dict(), "python": random.getstate(), "numpy": np.random.get_state(),
             "generator": np.random.default_rng(3).bit_generator.state, "torch": torch.get_rng_state(), "buffer": buffer}
     out = load_tree(save_tree(tmp_path / "s", tree), "rerun")
     assert_same(tree, out)

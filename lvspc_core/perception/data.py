@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from lvspc_core.config import PerceptionConfig
+from lvspc_core.safe_io import contained
 from lvspc_core.specs import ImageSpec, RendererSpec, SimpleModel
 from lvspc_core.symbolic import SymbolicDynamics
 
@@ -139,7 +140,14 @@ def make_chunk(
     for start in range(0, len(flat_states), RENDER_BATCH):
         batch = flat_states[start : start + RENDER_BATCH]
         appearance = renderer.sample_appearance(rng, len(batch))
-        images[start : start + len(batch)] = quantize(renderer.render(batch, appearance), image_spec)
+        rendered = np.asarray(renderer.render(batch, appearance), dtype=np.float32)
+        bad = _first_non_finite(rendered)
+        if bad is not None:  # quantising would turn NaN into a plausible pixel value: refuse instead
+            raise DatasetError(
+                f"chunk {plan.index}: the renderer gave non-finite pixels for frame {start + bad} "
+                f"(state {batch[bad].tolist()}); fix the renderer, nothing was written"
+            )
+        images[start : start + len(batch)] = quantize(rendered, image_spec)
     return {
         "images": images,
         "labels": flat_states[:, : model.observation_dim].astype(np.float32),
@@ -149,6 +157,34 @@ def make_chunk(
         "trajectory": traj.reshape(-1)[keep].astype(np.int64),
         "step": step.reshape(-1)[keep].astype(np.int32),
     }
+
+
+def _first_non_finite(values: np.ndarray) -> int | None:
+    """Index along axis 0 of the first entry holding a NaN or infinity (None: all finite, or not floats)."""
+    if not np.issubdtype(values.dtype, np.inexact) or values.size == 0:
+        return None
+    bad = ~np.isfinite(values.reshape(len(values), -1)).all(axis=1)
+    return int(np.argmax(bad)) if bad.any() else None
+
+
+def read_chunk(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """Arrays ``keys`` of one chunk file, validated where data enters training: images must be uint8 and
+    labels finite, so a damaged or poisoned chunk is refused by name instead of being trained on."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in keys}
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise DatasetError(f"{path} is missing or corrupt ({exc}); delete it and re-run `lvspc collect`") from None
+    if "images" in arrays and arrays["images"].dtype != np.uint8:
+        raise DatasetError(f"{path}: images are {arrays['images'].dtype}, not uint8; delete it and re-run `lvspc collect`")
+    for key in ("labels", "states", "actions", "rho"):
+        bad = _first_non_finite(arrays[key]) if key in arrays else None
+        if bad is not None:
+            raise DatasetError(
+                f"{path}: {key} of frame {bad} are not finite ({arrays[key][bad].tolist()}); the chunk is damaged "
+                "or poisoned: delete it and re-run `lvspc collect`"
+            )
+    return arrays
 
 
 # --------------------------------------------------------------------------------------------- collection
@@ -223,7 +259,10 @@ def collect_dataset(
     manifest = _manifest(model, renderer_spec, cfg, seed, plans)
     path = out / MANIFEST
     if path.exists():
-        old = json.loads(path.read_text())
+        try:
+            old = json.loads(path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise DatasetError(f"{path} is not valid JSON ({exc}); delete {out} and collect again") from None
         diff = [k for k in _IDENTITY_KEYS if _identity(old, k) != _identity(manifest, k)]
         if diff:
             raise DatasetError(
@@ -251,8 +290,7 @@ def collect_dataset(
     bar.close()
     frames = []
     for plan, entry in zip(plans, manifest["chunks"], strict=True):
-        with np.load(out / plan.filename) as z:
-            frames.append(int(z["trajectory"].shape[0]))
+        frames.append(int(read_chunk(out / plan.filename, ("images", "labels", "trajectory"))["trajectory"].shape[0]))
         entry["frames"] = frames[-1]
     manifest["frames"] = int(sum(frames))
     manifest["dropped_frames"] = int(cfg.trajectories * cfg.steps - sum(frames))
@@ -289,7 +327,10 @@ class Dataset:
         mpath = self.path / MANIFEST
         if not mpath.exists():
             raise DatasetError(f"{self.path} is not a dataset: no {MANIFEST} (run `lvspc collect` first)")
-        self.manifest: dict[str, Any] = json.loads(mpath.read_text())
+        try:
+            self.manifest: dict[str, Any] = json.loads(mpath.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise DatasetError(f"{mpath} is not valid JSON ({exc}); delete {self.path} and re-run `lvspc collect`") from None
         if self.manifest.get("format") != DATASET_FORMAT or self.manifest.get("version") != DATASET_VERSION:
             raise DatasetError(f"{self.path}: unknown dataset format {self.manifest.get('format')!r} "
                                f"version {self.manifest.get('version')!r}")
@@ -306,7 +347,7 @@ class Dataset:
 
     @property
     def chunk_files(self) -> list[Path]:
-        return [self.path / c["file"] for c in self.manifest["chunks"]]
+        return [contained(self.path, c["file"]) for c in self.manifest["chunks"]]
 
     @property
     def trajectories(self) -> int:
@@ -318,12 +359,7 @@ class Dataset:
 
     def read(self, chunk: int, keys: tuple[str, ...] = ("images", "labels", "trajectory")) -> dict[str, np.ndarray]:
         """Arrays ``keys`` of one chunk (npz members are decompressed only when asked for)."""
-        path = self.chunk_files[chunk]
-        try:
-            with np.load(path) as z:
-                return {k: z[k] for k in keys}
-        except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
-            raise DatasetError(f"{path} is missing or corrupt ({exc}); delete it and re-run `lvspc collect`") from exc
+        return read_chunk(self.chunk_files[chunk], keys)
 
     def check_compatible(self, model: SimpleModel, image_spec: ImageSpec) -> None:
         """Raise :class:`DatasetError` unless this data was made for ``model`` at ``image_spec``."""

@@ -21,7 +21,6 @@ member form.
 
 from __future__ import annotations
 
-import hashlib
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
@@ -34,10 +33,11 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from lvspc_core.config import PerceptionConfig
+from lvspc_core.safe_io import ArtifactError, load_tree, save_tree
 from lvspc_core.specs import ImageSpec, SimpleModel
 
 CHECKPOINT_FORMAT = "lvspc-ensemble"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2  # 2: one safetensors file through safe_io (1 was a pickle-based torch.save)
 
 
 class EnsembleMismatchError(ValueError):
@@ -125,6 +125,33 @@ class Architecture:
         d["streams"] = tuple(d["streams"])
         d["conv_channels"] = tuple(d["conv_channels"])
         return cls(**d)
+
+
+#: Weights of one member's first fully connected layer beyond which training stops fitting in memory
+#: (weights, gradients and Adam's two moments of 10 members: 2**27 weights are 21 GB in float32).
+MAX_FIRST_LAYER_WEIGHTS = 2**27
+
+
+def check_image_size(image_spec: ImageSpec, cfg: PerceptionConfig) -> None:
+    """Refuse, in one line naming the fix, images too small for the conv stack or too large for memory.
+
+    Each 3×3 stride-2 layer halves the image, so below 2^L pixels a side the last layers see only padding;
+    the flattened conv output grows with H·W, and with it the first fully connected layer.
+    """
+    h, w, layers = image_spec.height, image_spec.width, len(cfg.conv_channels)
+    if min(h, w) < 2**layers:
+        raise ValueError(
+            f"{h}x{w} images are too small for the perception CNN: its {layers} stride-2 convolutions need at "
+            f"least {2**layers} pixels a side; render at 64x64 (the paper's size)"
+        )
+    arch = Architecture.build(cfg, image_spec, outputs=1)
+    weights = arch.flat_features * arch.stream_width
+    if weights > MAX_FIRST_LAYER_WEIGHTS:
+        raise ValueError(
+            f"{h}x{w} images give the perception CNN a first fully connected layer of {weights / 1e6:.0f} M weights "
+            f"per member (at most {MAX_FIRST_LAYER_WEIGHTS / 1e6:.0f} M fit in training memory); render at 64x64 "
+            "(the paper's size) or set a smaller perception.hidden"
+        )
 
 
 def split_output(raw: Tensor, min_std: float) -> tuple[Tensor, Tensor]:
@@ -405,10 +432,6 @@ class Ensemble:
 # --------------------------------------------------------------------------------------------- checkpoints
 
 
-def file_digest(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def save_checkpoint(
     path: Path,
     members: Sequence[Member],
@@ -418,9 +441,8 @@ def save_checkpoint(
     label_names: Sequence[str],
     extra: Mapping[str, Any],
 ) -> Path:
-    """Write a checkpoint atomically (tmp file + rename), so an interrupted save never leaves a torn file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Write a checkpoint atomically as a safetensors file (weights as tensors, everything else as JSON in its
+    header, see :mod:`lvspc_core.safe_io`): loading one can never run code, wherever it came from."""
     payload = {
         "format": CHECKPOINT_FORMAT,
         "version": CHECKPOINT_VERSION,
@@ -433,20 +455,17 @@ def save_checkpoint(
         "image_spec": image_spec.to_dict(),
         **dict(extra),
     }
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
-    tmp.replace(path)
-    return path
+    return save_tree(Path(path), payload)
 
 
 def read_checkpoint(path: Path) -> dict[str, Any]:
-    payload = torch.load(Path(path), map_location="cpu", weights_only=False)
+    """The checkpoint's contents; :class:`~lvspc_core.safe_io.ArtifactError` for anything that is not one."""
+    remedy = "train a new one (`lvspc train`, or delete its cache entry and run again)"
+    payload = load_tree(Path(path), remedy)
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise EnsembleMismatchError(f"{path} is not an lvspc ensemble checkpoint (made by `lvspc train`)")
+        raise ArtifactError(f"{path} is not an lvspc ensemble checkpoint; {remedy}")
     if payload.get("version") != CHECKPOINT_VERSION:
-        raise EnsembleMismatchError(
-            f"{path} has checkpoint version {payload.get('version')}, this lvspc reads {CHECKPOINT_VERSION}: retrain"
-        )
+        raise ArtifactError(f"{path} has checkpoint version {payload.get('version')}, this lvspc reads {CHECKPOINT_VERSION}; {remedy}")
     return payload
 
 

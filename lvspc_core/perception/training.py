@@ -5,7 +5,7 @@ update is elementwise and the members share no parameters, so this is exactly M 
 either form (:class:`~lvspc_core.perception.ensemble.Member` loop or
 :class:`~lvspc_core.perception.ensemble.GroupedEnsemble`). Every member draws its own mini-batches.
 
-``train_ensemble`` writes ``ensemble.pt`` and ``perception.json`` (validation metrics) into ``out``.
+``train_ensemble`` writes ``ensemble.safetensors`` and ``perception.json`` (validation metrics) into ``out``.
 """
 
 from __future__ import annotations
@@ -39,7 +39,6 @@ from lvspc_core.perception.ensemble import (
     Member,
     Normaliser,
     combine_gaussians,
-    file_digest,
     gaussian_nll,
     make_members,
     save_checkpoint,
@@ -47,9 +46,10 @@ from lvspc_core.perception.ensemble import (
     stack_members,
     unstack_members,
 )
+from lvspc_core.safe_io import sha256_file
 from lvspc_core.specs import ImageSpec, SimpleModel
 
-CHECKPOINT = "ensemble.pt"
+CHECKPOINT = "ensemble.safetensors"
 METRICS = "perception.json"
 #: One JSON line per finished epoch, written as training goes: ``tail -f`` it, and it survives a killed run.
 EPOCH_LOG = "training.jsonl"
@@ -78,6 +78,18 @@ def choose_threads(arch: Architecture, batch_size: int, requested: int | None) -
     if arch.macs_per_image() * batch_size * arch.members < SINGLE_THREAD_MACS:
         return 1
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+class TrainingError(RuntimeError):
+    """Training diverged (a non-finite loss); nothing was saved."""
+
+
+def _check_loss(value: float, what: str, epoch: int, cfg: PerceptionConfig) -> None:
+    if not math.isfinite(value):
+        raise TrainingError(
+            f"training stopped: the {what} is {value} at epoch {epoch}; nothing was saved. Check the data "
+            f"(`lvspc collect` again) or lower perception.lr (now {cfg.lr})"
+        )
 
 
 class Trainer:
@@ -201,9 +213,10 @@ def train_ensemble(
 ) -> Path:
     """Train ``cfg.members`` probabilistic CNNs on a collected dataset; returns the checkpoint path.
 
-    ``out`` is a directory: it receives ``ensemble.pt`` and ``perception.json``. Training runs at most
+    ``out`` is a directory: it receives ``ensemble.safetensors`` and ``perception.json``. Training runs at most
     ``cfg.epochs`` passes and stops after ``cfg.patience`` passes without a better validation NLL; the best
-    weights are kept.
+    weights are kept. A non-finite training or validation loss stops training with :class:`TrainingError`
+    before anything is saved, so a poisoned run never leaves a checkpoint to be cached and reused.
     """
     dataset = Dataset(Path(dataset_dir))
     dataset.check_compatible(model, image_spec)
@@ -251,6 +264,7 @@ def _train(
             x = _to_unit(images, device)
             y = (targets.to(device) - offset) / scale
             losses.append(trainer.step(x, y))
+            _check_loss(losses[-1], f"training loss of batch {len(losses)}", epoch, cfg)
             trained_images += x.shape[0] * x.shape[1]
             bar.update(x.shape[1])
             if len(losses) % 20 == 0:
@@ -258,6 +272,7 @@ def _train(
         train_seconds += time.perf_counter() - tick
         current = trainer.current_members()
         ev = evaluate(current, dataset, val_mask, normaliser, device)
+        _check_loss(ev.member_nll, "validation NLL", epoch, cfg)
         history.append({"epoch": epoch, "train_nll": float(np.mean(losses)), "val_member_nll": ev.member_nll})
         with epoch_log.open("a") as log:
             log.write(json.dumps({**history[-1], "train_seconds": train_seconds}) + "\n")
@@ -288,7 +303,7 @@ def _train(
             "train_images_per_s": trained_images / max(train_seconds, 1e-9),
             "parameters_per_member": sum(p.numel() for p in members[0].parameters()),
             "dataset": str(dataset.path),
-            "dataset_manifest_sha256": file_digest(dataset.path / MANIFEST),
+            "dataset_manifest_sha256": sha256_file(dataset.path / MANIFEST),
             "checkpoint": CHECKPOINT,
             "seed": seed,
         }
