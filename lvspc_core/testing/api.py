@@ -8,7 +8,9 @@ from typing import Any
 from lvspc_core.plugins import Component, Provider, Registry, load_plugins
 from lvspc_core.specs import SPEC_TYPES, EnvSpec, RendererSpec, SimpleModel, Spec, TaskCostSpec
 from lvspc_core.testing.selection import check_registry, subject_from_registry
-from lvspc_core.testing.suite import Check, CheckResult, ContractError, Subject, checks_for, run_checks, xfail_reason
+from lvspc_core.testing.registry import Check
+from lvspc_core.testing.subject import Subject
+from lvspc_core.testing.suite import CheckResult, ContractError, checks_for, run_checks, xfail_reason
 
 
 def _is_spec(obj: object) -> bool:
@@ -87,7 +89,7 @@ class BoundCheck:
         self.__name__ = check.__name__
 
     def __call__(self, subject: Subject) -> None:
-        self.check(*subject.arguments())
+        self.check(subject)
 
     def __repr__(self) -> str:
         return self.__name__

@@ -16,7 +16,8 @@ import numpy as np
 import torch
 
 from lvspc_core.specs import SimpleModel, TaskCostSpec, TrajectoryCost, sigma_entries_of
-from lvspc_core.testing.suite import Check
+from lvspc_core.testing.registry import check
+from lvspc_core.testing.subject import Subject
 
 SEED = 0
 K, T = 8, 6
@@ -46,8 +47,10 @@ def _step_cost(cost: TrajectoryCost, z: torch.Tensor, sigma: torch.Tensor, u: to
     return torch.stack(list(cost.terms(z, sigma, u, beta).values())).sum(dim=0)
 
 
-def check_cost_shapes(spec: TaskCostSpec, model: SimpleModel, task: Mapping[str, Any]) -> None:
+@check("cost", quick=True)
+def check_cost_shapes(subject: Subject[TaskCostSpec]) -> None:
     """terms are [K, T] (one named 'uncertainty'), the total is [K] and their sum, reached is bool [K, T]."""
+    spec, model, task = subject.spec, subject.paired_model(), subject.paired_task()
     cost = _build(spec, task)
     z, sigma, u = _batch(model)
     terms = cost.terms(z, sigma, u, 1.0)
@@ -73,8 +76,10 @@ def check_cost_shapes(spec: TaskCostSpec, model: SimpleModel, task: Mapping[str,
     assert tuple(goal.shape) == (model.state_dim,), f"goal_state() has shape {tuple(goal.shape)}, expected ({model.state_dim},)"
 
 
-def check_cost_finite(spec: TaskCostSpec, model: SimpleModel, task: Mapping[str, Any]) -> None:
+@check("cost", quick=True)
+def check_cost_finite(subject: Subject[TaskCostSpec]) -> None:
     """Every term is finite on sampled states, for β = 0 and the spec's β_max."""
+    spec, model, task = subject.spec, subject.paired_model(), subject.paired_task()
     cost = _build(spec, task)
     z, sigma, u = _batch(model, k=32)
     for beta in (0.0, *_betas(spec)):
@@ -83,8 +88,10 @@ def check_cost_finite(spec: TaskCostSpec, model: SimpleModel, task: Mapping[str,
             assert not bad.any(), f"term {name!r} is not finite at {int(bad.sum())} of {value.numel()} steps (β={beta})"
 
 
-def check_cost_batch_independent(spec: TaskCostSpec, model: SimpleModel, task: Mapping[str, Any]) -> None:
+@check("cost")
+def check_cost_batch_independent(subject: Subject[TaskCostSpec]) -> None:
     """Each trajectory's cost is the same scored alone or in a batch (nothing is normalised across K)."""
+    spec, model, task = subject.spec, subject.paired_model(), subject.paired_task()
     cost = _build(spec, task)
     z, sigma, u = _batch(model)
     beta = _betas(spec)[-1]
@@ -101,8 +108,10 @@ def check_cost_batch_independent(spec: TaskCostSpec, model: SimpleModel, task: M
         )
 
 
-def check_cost_uncertainty_monotone(spec: TaskCostSpec, model: SimpleModel, task: Mapping[str, Any]) -> None:
+@check("cost")
+def check_cost_uncertainty_monotone(subject: Subject[TaskCostSpec]) -> None:
     """With β > 0 more σ never lowers the cost and raises it somewhere; with β = 0 σ does not matter."""
+    spec, model, task = subject.spec, subject.paired_model(), subject.paired_task()
     cost = _build(spec, task)
     z, sigma, u = _batch(model)
     more = sigma + torch.as_tensor(np.abs(np.random.default_rng(SEED + 1).normal(0.0, 0.2, size=sigma.shape)), dtype=DTYPE)
@@ -118,12 +127,14 @@ def check_cost_uncertainty_monotone(spec: TaskCostSpec, model: SimpleModel, task
     assert torch.allclose(low, high, rtol=TOL, atol=TOL, equal_nan=True), "with β = 0 the cost still depends on σ"
 
 
-def check_cost_goal_memory(spec: TaskCostSpec, model: SimpleModel, task: Mapping[str, Any]) -> None:
+@check("cost")
+def check_cost_goal_memory(subject: Subject[TaskCostSpec]) -> None:
     """δ_g: after the goal is hit at step t₀, the distance term stops counting at later steps of that trajectory.
 
     Two trajectories sit at the same non-goal state except that the second visits ``goal_state()`` at t₀:
     before t₀ their step costs are equal, after t₀ the second's must be strictly lower.
     """
+    spec, model, task = subject.spec, subject.paired_model(), subject.paired_task()
     cost = _build(spec, task)
     goal = cost.goal_state().to(DTYPE)
     assert bool(cost.reached(goal.reshape(1, 1, -1)).all()), "goal_state() is not inside the goal region (reached is False)"
@@ -152,9 +163,11 @@ def check_cost_goal_memory(spec: TaskCostSpec, model: SimpleModel, task: Mapping
     )
 
 
-def check_cost_float32(spec: TaskCostSpec, model: SimpleModel, task: Mapping[str, Any]) -> str:
+@check("cost", quick=True)
+def check_cost_float32(subject: Subject[TaskCostSpec]) -> str:
     """Built for float32 (the online loop's default dtype), on the runner's device, the cost stays float32 there
     and agrees with the float64 cost to float32 precision."""
+    spec, model, task = subject.spec, subject.paired_model(), subject.paired_task()
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     z, sigma, u = _batch(model)
     beta = _betas(spec)[-1]
@@ -174,9 +187,11 @@ def check_cost_float32(spec: TaskCostSpec, model: SimpleModel, task: Mapping[str
     return f"device {device}"
 
 
-def check_cost_sigma_entries(spec: TaskCostSpec, model: SimpleModel, task: Mapping[str, Any]) -> str:
+@check("cost")
+def check_cost_sigma_entries(subject: Subject[TaskCostSpec]) -> str:
     """A cost that declares ``sigma_entries`` reads σ there only: with NaN (MPPI's filler) or any other values in
     the undeclared entries, every step cost is unchanged."""
+    spec, model, task = subject.spec, subject.paired_model(), subject.paired_task()
     cost = _build(spec, task)
     entries = sigma_entries_of(cost, model.state_dim)
     if entries is None:
@@ -195,14 +210,3 @@ def check_cost_sigma_entries(spec: TaskCostSpec, model: SimpleModel, task: Mappi
                 "declare every entry the cost reads"
             )
     return f"σ read at entries {list(entries)} of {model.state_dim}"
-
-
-CHECKS: tuple[Check, ...] = (
-    check_cost_shapes,
-    check_cost_finite,
-    check_cost_batch_independent,
-    check_cost_uncertainty_monotone,
-    check_cost_goal_memory,
-    check_cost_float32,
-    check_cost_sigma_entries,
-)

@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 
 from lvspc_core.specs import REQUIRED_INFO_KEYS, ComplexEnv, EnvSpec
-from lvspc_core.testing.suite import Check
+from lvspc_core.testing.registry import check
+from lvspc_core.testing.subject import Subject
 
 SEED = 0
 STEPS = 5
@@ -63,8 +64,10 @@ def _same(a: list[tuple[np.ndarray, dict[str, Any]]], b: list[tuple[np.ndarray, 
     return None
 
 
-def check_env_api(spec: EnvSpec) -> None:
+@check("env", quick=True)
+def check_env_api(subject: Subject[EnvSpec]) -> None:
     """Gymnasium-style reset/step signatures and types; reward = −info['env_cost']; attributes match the spec."""
+    spec = subject.spec
     with _env(spec) as env:
         assert env.image_spec == spec.image_spec, f"env.image_spec {env.image_spec} differs from the registered {spec.image_spec}"
         for name in ("action_low", "action_high"):
@@ -93,8 +96,10 @@ def check_env_api(spec: EnvSpec) -> None:
                 break
 
 
-def check_env_observation_spec(spec: EnvSpec) -> None:
+@check("env", quick=True)
+def check_env_observation_spec(subject: Subject[EnvSpec]) -> None:
     """Observations are float32 [C, H, W] of the env's image spec (the spec its renderer must share), in range."""
+    spec = subject.spec
     expected = spec.image_spec.shape
     lo, hi = spec.image_spec.low, spec.image_spec.high
     with _env(spec) as env:
@@ -109,8 +114,10 @@ def check_env_observation_spec(spec: EnvSpec) -> None:
             )
 
 
-def check_env_seeded_determinism(spec: EnvSpec) -> None:
+@check("env")
+def check_env_seeded_determinism(subject: Subject[EnvSpec]) -> None:
     """The same seed, task and actions give the same observations and true states, in one env and in two."""
+    spec = subject.spec
     with _env(spec) as env:
         actions = _actions(spec, env)
         first = _episode(env, actions)
@@ -123,8 +130,10 @@ def check_env_seeded_determinism(spec: EnvSpec) -> None:
     assert why is None, f"the same seed and actions in a second env from the factory differ: {why}"
 
 
-def check_env_action_clipping(spec: EnvSpec) -> str | None:
+@check("env")
+def check_env_action_clipping(subject: Subject[EnvSpec]) -> str | None:
     """An action beyond the bounds acts as the bound itself (clipped), or is rejected with ValueError."""
+    spec = subject.spec
     with _env(spec) as env:
         lo, hi = np.asarray(env.action_low, dtype=np.float64), np.asarray(env.action_high, dtype=np.float64)
         span = hi - lo
@@ -144,8 +153,10 @@ def check_env_action_clipping(spec: EnvSpec) -> str | None:
     return None
 
 
-def check_env_info_keys(spec: EnvSpec) -> None:
+@check("env", quick=True)
+def check_env_info_keys(subject: Subject[EnvSpec]) -> None:
     """reset and step infos carry every key in REQUIRED_INFO_KEYS, with the documented types."""
+    spec = subject.spec
     with _env(spec) as env:
         for t, (_, info) in enumerate(_episode(env, _actions(spec, env))):
             what = "reset" if t == 0 else f"step {t}"
@@ -169,8 +180,10 @@ def check_env_info_keys(spec: EnvSpec) -> None:
                 raise AssertionError(f"{what}: info['task'] is not JSON-able: {exc}") from None
 
 
-def check_env_test_tasks(spec: EnvSpec) -> None:
+@check("env")
+def check_env_test_tasks(subject: Subject[EnvSpec]) -> None:
     """test_tasks() is a non-empty, JSON-able list, the same on every call and in every env instance."""
+    spec = subject.spec
     with _env(spec) as env:
         tasks = env.test_tasks()
         again = env.test_tasks()
@@ -185,20 +198,11 @@ def check_env_test_tasks(spec: EnvSpec) -> None:
     assert text == json.dumps(third, sort_keys=True), "test_tasks() differs between two env instances"
 
 
-def check_env_close_twice(spec: EnvSpec) -> None:
+@check("env")
+def check_env_close_twice(subject: Subject[EnvSpec]) -> None:
     """close() may be called twice (the runner closes on every exit path)."""
+    spec = subject.spec
     env = spec.factory()
     env.reset(seed=SEED)
     env.close()
     env.close()
-
-
-CHECKS: tuple[Check, ...] = (
-    check_env_api,
-    check_env_observation_spec,
-    check_env_seeded_determinism,
-    check_env_action_clipping,
-    check_env_info_keys,
-    check_env_test_tasks,
-    check_env_close_twice,
-)

@@ -11,7 +11,8 @@ import numpy as np
 import torch
 
 from lvspc_core.specs import SimpleModel
-from lvspc_core.testing.suite import Check
+from lvspc_core.testing.registry import check
+from lvspc_core.testing.subject import Subject
 
 SEED = 0
 COUNT = 16
@@ -55,8 +56,10 @@ def _t(x: np.ndarray) -> torch.Tensor:
     return torch.as_tensor(x, dtype=torch.float64)
 
 
-def check_model_shapes(model: SimpleModel) -> None:
+@check("model", quick=True)
+def check_model_shapes(subject: Subject[SimpleModel]) -> None:
     """Samplers and both dynamics functions return the documented shapes, for unbatched and batched ρ."""
+    model = subject.spec
     n, k, p = model.state_dim, model.control_dim, model.parameter_dim
     rng = np.random.default_rng(SEED)
     z = np.asarray(model.sample_states(rng, 5))
@@ -78,8 +81,10 @@ def check_model_shapes(model: SimpleModel) -> None:
         assert tuple(got.shape) == (*shape, n), f"torch dyn with batched rho{[*shape, p]} gave {list(got.shape)}"
 
 
-def check_dynamics_finite(model: SimpleModel) -> None:
+@check("model", quick=True)
+def check_dynamics_finite(subject: Subject[SimpleModel]) -> None:
     """f̂ is finite on sampled states, for controls across their bounds and parameters across their box."""
+    model = subject.spec
     dyn = _dynamics(model)
     z, u, rho = _inputs(model, count=64)
     assert np.all(np.isfinite(z)), "sample_states returned non-finite states"
@@ -91,8 +96,10 @@ def check_dynamics_finite(model: SimpleModel) -> None:
     )
 
 
-def check_casadi_torch_agree(model: SimpleModel) -> None:
+@check("model", quick=True)
+def check_casadi_torch_agree(subject: Subject[SimpleModel]) -> None:
     """The CasADi function and the derived batched torch function agree in float64 to 1e-9."""
+    model = subject.spec
     dyn = _dynamics(model)
     z, u, rho = _inputs(model)
     expected = np.stack([np.asarray(dyn.function(z[i], u[i], rho[i]), dtype=np.float64).reshape(-1) for i in range(len(z))])
@@ -101,8 +108,10 @@ def check_casadi_torch_agree(model: SimpleModel) -> None:
     assert ok, f"torch and CasADi dynamics differ by up to {err:.3g} (relative), more than {AGREEMENT_TOL}"
 
 
-def check_torch_gradients_match_jacobian(model: SimpleModel) -> None:
+@check("model")
+def check_torch_gradients_match_jacobian(subject: Subject[SimpleModel]) -> None:
     """Torch autograd through the dynamics equals CasADi's symbolic Jacobian w.r.t. z, u and ρ."""
+    model = subject.spec
     dyn = _dynamics(model)
     z, u, rho = _inputs(model, count=8)
     defined = np.all(np.isfinite(dyn(_t(z), _t(u), _t(rho)).detach().numpy()), axis=-1)
@@ -116,12 +125,14 @@ def check_torch_gradients_match_jacobian(model: SimpleModel) -> None:
             assert ok, f"d f / d {name}: torch autograd and CasADi's Jacobian differ by up to {err:.3g} at sample {i}"
 
 
-def check_dynamics_float32(model: SimpleModel) -> None:
+@check("model")
+def check_dynamics_float32(subject: Subject[SimpleModel]) -> None:
     """In float32 (the online loop's default) one step stays within float32 round-off of the float64 step.
 
     A formula that cancels large terms loses the state in float32; MPPI and the filter would then see
     dynamics that the float64 system identification never fitted.
     """
+    model = subject.spec
     dyn = _dynamics(model)
     z, u, rho = _inputs(model, count=64)
     exact = dyn(_t(z), _t(u), _t(rho)).numpy()
@@ -131,8 +142,10 @@ def check_dynamics_float32(model: SimpleModel) -> None:
     assert ok, f"one float32 step differs from the float64 step by up to {err:.3g} (relative), more than {FLOAT32_TOL}"
 
 
-def check_observation_selects_y(model: SimpleModel) -> None:
+@check("model", quick=True)
+def check_observation_selects_y(subject: Subject[SimpleModel]) -> None:
     """C = [I_m 0]: the observation matrix picks the first m state entries."""
+    model = subject.spec
     n, m = model.state_dim, model.observation_dim
     c = np.asarray(model.observation_matrix)
     assert c.shape == (m, n), f"observation_matrix has shape {c.shape}, expected ({m}, {n})"
@@ -140,8 +153,10 @@ def check_observation_selects_y(model: SimpleModel) -> None:
     np.testing.assert_allclose(z @ c.T, z[:, :m], atol=1e-12, err_msg="C z is not z[..., :m]")
 
 
-def check_parameters_within_bounds(model: SimpleModel) -> None:
+@check("model", quick=True)
+def check_parameters_within_bounds(subject: Subject[SimpleModel]) -> None:
     """Nominal ρ lies inside the box system identification searches, and the arrays match the parameters."""
+    model = subject.spec
     p = model.parameter_dim
     nominal = np.asarray(model.nominal_parameters)
     lo, hi = (np.asarray(b) for b in model.parameter_bounds)
@@ -150,8 +165,10 @@ def check_parameters_within_bounds(model: SimpleModel) -> None:
     assert not outside, f"nominal values outside their bounds: {outside}"
 
 
-def check_parameters_affect_dynamics(model: SimpleModel) -> None:
+@check("model")
+def check_parameters_affect_dynamics(subject: Subject[SimpleModel]) -> None:
     """Every parameter changes f̂ somewhere on sampled states, or system identification could not learn it."""
+    model = subject.spec
     dyn = _dynamics(model)
     z, u, rho = _inputs(model)
     influence = np.zeros(model.parameter_dim)
@@ -162,8 +179,10 @@ def check_parameters_affect_dynamics(model: SimpleModel) -> None:
     assert not dead, f"the dynamics do not depend on parameters {dead} at any sampled (z, u, rho)"
 
 
-def check_controls_bounded(model: SimpleModel) -> None:
+@check("model", quick=True)
+def check_controls_bounded(subject: Subject[SimpleModel]) -> None:
     """Control bounds are finite (MPPI samples within them) and sampled rollout actions respect them."""
+    model = subject.spec
     lo, hi = np.array(model.control_lower), np.array(model.control_upper)
     assert np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)), f"control bounds must be finite, got {lo}, {hi}"
     _, actions = model.sample_rollout_inputs(np.random.default_rng(SEED), 8, 10)
@@ -175,8 +194,10 @@ def check_controls_bounded(model: SimpleModel) -> None:
     )
 
 
-def check_model_deterministic(model: SimpleModel) -> None:
+@check("model")
+def check_model_deterministic(subject: Subject[SimpleModel]) -> None:
     """Same seed → same sampled states and rollout inputs; the dynamics return the same values twice."""
+    model = subject.spec
     a = np.asarray(model.sample_states(np.random.default_rng(7), COUNT))
     b = np.asarray(model.sample_states(np.random.default_rng(7), COUNT))
     assert np.array_equal(a, b), "sample_states(rng) differs for two generators with the same seed"
@@ -187,17 +208,3 @@ def check_model_deterministic(model: SimpleModel) -> None:
     z, u, rho = _inputs(model)
     first, second = dyn(_t(z), _t(u), _t(rho)).numpy(), dyn(_t(z), _t(u), _t(rho)).numpy()
     assert np.array_equal(first, second, equal_nan=True), "the dynamics returned different values for the same inputs"
-
-
-CHECKS: tuple[Check, ...] = (
-    check_model_shapes,
-    check_dynamics_finite,
-    check_casadi_torch_agree,
-    check_torch_gradients_match_jacobian,
-    check_dynamics_float32,
-    check_observation_selects_y,
-    check_parameters_within_bounds,
-    check_parameters_affect_dynamics,
-    check_controls_bounded,
-    check_model_deterministic,
-)

@@ -12,7 +12,8 @@ from collections.abc import Mapping
 import numpy as np
 
 from lvspc_core.specs import RendererSpec, SimpleModel
-from lvspc_core.testing.suite import Check
+from lvspc_core.testing.registry import check
+from lvspc_core.testing.subject import Subject
 
 SEED = 0
 BATCH = 6
@@ -40,8 +41,10 @@ def _mean_abs(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.mean(np.abs(a.astype(np.float64) - b.astype(np.float64))))
 
 
-def check_renderer_image_spec(spec: RendererSpec, model: SimpleModel) -> None:
+@check("renderer", quick=True)
+def check_renderer_image_spec(subject: Subject[RendererSpec]) -> None:
     """Images are float32 [B, C, H, W] of the declared spec, finite and inside [low, high]."""
+    spec, model = subject.spec, subject.paired_model()
     renderer = spec.factory()
     assert renderer.image_spec == spec.image_spec, (
         f"the renderer's image_spec {renderer.image_spec} differs from the registered one {spec.image_spec}"
@@ -61,8 +64,10 @@ def check_renderer_image_spec(spec: RendererSpec, model: SimpleModel) -> None:
     )
 
 
-def check_renderer_batch_matches_single(spec: RendererSpec, model: SimpleModel) -> None:
+@check("renderer")
+def check_renderer_batch_matches_single(subject: Subject[RendererSpec]) -> None:
     """Rendering a batch equals rendering its rows one at a time with the matching appearance rows."""
+    spec, model = subject.spec, subject.paired_model()
     renderer = spec.factory()
     states = _states(model)
     appearance = renderer.sample_appearance(np.random.default_rng(SEED), len(states))
@@ -73,8 +78,10 @@ def check_renderer_batch_matches_single(spec: RendererSpec, model: SimpleModel) 
         assert err <= BATCH_TOL, f"row {i} of a batch differs from rendering it alone by up to {err:.3g}"
 
 
-def check_renderer_seeded(spec: RendererSpec, model: SimpleModel) -> None:
+@check("renderer")
+def check_renderer_seeded(subject: Subject[RendererSpec]) -> None:
     """Same seed → same appearance and same images, from one renderer and from a freshly built one."""
+    spec, model = subject.spec, subject.paired_model()
     states = _states(model)
     renderer = spec.factory()
     first = renderer.sample_appearance(np.random.default_rng(SEED), len(states))
@@ -91,8 +98,10 @@ def check_renderer_seeded(spec: RendererSpec, model: SimpleModel) -> None:
     assert np.array_equal(a, c), "a second renderer from the factory gave different images for the same seed"
 
 
-def check_renderer_randomizes_appearance(spec: RendererSpec, model: SimpleModel) -> None:
+@check("renderer")
+def check_renderer_randomizes_appearance(subject: Subject[RendererSpec]) -> None:
     """Domain randomization: one state under different sampled appearances gives different images."""
+    spec, model = subject.spec, subject.paired_model()
     renderer = spec.factory()
     state = np.repeat(_states(model, 1), BATCH, axis=0)
     appearance = renderer.sample_appearance(np.random.default_rng(SEED), BATCH)
@@ -104,8 +113,10 @@ def check_renderer_randomizes_appearance(spec: RendererSpec, model: SimpleModel)
     )
 
 
-def check_renderer_states_differ(spec: RendererSpec, model: SimpleModel) -> None:
+@check("renderer")
+def check_renderer_states_differ(subject: Subject[RendererSpec]) -> None:
     """Different states under one appearance give different images (the state is visible in the image)."""
+    spec, model = subject.spec, subject.paired_model()
     renderer = spec.factory()
     states = _states(model, 2 * BATCH, seed=SEED + 1)
     one = renderer.sample_appearance(np.random.default_rng(SEED), 1)
@@ -116,12 +127,3 @@ def check_renderer_states_differ(spec: RendererSpec, model: SimpleModel) -> None
         f"{len(same)} of {len(states) - 1} pairs of different sampled states gave the same image under one "
         "appearance: the rendering does not depend on the state"
     )
-
-
-CHECKS: tuple[Check, ...] = (
-    check_renderer_image_spec,
-    check_renderer_batch_matches_single,
-    check_renderer_seeded,
-    check_renderer_randomizes_appearance,
-    check_renderer_states_differ,
-)

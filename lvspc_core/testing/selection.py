@@ -17,8 +17,9 @@ import traceback
 from collections.abc import Callable, Iterable, Mapping
 
 from lvspc_core.plugins import LookupFailed, Registry
-from lvspc_core.specs import KINDS, EnvSpec, RendererSpec, Spec, TaskCostSpec
-from lvspc_core.testing.suite import CheckResult, Subject, run_checks
+from lvspc_core.specs import KINDS, EnvSpec, Pairing, RendererSpec, Spec, TaskCostSpec
+from lvspc_core.testing.subject import Subject
+from lvspc_core.testing.suite import CheckResult, ContractError, run_checks
 
 
 def resolve(registry: Registry, name: str) -> list[tuple[str, Spec]]:
@@ -136,4 +137,29 @@ def check_registry(
                 if (kind, spec.name) not in seen:
                     seen.add((kind, spec.name))
                     results += run_checks(subject_from_registry(registry, spec, task), xfail=xfail, select=select)
+    return results
+
+
+def preflight(pairing: Pairing) -> list[CheckResult]:
+    """The quick checks of a run's model, renderer, env and cost, in that order; the first failure raises.
+
+    ``lvspc run`` calls this before it trains anything, so a broken component stops the run at once with the
+    check's message, not an hour later. Returns the results when every quick check passes; otherwise raises
+    :class:`ContractError` whose message is the failed check's line and the command that runs every check.
+    """
+    model, env = pairing.model, pairing.env
+    subjects: list[Subject] = [
+        Subject(model),
+        Subject(pairing.renderer, model=model),
+        Subject(env),
+        Subject(pairing.cost, model=model, env=env),
+    ]
+    results: list[CheckResult] = []
+    for subject in subjects:
+        for result in run_checks(subject, quick=True):
+            results.append(result)
+            if result.failed:
+                raise ContractError(
+                    f"{result.line()}\n(run `lvspc check {model.name} {env.name}` for every contract check)"
+                )
     return results
