@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from lvspc_core import __version__
+from lvspc_core.variants import VARIANT_NAMES
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -317,7 +318,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("configuration (preset → --config → options → --set)")
     g.add_argument("--model", help="simple model name (see `lvspc plugins`)")
     g.add_argument("--env", help="complex environment name")
-    g.add_argument("--variant", choices=("full", "no-gp", "gp-mean"), help="LVSPC variant")
+    g.add_argument("--variant", choices=VARIANT_NAMES, help="LVSPC variant (docs/experiments.md: what each learns)")
     g.add_argument("--preset", choices=("paper", "quick", "smoke"), help="base configuration (default: quick)")
     g.add_argument("--episodes", type=int, help="training episodes")
     g.add_argument("--seed", type=int, help="random seed")

@@ -15,11 +15,12 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-Variant = Literal["full", "no-gp", "gp-mean"]
+from lvspc_core.variants import VARIANT_NAMES
+
+Variant = Literal[VARIANT_NAMES]  # type: ignore[valid-type]  # the names of lvspc_core.variants.VARIANTS
 Device = Literal["cpu", "cuda", "auto"]
 DType = Literal["float32", "float64"]
 PresetName = Literal["paper", "quick", "smoke"]
-VARIANTS: tuple[str, ...] = ("full", "no-gp", "gp-mean")
 
 
 class ConfigError(ValueError):
@@ -72,9 +73,6 @@ class FilterConfig(_Section):
     kappa: float = Field(0.0, description="secondary scaling")
     process_noise_floor: float = Field(1e-4, ge=0, description="variance added to Q for numerical safety")
     sample_observation: bool = Field(True, description="Algorithm 2: feed y ~ N(μʸ, σʸ) (False: μʸ)")
-    online_gp: bool = Field(
-        True, description="filter online with the GP's μ_f and Q (paper); False: the simple model alone, GP in MPPI only"
-    )
 
 
 class MPPIConfig(_Section):

@@ -28,14 +28,14 @@ from typing import Any
 
 import numpy as np
 
-from lvspc_core.config import VARIANTS
+from lvspc_core.variants import VARIANT_NAMES
 from lvspc_core.results import RunDirectory, atomic_write_bytes, read_jsonl
 
 REPORT_FILE = "report.md"
 PLOT_FILE = "report-success.png"
 VIDEO_DIR = "videos"
 #: One colour per variant, the same in every figure.
-VARIANT_COLOURS = {"full": "tab:blue", "no-gp": "tab:orange", "gp-mean": "tab:green"}
+VARIANT_COLOURS = {"full": "tab:blue", "no-gp": "tab:orange", "gp-mean": "tab:green", "nominal": "tab:gray"}
 
 
 class ReportError(RuntimeError):
@@ -145,7 +145,7 @@ def curve(runs: Sequence[RunRecord]) -> Curve:
 
 def _variant_order(names: Iterable[str]) -> list[str]:
     names = set(names)
-    return [v for v in VARIANTS if v in names] + sorted(names - set(VARIANTS))
+    return [v for v in VARIANT_NAMES if v in names] + sorted(names - set(VARIANT_NAMES))
 
 
 def aggregate(runs: Sequence[RunRecord]) -> dict[tuple[str, str], dict[str, Curve]]:

@@ -50,6 +50,7 @@ from lvspc_core.safe_io import ArtifactError, contained, sha256_file
 from lvspc_core.specs import ComplexEnv, Pairing, TaskCostSpec
 from lvspc_core.symbolic import SymbolicDynamics
 from lvspc_core.trajectory import Trajectory
+from lvspc_core.variants import VARIANTS
 
 
 class RunError(RuntimeError):
@@ -236,6 +237,7 @@ class Controller:
         self.dtype = dtype
         self.model = pairing.model
         self.dyn = SymbolicDynamics.from_model(self.model)
+        self.variant = VARIANTS[config.variant]
         self.rho = self.model.nominal_parameters.copy()
         self.gp: TransitionGP | None = None
         self.generator = torch.Generator(device="cpu").manual_seed(config.seed)
@@ -259,7 +261,7 @@ class Controller:
         obs, info = env.reset(seed=seed, options=options)
         cost = self.cost_spec.factory(info["task"], self.device, self.dtype)
         dynamics = self.dynamics()
-        filter_gp = self.gp if cfg.filter.online_gp else None  # an ablation switch; the paper filters with the GP
+        filter_gp = self.gp if self.variant.gp_in_filter else None
         ukf = GPUKF(dynamics, self.model.observation_dim, cfg.filter, transition=filter_gp, state_dim=self.model.state_dim)
         mppi = MPPI(
             dynamics,
@@ -269,7 +271,7 @@ class Controller:
             generator=self.generator,
             device=self.device,
             dtype=self.dtype,
-            transition=self.gp,
+            transition=self.gp if self.variant.gp_in_control else None,
         )
         mppi.reset()
         belief = None
@@ -370,12 +372,12 @@ class Controller:
         )
 
     def learn(self, data: list[Trajectory], progress: bool) -> dict[str, Any]:
-        """After an episode: system identification of ρ, then the GP fit (unless the variant has none)."""
+        """After an episode: system identification of ρ, then the GP fit (each only if the variant learns it)."""
         cfg = self.config
         stats: dict[str, Any] = {}
         usable = [t for t in data if len(t) > cfg.sysid.window]
         tick = time.perf_counter()
-        if self.model.parameter_dim > 0 and usable:
+        if self.variant.identify_parameters and self.model.parameter_dim > 0 and usable:
             try:
                 result = identify(self.model, usable, cfg.sysid, self.rho, progress=progress)
                 rho = np.asarray(result.rho, dtype=np.float64)
@@ -396,7 +398,7 @@ class Controller:
                 }
         stats["sysid_time_s"] = time.perf_counter() - tick
         tick = time.perf_counter()
-        if cfg.variant != "no-gp" and any(len(t) > 1 for t in data):
+        if self.variant.learns_gp and any(len(t) > 1 for t in data):
             previous = copy.deepcopy(self.gp.state_dict()) if self.gp is not None else None
             try:
                 if self.gp is None:
@@ -404,7 +406,7 @@ class Controller:
                         self.model.state_dim,
                         self.model.control_dim,
                         cfg.gp,
-                        free_mean=cfg.variant == "gp-mean",
+                        free_mean=self.variant.free_mean,
                         device=self.device,
                         dtype=self.dtype,
                     )
@@ -448,7 +450,7 @@ class Controller:
                 self.model.state_dim,
                 self.model.control_dim,
                 self.config.gp,
-                free_mean=self.config.variant == "gp-mean",
+                free_mean=self.variant.free_mean,
                 device=self.device,
                 dtype=self.dtype,
             )

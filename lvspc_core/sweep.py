@@ -43,7 +43,6 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from lvspc_core.config import (
     RESUME_FREE_FIELDS,
-    VARIANTS,
     ConfigError,
     PresetName,
     RunConfig,
@@ -53,6 +52,7 @@ from lvspc_core.config import (
     resolve_config,
 )
 from lvspc_core.results import RunBusyError, RunDirectory, atomic_write_json
+from lvspc_core.variants import DEFAULT_SWEEP
 
 Backend = Literal["local", "ray"]
 SWEEP_FILE = "sweep.json"
@@ -90,7 +90,7 @@ class SweepSpec(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     tasks: tuple[tuple[str, str], ...] = Field((("cartpole", "tether"),), description="(model, env) pairs")
-    variants: tuple[Variant, ...] = Field(VARIANTS, min_length=1)
+    variants: tuple[Variant, ...] = Field(DEFAULT_SWEEP, min_length=1)
     seeds: tuple[int, ...] = Field((0, 1, 2, 3, 4), min_length=1)
     preset: PresetName = "quick"
     run: dict[str, Any] = Field(default_factory=dict, description="RunConfig values shared by every run")
