@@ -1,0 +1,500 @@
+"""``lvspc baseline``: an RL baseline (a :class:`~lvspc_core.specs.BaselineSpec` plugin) in LVSPC's harness.
+
+The baseline is trained on the complex env through the Gymnasium bridge (:mod:`lvspc_core.gym`) and judged as
+``lvspc run`` judges LVSPC, so the two compare like for like:
+
+* training episode k resets the env with the seed LVSPC's episode k uses, so both see the same tasks;
+* every ``eval_every`` episodes (and before the first, and after the last) the agent acts without exploring
+  on the env's fixed test tasks, reset with :func:`lvspc_core.runner.evaluation_seed`, and learns nothing;
+* an episode succeeds when the goal is first reached; a failure, the env's own end or the time limit fails
+  it, with the same reasons as :meth:`lvspc_core.runner.Controller.rollout` records;
+* the run directory is the one ``lvspc run`` writes (:class:`~lvspc_core.results.RunDirectory`): config.json
+  (a :class:`BaselineRunConfig`), plugins.json, metrics.jsonl, evaluations.jsonl, timings.jsonl,
+  summary.json with ``evaluations`` [{episode, success_rate}], success.png; plus pretrain.jsonl when the agent
+  was first trained on the simple system (``--pretrain-on MODEL``: :class:`~lvspc_core.gym.SimpleSystemEnv`).
+
+Each agent decision repeats its action ``agent.action_repeat`` env steps and passes the summed reward to
+``agent.observe``. After every episode the agent's ``state_dict()``, the harness's counters and the global
+RNG states are saved with :func:`lvspc_core.safe_io.save_tree` (atomic, never a pickle), so ``resume=True``
+continues after the last saved episode and every episode appears once; with the same seed on the same
+machine, a resumed run's metrics equal an uninterrupted one's.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import gymnasium
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from tqdm.auto import tqdm
+
+from lvspc_core.config import ConfigError, Device, PresetName, config_to_dict
+from lvspc_core.devices import resolve_device
+from lvspc_core.gym import LvspcEnv, SimpleSystemEnv
+from lvspc_core.plugins import Registry
+from lvspc_core.results import RunDirectory, atomic_write_json, plot_success
+from lvspc_core.runner import (
+    RunError,
+    _episode_seed,
+    _global_rng_state,
+    _seed_globals,
+    _set_global_rng_state,
+    evaluation_seed,
+)
+from lvspc_core.safe_io import load_tree, save_tree
+from lvspc_core.specs import BaselineAgent, BaselineContext, BaselineSpec
+
+PRETRAINED = "-pretrained"
+#: Pre-training episode p resets the simple system with ``_episode_seed(seed, p) + PRETRAIN_SEED_OFFSET``:
+#: seeds no training episode of a run uses.
+PRETRAIN_SEED_OFFSET = 50_000
+PRETRAIN_FILE = "pretrain.jsonl"
+
+#: The harness's part of each preset (the agent's part is the BaselineSpec's presets). smoke matches
+#: LVSPC's smoke preset; quick and paper run to the episode counts of the paper's Fig. 3b/3d.
+HARNESS_PRESETS: dict[str, dict[str, Any]] = {
+    "smoke": {"episodes": 2, "eval_every": 2, "eval_tasks": 2, "max_steps": 25, "pretrain_episodes": 1},
+    "quick": {"episodes": 100, "eval_every": 10, "eval_tasks": None, "max_steps": None, "pretrain_episodes": 50},
+    "paper": {"episodes": 500, "eval_every": 10, "eval_tasks": None, "max_steps": None, "pretrain_episodes": 200},
+}
+#: ``--set`` keys that configure the harness rather than the agent.
+HARNESS_KEYS: tuple[str, ...] = ("episodes", "eval_every", "eval_tasks", "max_steps", "pretrain_episodes")
+#: BaselineRunConfig fields a resumed run may change (they do not change what it computes).
+BASELINE_RESUME_FREE_FIELDS = frozenset({"device"})
+
+Hyperparameter = bool | int | float | str | None
+
+
+class BaselineRunConfig(BaseModel):
+    """Everything one ``lvspc baseline`` run needs; stored resolved in its config.json.
+
+    ``variant`` names the run in sweeps and reports: the algorithm, ``-pretrained`` when it was pre-trained
+    on the simple system. ``model`` is the simple model paired with ``env`` (the one pre-trained on; None
+    when the env has no single paired model and none was named).
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+    algo: str
+    env: str
+    model: str | None = None
+    variant: str
+    preset: PresetName = "quick"
+    seed: int = Field(0, ge=0)
+    episodes: int = Field(ge=1)
+    eval_every: int = Field(ge=1, description="evaluate on the env's test tasks every N episodes")
+    eval_tasks: int | None = Field(None, ge=1, description="first N test tasks per evaluation (None: all)")
+    max_steps: int | None = Field(None, ge=1, description="episode time limit (None: the env's)")
+    pretrain_on: str | None = Field(None, description="simple model trained on first (its dynamics + renderer)")
+    pretrain_episodes: int = Field(0, ge=0)
+    device: Device = "auto"
+    hyperparameters: dict[str, Hyperparameter]
+
+    @model_validator(mode="after")
+    def _consistent(self) -> BaselineRunConfig:
+        if self.variant != baseline_variant(self.algo, self.pretrain_on is not None):
+            raise ValueError(f"variant {self.variant!r} does not match algo {self.algo!r} and pretrain_on {self.pretrain_on!r}")
+        if (self.pretrain_on is None) != (self.pretrain_episodes == 0):
+            raise ValueError("pretrain_episodes must be >= 1 with pretrain_on, and 0 without it")
+        if self.pretrain_on is not None and self.model != self.pretrain_on:
+            raise ValueError(f"model {self.model!r} must be the pretrain_on model {self.pretrain_on!r}")
+        return self
+
+
+def baseline_variant(algo: str, pretrained: bool) -> str:
+    """``curl`` or ``curl-pretrained``: a baseline's name in sweeps and reports."""
+    return algo + (PRETRAINED if pretrained else "")
+
+
+def split_variant(variant: str) -> tuple[str, bool]:
+    """``"curl-pretrained"`` → ``("curl", True)``; ``"planet"`` → ``("planet", False)``."""
+    if variant.endswith(PRETRAINED):
+        return variant.removesuffix(PRETRAINED), True
+    return variant, False
+
+
+def is_baseline_config(config: Mapping[str, Any]) -> bool:
+    """A stored or planned config dict of a baseline run (LVSPC's RunConfig has no ``algo``)."""
+    return "algo" in config
+
+
+def _paired_model(registry: Registry, env: str) -> str | None:
+    models = sorted({c.spec.model for c in registry.components["cost"].values() if c.spec.env == env})
+    return models[0] if len(models) == 1 else None
+
+
+def _coerce(key: str, value: Any, default: Hyperparameter) -> Hyperparameter:
+    """A ``--set`` value checked against the type of the preset's value (an int where a float goes is fine)."""
+    if isinstance(default, float) and type(value) is int:
+        return float(value)
+    if default is None or type(value) is type(default):
+        return value
+    raise ConfigError(f"  {key} = {value!r}: expected a {type(default).__name__} like the preset's {default!r}")
+
+
+def resolve_baseline_config(
+    registry: Registry,
+    *,
+    algo: str,
+    env: str,
+    model: str | None = None,
+    pretrain_on: str | None = None,
+    preset: str = "quick",
+    seed: int = 0,
+    device: str = "auto",
+    overrides: Mapping[str, Any] | None = None,
+) -> BaselineRunConfig:
+    """The preset's harness and agent values, then ``overrides`` (``--set``), validated.
+
+    Unknown names (algo, env, model) raise :class:`~lvspc_core.plugins.LookupFailed` listing what is
+    installed; an unknown ``--set`` key or a bad value raises :class:`~lvspc_core.config.ConfigError`.
+    """
+    spec: BaselineSpec = registry.baseline(algo)
+    registry.env(env)
+    if preset not in HARNESS_PRESETS:
+        raise ConfigError(f"  preset = {preset!r}: unknown preset; choose one of {sorted(HARNESS_PRESETS)}")
+    if pretrain_on is not None:
+        if model is not None and model != pretrain_on:
+            raise ConfigError(f"  model = {model!r}: a pre-trained baseline's model is the one it pre-trains on ({pretrain_on!r})")
+        registry.pairing(pretrain_on, env)
+        model = pretrain_on
+    elif model is not None:
+        registry.model(model)
+    else:
+        model = _paired_model(registry, env)
+    harness = dict(HARNESS_PRESETS[preset])
+    hyperparameters: dict[str, Any] = dict(spec.presets[preset])
+    clash = sorted(set(hyperparameters) & set(HARNESS_KEYS))
+    if clash:
+        raise ConfigError(f"  baseline {algo!r}: hyperparameters {clash} have the names of harness settings; rename them")
+    overrides = dict(overrides or {})
+    if pretrain_on is None and "pretrain_episodes" in overrides:
+        raise ConfigError("  pretrain_episodes: set only with a simple model to pre-train on (--pretrain-on MODEL)")
+    for key, value in overrides.items():
+        if key in HARNESS_KEYS:
+            harness[key] = value
+        elif key in hyperparameters:
+            hyperparameters[key] = _coerce(key, value, hyperparameters[key])
+        else:
+            raise ConfigError(
+                f"  {key} = {value!r}: unknown setting of baseline {algo!r}; the harness takes {list(HARNESS_KEYS)} "
+                f"and {algo!r} takes {sorted(hyperparameters)}"
+            )
+    if pretrain_on is None:
+        harness["pretrain_episodes"] = 0
+    data = {
+        "algo": algo,
+        "env": env,
+        "model": model,
+        "variant": baseline_variant(algo, pretrain_on is not None),
+        "preset": preset,
+        "seed": seed,
+        "device": device,
+        "pretrain_on": pretrain_on,
+        "hyperparameters": hyperparameters,
+        **harness,
+    }
+    try:
+        return BaselineRunConfig.model_validate(data)
+    except ValidationError as exc:
+        lines = [f"  {'.'.join(str(p) for p in e['loc']) or '(config)'} = {e.get('input')!r}: {e['msg']}" for e in exc.errors()]
+        raise ConfigError("invalid baseline configuration:\n" + "\n".join(lines)) from None
+
+
+# --------------------------------------------------------------------------------------------- episodes
+
+
+@dataclass
+class EpisodeOutcome:
+    """One episode of an agent: the numbers for the metrics, and where its time went (for the timings)."""
+
+    success: bool
+    steps: int
+    decisions: int
+    env_cost: float
+    events: dict[str, int]
+    failure_reason: str | None
+    losses: dict[str, float] = field(default_factory=dict)
+    env_s: float = 0.0
+    agent_s: float = 0.0
+
+
+def _mean_losses(reports: list[Mapping[str, float]]) -> dict[str, float]:
+    """Per loss name, the mean over the updates that reported it (sorted names: metrics stay byte-stable)."""
+    sums: dict[str, list[float]] = {}
+    for report in reports:
+        for name, value in report.items():
+            sums.setdefault(str(name), []).append(float(value))
+    return {name: float(np.mean(values)) for name, values in sorted(sums.items())}
+
+
+def play_episode(
+    agent: BaselineAgent,
+    env: gymnasium.Env,
+    seed: int,
+    task: Mapping[str, Any] | None,
+    learn: bool,
+) -> EpisodeOutcome:
+    """One episode: explore and learn (training) or act greedily and learn nothing (evaluation)."""
+    options = {"task": dict(task)} if task is not None else None
+    tick = time.perf_counter()
+    obs, info = env.reset(seed=seed, options=options)
+    env_s, agent_s = time.perf_counter() - tick, 0.0
+    tick = time.perf_counter()
+    agent.reset(obs)
+    agent_s += time.perf_counter() - tick
+    events: dict[str, int] = {}
+    reports: list[Mapping[str, float]] = []
+    steps = decisions = 0
+    env_cost = 0.0
+    failure: str | None = None
+    success = terminated = truncated = False
+    low, high = env.action_space.low, env.action_space.high
+    while not (terminated or truncated):
+        tick = time.perf_counter()
+        action = np.asarray(agent.act(obs, explore=learn), dtype=np.float32)
+        agent_s += time.perf_counter() - tick
+        if action.shape != low.shape or not np.isfinite(action).all():
+            failure = f"non-finite or mis-shaped action (agent) at step {steps + 1}: {action.tolist()}"
+            break
+        action = np.clip(action, low, high)
+        decisions += 1
+        reward = 0.0
+        tick = time.perf_counter()
+        for _ in range(agent.action_repeat):
+            obs, r, terminated, truncated, info = env.step(action)
+            steps += 1
+            reward += float(r)
+            env_cost += float(info["env_cost"])
+            for name, happened in info["events"].items():
+                events[name] = events.get(name, 0) + int(bool(happened))
+            if terminated or truncated:
+                break
+        env_s += time.perf_counter() - tick
+        if learn:
+            tick = time.perf_counter()
+            reports.append(agent.observe(action, reward, obs, bool(terminated), bool(truncated)))
+            agent_s += time.perf_counter() - tick
+    if failure is None:
+        # Controller.rollout's rules: the goal first; then a failure event; then the env's own end or the limit.
+        if info["goal_reached"]:
+            success = True
+        elif info["failed"]:
+            failure = info.get("failure_reason") or "failed"
+        else:
+            failure = "time limit" if truncated and not terminated else "terminated by the environment"
+    if learn:
+        tick = time.perf_counter()
+        reports.append(agent.end_episode())
+        agent_s += time.perf_counter() - tick
+    return EpisodeOutcome(success, steps, decisions, env_cost, events, failure, _mean_losses(reports), env_s, agent_s)
+
+
+def evaluate_agent(agent: BaselineAgent, env: gymnasium.Env, tasks: list[dict[str, Any]]) -> dict[str, Any]:
+    """Success rate on the fixed test tasks, as :func:`lvspc_core.runner.evaluate` reports it."""
+    outcomes = []
+    for i, task in enumerate(tasks):
+        result = play_episode(agent, env, evaluation_seed(i), task, learn=False)
+        outcomes.append(
+            {"task": i, "success": result.success, "steps": result.steps, "failure_reason": result.failure_reason, "events": result.events}
+        )
+    rate = sum(o["success"] for o in outcomes) / max(1, len(outcomes))
+    return {"success_rate": rate, "tasks": outcomes}
+
+
+def _row(episode: int, result: EpisodeOutcome) -> dict[str, Any]:
+    return {
+        "episode": episode,
+        "success": result.success,
+        "steps": result.steps,
+        "decisions": result.decisions,
+        "env_cost": result.env_cost,
+        "events": result.events,
+        "failure_reason": result.failure_reason,
+        "losses": result.losses,
+    }
+
+
+def _plain(tree: Any) -> Any:
+    """Mappings as plain dicts (a torch module's ``state_dict()`` is an OrderedDict, which save_tree refuses)."""
+    if isinstance(tree, Mapping):
+        return {k: _plain(v) for k, v in tree.items()}
+    if type(tree) in (list, tuple):
+        return type(tree)(_plain(v) for v in tree)
+    return tree
+
+
+def build_agent(spec: BaselineSpec, context: BaselineContext) -> BaselineAgent:
+    agent = spec.factory(context)
+    if not isinstance(agent, BaselineAgent):
+        raise RunError(f"baseline {spec.name!r}: its factory returned a {type(agent).__name__}, not a BaselineAgent")
+    repeat = getattr(agent, "action_repeat", None)
+    if type(repeat) is not int or repeat < 1:
+        raise RunError(f"baseline {spec.name!r}: action_repeat must be an int >= 1, got {repeat!r}")
+    return agent
+
+
+# --------------------------------------------------------------------------------------------- the run
+
+
+def run_baseline(
+    config: BaselineRunConfig,
+    out: Path,
+    registry: Registry,
+    resume: bool = False,
+    progress: bool = True,
+    resume_overrides: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Train and evaluate the baseline of ``config`` into the run directory ``out``; returns the summary.
+
+    With ``resume`` the stored config is used (``resume_overrides`` may change only
+    :data:`BASELINE_RESUME_FREE_FIELDS`). The run directory's lock is held throughout, as ``lvspc run`` does.
+    """
+    out = Path(out)
+    rundir = RunDirectory(out)
+    if resume and not rundir.exists():
+        raise RunError(f"--resume: {out} holds no run (no config.json); start one without --resume")
+    with rundir.lock():
+        rundir.remove_temporaries()
+        return _run(config, rundir, registry, resume, progress, dict(resume_overrides or {}))
+
+
+def _run(
+    config: BaselineRunConfig, rundir: RunDirectory, registry: Registry, resume: bool, progress: bool, overrides: dict[str, Any]
+) -> dict[str, Any]:
+    log = (lambda msg: tqdm.write(msg)) if progress else (lambda msg: None)
+    if not set(overrides) <= BASELINE_RESUME_FREE_FIELDS:
+        raise RunError(f"resume_overrides: a resumed baseline run may change {sorted(BASELINE_RESUME_FREE_FIELDS)} only")
+    remedy = f"this run cannot be continued: start it again with another --out (or delete {rundir.root})"
+    if resume:
+        try:
+            config = BaselineRunConfig.model_validate({**json.loads(rundir.config.read_text()), **overrides})
+        except (ValidationError, json.JSONDecodeError) as exc:
+            why = exc.errors()[0]["msg"] if isinstance(exc, ValidationError) else str(exc)
+            raise RunError(f"{rundir.config} is not a baseline run's configuration ({why}); {remedy}") from None
+    elif rundir.exists() and (rundir.metrics.exists() or rundir.state.exists()):
+        raise RunError(f"{rundir.root} already holds a run; continue it with --resume or choose another --out")
+    spec = registry.baseline(config.algo)
+    env_spec = registry.env(config.env)
+    device = resolve_device(config.device)
+    _seed_globals(config.seed)
+    rundir.root.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(rundir.config, config_to_dict(config))
+    providers = {"baseline": registry.get("baseline", config.algo).provider.describe(), "env": registry.get("env", config.env).provider.describe()}
+    atomic_write_json(rundir.plugins, {"providers": providers, "versions": registry.versions()})
+
+    env = LvspcEnv(env_spec, max_steps=config.max_steps)
+    context = BaselineContext(
+        observation_shape=env.observation_space.shape,  # type: ignore[arg-type]
+        action_low=env.action_space.low.copy(),
+        action_high=env.action_space.high.copy(),
+        hyperparameters=MappingProxyType(dict(config.hyperparameters)),
+        seed=config.seed,
+        device=device,
+    )
+    agent = build_agent(spec, context)
+    all_tasks = env.env.test_tasks()
+    tasks = all_tasks[: config.eval_tasks] if config.eval_tasks else all_tasks
+
+    progress_state: dict[str, Any] = {
+        "episode": 0,
+        "pretrained": 0,
+        "metrics": [],
+        "pretrain": [],
+        "evaluations": [],
+        "episode_timings": [],
+        "timings": {"pretrain_s": 0.0, "train_env_s": 0.0, "train_agent_s": 0.0, "evaluation_s": 0.0},
+    }
+    stored = load_tree(rundir.state, remedy) if resume and rundir.state.exists() else None
+    if stored is not None:
+        if not isinstance(stored, dict) or not {"agent", "rng", *progress_state} <= set(stored):
+            raise RunError(f"{rundir.state} is not a baseline run's state; {remedy}")
+        agent.load_state_dict(stored["agent"])
+        _set_global_rng_state(stored["rng"])
+        progress_state = {k: stored[k] for k in progress_state}
+        log(f"resuming {rundir.root} after pre-training episode {stored['pretrained']} and episode {stored['episode']}")
+
+    def save() -> None:
+        try:
+            save_tree(rundir.state, {**progress_state, "agent": _plain(agent.state_dict()), "rng": _global_rng_state()})
+        except TypeError as exc:
+            raise RunError(f"baseline {config.algo!r}: its state_dict() cannot be saved: {exc}") from None
+        rundir.write_lines(rundir.metrics, progress_state["metrics"])
+        rundir.write_lines(rundir.evaluations, progress_state["evaluations"])
+        rundir.write_lines(rundir.timings, progress_state["episode_timings"])
+        if config.pretrain_on is not None:
+            rundir.write_lines(rundir.root / PRETRAIN_FILE, progress_state["pretrain"])
+        plot_success(progress_state["evaluations"], rundir.plot, f"{config.variant} on {config.env} seed {config.seed}")
+
+    timings = progress_state["timings"]
+    try:
+        if config.pretrain_on is not None and progress_state["pretrained"] < config.pretrain_episodes:
+            simple = SimpleSystemEnv(registry.pairing(config.pretrain_on, config.env), max_steps=config.max_steps)
+            try:
+                for p in range(progress_state["pretrained"] + 1, config.pretrain_episodes + 1):
+                    result = play_episode(agent, simple, _episode_seed(config.seed, p) + PRETRAIN_SEED_OFFSET, None, learn=True)
+                    timings["pretrain_s"] += result.env_s + result.agent_s
+                    progress_state["pretrain"].append(_row(p, result))
+                    progress_state["pretrained"] = p
+                    log(f"pre-training episode {p:3d} on {config.pretrain_on}: {'success' if result.success else 'fail   '} in {result.steps} steps")
+                    save()
+            finally:
+                simple.close()
+        if not progress_state["evaluations"]:
+            tick = time.perf_counter()
+            ev = evaluate_agent(agent, env, tasks)
+            timings["evaluation_s"] += time.perf_counter() - tick
+            progress_state["evaluations"].append({"episode": 0, **ev})
+            log(f"evaluation before training: success {ev['success_rate']:.0%} on {len(tasks)} test tasks")
+        start = progress_state["episode"] + 1
+        bar = tqdm(range(start, config.episodes + 1), desc=f"{config.variant}/{config.env}", disable=not progress, initial=start - 1, total=config.episodes)
+        for episode in bar:
+            result = play_episode(agent, env, _episode_seed(config.seed, episode), None, learn=True)
+            timings["train_env_s"] += result.env_s
+            timings["train_agent_s"] += result.agent_s
+            progress_state["metrics"].append(_row(episode, result))
+            row_timing: dict[str, Any] = {"episode": episode, "env_s": result.env_s, "agent_s": result.agent_s, "steps": result.steps}
+            log(f"episode {episode:4d}: {'success' if result.success else 'fail   '} in {result.steps:3d} steps ({result.failure_reason or 'goal'})")
+            if episode % config.eval_every == 0 or episode == config.episodes:
+                tick = time.perf_counter()
+                ev = evaluate_agent(agent, env, tasks)
+                row_timing["evaluation_s"] = time.perf_counter() - tick
+                timings["evaluation_s"] += row_timing["evaluation_s"]
+                progress_state["evaluations"].append({"episode": episode, **ev})
+                log(f"evaluation after {episode} episodes: success {ev['success_rate']:.0%}")
+            progress_state["episode_timings"].append(row_timing)
+            progress_state["episode"] = episode
+            save()
+    finally:
+        env.close()
+    return _write_summary(rundir, config, progress_state)
+
+
+def _write_summary(rundir: RunDirectory, config: BaselineRunConfig, state: Mapping[str, Any]) -> dict[str, Any]:
+    metrics, pretrain = state["metrics"], state["pretrain"]
+    summary = {
+        "algo": config.algo,
+        "model": config.model,
+        "env": config.env,
+        "variant": config.variant,
+        "seed": config.seed,
+        "episodes": len(metrics),
+        "evaluations": [{"episode": e["episode"], "success_rate": e["success_rate"]} for e in state["evaluations"]],
+        "training_success_rate": (sum(m["success"] for m in metrics) / len(metrics)) if metrics else math.nan,
+        "env_steps": sum(m["steps"] for m in metrics),
+        "pretrain_on": config.pretrain_on,
+        "pretrain_episodes": len(pretrain),
+        "pretrain_success_rate": (sum(m["success"] for m in pretrain) / len(pretrain)) if pretrain else None,
+        "timings": dict(state["timings"]),
+    }
+    atomic_write_json(rundir.summary, summary)
+    return summary
+

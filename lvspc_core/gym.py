@@ -1,0 +1,245 @@
+"""The Gymnasium bridge: every installed complex env, and the simple system of a pairing, as ``gymnasium.Env``.
+
+Importing this module registers ``lvspc/<env>-v<version>`` for every installed env and
+``lvspc/simple-<model>-<env>-v0`` for every (env, model) pair with a task cost. Gymnasium 1.x imports the
+module named before a colon in an id, so a script that never imports lvspc can write::
+
+    env = gymnasium.make("lvspc_core.gym:lvspc/tether-v0")
+
+Registration stores string entry points (``"lvspc_core.gym:make_env"``): it reads the plugins' specs but
+builds no simulator; ``gymnasium.make`` builds one.
+
+What an agent sees (the paper's baselines get the same): the env's image as ``uint8 [C, H, W]`` (the rope's
+RGBD as 4 channels), a float32 action Box from the env's bounds, reward ``-info["env_cost"]`` (the env's true
+cost, δ_g memory included), ``terminated`` on the goal, a failure or the env's own end, ``truncated`` at the
+time limit, the env's ``info`` unchanged. ``reset(seed=s, options={"task": t})`` starts test task ``t`` exactly
+as :func:`lvspc_core.runner.evaluate` does.
+
+:class:`SimpleSystemEnv` is the simple model seen the same way, for pre-training (``--pretrain-on``): its
+dynamics at nominal ρ, drawn by the pairing's renderer (one sampled appearance per episode), tasks drawn
+by the complex env's own reset, reward ``-c`` of the pairing's task cost on the true simple state (σ = 0,
+β = 0), the goal by the cost's ``reached``. Its spaces equal the complex env's, so an agent trained on it
+continues on the complex env unchanged.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from lvspc_core.plugins import Registry, load_plugins
+from lvspc_core.specs import ComplexEnv, EnvSpec, ImageSpec, Pairing
+
+NAMESPACE = "lvspc"
+#: Redraws of a simple start state that is already inside the goal region before giving up.
+START_REDRAWS = 100
+
+
+def env_id(spec: EnvSpec) -> str:
+    """``lvspc/<env>-v<version>``: the spec's ``version`` where it has one, else 0."""
+    return f"{NAMESPACE}/{spec.name}-v{int(getattr(spec, 'version', 0))}"
+
+
+def simple_env_id(model: str, env: str) -> str:
+    return f"{NAMESPACE}/simple-{model}-{env}-v0"
+
+
+def to_uint8(image: np.ndarray, spec: ImageSpec) -> np.ndarray:
+    """``float32 [C, H, W]`` in ``[spec.low, spec.high]`` → ``uint8 [C, H, W]`` in ``[0, 255]``."""
+    scaled = (np.asarray(image, dtype=np.float32) - spec.low) * (255.0 / (spec.high - spec.low))
+    return np.clip(np.rint(scaled), 0, 255).astype(np.uint8)
+
+
+def _spaces(image: ImageSpec, low: np.ndarray, high: np.ndarray) -> tuple[spaces.Box, spaces.Box]:
+    observation = spaces.Box(0, 255, shape=image.shape, dtype=np.uint8)
+    action = spaces.Box(np.asarray(low, dtype=np.float32), np.asarray(high, dtype=np.float32), dtype=np.float32)
+    return observation, action
+
+
+def _checked_action(action: Any, space: spaces.Box) -> np.ndarray:
+    a = np.asarray(action, dtype=np.float64).reshape(-1)
+    if a.shape != space.shape:
+        raise ValueError(f"action must have shape {space.shape}, got {np.shape(action)}")
+    return np.clip(a, space.low, space.high)
+
+
+class LvspcEnv(gymnasium.Env[np.ndarray, np.ndarray]):
+    """One lvspc complex env behind the Gymnasium API (see the module docstring for what it exposes).
+
+    ``max_steps`` shortens the env's time limit (a harness preset's ``max_steps``); it never lengthens it.
+    """
+
+    metadata: dict[str, Any] = {"render_modes": []}
+
+    def __init__(self, spec: EnvSpec, max_steps: int | None = None) -> None:
+        self.lvspc_spec = spec
+        self.env: ComplexEnv = spec.factory()
+        self.max_steps = min(spec.max_steps, max_steps) if max_steps else spec.max_steps
+        self.observation_space, self.action_space = _spaces(spec.image_spec, self.env.action_low, self.env.action_high)
+        self._steps = 0
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode; without a seed, the next one is drawn from the generator a seeded reset set."""
+        super().reset(seed=seed)
+        env_seed = seed if seed is not None else int(self.np_random.integers(2**31))
+        task = (options or {}).get("task")
+        obs, info = self.env.reset(seed=env_seed, options={"task": dict(task)} if task is not None else None)
+        self._steps = 0
+        return to_uint8(obs, self.lvspc_spec.image_spec), info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        obs, _, terminated, truncated, info = self.env.step(_checked_action(action, self.action_space))
+        self._steps += 1
+        ended = bool(terminated or info["goal_reached"] or info["failed"])
+        truncated = not ended and (bool(truncated) or self._steps >= self.max_steps)
+        return to_uint8(obs, self.lvspc_spec.image_spec), -float(info["env_cost"]), ended, truncated, info
+
+    def close(self) -> None:
+        self.env.close()
+
+
+class SimpleSystemEnv(gymnasium.Env[np.ndarray, np.ndarray]):
+    """The pairing's simple model as a Gymnasium env with the complex env's spaces (module docstring)."""
+
+    metadata: dict[str, Any] = {"render_modes": []}
+
+    def __init__(self, pairing: Pairing, max_steps: int | None = None) -> None:
+        import torch
+
+        from lvspc_core.symbolic import SymbolicDynamics
+
+        self.pairing = pairing
+        self.model = pairing.model
+        self.dynamics = SymbolicDynamics.from_model(self.model)
+        self.rho = torch.as_tensor(self.model.nominal_parameters, dtype=torch.float64)
+        self.renderer = pairing.renderer.factory()
+        self.tasks_from: ComplexEnv = pairing.env.factory()  # draws each episode's task as the complex env would
+        self.max_steps = min(pairing.env.max_steps, max_steps) if max_steps else pairing.env.max_steps
+        self.observation_space, self.action_space = _spaces(
+            pairing.env.image_spec, self.tasks_from.action_low, self.tasks_from.action_high
+        )
+        self._z = np.zeros(self.model.state_dim)
+        self._appearance: Mapping[str, np.ndarray] = {}
+        self._cost: Any = None
+        self._task: dict[str, Any] = {}
+        self._steps = 0
+
+    def _observe(self) -> np.ndarray:
+        image = self.renderer.render(self._z[None], self._appearance)[0]
+        return to_uint8(image, self.pairing.env.image_spec)
+
+    def _assess(self, u: np.ndarray) -> tuple[float, bool]:
+        """(cost, goal reached) of the current state: the task cost of a one-step trajectory, σ = 0, β = 0."""
+        import torch
+
+        z = torch.as_tensor(self._z, dtype=torch.float64).reshape(1, 1, -1)
+        uu = torch.as_tensor(u, dtype=torch.float64).reshape(1, 1, -1)
+        with torch.inference_mode():
+            cost = float(self._cost(z, torch.zeros_like(z), uu, 0.0)[0])
+            reached = bool(self._cost.reached(z)[0, 0])
+        return cost, reached
+
+    def _info(self, cost: float, reached: bool, finite: bool) -> dict[str, Any]:
+        return {
+            "goal_reached": reached,
+            "failed": not finite,
+            "failure_reason": None if finite else "non-finite simple state",
+            "events": {"goal_reached": reached},
+            "true_state": self._z.copy(),
+            "env_cost": cost if finite else 0.0,
+            "task": dict(self._task),
+        }
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        import torch
+
+        super().reset(seed=seed)
+        env_seed = seed if seed is not None else int(self.np_random.integers(2**31))
+        rng = np.random.default_rng(env_seed)
+        task = (options or {}).get("task")
+        if task is None:
+            task = self.tasks_from.reset(seed=env_seed)[1]["task"]
+        self._task = dict(task)
+        self._cost = self.pairing.cost.factory(self._task, torch.device("cpu"), torch.float64)
+        zero_u = np.zeros(self.model.control_dim)
+        for _ in range(START_REDRAWS):
+            self._z = np.asarray(self.model.sample_states(rng, 1), dtype=np.float64)[0]
+            cost, reached = self._assess(zero_u)
+            if not reached:
+                break
+        else:
+            raise RuntimeError(
+                f"{self.model.name}.sample_states drew {START_REDRAWS} starts inside the goal of task {self._task}"
+            )
+        self._appearance = self.renderer.sample_appearance(rng, 1)
+        self._steps = 0
+        return self._observe(), self._info(cost, False, True)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        import torch
+
+        u = _checked_action(action, self.action_space)
+        with torch.inference_mode():
+            z = torch.as_tensor(self._z, dtype=torch.float64)[None]
+            self._z = self.dynamics(z, torch.as_tensor(u)[None], self.rho)[0].numpy().copy()
+        self._steps += 1
+        finite = bool(np.isfinite(self._z).all())
+        cost, reached = self._assess(u) if finite else (0.0, False)
+        info = self._info(cost, reached, finite)
+        terminated = reached or not finite
+        truncated = not terminated and self._steps >= self.max_steps
+        if not finite:
+            self._z = np.nan_to_num(self._z, nan=0.0, posinf=0.0, neginf=0.0)  # a frame can still be drawn
+        return self._observe(), -info["env_cost"], terminated, truncated, info
+
+    def close(self) -> None:
+        self.tasks_from.close()
+
+
+# --------------------------------------------------------------------------------------------- registration
+
+
+def make_env(env: str, max_steps: int | None = None) -> LvspcEnv:
+    """Gymnasium entry point of ``lvspc/<env>-vN``: the installed env ``env`` behind the bridge."""
+    return LvspcEnv(load_plugins(strict=False).env(env), max_steps=max_steps)
+
+
+def make_simple_env(model: str, env: str, max_steps: int | None = None) -> SimpleSystemEnv:
+    """Gymnasium entry point of ``lvspc/simple-<model>-<env>-v0``."""
+    return SimpleSystemEnv(load_plugins(strict=False).pairing(model, env), max_steps=max_steps)
+
+
+def register_envs(registry: Registry) -> list[str]:
+    """Register every env of ``registry`` (and each env's simple systems) with Gymnasium; returns the new ids.
+
+    An id already registered is left as it is, so importing this module twice, or registering a registry
+    that shares envs with the installed one, changes nothing.
+    """
+    added = []
+    for name in registry.names("env"):
+        spec = registry.env(name)
+        ids = [(env_id(spec), "make_env", {"env": name})]
+        ids += [
+            (simple_env_id(c.spec.model, name), "make_simple_env", {"model": c.spec.model, "env": name})
+            for c in registry.components["cost"].values()
+            if c.spec.env == name and c.spec.model in registry.components["model"]
+        ]
+        for gym_id, factory, kwargs in ids:
+            if gym_id in gymnasium.registry:
+                continue
+            gymnasium.register(
+                id=gym_id, entry_point=f"{__name__}:{factory}", kwargs=kwargs, max_episode_steps=spec.max_steps
+            )
+            added.append(gym_id)
+    return added
+
+
+register_envs(load_plugins(strict=False))

@@ -1,0 +1,261 @@
+"""The baseline harness with a tiny in-test agent: episodes, evaluations, --set, resume after a kill, the CLI,
+and a sweep that mixes LVSPC variants with baselines (on the toys, small enough for seconds).
+
+``baseline_registry`` is importable by name (``test_baseline_harness:baseline_registry``) so that spawned sweep
+workers build the same registry as the test.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+
+from _toy_run import TOY_RUN, read_lines
+from lvspc_core.baseline import (
+    PRETRAIN_FILE,
+    BaselineRunConfig,
+    play_episode,
+    resolve_baseline_config,
+    run_baseline,
+)
+from lvspc_core.config import ConfigError
+from lvspc_core.gym import LvspcEnv
+from lvspc_core.hookspecs import hookimpl
+from lvspc_core.plugins import LookupFailed, Provider, Registry, load_plugins
+from lvspc_core.runner import _episode_seed, evaluation_seed
+from lvspc_core.specs import BaselineContext, BaselineSpec
+from lvspc_core.testing.toys import TOY_ENV, TOY_MODEL, ToyPlugin, ToyTrackEnv, toy_env_spec
+
+TINY = "tiny"
+_PRESET = {"lr": 0.05, "batch": 8, "updates": 2, "action_repeat": 2, "noise": 0.5, "constant_action": None}
+PRESETS = {"smoke": dict(_PRESET), "quick": dict(_PRESET), "paper": {**_PRESET, "batch": 32}}
+#: (phase, episode) at which TinyAgent raises KeyboardInterrupt, as a kill would stop the process there.
+CRASH: dict[str, Any] = {"at": None}
+
+
+class Interrupted(KeyboardInterrupt):
+    """A simulated kill mid-episode: raised after the episode's decisions, before the harness saves it."""
+
+
+class TinyAgent:
+    """A linear actor-critic on two image features (brightness-weighted column and row), with a replay
+    buffer, Adam, its own numpy generator and torch's global one: enough state that a resume which forgot
+    any of it would change the metrics."""
+
+    def __init__(self, context: BaselineContext) -> None:
+        hp = context.hyperparameters
+        self.hp = dict(hp)
+        self.action_repeat = int(hp["action_repeat"])
+        self.low = torch.as_tensor(context.action_low)
+        self.high = torch.as_tensor(context.action_high)
+        k = len(context.action_low)
+        torch.manual_seed(context.seed)
+        self.actor = torch.nn.Linear(3, k)
+        self.critic = torch.nn.Linear(3 + k, 1)
+        self.optimiser = torch.optim.Adam([*self.actor.parameters(), *self.critic.parameters()], lr=float(hp["lr"]))
+        self.rng = np.random.default_rng(context.seed)
+        self.buffer = {"f": np.zeros((0, 3), np.float32), "a": np.zeros((0, k), np.float32), "r": np.zeros(0, np.float32)}
+        self.episodes = 0
+        self.features = np.zeros(3, np.float32)
+
+    @staticmethod
+    def _features(obs: np.ndarray) -> np.ndarray:
+        img = obs.astype(np.float32).mean(axis=0) / 255.0
+        weights = img / max(float(img.sum()), 1e-6)
+        cols = np.linspace(-1, 1, img.shape[1])
+        rows = np.linspace(-1, 1, img.shape[0])
+        return np.array([(weights.sum(0) * cols).sum(), (weights.sum(1) * rows).sum(), 1.0], np.float32)
+
+    def reset(self, observation: np.ndarray) -> None:
+        self.features = self._features(observation)
+
+    def act(self, observation: np.ndarray, explore: bool) -> np.ndarray:
+        if self.hp["constant_action"] is not None:
+            return np.full(self.low.shape, float(self.hp["constant_action"]), np.float32)
+        with torch.no_grad():
+            a = torch.tanh(self.actor(torch.as_tensor(self._features(observation))))
+        if explore:
+            a = a + float(self.hp["noise"]) * torch.randn(a.shape) + 0.1 * torch.as_tensor(self.rng.normal(size=a.shape))
+        return a.clamp(self.low, self.high).numpy().astype(np.float32)
+
+    def observe(self, action: np.ndarray, reward: float, next_observation: np.ndarray, terminated: bool, truncated: bool) -> dict[str, float]:
+        for key, value in (("f", self.features[None]), ("a", np.asarray(action, np.float32)[None]), ("r", np.float32([reward]))):
+            self.buffer[key] = np.concatenate([self.buffer[key], value])
+        self.features = self._features(next_observation)
+        losses = []
+        for _ in range(int(self.hp["updates"])):
+            idx = self.rng.integers(0, len(self.buffer["r"]), size=int(self.hp["batch"]))
+            f, a, r = (torch.as_tensor(self.buffer[k][idx]) for k in ("f", "a", "r"))
+            critic = ((self.critic(torch.cat([f, a], -1))[:, 0] - r) ** 2).mean()
+            actor = -self.critic(torch.cat([f, torch.tanh(self.actor(f))], -1)).mean()
+            self.optimiser.zero_grad()
+            (critic + 0.1 * actor).backward()
+            self.optimiser.step()
+            losses.append(float(critic.detach()))
+        return {"critic": float(np.mean(losses))}
+
+    def end_episode(self) -> dict[str, float]:
+        self.episodes += 1
+        if CRASH["at"] == self.episodes:
+            raise Interrupted(f"simulated kill in the agent's episode {self.episodes}")
+        return {"buffer": float(len(self.buffer["r"]))}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "actor": self.actor.state_dict(),  # an OrderedDict: the harness stores it as a dict
+            "critic": self.critic.state_dict(),
+            "optimiser": self.optimiser.state_dict(),
+            "rng": self.rng.bit_generator.state,
+            "buffer": dict(self.buffer),
+            "episodes": self.episodes,
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.optimiser.load_state_dict(state["optimiser"])
+        self.rng.bit_generator.state = state["rng"]
+        self.buffer = dict(state["buffer"])
+        self.episodes = int(state["episodes"])
+
+
+class TinyBaselinePlugin:
+    @hookimpl
+    def lvspc_register_baselines(self) -> list[BaselineSpec]:
+        return [BaselineSpec(TINY, TinyAgent, PRESETS, "a linear actor-critic (test)")]
+
+
+def baseline_registry() -> Registry:
+    """The toys and the tiny baseline, as two plugins (also the sweep's ``registry_factory``)."""
+    return load_plugins(
+        strict=True,
+        entry_points=[],
+        extra=[
+            (ToyPlugin(), Provider("toy", "lvspc-toy", "0.0", "toy")),
+            (TinyBaselinePlugin(), Provider("tiny", "lvspc-tiny", "0.1", "tiny")),
+        ],
+    )
+
+
+@pytest.fixture
+def registry() -> Registry:
+    return baseline_registry()
+
+
+@pytest.fixture(autouse=True)
+def _no_crash() -> Any:
+    CRASH["at"] = None
+    yield
+    CRASH["at"] = None
+
+
+def _config(registry: Registry, **overrides: Any) -> BaselineRunConfig:
+    pretrain_on = overrides.pop("pretrain_on", None)
+    values = {"episodes": 4, "eval_every": 2, "eval_tasks": 2, "max_steps": 12, **overrides}
+    return resolve_baseline_config(
+        registry, algo=TINY, env=TOY_ENV, pretrain_on=pretrain_on, preset="smoke", seed=3, device="cpu", overrides=values
+    )
+
+
+# ----------------------------------------------------------------------------------------------- config
+
+
+def test_config_takes_the_preset_then_set_values_and_names_allowed_keys(registry: Registry) -> None:
+    config = _config(registry, lr=1, updates=3)
+    assert config.hyperparameters["lr"] == 1.0 and type(config.hyperparameters["lr"]) is float
+    assert (config.hyperparameters["updates"], config.hyperparameters["batch"]) == (3, 8)
+    assert (config.model, config.variant, config.pretrain_episodes) == (TOY_MODEL, TINY, 0)
+    assert BaselineRunConfig.model_validate(json.loads(config.model_dump_json())) == config
+    with pytest.raises(ConfigError, match=r"unknown setting.*'batch', 'constant_action'.*'updates'"):
+        _config(registry, learning_rate=0.1)
+    with pytest.raises(ConfigError, match="expected a int"):
+        _config(registry, updates=2.5)
+    with pytest.raises(ConfigError, match="pretrain_episodes: set only with"):
+        _config(registry, pretrain_episodes=3)
+    pretrained = _config(registry, pretrain_on=TOY_MODEL, pretrain_episodes=2)
+    assert (pretrained.variant, pretrained.pretrain_episodes) == ("tiny-pretrained", 2)
+    with pytest.raises(LookupFailed, match="Installed baselines:\n  tiny"):
+        resolve_baseline_config(registry, algo="curly", env=TOY_ENV)
+
+
+# ----------------------------------------------------------------------------------------------- episodes
+
+
+def test_an_evaluation_episode_replays_the_env_by_hand(registry: Registry) -> None:
+    """Constant pushes, action repeat 2: the harness's outcome equals stepping ToyTrackEnv directly with
+    the evaluation seed and task (steps, cost summed per env step, success when the goal is first reached)."""
+    env = LvspcEnv(toy_env_spec())
+    task = ToyTrackEnv().test_tasks()[0]  # goal 1.0, start -1.0: +1 pushes reach it at step 25 of 30
+    context = BaselineContext((1, 16, 16), env.action_space.low, env.action_space.high, {**_PRESET, "constant_action": 1.0}, 0, torch.device("cpu"))
+    outcome = play_episode(TinyAgent(context), env, evaluation_seed(0), task, learn=False)
+    direct = ToyTrackEnv()
+    direct.reset(seed=evaluation_seed(0), options={"task": task})
+    cost, steps = 0.0, 0
+    while True:
+        _, _, terminated, truncated, info = direct.step(np.array([1.0]))
+        steps += 1
+        cost += info["env_cost"]
+        if info["goal_reached"] or terminated or truncated:
+            break
+    assert info["goal_reached"] and outcome.success and outcome.failure_reason is None
+    assert (steps, outcome.steps, outcome.decisions) == (25, 25, 13)  # the goal ends the 13th repeat early
+    assert outcome.env_cost == pytest.approx(cost, rel=1e-12)
+    assert outcome.losses == {}  # evaluation: no observe(), no end_episode()
+
+    pushed_away = play_episode(TinyAgent(context), env, evaluation_seed(0), {"goal": [-1.9], "start": [-1.0, 0.0]}, learn=False)
+    assert (pushed_away.success, pushed_away.failure_reason, pushed_away.steps) == (False, "time limit", 30)
+
+
+def test_run_directory_holds_every_episode_and_evaluation(registry: Registry, tmp_path: Path) -> None:
+    summary = run_baseline(_config(registry), tmp_path, registry, progress=False)
+    for name in ("config.json", "plugins.json", "metrics.jsonl", "evaluations.jsonl", "timings.jsonl", "summary.json", "success.png", "state.safetensors"):
+        assert (tmp_path / name).exists(), name
+    metrics = read_lines(tmp_path / "metrics.jsonl")
+    assert [m["episode"] for m in metrics] == [1, 2, 3, 4]
+    assert all(m["steps"] <= 12 and m["decisions"] == (m["steps"] + 1) // 2 for m in metrics)
+    assert all(m["success"] == (m["failure_reason"] is None) for m in metrics)
+    assert all(set(m["losses"]) == {"critic", "buffer"} for m in metrics)
+    # the replay buffer holds one transition per decision, across episodes
+    assert [m["losses"]["buffer"] for m in metrics] == list(np.cumsum([m["decisions"] for m in metrics]).astype(float))
+    evaluations = read_lines(tmp_path / "evaluations.jsonl")
+    assert [e["episode"] for e in evaluations] == [0, 2, 4] and all(len(e["tasks"]) == 2 for e in evaluations)
+    assert summary["evaluations"] == [{"episode": e["episode"], "success_rate": e["success_rate"]} for e in evaluations]
+    assert summary["episodes"] == 4 and summary["env_steps"] == sum(m["steps"] for m in metrics)
+    assert json.loads((tmp_path / "config.json").read_text())["algo"] == TINY
+    assert json.loads((tmp_path / "plugins.json").read_text())["versions"]["lvspc-tiny"] == "0.1"
+    # training episode k uses LVSPC's reset seed of episode k: the same start as the env gives it
+    first = read_lines(tmp_path / "timings.jsonl")[0]
+    assert first["episode"] == 1 and first["env_s"] > 0
+    assert _episode_seed(3, 1) == 3 * 100_003 + 1
+
+
+def _files(root: Path, names: tuple[str, ...]) -> dict[str, str]:
+    return {n: (root / n).read_text() for n in names}
+
+
+@pytest.mark.parametrize("pretrain", [False, True], ids=["direct", "pretrained"])
+def test_resume_after_a_kill_gives_the_uninterrupted_run(registry: Registry, tmp_path: Path, pretrain: bool) -> None:
+    extra = {"pretrain_on": TOY_MODEL, "pretrain_episodes": 2} if pretrain else {}
+    names = ("metrics.jsonl", "evaluations.jsonl") + ((PRETRAIN_FILE,) if pretrain else ())
+    whole = tmp_path / "whole"
+    run_baseline(_config(registry, **extra), whole, registry, progress=False)
+
+    cut = tmp_path / "cut"
+    kills = [2, 4] if pretrain else [3]  # agent episodes: pre-training ones count first
+    for at in kills:
+        CRASH["at"] = at
+        with pytest.raises(Interrupted):
+            run_baseline(_config(registry, **extra), cut, registry, resume=(cut / "config.json").exists(), progress=False)
+    CRASH["at"] = None
+    with pytest.raises(Exception, match="already holds a run; continue it with --resume"):
+        run_baseline(_config(registry, **extra), cut, registry, progress=False)
+    summary = run_baseline(_config(registry, **extra), cut, registry, resume=True, progress=False)
+    assert _files(cut, names) == _files(whole, names)
+    assert summary["episodes"] == 4 and summary["pretrain_episodes"] == (2 if pretrain else 0)
+    assert not list(cut.glob(".*.tmp"))
