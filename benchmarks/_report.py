@@ -1,4 +1,5 @@
-"""Shared by the benchmarks: describe the machine and replace one section of a docs/ markdown file."""
+"""The one way a benchmark publishes: print its section with the command and the machine, and with ``--write``
+replace that ``## title`` section of a docs/ page, leaving the rest of the page alone."""
 
 from __future__ import annotations
 
@@ -27,28 +28,22 @@ def cpu_name() -> str:
 
 
 def machine_line() -> str:
-    """One sentence naming the CPU, GPU, torch (and its threads), Python and today's date."""
+    """One sentence naming the CPU, GPU, torch (and its threads), OpenMP's wait policy, Python and the date."""
     gpu = f", GPU {torch.cuda.get_device_name(0)}" if torch.cuda.is_available() else ", no GPU"
     return (
         f"Machine: {cpu_name()}, {os.cpu_count()} cores{gpu}; torch {torch.__version__} "
-        f"({torch.get_num_threads()} threads); Python {platform.python_version()}; "
-        f"{_dt.date.today().isoformat()}."
+        f"({torch.get_num_threads()} threads, OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'unset')}); "
+        f"Python {platform.python_version()}; {_dt.date.today().isoformat()}."
     )
 
 
-def shared_footer(command: str, load_before: float, load_after: float) -> list[str]:
-    """A section's closing lines: the command that made it and the loaded shared machine it ran on."""
-    return [
-        "",
-        f"Command: `{command}`",
-        "",
-        f"{machine_line()} Taken on the shared 2-core development machine under load from other work "
-        f"(load average {load_before:.1f} before, {load_after:.1f} after): times are noisy, to be rerun quiet.",
-    ]
+def command_line() -> str:
+    """The command that reruns this benchmark with the arguments it was given."""
+    return f"./dev python -m benchmarks.{Path(sys.argv[0]).stem} {shlex.join(sys.argv[1:])}".rstrip()
 
 
-def write_section(title: str, body: str, file: str | Path = "performance.md") -> Path:
-    """Replace (or append) the ``## title`` section of docs/<file> (an absolute path: that file), leaving the rest."""
+def write_section(title: str, body: str, file: str | Path) -> Path:
+    """Replace (or append) the ``## title`` section of docs/<file>, leaving the rest."""
     path = DOCS / file
     text = path.read_text() if path.exists() else f"# {path.name.removesuffix('.md').capitalize()}\n"
     block = f"## {title}\n\n{body.strip()}\n"
@@ -57,17 +52,21 @@ def write_section(title: str, body: str, file: str | Path = "performance.md") ->
         text = pattern.sub(lambda _m: block + "\n", text, count=1)
     else:
         text = text.rstrip() + "\n\n" + block
-    path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text.rstrip() + "\n")
     return path
 
 
 def publish(title: str, lines: list[str], file: str, load_before: float, write: bool) -> str:
-    """Print a measured section with its command (this script and its arguments) and machine; with ``write``,
-    replace ``## title`` in docs/<file>."""
-    command = f"./dev python benchmarks/{Path(sys.argv[0]).name} {shlex.join(sys.argv[1:])}".rstrip()
-    body = "\n".join([*lines, *shared_footer(command, load_before, os.getloadavg()[0])])
+    """Print ``lines`` with the command, the machine and its 1-minute load average before and after (other
+    work on the machine makes wall-clock times noisy); with ``write``, replace ``## title`` in docs/<file>."""
+    footer = [
+        "",
+        f"Command: `{command_line()}`",
+        "",
+        f"{machine_line()} 1-minute load average {load_before:.1f} before, {os.getloadavg()[0]:.1f} after.",
+    ]
+    body = "\n".join([*lines, *footer])
     print(body)
     if write:
-        write_section(title, body, file)
+        print(f"wrote the '## {title}' section of {write_section(title, body, file)}")
     return body

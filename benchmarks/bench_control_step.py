@@ -1,6 +1,6 @@
 """One LVSPC control step on the CPU: ensemble on one image + GP-UKF + MPPI with the GP's uncertainty.
 
-    ./dev python benchmarks/bench_control_step.py [--steps 15] [--threads 1 2] [--write]
+    ./dev python -m benchmarks.bench_control_step [--steps 15] [--threads 1 2] [--write]
 
 K = 1000 samples, T = 40 steps, 200 inducing points (the paper's values), the cart-pole model on a real
 tethered-mass camera frame and the `tether/cartpole` task cost, the `quick` and `paper` ensemble sizes (random
@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -30,19 +29,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import publish  # noqa: E402
-
-from lvspc_core.config import PRESETS, FilterConfig, GPConfig, MPPIConfig, PerceptionConfig, resolve_config  # noqa: E402
-from lvspc_core.control.mppi import MPPI, variance_knots  # noqa: E402
-from lvspc_core.filtering.gpukf import GPUKF  # noqa: E402
-from lvspc_core.learning.gp import TransitionGP  # noqa: E402
-from lvspc_core.perception.ensemble import Architecture, Ensemble, Normaliser, make_members  # noqa: E402
-from lvspc_core.plugins import load_plugins  # noqa: E402
-from lvspc_core.results import RunDirectory  # noqa: E402
-from lvspc_core.specs import sigma_entries_of  # noqa: E402
-from lvspc_core.symbolic import SymbolicDynamics  # noqa: E402
-from lvspc_core.trajectory import Trajectory  # noqa: E402
+from benchmarks._report import publish
+from lvspc_core.config import PRESETS, FilterConfig, GPConfig, MPPIConfig, PerceptionConfig, resolve_config
+from lvspc_core.control.mppi import MPPI, variance_knots
+from lvspc_core.diagnostics._load import load_run
+from lvspc_core.filtering.gpukf import GPUKF
+from lvspc_core.learning.gp import TransitionGP
+from lvspc_core.perception.ensemble import Architecture, Ensemble, Normaliser, make_members
+from lvspc_core.plugins import load_plugins
+from lvspc_core.specs import sigma_entries_of
+from lvspc_core.symbolic import SymbolicDynamics
+from lvspc_core.trajectory import Trajectory
 
 
 class GpytorchVariance:
@@ -109,16 +106,16 @@ def simulated_states(model, dyn, count: int) -> torch.Tensor:
 
 def run_gp_and_states(run: Path, model, dyn, count: int) -> tuple[TransitionGP, torch.Tensor, torch.Tensor]:
     """A finished run's GP, its ρ, and ``count`` filtered states of its data set D (simple-model GP-UKF, y = μʸ)."""
-    cfg = RunDirectory(run).load_config()
-    state = torch.load(run / "state.pt", weights_only=False)
-    gp = TransitionGP.create(model.state_dim, model.control_dim, cfg.gp, free_mean=cfg.variant == "gp-mean", device="cpu", dtype=torch.float32)
-    gp.load_state_dict(state["controller"]["gp"])
-    rho = torch.as_tensor(np.asarray(state["controller"]["rho"]), dtype=torch.float64)
-    ukf = GPUKF(lambda z, u: dyn(z, u, rho), model.observation_dim, cfg.filter, None, state_dim=model.state_dim)
+    finished = load_run(run)
+    controller = finished.controller(0, ensemble=object())  # ρ and the GP only: no image is read
+    if controller.gp is None:
+        raise SystemExit(f"--gp-run {run}: the run has no GP (variant {finished.config.variant}); pass a `full` or `gp-mean` run")
+    gp = controller.gp
+    rho = torch.as_tensor(controller.rho, dtype=torch.float64)
+    ukf = GPUKF(lambda z, u: dyn(z, u, rho), model.observation_dim, finished.config.filter, None, state_dim=model.state_dim)
     means = []
     with torch.no_grad():
-        for episode in state["data"]:
-            traj = Trajectory.from_dict(episode)
+        for traj in finished.data():
             mu, var, u = (torch.as_tensor(a, dtype=torch.float64) for a in (traj.mu_y, traj.var_y, traj.u))
             belief = ukf.initial_belief(mu[0], var[0], model.unobserved_initial_std)
             for t in range(1, len(traj)):

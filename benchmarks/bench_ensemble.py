@@ -7,10 +7,9 @@ Side by side in one run, on the same random data, for the ``quick`` and ``paper`
 * single-image latency — one image through all M members (what the online loop pays every control step);
 * batch inference throughput (evaluation, the taut/slack report).
 
-Writes the ``## CNN ensemble`` section of ``docs/performance.md`` (other sections are left untouched).
+``--write`` records the ``## CNN ensemble`` section of ``docs/performance.md``.
 
-    ./dev python benchmarks/bench_ensemble.py                  # quick + paper, CPU (and CUDA if present)
-    ./dev python benchmarks/bench_ensemble.py --presets quick --train-steps 10
+    ./dev python -m benchmarks.bench_ensemble [--presets quick paper] [--train-steps 10] [--write]   # CPU, and CUDA if present
 """
 
 from __future__ import annotations
@@ -19,19 +18,15 @@ import argparse
 import copy
 import os
 import statistics
-import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 
 import torch
 from torch.func import functional_call, stack_module_state, vmap
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import cpu_name, write_section  # noqa: E402
-
-from lvspc_core.config import resolve_config  # noqa: E402
-from lvspc_core.perception.ensemble import (  # noqa: E402
+from benchmarks._report import publish
+from lvspc_core.config import resolve_config
+from lvspc_core.perception.ensemble import (
     Architecture,
     Member,
     gaussian_nll,
@@ -39,10 +34,9 @@ from lvspc_core.perception.ensemble import (  # noqa: E402
     split_output,
     stack_members,
 )
-from lvspc_core.specs import ImageSpec  # noqa: E402
+from lvspc_core.specs import ImageSpec
 
 SECTION = "CNN ensemble"
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def _sync(device: torch.device) -> None:
@@ -154,9 +148,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--paper-train-steps", type=int, default=4, help="timed steps for the (slow) paper architecture")
     ap.add_argument("--latency-reps", type=int, default=200, help="timed single-image calls per variant")
     ap.add_argument("--threads", type=int, nargs="+", default=[torch.get_num_threads()])
-    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "performance.md")
-    ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--write", action="store_true", help="record the result in docs/performance.md")
     args = ap.parse_args(argv)
+    load_before = os.getloadavg()[0]
 
     spec = ImageSpec(args.height, args.width)
     devices = [torch.device("cpu")] + ([torch.device("cuda")] if torch.cuda.is_available() else [])
@@ -182,14 +176,6 @@ def main(argv: list[str] | None = None) -> int:
                     )
 
     lines = [
-        "Command: `" + " ".join(["./dev python", f"benchmarks/{Path(__file__).name}", *(argv if argv is not None else sys.argv[1:])]) + "`",
-        "",
-        f"Machine: {cpu_name()}, {os.cpu_count()} logical CPUs, torch {torch.__version__}"
-        + (f", GPU {torch.cuda.get_device_name()}" if torch.cuda.is_available() else ", no GPU")
-        + f", OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', '(unset)')}"
-        + f", 1-min load average {os.getloadavg()[0]:.1f} at the end. Taken while other jobs shared the CPU: "
-        "treat figures as ±2× (the lead reruns on a quiet machine).",
-        "",
         f"Images {spec.height}×{spec.width}×{spec.channels}, batch per member = preset's `batch_size`, Adam, "
         "Gaussian NLL, each member on its own mini-batch. *train* = images/s over all members; "
         "*1 image* = median latency of one image through all members; *batch 16/256* = inference "
@@ -219,11 +205,7 @@ def main(argv: list[str] | None = None) -> int:
         "`Ensemble.predict` sends batches of up to `GROUPED_MAX_BATCH` images through the grouped form (first "
         "convolution shared by all members: one input, no copy) and larger ones through the member loop.",
     ]
-    body = "\n".join(lines)
-    print("\n" + body)
-    if not args.no_write:
-        write_section(SECTION, body, args.out.resolve())
-        print(f"\nwrote the '## {SECTION}' section of {args.out}")
+    publish(SECTION, lines, "performance.md", load_before, args.write)
     return 0
 
 

@@ -1,6 +1,6 @@
 """GP predictive variance at the 40,000 points of one MPPI command (K = 1000 × T = 40), four ways.
 
-    ./dev python benchmarks/bench_gp_variance.py [--inducing 200] [--fit-iterations 100] [--repeats 5] [--threads 0] [--write]
+    ./dev python -m benchmarks.bench_gp_variance [--inducing 200] [--fit-iterations 100] [--repeats 5] [--threads 0] [--write]
 
 A TransitionGP (n = 5 outputs, input z, u: d = 6, 200 inducing points) is first *fitted* on cart-pole data, so
 that S and the hyper-parameters are a real posterior's, not random ones (the low-rank error depends on them):
@@ -17,22 +17,18 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import machine_line, write_section  # noqa: E402
-
-from lvspc_core.config import FilterConfig, GPConfig  # noqa: E402
-from lvspc_core.learning.gp import TransitionGP  # noqa: E402
-from lvspc_core.plugins import load_plugins  # noqa: E402
-from lvspc_core.symbolic import SymbolicDynamics  # noqa: E402
-from lvspc_core.trajectory import Trajectory  # noqa: E402
+from benchmarks._report import publish
+from lvspc_core.config import FilterConfig, GPConfig
+from lvspc_core.learning.gp import TransitionGP
+from lvspc_core.plugins import load_plugins
+from lvspc_core.symbolic import SymbolicDynamics
+from lvspc_core.trajectory import Trajectory
 
 F64 = torch.float64
 
@@ -127,13 +123,11 @@ def main() -> None:
             bound = gp.lowrank_error_bound(rank)
             rel_bound = float((bound / exact.min(0).values).max())
             rows.append((f"low-rank r={rank}, float32", t_lr, err, f"bound {rel_bound:.1e} (abs ≤ {float(bound.max()):.1e})"))
-    load_after = os.getloadavg()[0]
 
     eig = gp._lowrank.eigenvalues.abs()  # noqa: SLF001 - the benchmark reports the spectrum it truncates
     spectrum = ", ".join(f"{float(eig[:, r - 1].max()):.1e}" for r in (1, 8, 16, 32, 64, 128) if r <= eig.shape[1])
     table = ["| path | median time (ms) | max relative error | note |", "|---|---:|---:|---|"]
     table += [f"| {name} | {t * 1e3:.1f} | {err:.1e} | {note} |" for name, t, err, note in rows]
-    command = "./dev python benchmarks/bench_gp_variance.py " + " ".join(sys.argv[1:])
     lowrank = [(name, err) for name, _, err, _ in rows if name.startswith("low-rank")]
     best = min(lowrank, key=lambda r: r[1]) if lowrank else ("none", float("nan"))
     verdict = (
@@ -155,14 +149,8 @@ Largest |λ| of S − I (whitened) at ranks 1, 8, 16, 32, 64, 128 (max over outp
 
 {verdict}
 
-Command: `{command.strip()}`
-
-{machine_line()} Taken on the shared 2-core machine under load from other work (load average {load_before:.1f} before,
-{load_after:.1f} after): treat times as upper bounds; the errors do not depend on load.
 """
-    print(body)
-    if args.write:
-        print("wrote", write_section("GP predictive variance", body))
+    publish("GP predictive variance", body.strip().splitlines(), "performance.md", load_before, args.write)
 
 
 if __name__ == "__main__":

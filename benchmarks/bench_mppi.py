@@ -1,6 +1,6 @@
 """Our MPPI against pytorch-mppi on the same cart-pole dynamics, task cost, K, T, λ and noise, in one run.
 
-    ./dev python benchmarks/bench_mppi.py [--commands 50] [--tasks 1] [--samples 1000] [--horizon 40] [--threads 1] [--write]
+    ./dev python -m benchmarks.bench_mppi [--commands 50] [--tasks 1] [--samples 1000] [--horizon 40] [--threads 1] [--write]
 
 For each of the first ``--tasks`` tether test tasks, the cart-pole starts in the state the tether env resets
 to (``info`` of ``env.reset``, mapped to z), and each controller runs a closed loop of ``--commands`` commands
@@ -23,25 +23,29 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import shared_footer, write_section  # noqa: E402
-from tether_pairing import cartpole_state  # noqa: E402
-
-from lvspc_core.config import MPPIConfig  # noqa: E402
-from lvspc_core.control.mppi import MPPI  # noqa: E402
-from lvspc_core.plugins import load_plugins  # noqa: E402
-from lvspc_core.symbolic import SymbolicDynamics  # noqa: E402
+from benchmarks._report import publish
+from lvspc_core.config import MPPIConfig
+from lvspc_core.control.mppi import MPPI
+from lvspc_core.plugins import load_plugins
+from lvspc_core.symbolic import SymbolicDynamics
 
 DTYPE = torch.float32
+
+
+def cartpole_state(info: dict) -> np.ndarray:
+    """z = [x_cart, x_mass, y_mass, ẋ_cart, θ̇] of a tether env state; θ̇ from the cart-to-mass vector's rotation."""
+    cart, mass = info["cart_position"], info["mass_position"]
+    rel = mass - cart
+    rel_v = info["mass_velocity"] - np.array([info["cart_velocity"], 0.0])
+    omega = (rel[0] * rel_v[1] - rel[1] * rel_v[0]) / float(rel @ rel)
+    return np.array([cart[0], mass[0], mass[1], info["cart_velocity"], omega])
 
 
 class RandomFeatureVariance:
@@ -182,7 +186,6 @@ def main() -> None:
                 f"total cost {o.total_cost:8.2f}, goal at step {o.goal_step}"
             )
     env.close()
-    load_after = os.getloadavg()[0]
 
     lines = [
         f"Closed loop of {args.commands} commands on the cart-pole model itself (nominal ρ, float32, CPU), "
@@ -201,15 +204,7 @@ def main() -> None:
                 f"| {i} (goal {task['goal']}) | {o.name} | {1e3 * statistics.median(o.times):.1f} | {p90:.1f} | "
                 f"{o.total_cost:.2f} | {o.goal_step if o.goal_step is not None else 'not reached'} |"
             )
-    flags = " ".join(
-        f"--{k} {v}" for k, v in (("commands", args.commands), ("tasks", args.tasks), ("samples", args.samples),
-                                   ("horizon", args.horizon), ("threads", args.threads), ("seed", args.seed))
-    )
-    lines += shared_footer(f"./dev python benchmarks/bench_mppi.py {flags} --write", load_before, load_after)
-    body = "\n".join(lines)
-    print(body)
-    if args.write:
-        print("wrote", write_section("MPPI", body))
+    publish("MPPI", lines, "performance.md", load_before, args.write)
 
 
 if __name__ == "__main__":

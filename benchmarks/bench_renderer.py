@@ -1,6 +1,6 @@
 """Cart-pole renderer throughput: 100,000 randomized 64×64 frames (the paper's tether data set), batched.
 
-    ./dev python benchmarks/bench_renderer.py [--frames 100000] [--batch 256] [--threads 1 2] [--write]
+    ./dev python -m benchmarks.bench_renderer [--frames 100000] [--batch 256] [--threads 1 2] [--write]
 
 States are the plugin's own rollout start states (mass in view) and appearances are sampled per frame, as
 offline collection does (lvspc_core.perception.data renders batches of 256). The budget is 100k frames in
@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,10 +21,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import DOCS, machine_line, write_section  # noqa: E402
-
-from lvspc_core.plugins import load_plugins  # noqa: E402
+from benchmarks._report import DOCS, publish
+from lvspc_core.plugins import load_plugins
 
 BUDGET_S = 60.0
 BUDGET_FRAMES = 100_000
@@ -89,7 +86,6 @@ def main() -> None:
     states, _ = model.sample_rollout_inputs(np.random.default_rng(0), args.frames, 1)
     load_before = os.getloadavg()[0]
     timings = [time_frames(renderer, states, args.batch, t) for t in dict.fromkeys(args.threads)]
-    load_after = os.getloadavg()[0]
 
     best = min(timings, key=lambda t: t.total_s)
     projected = BUDGET_FRAMES / (args.frames / best.total_s)
@@ -111,21 +107,13 @@ def main() -> None:
         f"Best: 100,000 frames in {projected:.1f} s with {best.threads} thread(s): {verdict} the "
         f"{BUDGET_S:.0f} s budget.",
         "",
-        f"Command: `./dev python benchmarks/bench_renderer.py --frames {args.frames} --batch {args.batch} "
-        f"--threads {' '.join(str(t) for t in dict.fromkeys(args.threads))} --write`",
-        "",
-        machine_line()
-        + f" Taken on the shared 2-core development machine under load from other work (load average "
-        f"{load_before:.1f} before, {load_after:.1f} after): wall-clock figures are a lower bound; frames per "
-        "CPU-second are the steadier figure.",
+        "Frames per CPU-second are the steadier figure where other work shares the cores.",
         "",
         "![16 randomized cart-pole renders](img/cartpole_renders.png)",
     ]
-    body = "\n".join(lines)
-    print(body)
+    publish("Cart-pole renderer", lines, "performance.md", load_before, args.write)
     if args.write:
         save_grid(renderer, model, DOCS / "img" / "cartpole_renders.png")
-        print(f"wrote {write_section('Cart-pole renderer', body)} and docs/img/cartpole_renders.png")
 
 
 if __name__ == "__main__":

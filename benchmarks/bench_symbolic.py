@@ -1,6 +1,6 @@
 """Generated torch dynamics versus the same cart-pole written by hand in torch: a 1000 × 40 rollout.
 
-    ./dev python benchmarks/bench_symbolic.py [--samples 1000] [--horizon 40] [--repeats 30] [--threads 1 2] [--write]
+    ./dev python -m benchmarks.bench_symbolic [--samples 1000] [--horizon 40] [--repeats 30] [--threads 1 2] [--write]
 
 The hand-written version below follows the cart-pole plugin's equations (exact damping flow split around RK4,
 4 substeps, rotation of the cart-to-mass vector), so both compute the same numbers (checked before timing).
@@ -13,17 +13,13 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import machine_line, write_section  # noqa: E402
-
-from lvspc_core.plugins import load_plugins  # noqa: E402
-from lvspc_core.symbolic import SymbolicDynamics  # noqa: E402
+from benchmarks._report import publish
+from lvspc_core.plugins import load_plugins
+from lvspc_core.symbolic import SymbolicDynamics
 
 FORCE_SCALE, GRAVITY, MIN_LENGTH, SMOOTH, EPS, SUBSTEPS, DT = 20.0, 9.81, 0.05, 1e-3, 1e-6, 4, 0.05
 
@@ -98,6 +94,7 @@ def main() -> None:
     parser.add_argument("--write", action="store_true", help="record the result in docs/performance.md")
     args = parser.parse_args()
 
+    load_before = os.getloadavg()[0]
     model = load_plugins(strict=True).model("cartpole")
     dyn = SymbolicDynamics.from_model(model)
     gen = torch.Generator().manual_seed(0)
@@ -130,11 +127,6 @@ def main() -> None:
 
     instructions = dyn.function.n_instructions()
     lines = [
-        f"Command: `./dev python benchmarks/bench_symbolic.py --samples {args.samples} --horizon {args.horizon} "
-        f"--repeats {args.repeats} --threads {' '.join(map(str, args.threads))} --write`",
-        "",
-        machine_line(),
-        "",
         f"Rollout of the `cartpole` model, {args.samples} samples × {args.horizon} steps (split RK4, 4 substeps per step; "
         f"CasADi SX function of {instructions} instructions), median of {args.repeats} runs, under `torch.inference_mode()` "
         "(forward+backward: with autograd). *fused*: the generated function through torch.compile "
@@ -147,10 +139,7 @@ def main() -> None:
         f"| {th} | {d} | {1e3 * g:.1f} | {1e3 * h:.1f} | {g / h:.2f}× | {1e3 * f:.1f} | {1e3 * b:.1f} | {1e3 * fb:.1f} | {e:.1e} | {fe:.1e} |"
         for th, d, g, h, f, b, fb, e, fe in rows
     ]
-    text = "\n".join(lines)
-    print(text)
-    if args.write:
-        write_section("Symbolic dynamics (CasADi → torch)", text)
+    publish("Symbolic dynamics (CasADi → torch)", lines, "performance.md", load_before, args.write)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """System identification: our IPOPT solve against the paper's gradient ascent (Adam, lr 1e-2) on the same windows.
 
-    ./dev python benchmarks/bench_sysid.py [--trajectories 8] [--steps 58] [--window 20] [--adam-steps 300] [--write]
+    ./dev python -m benchmarks.bench_sysid [--trajectories 8] [--steps 58] [--window 20] [--adam-steps 300] [--write]
 
 Synthetic cart-pole episodes (the model's own random actions, ρ_true = [1.6, 0.35, 0.4], y observed with 1 cm
 noise and σʸ = 1 cm) are cut into windows; :func:`lvspc_core.learning.sysid.identify` fits ρ and the windows'
@@ -15,21 +15,17 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import shared_footer, write_section  # noqa: E402
-
-from lvspc_core.config import SysIdConfig  # noqa: E402
-from lvspc_core.learning.sysid import identify, select_windows, split_windows  # noqa: E402
-from lvspc_core.plugins import load_plugins  # noqa: E402
-from lvspc_core.symbolic import SymbolicDynamics  # noqa: E402
-from lvspc_core.trajectory import Trajectory  # noqa: E402
+from benchmarks._report import publish
+from lvspc_core.config import SysIdConfig
+from lvspc_core.learning.sysid import identify, select_windows, split_windows
+from lvspc_core.plugins import load_plugins
+from lvspc_core.symbolic import SymbolicDynamics
+from lvspc_core.trajectory import Trajectory
 
 RHO_TRUE = np.array([1.6, 0.35, 0.4])
 NOISE = 0.01
@@ -90,7 +86,6 @@ def main() -> None:
             rows.append((f"Adam lr {args.lr:g} (paper)", str(step), time.perf_counter() - tick,
                          float(nll.detach()) + constant, err(rho.detach().numpy())))
             print(rows[-1])
-    load_after = os.getloadavg()[0]
     lines = [
         f"{len(windows)} windows of L = {args.window} from {args.trajectories} synthetic cart-pole episodes of "
         f"{args.steps} steps (ρ_true = {RHO_TRUE.tolist()}, start at nominal ρ = {model.nominal_parameters.tolist()}, "
@@ -100,15 +95,7 @@ def main() -> None:
         "|---|---|---:|---:|---:|",
         *[f"| {name} | {its} | {t:.1f} | {nll:.1f} | {e:.3f} |" for name, its, t, nll, e in rows],
     ]
-    command = (
-        f"./dev python benchmarks/bench_sysid.py --trajectories {args.trajectories} --steps {args.steps} "
-        f"--window {args.window} --adam-steps {args.adam_steps} --lr {args.lr:g} --threads {args.threads} --write"
-    )
-    lines += shared_footer(command, load_before, load_after)
-    body = "\n".join(lines)
-    print(body)
-    if args.write:
-        print("wrote", write_section("System identification", body))
+    publish("System identification", lines, "performance.md", load_before, args.write)
 
 
 if __name__ == "__main__":

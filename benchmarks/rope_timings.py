@@ -1,38 +1,29 @@
 """Per-step timings of the rope env (IK, physics, render), reset, the rigid-link renderer and the task cost.
 
-    ./dev python benchmarks/rope_timings.py [--steps 60] [--frames 2048] [--no-write]
+    ./dev python -m benchmarks.rope_timings [--steps 60] [--frames 2048] [--write]
 
-Prints a markdown table and writes it into docs/rope.md between the ``rope-timings`` markers, with the
-command and the machine. Medians over the steps (each 0.1 s control step = 24 physics substeps at 240 Hz).
-Timings on a shared machine are noisy: the table says how loaded it was (1-minute load average).
+Medians over the steps (each 0.1 s control step = 24 physics substeps at 240 Hz). ``--write`` records the
+section "Per-step timings" in docs/rope.md.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import platform
-import re
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import cpu_name  # noqa: E402
+from benchmarks._report import publish
+from lvspc_rigid_link.model import RIGID_LINK_MODEL
+from lvspc_rigid_link.renderer import RigidLinkRenderer
+from lvspc_rope import layout
+from lvspc_rope.cost import RopeRigidLinkCost
+from lvspc_rope.distance_field import compute_distance_field
+from lvspc_rope.env import RopeEnv, make_task
 
-from lvspc_rigid_link.model import RIGID_LINK_MODEL  # noqa: E402
-from lvspc_rigid_link.renderer import RigidLinkRenderer  # noqa: E402
-from lvspc_rope import layout  # noqa: E402
-from lvspc_rope.cost import RopeRigidLinkCost  # noqa: E402
-from lvspc_rope.distance_field import compute_distance_field  # noqa: E402
-from lvspc_rope.env import RopeEnv, make_task  # noqa: E402
-
-DOC = Path(__file__).resolve().parent.parent / "docs" / "rope.md"
-BEGIN, END = "<!-- rope-timings:begin -->", "<!-- rope-timings:end -->"
 
 
 def env_timings(resolution: int, steps: int) -> dict[str, float]:
@@ -109,7 +100,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=60, help="env steps per resolution (over 3 test tasks)")
     parser.add_argument("--frames", type=int, default=2048, help="rigid-link frames per renderer measurement")
-    parser.add_argument("--no-write", action="store_true", help="print only; leave docs/rope.md alone")
+    parser.add_argument("--write", action="store_true", help="record the section in docs/rope.md")
     args = parser.parse_args()
 
     load = os.getloadavg()[0]
@@ -122,12 +113,6 @@ def main() -> None:
         )
     fps = {(res, th): renderer_fps(res, args.frames if res == 64 else args.frames // 4, th) for res in (64, 128) for th in (1, 2)}
     lines = [
-        BEGIN,
-        f"Command: `./dev python benchmarks/rope_timings.py --steps {args.steps} --frames {args.frames}`  ",
-        f"Machine: {cpu_name()}, {os.cpu_count()} CPUs, Python "
-        f"{platform.python_version()}, torch {torch.__version__}; 1-minute load average {load:.1f} when started "
-        "(shared machine: numbers under load, ±2×).",
-        "",
         "Env, medians per 0.1 s control step (random actions, 3 test tasks):",
         "",
         "| | IK (ms) | physics, 24 substeps (ms) | render RGBD (ms) | whole step (ms) | reset (ms) |",
@@ -143,18 +128,8 @@ def main() -> None:
         "Task cost for K·T = 1000·40 links (distance field + collision + uncertainty): "
         f"{1e3 * cost_time(1):.1f} ms with 1 torch thread, {1e3 * cost_time(2):.1f} ms with 2. "
         f"Distance field (grid {layout.FIELD_RESOLUTION} m, Dijkstra): {1e3 * field_time():.0f} ms, once per process.",
-        END,
     ]
-    text = "\n".join(lines)
-    print(text)
-    if not args.no_write:
-        doc = DOC.read_text() if DOC.exists() else ""
-        if BEGIN in doc and END in doc:
-            doc = re.sub(re.escape(BEGIN) + ".*?" + re.escape(END), lambda _: text, doc, flags=re.S)
-        else:
-            doc = doc + "\n" + text + "\n"
-        DOC.write_text(doc)
-        print(f"\nwritten to {DOC}", file=sys.stderr)
+    publish("Per-step timings", lines, "rope.md", load, args.write)
 
 
 if __name__ == "__main__":
