@@ -562,7 +562,7 @@ class TransitionGP(torch.nn.Module, TransitionModel):
         """Fit on all episodes so far (see the module docstring); returns the loss curve and timings.
 
         Runs with ``GPConfig.fit_threads`` torch threads: the fit is thousands of small ops, for which a second
-        intra-op thread only adds synchronisation (on a loaded 2-core machine: 6 s with 1 thread, 83 s with 2).
+        intra-op thread only adds synchronisation (docs/performance.md).
         """
         with intra_op_threads(self.cfg.fit_threads):
             return self._fit(trajectories, dynamics, filter_cfg, unobserved_std, generator, progress)
