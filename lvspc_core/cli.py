@@ -218,6 +218,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         config = config_from_args(args)
         registry = _registry()
         _lookup(lambda: registry.pairing(config.model, config.env))
+        from lvspc_core.preflight import PreflightError, preflight
+
+        try:  # the contract checks of everything the run wires, before any data or training
+            preflight(registry, config)
+        except PreflightError as exc:
+            raise UsageError(str(exc)) from None
         out = _out(args, config, "{c.model}_{c.env}_{c.variant}_{c.preset}_seed{c.seed}")
     from lvspc_core.results import RunBusyError
 
