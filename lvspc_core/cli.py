@@ -2,7 +2,9 @@
 
 Every subcommand imports its heavy machinery inside its function, so ``lvspc --help`` and ``lvspc plugins``
 stay quick and a broken stage cannot break the others. Exit codes: 0 success, 1 a check or strict-mode
-failure, 2 a usage or configuration error (unknown name, invalid value).
+failure (or an internal error), 2 a usage, configuration or file error (unknown name, invalid value, a corrupt
+or unsafe file, an unwritable directory, a missing device), 141 when stdout is closed early (``| head``).
+Every failure is one line on stderr naming the file or option and the remedy; ``--debug`` adds the traceback.
 """
 
 from __future__ import annotations
@@ -209,10 +211,18 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     from lvspc_core import runner
 
+    overrides: dict[str, Any] | None = None
     if args.resume:
-        from lvspc_core.config import resolve_config
+        from lvspc_core.config import ConfigError, load_toml, resolve_config
 
         out, config = Path(args.resume), resolve_config()  # the runner reloads the stored configuration
+        # Options given with --resume are checked against the stored run (never silently dropped).
+        given = {k: getattr(args, k) for k in ("model", "env", "variant", "preset", "episodes", "seed", "device", "dtype")}
+        try:
+            from_file = load_toml(args.config) if args.config else {}
+        except ConfigError as exc:
+            raise UsageError(str(exc)) from None
+        overrides = {**from_file, **{k: v for k, v in given.items() if v is not None}, **parse_overrides(args.set or [])}
         registry = _registry()
     else:
         config = config_from_args(args)
@@ -228,7 +238,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     from lvspc_core.results import RunBusyError
 
     try:
-        summary = runner.run(config, out, registry, resume=bool(args.resume), progress=not args.no_progress)
+        summary = runner.run(
+            config, out, registry, resume=bool(args.resume), progress=not args.no_progress, resume_overrides=overrides
+        )
     except (runner.RunError, RunBusyError) as exc:
         raise UsageError(str(exc)) from None
     print(json.dumps(summary, indent=2, default=str))
@@ -400,7 +412,40 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("name", nargs="?", metavar="NAME", help="the diagnostic (see --list)")
     p.add_argument("arguments", nargs=argparse.REMAINDER, metavar="RUN_DIR [options]", help="the diagnostic's run folders and options")
     p.set_defaults(func=cmd_diagnose)
+    for command in sub.choices.values():  # also accepted after the subcommand
+        command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show the traceback of a failure")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of a failure (also: LVSPC_DEBUG=1)")
     return parser
+
+
+#: Errors that mean "the input is wrong" (a file, an option, the machine), by module: they are printed as one
+#: line with exit status 2. Looked up in sys.modules, since a module never imported cannot have raised.
+_USER_ERRORS = {
+    "lvspc_core.safe_io": ("ArtifactError",),
+    "lvspc_core.config": ("ConfigError",),
+    "lvspc_core.devices": ("DeviceError",),
+    "lvspc_core.perception.data": ("DatasetError",),
+    "lvspc_core.perception.ensemble": ("EnsembleMismatchError",),
+    "lvspc_core.perception.training": ("TrainingError",),
+    "lvspc_core.runner": ("RunError",),
+    "lvspc_core.results": ("RunBusyError",),
+    "lvspc_core.sweep": ("SweepError",),
+    "lvspc_core.report": ("ReportError",),
+    "lvspc_core.plugins": ("LookupFailed",),
+}
+
+
+def _user_error(exc: BaseException) -> str | None:
+    """The one line to print for an input error, or None for anything else (a bug: traceback territory)."""
+    if isinstance(exc, UsageError):
+        return str(exc)
+    if isinstance(exc, OSError) and exc.filename is not None:
+        return f"{exc.filename}: {exc.strerror or exc}; check that the path exists and is writable (e.g. another --out or cache_dir)"
+    for module, names in _USER_ERRORS.items():
+        loaded = sys.modules.get(module)
+        if loaded is not None and isinstance(exc, tuple(getattr(loaded, n) for n in names)):
+            return str(exc)
+    return None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -411,14 +456,26 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    debug = args.debug or os.environ.get("LVSPC_DEBUG", "") not in ("", "0")
     try:
         return int(args.func(args))
-    except UsageError as exc:
-        print(f"lvspc {args.command}: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+    except BrokenPipeError:  # `lvspc plugins --json | head`: the reader has gone, so there is no one to tell
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at interpreter exit
+        return 141
     except PluginLoadError as exc:  # strict mode: a plugin failed to load
+        if debug:
+            raise
         print(f"lvspc {args.command}: {exc}", file=sys.stderr)
         return EXIT_FAILED
+    except Exception as exc:
+        if debug:
+            raise
+        line = _user_error(exc)
+        if line is None:
+            print(f"lvspc {args.command}: internal error: {type(exc).__name__}: {exc} (rerun with --debug for the traceback)", file=sys.stderr)
+            return EXIT_FAILED
+        print(f"lvspc {args.command}: {' '.join(line.split())}", file=sys.stderr)
+        return EXIT_USAGE
 
 
 if __name__ == "__main__":  # pragma: no cover - `python -m lvspc_core.cli`

@@ -11,9 +11,9 @@ import copy
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
 from lvspc_core.variants import VARIANT_NAMES
 
@@ -23,12 +23,22 @@ DType = Literal["float32", "float64"]
 PresetName = Literal["paper", "quick", "smoke"]
 
 
+def _list_as_tuple(value: Any) -> Any:
+    """TOML and JSON have no tuples: a list given for a tuple field is taken as one (strict mode refuses lists)."""
+    return tuple(value) if isinstance(value, list) else value
+
+
+# Strict models (no "3" → 3 from a TOML file), but tuple fields still take the lists TOML, --set and config.json give.
+IntTuple = Annotated[tuple[int, ...], BeforeValidator(_list_as_tuple)]
+IntTuple4 = Annotated[tuple[int, int, int, int], BeforeValidator(_list_as_tuple)]
+
+
 class ConfigError(ValueError):
     """An invalid configuration: the message names each bad field, its value and what is allowed."""
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
 class PerceptionConfig(_Section):
@@ -38,7 +48,7 @@ class PerceptionConfig(_Section):
     steps: int = Field(20, ge=1, description="time steps per rollout (frames = trajectories * steps)")
     chunk_size: int = Field(2000, ge=1, description="frames per compressed dataset chunk")
     members: int = Field(10, ge=1, description="ensemble size M")
-    conv_channels: tuple[int, int, int, int] = Field((32, 64, 128, 256), description="4 conv layers, 3x3 stride 2")
+    conv_channels: IntTuple4 = Field((32, 64, 128, 256), description="4 conv layers, 3x3 stride 2")
     hidden: int = Field(2048, ge=1, description="fully connected units after a single stream's convs")
     stream_hidden: int = Field(512, ge=1, description="units after each stream's convs (multi-stream images)")
     merge_hidden: int = Field(1024, ge=1, description="units after merging the streams (multi-stream images)")
@@ -150,7 +160,7 @@ RESUME_FREE_FIELDS = frozenset({"cache_dir", "compile_dynamics", "device", "perc
 class RunConfig(BaseModel):
     """Everything one ``lvspc run`` needs; stored resolved in the run directory."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
     model: str = "cartpole"
     env: str = "tether"
@@ -176,8 +186,8 @@ class RunConfig(BaseModel):
     perception_seed: int = Field(0, ge=0, description="seed of data collection and training (shared across runs)")
     perception_checkpoint: str | None = Field(None, description="use this ensemble checkpoint (None: cache)")
     cache_dir: str | None = Field(None, description="where trained ensembles are cached (None: $LVSPC_CACHE or ~/.cache/lvspc)")
-    record_episodes: tuple[int, ...] = Field(
-        (), description="training episodes whose frames (image, μʸ, σʸ, belief, MPPI plan) are saved for videos"
+    record_episodes: IntTuple = Field(
+        (), description="training episodes (1..episodes) whose frames (image, μʸ, σʸ, belief, MPPI plan) are saved for videos"
     )
     perception: PerceptionConfig = PerceptionConfig()
     filter: FilterConfig = FilterConfig()
@@ -189,6 +199,9 @@ class RunConfig(BaseModel):
     def _window_fits(self) -> RunConfig:
         if self.max_steps is not None and self.sysid.window >= self.max_steps:
             raise ValueError(f"sysid.window ({self.sysid.window}) must be below max_steps ({self.max_steps})")
+        outside = [e for e in self.record_episodes if not 1 <= e <= self.episodes]
+        if outside:
+            raise ValueError(f"record_episodes {outside} lie outside the run's episodes 1..{self.episodes}")
         return self
 
 

@@ -10,13 +10,17 @@ import torch
 DTYPES: dict[str, torch.dtype] = {"float32": torch.float32, "float64": torch.float64}
 
 
+class DeviceError(ValueError):
+    """The device asked for is not there (the CLI prints it as one line, exit status 2)."""
+
+
 def resolve_device(name: str) -> torch.device:
     """``"auto"`` → CUDA when available, else CPU; ``"cuda"`` without a GPU is an error, not a silent CPU run."""
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     device = torch.device(name)
     if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"device {name!r} was asked for but torch sees no CUDA device; use --device cpu or auto")
+        raise DeviceError(f"device {name!r} was asked for but torch sees no CUDA device; use --device cpu or auto")
     return device
 
 

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from lvspc_core.variants import VARIANT_NAMES
-from lvspc_core.results import RunDirectory, atomic_write_bytes, read_jsonl
+from lvspc_core.results import RunDirectory, atomic_write_bytes, read_json, read_jsonl
 
 REPORT_FILE = "report.md"
 PLOT_FILE = "report-success.png"
@@ -78,11 +78,11 @@ def load_run(root: Path) -> RunRecord:
     rd = RunDirectory(root)
     if not rd.exists():
         raise ReportError(f"{root} is not a run directory (no config.json)")
-    summary = json.loads(rd.summary.read_text()) if rd.summary.exists() else None
-    plugins = json.loads(rd.plugins.read_text()) if rd.plugins.exists() else {}
+    summary = read_json(rd.summary) if rd.summary.exists() else None
+    plugins = read_json(rd.plugins) if rd.plugins.exists() else {}
     return RunRecord(
         root=Path(root),
-        config=json.loads(rd.config.read_text()),
+        config=rd.stored_config(),
         summary=summary,
         evaluations=read_jsonl(rd.evaluations),
         metrics=read_jsonl(rd.metrics),

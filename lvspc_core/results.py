@@ -59,6 +59,14 @@ def _jsonable(value: Any) -> Any:
     raise TypeError(f"{type(value).__name__} is not JSON serialisable")
 
 
+def read_json(path: Path) -> Any:
+    """A JSON file lvspc wrote; one that does not parse is an :class:`~lvspc_core.safe_io.ArtifactError` naming it."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ArtifactError(f"{path} is not valid JSON ({exc}); it was damaged: rerun what wrote it") from None
+
+
 def read_jsonl(path: Path) -> list[dict[str, Any]]:
     if not path.exists():
         return []
@@ -168,10 +176,7 @@ class RunDirectory:
 
     def stored_config(self) -> dict[str, Any]:
         """``config.json`` as stored (an :class:`~lvspc_core.safe_io.ArtifactError` if it is not JSON)."""
-        try:
-            stored = json.loads(self.config.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise ArtifactError(f"{self.config} is not valid JSON ({exc}); {self._rerun}") from None
+        stored = read_json(self.config)
         if not isinstance(stored, dict):
             raise ArtifactError(f"{self.config} does not hold a configuration; {self._rerun}")
         return stored

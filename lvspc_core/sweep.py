@@ -55,6 +55,7 @@ from lvspc_core.results import RunBusyError, RunDirectory, atomic_write_json
 from lvspc_core.variants import DEFAULT_SWEEP
 
 Backend = Literal["local", "ray"]
+RAY_CLUSTER_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 SWEEP_FILE = "sweep.json"
 
 
@@ -244,6 +245,35 @@ def _load_registry(registry_factory: str | None) -> Any:
     return getattr(importlib.import_module(module), attr)()
 
 
+#: The sweep process that started this pool worker (None outside a local pool, e.g. in a Ray worker).
+_PARENT: int | None = None
+_PARENT_POLL_S = 0.5
+
+
+def _parent_gone() -> bool:
+    return _PARENT is not None and os.getppid() != _PARENT
+
+
+def _watch_parent(parent: int) -> None:
+    """Pool-worker initializer: end this worker as soon as the sweep that started it is gone.
+
+    A killed parent (SIGKILL, a lost login shell) runs no cleanup, and the executor has already queued runs
+    to its workers: without this, a worker reparented to init keeps computing them, unseen. Polling
+    ``getppid`` (reparenting changes it) works wherever the pool spawned its workers from, unlike
+    PR_SET_PDEATHSIG, which fires when the spawning *thread* ends. The run's lock is released by the kernel
+    and its last checkpoint is intact, so rerunning the sweep resumes it.
+    """
+    global _PARENT
+    _PARENT = parent
+
+    def watch() -> None:
+        while not _parent_gone():
+            time.sleep(_PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="lvspc-parent-watch", daemon=True).start()
+
+
 def execute_run(
     config: Mapping[str, Any],
     out: str,
@@ -259,6 +289,8 @@ def execute_run(
 
     from lvspc_core.runner import run
 
+    if _parent_gone():  # a queued run never starts once the sweep that queued it is gone
+        os._exit(1)
     if threads is not None:
         torch.set_num_threads(threads)
     registry = _load_registry(registry_factory)
@@ -415,7 +447,9 @@ def _failure(run: PlannedRun, exc: BaseException, started: float) -> RunOutcome:
 def _execute_local(spec: SweepSpec, todo: Sequence[PlannedRun], statuses: Mapping[Path, str], registry_factory: str | None) -> Iterable[RunOutcome]:
     context = multiprocessing.get_context("spawn")
     threads = _threads(spec)
-    pool = cf.ProcessPoolExecutor(max_workers=spec.workers, mp_context=context)
+    pool = cf.ProcessPoolExecutor(
+        max_workers=spec.workers, mp_context=context, initializer=_watch_parent, initargs=(os.getpid(),)
+    )
     started: dict[cf.Future[dict[str, Any]], tuple[PlannedRun, float]] = {}
     try:
         for r in todo:
@@ -439,13 +473,38 @@ def _execute_local(spec: SweepSpec, todo: Sequence[PlannedRun], statuses: Mappin
     pool.shutdown(wait=True)
 
 
+def _init_loopback_ray(ray: Any) -> None:
+    """Start a local Ray instance whose services listen on 127.0.0.1 only (Ray's default is every interface,
+    and anyone who reaches its ports can run code in it). A real cluster is started by its owner and joined
+    with ``--address``.
+
+    Ray picks its node address as it would on macOS/Windows (the loopback one) when
+    ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``; the variable is read at ``import ray``, so the derived constant is
+    set too (and both restored after the start: the node keeps the address it started with)."""
+    from ray._private import ray_constants
+
+    before = (os.environ.get(RAY_CLUSTER_ENV), ray_constants.ENABLE_RAY_CLUSTER)
+    os.environ[RAY_CLUSTER_ENV], ray_constants.ENABLE_RAY_CLUSTER = "0", False
+    try:
+        ray.init(log_to_driver=True, include_dashboard=False)
+    finally:
+        if before[0] is None:
+            os.environ.pop(RAY_CLUSTER_ENV, None)
+        else:
+            os.environ[RAY_CLUSTER_ENV] = before[0]
+        ray_constants.ENABLE_RAY_CLUSTER = before[1]
+
+
 def _execute_ray(spec: SweepSpec, todo: Sequence[PlannedRun], statuses: Mapping[Path, str], registry_factory: str | None) -> Iterable[RunOutcome]:
     try:
         import ray
     except ImportError as exc:
         raise SweepError('the ray backend needs Ray: pip install "lvspc-core[ray]"') from exc
     if not ray.is_initialized():
-        ray.init(address=spec.address, log_to_driver=True)
+        if spec.address:
+            ray.init(address=spec.address, log_to_driver=True)
+        else:
+            _init_loopback_ray(ray)
     threads = spec.threads_per_run or 1
     task = ray.remote(num_cpus=threads, max_retries=0)(execute_run)
     refs = {}
