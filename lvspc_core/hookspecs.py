@@ -8,8 +8,8 @@ below, exposed through an entry point in the group ``lvspc``::
 
 Every hook is a *registration* hook: it takes no arguments and returns a list of typed spec objects
 (:mod:`lvspc_core.specs`). The plugin manager validates each returned object when the plugin is loaded; a
-wrong type is a :class:`~lvspc_core.plugins.PluginLoadError` that names the plugin and the hook. A plugin
-implements only the hooks it needs. The framework's own plugins use exactly these hooks; nothing is wired
+wrong type or an invalid spec drops that hook's components, with a load failure naming the plugin and the
+hook, and the plugin's other hooks still register. A plugin implements only the hooks it needs. The framework's own plugins use exactly these hooks; nothing is wired
 by name.
 
 ``docs/hooks.md`` documents every hook with its exact signature; a test keeps the two in step.
@@ -52,8 +52,9 @@ def lvspc_register_envs() -> list[EnvSpec]:
     """Complex environments this plugin provides.
 
     Return a list of :class:`~lvspc_core.specs.EnvSpec`: the camera and image spec of its observations, the
-    control dimension, the episode time limit, and a factory for the Gymnasium-style
-    :class:`~lvspc_core.specs.ComplexEnv`.
+    control dimension, the episode time limit, the task's version (ids read ``name-v<version>``), and a
+    factory for the Gymnasium-style :class:`~lvspc_core.specs.ComplexEnv`, best named as a ``"module:attr"``
+    string so that listing plugins does not import the simulator.
     """
 
 

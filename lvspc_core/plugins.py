@@ -1,14 +1,19 @@
 """Plugin discovery and lookup.
 
 :func:`load_plugins` walks the entry points of group ``lvspc`` once, when asked (never at import), and
-registers each with a fresh :class:`pluggy.PluginManager`. Each entry point's failure (import error, a
-misspelt or mis-signed hook, a hook returning something that is not a valid spec) is caught and recorded as
-a :class:`LoadFailure` naming the distribution, its version and the entry point, and the other plugins
-still load. In strict mode (``strict=True`` or ``LVSPC_STRICT_PLUGINS=1``) the first failure is raised.
+registers each with a fresh :class:`pluggy.PluginManager`. Failures are caught and recorded as a
+:class:`LoadFailure` naming the distribution, its version and the entry point, and everything else still
+loads: a plugin that cannot be imported or has a misspelt or mis-signed hook is left out whole; a hook that
+raises or returns something that is not a valid spec drops that hook's components only, and the failure
+names the hook. In strict mode (``strict=True`` or ``LVSPC_STRICT_PLUGINS=1``) the first failure is raised.
+
+Envs are registered under their versioned id (``tether-v1``); a bare name means the latest installed version.
+Factories named as ``"module:attr"`` strings are labelled with their plugin here and imported on first use.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import importlib.metadata as md
 import os
@@ -25,11 +30,13 @@ from lvspc_core.specs import (
     REGISTRY_TYPES,
     BaselineSpec,
     EnvSpec,
+    LazyFactory,
     Pairing,
     RendererSpec,
     SimpleModel,
     SpecError,
     TaskCostSpec,
+    parse_env_id,
 )
 
 ENTRY_POINT_GROUP = "lvspc"
@@ -68,12 +75,18 @@ class Provider:
 
 @dataclass(frozen=True)
 class LoadFailure:
+    """One thing that did not load: a whole plugin (``hook`` is None) or one hook's components."""
+
     provider: Provider
     error: str
     details: str
+    hook: str | None = None
 
     def describe(self) -> str:
-        return f"plugin {self.provider.plugin!r} from {self.provider.describe()} failed to load: {self.error}"
+        where = f"plugin {self.provider.plugin!r} from {self.provider.describe()}"
+        if self.hook is None:
+            return f"{where} failed to load: {self.error}"
+        return f"{where}: {self.error}; the components of {self.hook} were not registered"
 
 
 @dataclass(frozen=True)
@@ -84,6 +97,11 @@ class Component:
     name: str
     spec: Any
     provider: Provider
+
+    @property
+    def key(self) -> str:
+        """What the registry files it under: the name, or an env's versioned id (``tether-v1``)."""
+        return key_of(self.spec)
 
 
 @dataclass
@@ -96,19 +114,40 @@ class Registry:
 
     # ----------------------------------------------------------------------------------- lookup
     def names(self, kind: str) -> list[str]:
+        """The keys of ``kind``: component names, and versioned ids (``tether-v1``) for envs."""
         return sorted(self.components[kind])
+
+    def find(self, kind: str, name: str) -> Component | None:
+        """The component ``name`` names, or None; a bare name of a versioned kind means its latest version."""
+        table = self.components.get(kind, {})
+        if name in table:
+            return table[name]
+        versions = self._versions(kind, name)
+        return versions[-1] if versions else None
+
+    def _versions(self, kind: str, bare: str) -> list[Component]:
+        """The versioned components whose spec is called ``bare``, oldest first (none for unversioned kinds)."""
+        found = [c for c in self.components.get(kind, {}).values() if c.spec.name == bare and c.key != bare]
+        return sorted(found, key=lambda c: c.spec.version)
 
     def get(self, kind: str, name: str) -> Component:
         if kind not in self.components:
             raise LookupFailed(f"unknown component kind {kind!r}; kinds are {list(REGISTRY_KINDS)}")
+        found = self.find(kind, name)
+        if found is not None:
+            return found
         table = self.components[kind]
-        if name in table:
-            return table[name]
         installed = sorted(table)
-        hint = difflib.get_close_matches(name, installed, n=1)
         lines = [f"no {kind} named {name!r} is installed."]
-        if hint:
-            lines[0] += f" Did you mean {hint[0]}?"
+        bare, version = parse_env_id(name)
+        same = self._versions(kind, bare) if version is not None else []
+        if same:
+            lines[0] += f" Installed versions of {bare}: {', '.join(c.key for c in same)} (a bare {bare!r} means the latest)."
+        else:
+            candidates = sorted({*installed, *(c.spec.name for c in table.values())})
+            hint = difflib.get_close_matches(bare, candidates, n=1)
+            if hint:
+                lines[0] += f" Did you mean {hint[0]}?"
         if installed:
             lines.append(f"Installed {kind}s:")
             lines += [f"  {n:<16} from {table[n].provider.describe()}" for n in installed]
@@ -129,7 +168,8 @@ class Registry:
         return self.get("renderer", name).spec
 
     def cost(self, env: str, model: str) -> TaskCostSpec:
-        return self.get("cost", f"{env}/{model}").spec
+        """The cost of ``env`` (a name, or a versioned id: a cost serves every version of its env) for ``model``."""
+        return self.get("cost", f"{parse_env_id(env)[0]}/{model}").spec
 
     def baseline(self, name: str) -> BaselineSpec:
         return self.get("baseline", name).spec
@@ -151,11 +191,14 @@ class Registry:
         )
 
     def pairing(self, model: str, env: str) -> Pairing:
-        """Everything ``--model M --env E`` needs, or a LookupFailed that says what is missing."""
+        """Everything ``--model M --env E`` needs, or a LookupFailed that says what is missing.
+
+        ``env`` is a versioned id or a bare name (the latest version); ``Pairing.env.id`` says which it was.
+        """
         model_spec = self.model(model)
         env_spec = self.env(env)
-        renderer = self.renderer_for(model, env)
-        cost = self.cost(env, model)
+        renderer = self.renderer_for(model, env_spec.id)
+        cost = self.cost(env_spec.name, model)
         if env_spec.control_dim != model_spec.control_dim:
             raise LookupFailed(
                 f"env {env!r} takes {env_spec.control_dim} controls but model {model!r} has "
@@ -163,7 +206,7 @@ class Registry:
             )
         providers = {
             "model": self.get("model", model).provider.describe(),
-            "env": self.get("env", env).provider.describe(),
+            "env": self.get("env", env_spec.id).provider.describe(),
             "renderer": self.get("renderer", renderer.name).provider.describe(),
             "cost": self.get("cost", cost.name).provider.describe(),
         }
@@ -179,56 +222,78 @@ class Registry:
 
     # ----------------------------------------------------------------------------------- registration
     def register(self, plugin: object, provider: Provider) -> None:
-        """Register one plugin object; on any failure leave the registry as it was and raise."""
+        """Register one plugin object and its components, hook by hook.
+
+        A plugin pluggy refuses (a misspelt or mis-signed hook) raises :class:`PluginLoadError` and leaves the
+        registry as it was. A hook that raises, or returns something that is not a list of valid specs of its
+        kind, or a name another component has, drops that hook's components only: the failure is appended to
+        ``failures`` naming the hook, and the plugin's other hooks still register.
+        """
         name = provider.plugin
         try:
             self.manager.register(plugin, name=name)
         except (ValueError, pluggy.PluginValidationError) as exc:
             raise PluginLoadError(f"plugin {name!r}: {exc}") from exc
         try:
-            try:
-                self.manager.check_pending()
-            except pluggy.PluginValidationError as exc:  # a misspelt hook: name the plugin, not its repr
-                raise PluginLoadError(f"plugin {name!r}: {exc}") from exc
-            collected = self._collect(plugin, provider)
-        except Exception:
+            self.manager.check_pending()
+        except pluggy.PluginValidationError as exc:  # a misspelt hook: name the plugin, not its repr
             self.manager.unregister(plugin)
-            raise
-        for comp in collected:
-            self.components[comp.kind][comp.name] = comp
-
-    def _collect(self, plugin: object, provider: Provider) -> list[Component]:
+            raise PluginLoadError(f"plugin {name!r}: {exc}") from exc
         found: list[Component] = []
         for hook_name, kind in HOOK_KINDS.items():
             impl = getattr(plugin, hook_name, None)
             if impl is None:
                 continue
             try:
-                result = impl()
+                found += self._collect(impl, hook_name, kind, provider, found)
             except Exception as exc:
-                raise PluginLoadError(f"plugin {provider.plugin!r}: hook {hook_name} raised {exc!r}") from exc
-            if not isinstance(result, (list, tuple)):
+                self.failures.append(LoadFailure(provider, _one_line(exc), traceback.format_exc(), hook=hook_name))
+        for comp in found:
+            self.components[comp.kind][comp.key] = comp
+
+    def _collect(
+        self, impl: Any, hook_name: str, kind: str, provider: Provider, earlier: list[Component]
+    ) -> list[Component]:
+        """One hook's components, validated; PluginLoadError (naming the hook) if any of them is not valid."""
+        expected = REGISTRY_TYPES[kind].__name__
+        try:
+            result = impl()
+        except SpecError as exc:  # a spec built inside the hook refused its own fields
+            raise PluginLoadError(f"hook {hook_name} built an invalid spec: {exc}") from exc
+        except Exception as exc:
+            raise PluginLoadError(f"hook {hook_name} raised {type(exc).__name__}: {exc}") from exc
+        if not isinstance(result, (list, tuple)):
+            raise PluginLoadError(f"hook {hook_name} must return a list of {expected}, got {type(result).__name__}")
+        found: list[Component] = []
+        for item in result:
+            if not isinstance(item, REGISTRY_TYPES[kind]):
                 raise PluginLoadError(
-                    f"plugin {provider.plugin!r}: hook {hook_name} must return a list of "
-                    f"{REGISTRY_TYPES[kind].__name__}, got {type(result).__name__}"
+                    f"hook {hook_name} returned a {type(item).__name__}; expected lvspc_core.specs.{expected}"
                 )
-            for item in result:
-                if not isinstance(item, REGISTRY_TYPES[kind]):
-                    raise PluginLoadError(
-                        f"plugin {provider.plugin!r}: hook {hook_name} returned a {type(item).__name__}; "
-                        f"expected lvspc_core.specs.{REGISTRY_TYPES[kind].__name__}"
-                    )
-                name = item.name
-                clash = self.components[kind].get(name) or next(
-                    (c for c in found if c.kind == kind and c.name == name), None
-                )
-                if clash is not None:
-                    raise PluginLoadError(
-                        f"plugin {provider.plugin!r}: {kind} {name!r} is already provided by "
-                        f"{clash.provider.describe()}"
-                    )
-                found.append(Component(kind, name, item, provider))
+            key = key_of(item)
+            clash = self.components[kind].get(key) or next(
+                (c for c in (*earlier, *found) if c.kind == kind and c.key == key), None
+            )
+            if clash is not None:
+                raise PluginLoadError(f"hook {hook_name}: {kind} {key!r} is already provided by {clash.provider.describe()}")
+            found.append(Component(kind, item.name, _labelled(item, provider), provider))
         return found
+
+
+def key_of(spec: Any) -> str:
+    """What the registry files a spec under: an env's versioned id (``tether-v1``), else its name."""
+    return getattr(spec, "id", spec.name)
+
+
+def _labelled(spec: Any, provider: Provider) -> Any:
+    """The spec with each of its lazy factories told which plugin registered it (for the import error)."""
+    label = f"{provider.plugin!r} from {provider.describe()}"
+    lazy = {
+        f.name: dataclasses.replace(value, plugin=label)
+        for f in dataclasses.fields(spec)
+        if isinstance(value := getattr(spec, f.name), LazyFactory)
+    }
+    return dataclasses.replace(spec, **lazy) if lazy else spec
 
 
 def new_manager() -> pluggy.PluginManager:
@@ -274,9 +339,16 @@ def load_plugins(
             if strict:
                 raise PluginLoadError(failure.describe()) from exc
             registry.failures.append(failure)
+        _raise_if_strict(registry, strict)
     for plugin, provider in extra:
         registry.register(plugin, provider)
+        _raise_if_strict(registry, strict)
     return registry
+
+
+def _raise_if_strict(registry: Registry, strict: bool) -> None:
+    if strict and registry.failures:
+        raise PluginLoadError(registry.failures[0].describe())
 
 
 def _one_line(exc: BaseException) -> str:

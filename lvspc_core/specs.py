@@ -11,11 +11,14 @@ Conventions shared by every component:
   the latent observation is ``y = C z = z[..., :m]`` (the paper's ``C = [I_m 0]``);
 * images are ``float32`` arrays ``[..., C, H, W]`` with values in ``[0, 1]`` (channels first, as torch wants);
 * world coordinates of a simple model and of the complex environment it approximates are the same frame, so
-  a goal expressed by the environment can be used directly by the task cost on ``z``.
+  a goal expressed by the environment can be used directly by the task cost on ``z``;
+* a ``factory`` is a callable or a ``"package.module:attribute"`` string naming one, imported when it is
+  first called (:class:`LazyFactory`), so that registering an env does not import its simulator.
 """
 
 from __future__ import annotations
 
+import importlib
 import math
 import re
 from collections.abc import Callable, Mapping, Sequence
@@ -49,6 +52,58 @@ def _check_name(spec: str, name: object) -> None:
 
 def _check_callable(spec: str, name: str, fieldname: str, value: object) -> None:
     _require(callable(value), spec, name, f"field {fieldname!r} must be callable, got {type(value).__name__}")
+
+
+_TARGET = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(\.[A-Za-z_]\w*)*$")
+
+
+class FactoryImportError(ImportError):
+    """A factory named as ``"module:attr"`` could not be imported; the message names the plugin and the string."""
+
+
+@dataclass(frozen=True)
+class LazyFactory:
+    """A factory named as ``"module:attr"`` (Gymnasium's entry-point strings), imported on its first call.
+
+    Listing plugins then imports no simulator: the module that needs MuJoCo or PyBullet is imported when an env
+    is first built. ``plugin`` says who registered it, for the import error; the plugin registry fills it in.
+    """
+
+    target: str
+    plugin: str = field(default="", compare=False)
+
+    def resolve(self) -> Callable[..., Any]:
+        """The object the string names; FactoryImportError naming the plugin, the string and the cause."""
+        module_name, _, attribute = self.target.partition(":")
+        who = f"plugin {self.plugin}: " if self.plugin else ""
+        try:
+            found: Any = importlib.import_module(module_name)
+            for part in attribute.split("."):
+                found = getattr(found, part)
+        except (ImportError, AttributeError) as exc:
+            raise FactoryImportError(
+                f"{who}factory {self.target!r} could not be imported: {type(exc).__name__}: {exc}"
+            ) from exc
+        if not callable(found):
+            raise FactoryImportError(f"{who}factory {self.target!r} names a {type(found).__name__}, not a callable")
+        return found
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        return self.resolve()(*args, **kwargs)
+
+
+def _factory(spec: str, name: str, fieldname: str, value: object) -> Callable[..., Any]:
+    """A factory field as given: a callable, or a ``"module:attr"`` string, which becomes a LazyFactory."""
+    if isinstance(value, str):
+        _require(
+            bool(_TARGET.match(value)),
+            spec,
+            name,
+            f"field {fieldname!r} = {value!r}: a factory given as a string must read 'package.module:attribute'",
+        )
+        return LazyFactory(value)
+    _check_callable(spec, name, fieldname, value)
+    return value  # type: ignore[return-value]
 
 
 # --------------------------------------------------------------------------------------------- values
@@ -262,7 +317,7 @@ class RendererSpec:
     model: str
     camera: str
     image_spec: ImageSpec
-    factory: Callable[[], Renderer]
+    factory: Callable[[], Renderer] | str
     description: str = ""
 
     def __post_init__(self) -> None:
@@ -270,7 +325,7 @@ class RendererSpec:
         _check_name("RendererSpec.model", self.model)
         _require(isinstance(self.image_spec, ImageSpec), "RendererSpec", self.name, "image_spec must be an ImageSpec")
         _require(bool(self.camera), "RendererSpec", self.name, "camera must be a non-empty string")
-        _check_callable("RendererSpec", self.name, "factory", self.factory)
+        object.__setattr__(self, "factory", _factory("RendererSpec", self.name, "factory", self.factory))
 
 
 # --------------------------------------------------------------------------------------------- environment
@@ -321,7 +376,9 @@ class EnvSpec:
     """A complex environment.
 
     ``max_steps`` is the episode time limit; ``camera``/``image_spec`` say which renderers can train a
-    perception model for it. ``models`` lists the simple models the plugin author intends it for.
+    perception model for it. ``version`` numbers the task as Gymnasium's ``-v4`` does: raise it in a release
+    that changes what a run measures (goal, events, the task cost's terms), so that results stay comparable
+    by id. The id is ``name-v<version>`` (:func:`env_id`); a bare name means the latest installed version.
     """
 
     name: str
@@ -329,16 +386,42 @@ class EnvSpec:
     image_spec: ImageSpec
     control_dim: int
     max_steps: int
-    factory: Callable[[], ComplexEnv]
+    factory: Callable[[], ComplexEnv] | str
     description: str = ""
+    version: int = 0
 
     def __post_init__(self) -> None:
         _check_name("EnvSpec", self.name)
+        _require(
+            isinstance(self.version, int) and not isinstance(self.version, bool) and self.version >= 0,
+            "EnvSpec",
+            self.name,
+            f"version must be an int >= 0, got {self.version!r}",
+        )
         _require(isinstance(self.image_spec, ImageSpec), "EnvSpec", self.name, "image_spec must be an ImageSpec")
         _require(bool(self.camera), "EnvSpec", self.name, "camera must be a non-empty string")
         _require(self.control_dim > 0, "EnvSpec", self.name, "control_dim must be > 0")
         _require(self.max_steps > 0, "EnvSpec", self.name, "max_steps must be > 0")
-        _check_callable("EnvSpec", self.name, "factory", self.factory)
+        object.__setattr__(self, "factory", _factory("EnvSpec", self.name, "factory", self.factory))
+
+    @property
+    def id(self) -> str:
+        """The versioned id, e.g. ``tether-v1``."""
+        return env_id(self.name, self.version)
+
+
+_ENV_ID = re.compile(r"^(?P<name>[a-z][a-z0-9_]*)-v(?P<version>\d+)$")
+
+
+def env_id(name: str, version: int) -> str:
+    """``tether``, 1 → ``tether-v1``."""
+    return f"{name}-v{version}"
+
+
+def parse_env_id(text: str) -> tuple[str, int | None]:
+    """``tether-v1`` → (``tether``, 1); a bare ``tether`` → (``tether``, None), meaning the latest version."""
+    match = _ENV_ID.match(text)
+    return (match["name"], int(match["version"])) if match else (text, None)
 
 
 # --------------------------------------------------------------------------------------------- learned transition
@@ -424,7 +507,7 @@ class TaskCostSpec:
 
     env: str
     model: str
-    factory: Callable[[Mapping[str, Any], "torch.device", "torch.dtype"], TrajectoryCost]
+    factory: Callable[[Mapping[str, Any], "torch.device", "torch.dtype"], TrajectoryCost] | str
     beta_max: float
     description: str = ""
     temperature: float = 1.0
@@ -444,7 +527,7 @@ class TaskCostSpec:
             f"{self.env}/{self.model}",
             "temperature must be finite and > 0",
         )
-        _check_callable("TaskCostSpec", f"{self.env}/{self.model}", "factory", self.factory)
+        object.__setattr__(self, "factory", _factory("TaskCostSpec", f"{self.env}/{self.model}", "factory", self.factory))
 
     @property
     def name(self) -> str:
@@ -518,13 +601,13 @@ class BaselineSpec:
     """
 
     name: str
-    factory: Callable[[BaselineContext], BaselineAgent]
+    factory: Callable[[BaselineContext], BaselineAgent] | str
     presets: Mapping[str, Mapping[str, Any]]
     description: str = ""
 
     def __post_init__(self) -> None:
         _check_name("BaselineSpec", self.name)
-        _check_callable("BaselineSpec", self.name, "factory", self.factory)
+        object.__setattr__(self, "factory", _factory("BaselineSpec", self.name, "factory", self.factory))
         _require(isinstance(self.presets, Mapping), "BaselineSpec", self.name, "presets must be a mapping")
         missing = [p for p in BASELINE_PRESETS if p not in self.presets]
         _require(not missing, "BaselineSpec", self.name, f"presets {missing} are missing; provide {list(BASELINE_PRESETS)}")

@@ -473,6 +473,76 @@ def test_registry_checks_fail_without_a_matching_renderer_and_honour_expected_fa
     results = {r.id: r for r in check_registry(registry, ["toy_integrator", "side_track"])}
     assert results["side_track-check_env_has_renderer"].failed
     assert results["side_track_toy_integrator-check_pairing"].failed
-    assert "no renderer of model 'toy_integrator' matches env 'side_track'" in results["side_track_toy_integrator-check_pairing"].message
+    assert "no renderer of model 'toy_integrator' matches env 'side_track-v0'" in results["side_track_toy_integrator-check_pairing"].message
     declared = check_registry(registry, ["side_track"], xfail={"check_env_has_renderer": "no side renderer yet"}, select="renderer")
     assert [(r.id, r.status) for r in declared] == [("side_track-check_env_has_renderer", "XFAIL")]
+
+
+# --------------------------------------------------------------------------------------------- the check table
+
+
+def test_every_check_takes_one_subject_and_is_registered_under_its_kind() -> None:
+    import importlib
+    import inspect
+
+    from lvspc_core.testing import checks_env, registry
+
+    for kind in ("model", "renderer", "env", "cost"):
+        for check in checks_for(kind):
+            assert list(inspect.signature(check).parameters) == ["subject"], check.__name__
+            assert check.__module__ == f"lvspc_core.testing.checks_{kind}"
+        assert set(checks_for(kind, quick=True)) < set(checks_for(kind))
+    before = checks_for("env")
+    importlib.reload(checks_env)  # registering again replaces, it does not repeat
+    assert [c.__name__ for c in checks_for("env")] == [c.__name__ for c in before]
+    with pytest.raises(ValueError, match="unknown component kind 'sensor'"):
+        registry.check("sensor")
+
+
+def test_a_subject_says_which_companion_a_check_lacks() -> None:
+    renderer = Subject(toy_renderer_spec())
+    with pytest.raises(AssertionError, match="renderer 'toy_dot' needs its model 'toy_integrator'"):
+        renderer.paired_model()
+    other = dataclasses.replace(MODEL, name="other_model")
+    with pytest.raises(AssertionError, match="is for model 'toy_integrator', but model 'other_model' was given"):
+        Subject(toy_renderer_spec(), model=other).paired_model()
+    with pytest.raises(AssertionError, match="cost 'toy_track/toy_integrator' needs a task, or its env 'toy_track'"):
+        Subject(toy_cost_spec(), model=MODEL).paired_task()
+    assert Subject(toy_cost_spec(), model=MODEL, env=toy_env_spec()).paired_task() == ToyTrackEnv().test_tasks()[0]
+
+
+# --------------------------------------------------------------------------------------------- quick checks before a run
+
+
+def test_quick_checks_pass_on_a_sound_pairing(toy_registry) -> None:
+    from lvspc_core.testing import run_quick_checks
+
+    results = run_quick_checks(toy_registry.pairing("toy_integrator", "toy_track"))
+    expected = [c.__name__ for kind in ("model", "renderer", "env", "cost") for c in checks_for(kind, quick=True)]
+    assert [r.check for r in results] == expected and all(r.status == "PASS" for r in results)
+
+
+def test_quick_checks_stop_at_the_first_failure_with_its_message(toy_registry) -> None:
+    from lvspc_core.specs import Pairing
+    from lvspc_core.testing import run_quick_checks
+
+    sound = toy_registry.pairing("toy_integrator", "toy_track")
+    builds: list[str] = []
+
+    class Counted(_Float64Observations):
+        def __init__(self) -> None:
+            builds.append("env")
+            super().__init__()
+
+    broken_env = Pairing(sound.model, sound.renderer, _env(Counted), sound.cost)
+    with pytest.raises(ContractError) as err:
+        run_quick_checks(broken_env)
+    [line] = str(err.value).splitlines()
+    assert line.startswith("FAIL  toy_track-check_env_observation_spec: reset: observation dtype float64")
+    assert line.endswith(" (`lvspc check toy_integrator toy_track-v0` runs every contract check)")
+    assert builds == ["env", "env"]  # check_env_api passed, check_env_observation_spec failed, nothing after it
+    builds.clear()
+    broken_model = Pairing(_model(dynamics=_nan_for_negative_x), sound.renderer, _env(Counted), sound.cost)
+    with pytest.raises(ContractError, match="FAIL  toy_integrator-check_dynamics_finite: dynamics are not finite"):
+        run_quick_checks(broken_model)
+    assert builds == []  # the env was never built

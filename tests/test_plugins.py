@@ -61,7 +61,7 @@ def test_good_plugin_is_discovered_with_its_distribution(fake_dist) -> None:
     assert {k: registry.names(k) for k in registry.components} == {
         "model": ["toy_integrator"],
         "renderer": ["toy_dot"],
-        "env": ["toy_track"],
+        "env": ["toy_track-v0"],
         "cost": ["toy_track/toy_integrator"],
         "baseline": [],
     }
@@ -107,16 +107,60 @@ def test_misspelt_hook_is_an_error_not_silence(fake_dist) -> None:
 def test_hook_returning_a_non_spec_names_plugin_hook_and_type(fake_dist) -> None:
     dist = fake_dist("lvspc-wrong", "0.1", {"wrong": "wrong_plugin"}, {"wrong_plugin": WRONG_TYPE})
     [failure] = load_plugins(entry_points=dist.entry_points, strict=False).failures
-    assert "'wrong'" in failure.error and "lvspc_register_envs" in failure.error and "EnvSpec" in failure.error
+    assert failure.hook == "lvspc_register_envs"
+    assert "lvspc_register_envs" in failure.error and "returned a str" in failure.error and "EnvSpec" in failure.error
+    assert failure.describe().startswith("plugin 'wrong' from lvspc-wrong 0.1 (entry point 'wrong = wrong_plugin')")
 
 
 def test_duplicate_component_names_are_refused_naming_the_first_provider(fake_dist) -> None:
     one = fake_dist("lvspc-one", "1.0", {"one": "good_plugin:plugin"}, {"good_plugin": GOOD})
     two = fake_dist("lvspc-two", "2.0", {"two": "second_plugin:plugin"}, {"second_plugin": GOOD})
     registry = load_plugins(entry_points=[*one.entry_points, *two.entry_points], strict=False)
-    [failure] = registry.failures
-    assert failure.provider.plugin == "two" and "lvspc-one 1.0" in failure.error
+    assert [f.hook for f in registry.failures] == [
+        "lvspc_register_models", "lvspc_register_renderers", "lvspc_register_envs", "lvspc_register_costs"
+    ]
+    assert all(f.provider.plugin == "two" and "lvspc-one 1.0" in f.error for f in registry.failures)
+    assert "'toy_track-v0' is already provided by lvspc-one 1.0" in registry.failures[2].error
     assert registry.get("model", "toy_integrator").provider.distribution == "lvspc-one"
+
+
+#: One good hook, one returning a wrong type, one building an invalid spec: only the good one registers.
+PARTLY_BROKEN = """
+import dataclasses
+from lvspc_core import hookimpl
+from lvspc_core.testing.toys import toy_env_spec, toy_model, toy_renderer_spec
+
+@hookimpl
+def lvspc_register_models():
+    return [toy_model()]
+
+@hookimpl
+def lvspc_register_renderers():
+    return {"toy_dot": toy_renderer_spec()}
+
+@hookimpl
+def lvspc_register_envs():
+    return [dataclasses.replace(toy_env_spec(), max_steps=0)]
+"""
+
+
+def test_a_bad_hook_drops_its_own_components_only(fake_dist) -> None:
+    dist = fake_dist("lvspc-partly", "0.3", {"partly": "partly_plugin"}, {"partly_plugin": PARTLY_BROKEN})
+    registry = load_plugins(entry_points=dist.entry_points, strict=False)
+    assert registry.names("model") == ["toy_integrator"]
+    assert registry.names("renderer") == [] and registry.names("env") == []
+    renderers, envs = registry.failures
+    for failure, hook in ((renderers, "lvspc_register_renderers"), (envs, "lvspc_register_envs")):
+        assert failure.hook == hook and hook in failure.error and "Traceback" in failure.details
+        provider = failure.provider
+        assert (provider.distribution, provider.version, provider.entry_point) == ("lvspc-partly", "0.3", "partly = partly_plugin")
+    assert "must return a list of RendererSpec, got dict" in renderers.error
+    assert envs.error == "hook lvspc_register_envs built an invalid spec: EnvSpec 'toy_track': max_steps must be > 0"
+    assert f"the components of {envs.hook} were not registered" in envs.describe()
+    with pytest.raises(LookupFailed, match="(?s)no env named 'toy_track'.*Plugins that failed to load.*lvspc-partly 0.3"):
+        registry.env("toy_track")
+    with pytest.raises(PluginLoadError, match="lvspc-partly 0.3 .*lvspc_register_renderers"):
+        load_plugins(entry_points=dist.entry_points, strict=True)
 
 
 def test_a_plugin_may_provide_only_some_hooks(fake_dist) -> None:
@@ -143,8 +187,102 @@ def test_lookup_failures_suggest_the_closest_name_and_list_what_is_installed(toy
         toy_registry.model("toy_integratr")
     message = str(err.value)
     assert "Did you mean toy_integrator?" in message and "toy-dist" in message
-    with pytest.raises(LookupFailed, match="no env named 'tether' is installed.\nInstalled envs:\n  toy_track"):
+    with pytest.raises(LookupFailed, match="no env named 'tether' is installed.\nInstalled envs:\n  toy_track-v0 "):
         toy_registry.env("tether")
+
+
+class _Versions:
+    """toy_track in versions 0 and 2 (a task that changed twice), with its cost."""
+
+    @hookimpl
+    def lvspc_register_envs(self):
+        return [dataclasses.replace(toy_env_spec(), version=v, max_steps=10 + v) for v in (2, 0)]
+
+    @hookimpl
+    def lvspc_register_costs(self):
+        from lvspc_core.testing.toys import toy_cost_spec
+
+        return [toy_cost_spec()]
+
+
+def _versions_registry():
+    class Rest(ToyPlugin):
+        lvspc_register_envs = lvspc_register_costs = None
+
+    return load_plugins(entry_points=[], extra=[(Rest(), Provider("rest", "rest", "0", "rest")), (_Versions(), Provider("v", "lvspc-v", "3.1", "v"))], strict=True)
+
+
+def test_a_bare_env_name_means_the_latest_version_and_an_id_names_one_exactly() -> None:
+    registry = _versions_registry()
+    assert registry.names("env") == ["toy_track-v0", "toy_track-v2"]
+    assert (registry.env("toy_track").id, registry.env("toy_track").max_steps) == ("toy_track-v2", 12)
+    assert (registry.env("toy_track-v0").version, registry.env("toy_track-v0").max_steps) == (0, 10)
+    assert registry.pairing("toy_integrator", "toy_track-v0").env.id == "toy_track-v0"
+    assert registry.pairing("toy_integrator", "toy_track").env.id == "toy_track-v2"
+    assert registry.cost("toy_track-v0", "toy_integrator").name == "toy_track/toy_integrator"
+
+
+def test_env_lookup_errors_list_the_installed_versions_and_suggest_a_name() -> None:
+    registry = _versions_registry()
+    with pytest.raises(LookupFailed) as err:
+        registry.env("toy_track-v1")
+    first = str(err.value).splitlines()[0]
+    assert first == (
+        "no env named 'toy_track-v1' is installed. Installed versions of toy_track: toy_track-v0, toy_track-v2 "
+        "(a bare 'toy_track' means the latest)."
+    )
+    with pytest.raises(LookupFailed, match="Did you mean toy_track\\?"):
+        registry.env("toy_trak")
+    with pytest.raises(LookupFailed, match="Did you mean toy_track\\?"):
+        registry.env("toy_trak-v2")
+
+
+#: An env whose factory is named by a string: the env module is imported when the env is built, not before.
+LAZY_ENV = """
+import dataclasses
+from lvspc_core import hookimpl
+from lvspc_core.testing.toys import toy_env_spec
+
+@hookimpl
+def lvspc_register_envs():
+    base = toy_env_spec()
+    return [
+        dataclasses.replace(base, factory="lazy_env_module:make"),
+        dataclasses.replace(base, name="missing", factory="lazy_missing_module:make"),
+    ]
+"""
+
+LAZY_ENV_MODULE = """
+from lvspc_core.testing.toys import ToyTrackEnv
+
+def make():
+    return ToyTrackEnv()
+"""
+
+
+def test_string_factories_are_imported_on_first_use_and_name_the_plugin_when_they_cannot_be(fake_dist) -> None:
+    from lvspc_core.specs import FactoryImportError
+
+    dist = fake_dist("lvspc-lazy", "0.2", {"lazy": "lazy_plugin"}, {"lazy_plugin": LAZY_ENV, "lazy_env_module": LAZY_ENV_MODULE})
+    registry = load_plugins(entry_points=dist.entry_points, strict=True)
+    assert "lazy_env_module" not in sys.modules
+    env = registry.env("toy_track").factory()
+    assert "lazy_env_module" in sys.modules and type(env).__name__ == "ToyTrackEnv"
+    assert env.reset(seed=0)[0].shape == toy_env_spec().image_spec.shape
+    with pytest.raises(FactoryImportError) as err:
+        registry.env("missing").factory()
+    assert str(err.value) == (
+        "plugin 'lazy' from lvspc-lazy 0.2 (entry point 'lazy = lazy_plugin'): factory 'lazy_missing_module:make' "
+        "could not be imported: ModuleNotFoundError: No module named 'lazy_missing_module'"
+    )
+    assert isinstance(err.value, ImportError)
+
+
+def test_a_string_factory_must_name_module_and_attribute() -> None:
+    from lvspc_core.specs import SpecError
+
+    with pytest.raises(SpecError, match="'lazy_env_module.make': a factory given as a string must read 'package.module:attribute'"):
+        dataclasses.replace(toy_env_spec(), factory="lazy_env_module.make")
 
 
 def test_renderer_for_matches_camera_and_image_spec(toy_registry) -> None:

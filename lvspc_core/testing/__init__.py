@@ -4,7 +4,7 @@
 * in a plugin's pytest file: ``@parametrize_with_checks([...])``, one test per (component, check), with ids
   like ``cartpole-check_dynamics_finite``;
 * ``lvspc check NAME...`` on installed plugins (the CLI calls :func:`check_registry`);
-* before a run trains anything: ``preflight(pairing)`` runs the quick checks of its four components and
+* before a run trains anything: ``run_quick_checks(pairing)`` runs the quick checks of its four components and
   raises :class:`ContractError` with the first failure.
 
 Every check takes one :class:`Subject` and is registered for its kind with ``@check(kind)``
@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from lvspc_core.testing.api import BoundCheck, check_plugin, parametrize_with_checks, plugin_registry
-    from lvspc_core.testing.selection import check_env_has_renderer, check_pairing, check_registry, preflight
+    from lvspc_core.testing.selection import check_env_has_renderer, check_pairing, check_registry, run_quick_checks
     from lvspc_core.testing.subject import Subject
     from lvspc_core.testing.suite import CheckResult, ContractError, checks_for, run_check, run_checks
 
@@ -34,7 +34,7 @@ _EXPORTS: dict[str, str] = {
     "check_env_has_renderer": "selection",
     "check_pairing": "selection",
     "check_registry": "selection",
-    "preflight": "selection",
+    "run_quick_checks": "selection",
     "CheckResult": "suite",
     "ContractError": "suite",
     "Subject": "subject",

@@ -16,20 +16,21 @@ import time
 import traceback
 from collections.abc import Callable, Iterable, Mapping
 
-from lvspc_core.plugins import LookupFailed, Registry
-from lvspc_core.specs import KINDS, EnvSpec, Pairing, RendererSpec, Spec, TaskCostSpec
+from lvspc_core.plugins import LookupFailed, Registry, key_of
+from lvspc_core.specs import KINDS, EnvSpec, Pairing, RendererSpec, Spec, TaskCostSpec, parse_env_id
 from lvspc_core.testing.subject import Subject
-from lvspc_core.testing.suite import CheckResult, ContractError, run_checks
+from lvspc_core.testing.suite import CheckResult, ContractError, checks_for, run_check, run_checks
 
 
 def resolve(registry: Registry, name: str) -> list[tuple[str, Spec]]:
-    """(kind, spec) of every component called ``name``; LookupFailed (with suggestions) if there is none."""
-    found = [(kind, registry.get(kind, name).spec) for kind in KINDS if name in registry.components[kind]]
+    """(kind, spec) of every component called ``name`` (an env by name or versioned id); LookupFailed (with
+    suggestions) if there is none."""
+    found = [(kind, comp.spec) for kind in KINDS if (comp := registry.find(kind, name)) is not None]
     if found:
         return found
     everything = sorted({n for kind in KINDS for n in registry.names(kind)})
     best = difflib.get_close_matches(name, everything, n=1)
-    kind = next((k for k in KINDS if best and best[0] in registry.components[k]), "model")
+    kind = next((k for k in KINDS if best and registry.find(k, best[0]) is not None), "model")
     raise LookupFailed(f"{_lookup_message(registry, kind, name)}\nInstalled components of every kind: {', '.join(everything) or 'none'}")
 
 
@@ -43,13 +44,11 @@ def _lookup_message(registry: Registry, kind: str, name: str) -> str:
 
 
 def subject_from_registry(registry: Registry, spec: Spec, task: Mapping | None = None) -> Subject:
-    """The spec with the companions its checks need, taken from the registry (missing ones stay None)."""
-    model = env = None
-    if isinstance(spec, (RendererSpec, TaskCostSpec)) and spec.model in registry.components["model"]:
-        model = registry.model(spec.model)
-    if isinstance(spec, TaskCostSpec) and spec.env in registry.components["env"]:
-        env = registry.env(spec.env)
-    return Subject(spec, model=model, env=env, task=task)
+    """The spec with the companions its checks need, taken from the registry (missing ones stay None; a
+    cost's env is the latest installed version)."""
+    model = registry.find("model", spec.model) if isinstance(spec, (RendererSpec, TaskCostSpec)) else None
+    env = registry.find("env", spec.env) if isinstance(spec, TaskCostSpec) else None
+    return Subject(spec, model=model and model.spec, env=env and env.spec, task=task)
 
 
 def _registry_check(component: str, kind: str, name: str, body: Callable[[], str]) -> CheckResult:
@@ -87,7 +86,7 @@ def check_env_has_renderer(registry: Registry, env: str) -> CheckResult:
             )
         return "renderers: " + ", ".join(matches)
 
-    return _registry_check(env, "env", "check_env_has_renderer", body)
+    return _registry_check(parse_env_id(env)[0], "env", "check_env_has_renderer", body)
 
 
 def check_pairing(registry: Registry, model: str, env: str) -> CheckResult:
@@ -97,7 +96,7 @@ def check_pairing(registry: Registry, model: str, env: str) -> CheckResult:
         pairing = registry.pairing(model, env)
         return f"renderer {pairing.renderer.name}, cost {pairing.cost.name}"
 
-    return _registry_check(f"{env}/{model}", "pairing", "check_pairing", body)
+    return _registry_check(f"{parse_env_id(env)[0]}/{model}", "pairing", "check_pairing", body)
 
 
 def check_registry(
@@ -115,18 +114,19 @@ def check_registry(
     results: list[CheckResult] = []
     seen: set[tuple[str, str]] = set()
     for kind, spec in chosen:
-        if (kind, spec.name) in seen:
+        if (kind, key_of(spec)) in seen:
             continue
-        seen.add((kind, spec.name))
+        seen.add((kind, key_of(spec)))
         results += run_checks(subject_from_registry(registry, spec, task), xfail=xfail, select=select)
         if kind == "env" and (select is None or select in "check_env_has_renderer"):
-            results.append(_declared(check_env_has_renderer(registry, spec.name), xfail))
+            results.append(_declared(check_env_has_renderer(registry, key_of(spec)), xfail))
     models = [spec.name for kind, spec in chosen if kind == "model"]
-    envs = [spec.name for kind, spec in chosen if kind == "env"]
-    for env in envs:
+    envs = [spec for kind, spec in chosen if kind == "env"]
+    for env_spec in envs:
         for model in models:
-            if names is None and f"{env}/{model}" not in registry.components["cost"]:
+            if names is None and f"{env_spec.name}/{model}" not in registry.components["cost"]:
                 continue  # checking everything: only pairs a cost was written for
+            env = key_of(env_spec)
             paired = check_pairing(registry, model, env)
             if select is None or select in "check_pairing":
                 results.append(_declared(paired, xfail))
@@ -134,18 +134,18 @@ def check_registry(
                 continue
             pairing = registry.pairing(model, env)  # and the renderer and cost the pair would run with
             for kind, spec in (("renderer", pairing.renderer), ("cost", pairing.cost)):
-                if (kind, spec.name) not in seen:
-                    seen.add((kind, spec.name))
+                if (kind, key_of(spec)) not in seen:
+                    seen.add((kind, key_of(spec)))
                     results += run_checks(subject_from_registry(registry, spec, task), xfail=xfail, select=select)
     return results
 
 
-def preflight(pairing: Pairing) -> list[CheckResult]:
+def run_quick_checks(pairing: Pairing) -> list[CheckResult]:
     """The quick checks of a run's model, renderer, env and cost, in that order; the first failure raises.
 
     ``lvspc run`` calls this before it trains anything, so a broken component stops the run at once with the
     check's message, not an hour later. Returns the results when every quick check passes; otherwise raises
-    :class:`ContractError` whose message is the failed check's line and the command that runs every check.
+    :class:`ContractError` whose message is one line: the failed check's and the command that runs every check.
     """
     model, env = pairing.model, pairing.env
     subjects: list[Subject] = [
@@ -156,10 +156,10 @@ def preflight(pairing: Pairing) -> list[CheckResult]:
     ]
     results: list[CheckResult] = []
     for subject in subjects:
-        for result in run_checks(subject, quick=True):
+        for check in checks_for(subject.kind, quick=True):
+            result = run_check(check, subject)
             results.append(result)
             if result.failed:
-                raise ContractError(
-                    f"{result.line()}\n(run `lvspc check {model.name} {env.name}` for every contract check)"
-                )
+                first = result.line().splitlines()[0]  # under pytest, assertion rewriting adds lines
+                raise ContractError(f"{first} (`lvspc check {model.name} {env.id}` runs every contract check)")
     return results
