@@ -9,6 +9,7 @@ against SciPy's Mann–Whitney U.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from collections import Counter
 from pathlib import Path
 
@@ -18,7 +19,7 @@ import torch
 from scipy.stats import mannwhitneyu
 
 from _toy_run import toy_config, toy_registry
-from lvspc_core import diagnostics, runner
+from lvspc_core import algorithm, diagnostics, runner
 from lvspc_core.cli import main
 from lvspc_core.diagnostics import ablation, events
 from lvspc_core.diagnostics._load import FinishedRun, RunLoadError, load_run
@@ -79,7 +80,7 @@ def test_the_nominal_setting_reproduces_the_runs_first_evaluation(finished: Fini
 
 
 def test_ablation_skips_the_gp_settings_for_a_run_without_a_gp(finished: FinishedRun) -> None:
-    without = FinishedRun(**{**vars(finished), "state": {**finished.state, "controller": {**finished.state["controller"], "gp": None}}})
+    without = dataclasses.replace(finished, state={**finished.state, "controller": {**finished.state["controller"], "gp": None}})
     rows = ablation.ablate([without], [0], list(ablation.SETTINGS), tasks=1)
     assert [r.setting for r in rows] == ["learned", "nominal"]
 
@@ -88,7 +89,7 @@ def test_events_pair_each_decision_with_its_frame_and_count_as_the_runner(finish
     got = events.episodes(finished, seed=0, tasks=2)
     env = finished.pairing.env.factory()
     try:  # the same controller through the runner's own evaluation, without recording or the info wrapper
-        reference = runner.evaluate(finished.controller(0), env, env.test_tasks()[:2], finished.beta_max, finished.max_steps)
+        reference = algorithm.evaluate(finished.controller(0), env, env.test_tasks()[:2], finished.beta_max, finished.max_steps)
     finally:
         env.close()
     assert [e.outcome for e in got] == [t["failure_reason"] or "success" for t in reference["tasks"]]

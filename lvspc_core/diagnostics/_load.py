@@ -2,7 +2,7 @@
 
 Everything comes through the public API: :class:`~lvspc_core.results.RunDirectory` for the files (the learned
 state through ``load_state``, never a raw ``torch.load``), the plugin registry for the (model, env) pairing, and
-the runner's controller with ``load_state_dict`` to restore ρ and the GP.
+Algorithm 1's controller (lvspc_core/algorithm.py) with ``load_state_dict`` to restore ρ and the GP.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
     from lvspc_core.config import RunConfig
     from lvspc_core.perception.ensemble import Ensemble
     from lvspc_core.plugins import Registry
-    from lvspc_core.runner import Controller
+    from lvspc_core.algorithm import Controller
     from lvspc_core.specs import Pairing
     from lvspc_core.trajectory import Trajectory
 
@@ -80,10 +80,10 @@ class FinishedRun:
     def controller(self, seed: int, config: RunConfig | None = None, ensemble: Any = None) -> Controller:
         """The run's final controller (ρ, GP), its sampling seeded by ``seed``, under ``config`` (default: the
         stored one) and ``ensemble`` (default: the run's; anything with ``predict`` will do)."""
-        from lvspc_core.runner import Controller
+        from lvspc_core.algorithm import Controller
 
         config = (config or self.config).model_copy(update={"seed": seed})
-        controller = Controller(self.pairing, config, ensemble or self.ensemble, torch.device("cpu"), torch.float32)
+        controller = Controller.from_config(self.pairing, config, ensemble or self.ensemble, torch.device("cpu"), torch.float32)
         generator = torch.Generator().manual_seed(seed).get_state()
         controller.load_state_dict({**self.state["controller"], "generator": generator})
         return controller

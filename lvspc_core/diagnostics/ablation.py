@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from lvspc_core.diagnostics._load import FinishedRun
-    from lvspc_core.runner import Controller
+    from lvspc_core.algorithm import Controller
 
 DESCRIPTION = "evaluate finished controllers with their learned ρ and GP each switched off (what each part contributes)"
 
@@ -85,7 +85,7 @@ def configure(run: FinishedRun, seed: int, setting: str) -> Controller:
 
 def ablate(runs: list[FinishedRun], seeds: list[int], settings: list[str], tasks: int | None = None) -> list[Row]:
     """Every run under every setting it has (see the module docstring), evaluated with each seed."""
-    from lvspc_core.runner import evaluate
+    from lvspc_core.algorithm import evaluate
 
     rows = []
     nominal: dict[tuple[str, str, int], dict[str, Any]] = {}  # episode 0's controller, evaluated once per key

@@ -57,14 +57,14 @@ def auc(positive: np.ndarray, negative: np.ndarray) -> float:
 def episodes(run: FinishedRun, seed: int, tasks: int | None = None) -> list[Episode]:
     """The run's final controller, seeded ``seed``, on the env's test tasks as ``evaluate`` runs them."""
     from lvspc_core.diagnostics._load import Observed
-    from lvspc_core.runner import evaluation_seed
+    from lvspc_core.algorithm import evaluation_seed
 
     controller = run.controller(seed)
     env = Observed(run.pairing.env.factory())
     out = []
     try:
         for i, task in enumerate(env.test_tasks()[:tasks]):
-            result = controller.rollout(env, task, evaluation_seed(i), run.beta_max, run.max_steps, record=True)
+            result = controller.episode(env, task, evaluation_seed(i), run.beta_max, run.max_steps, record=True)
             frames = result.frames
             out.append(
                 Episode(
