@@ -44,8 +44,9 @@ def env_id(spec: EnvSpec) -> str:
     return f"{NAMESPACE}/{spec.name}-v{int(getattr(spec, 'version', 0))}"
 
 
-def simple_env_id(model: str, env: str) -> str:
-    return f"{NAMESPACE}/simple-{model}-{env}-v0"
+def simple_env_id(model: str, spec: EnvSpec) -> str:
+    """``lvspc/simple-<model>-<env>-v<version>``: the env's version, since its tasks are the simple system's."""
+    return f"{NAMESPACE}/simple-{model}-{spec.name}-v{int(getattr(spec, 'version', 0))}"
 
 
 def to_uint8(image: np.ndarray, spec: ImageSpec) -> np.ndarray:
@@ -224,13 +225,13 @@ def register_envs(registry: Registry) -> list[str]:
     that shares envs with the installed one, changes nothing.
     """
     added = []
-    for name in registry.names("env"):
-        spec = registry.env(name)
-        ids = [(env_id(spec), "make_env", {"env": name})]
+    for key in registry.names("env"):  # the registry's key: the env's name, or its versioned id
+        spec = registry.env(key)
+        ids = [(env_id(spec), "make_env", {"env": key})]
         ids += [
-            (simple_env_id(c.spec.model, name), "make_simple_env", {"model": c.spec.model, "env": name})
+            (simple_env_id(c.spec.model, spec), "make_simple_env", {"model": c.spec.model, "env": key})
             for c in registry.components["cost"].values()
-            if c.spec.env == name and c.spec.model in registry.components["model"]
+            if c.spec.env == spec.name and c.spec.model in registry.components["model"]
         ]
         for gym_id, factory, kwargs in ids:
             if gym_id in gymnasium.registry:
