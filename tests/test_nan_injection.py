@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from _toy_run import read_lines, toy_config, toy_registry
-from lvspc_core import runner
+from lvspc_core import algorithm, runner
 from lvspc_core.learning.gp import TransitionGP
 from lvspc_core.testing.toys import toy_model
 
@@ -26,14 +26,14 @@ def cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def episode(monkeypatch: pytest.MonkeyPatch) -> dict[str, int]:
     """Tracks which training episode the runner is rolling out (0 during evaluations)."""
     current = {"episode": 0}
-    original = runner.Controller.rollout
-    seeds = {runner._episode_seed(0, k): k for k in range(1, 10)}
+    original = algorithm.Controller.episode
+    seeds = {algorithm.episode_seed(0, k): k for k in range(1, 10)}
 
-    def rollout(self: runner.Controller, env: Any, task: Any, seed: int, *args: Any, **kwargs: Any) -> runner.EpisodeResult:
+    def rollout(self: algorithm.Controller, env: Any, task: Any, seed: int, *args: Any, **kwargs: Any) -> algorithm.EpisodeResult:
         current["episode"] = seeds.get(seed, 0)
         return original(self, env, task, seed, *args, **kwargs)
 
-    monkeypatch.setattr(runner.Controller, "rollout", rollout)
+    monkeypatch.setattr(algorithm.Controller, "episode", rollout)
     return current
 
 
@@ -46,7 +46,7 @@ def test_nan_in_gp_variance_and_linalg_error_in_filter_fail_only_their_episodes(
         v = variance(self, z, u)
         return torch.full_like(v, float("nan")) if episode["episode"] == 2 else v
 
-    step = runner.GPUKF.step
+    step = algorithm.GPUKF.step
     calls = {"n": 0}
 
     def broken_step(self: Any, *args: Any, **kwargs: Any) -> Any:
@@ -57,7 +57,7 @@ def test_nan_in_gp_variance_and_linalg_error_in_filter_fail_only_their_episodes(
         return step(self, *args, **kwargs)
 
     monkeypatch.setattr(TransitionGP, "variance", nan_variance)
-    monkeypatch.setattr(runner.GPUKF, "step", broken_step)
+    monkeypatch.setattr(algorithm.GPUKF, "step", broken_step)
     summary = runner.run(toy_config(cache, episodes=4, eval_tasks=1), tmp_path / "run", toy_registry(), progress=False)
 
     metrics = read_lines(tmp_path / "run" / "metrics.jsonl")
@@ -77,7 +77,7 @@ def test_nan_in_gp_variance_and_linalg_error_in_filter_fail_only_their_episodes(
 def test_failed_sysid_and_gp_fit_skip_learning_and_keep_the_previous_state(
     tmp_path: Path, cache: Path, monkeypatch: pytest.MonkeyPatch, episode: dict[str, int]
 ) -> None:
-    identify = runner.identify
+    identify = algorithm.identify
     fit = TransitionGP.fit
     kept: dict[str, dict[str, torch.Tensor]] = {}
 
@@ -95,18 +95,18 @@ def test_failed_sysid_and_gp_fit_skip_learning_and_keep_the_previous_state(
             return out
         return fit(self, *args, **kwargs)
 
-    monkeypatch.setattr(runner, "identify", failing_identify)
+    monkeypatch.setattr(algorithm, "identify", failing_identify)
     monkeypatch.setattr(TransitionGP, "fit", corrupting_fit)
-    original_learn = runner.Controller.learn
+    original_learn = algorithm.Controller.learn
 
-    def learn(self: runner.Controller, *args: Any, **kwargs: Any) -> dict[str, Any]:
+    def learn(self: algorithm.Controller, *args: Any, **kwargs: Any) -> dict[str, Any]:
         stats = original_learn(self, *args, **kwargs)
         if episode["episode"] == 2:
             kept["restored"] = {k: v.clone() for k, v in self.gp.state_dict().items()}
             kept["rho_after_2"] = self.rho.copy()
         return stats
 
-    monkeypatch.setattr(runner.Controller, "learn", learn)
+    monkeypatch.setattr(algorithm.Controller, "learn", learn)
     runner.run(toy_config(cache, episodes=3, eval_tasks=1), tmp_path / "run", toy_registry(), progress=False)
 
     metrics = read_lines(tmp_path / "run" / "metrics.jsonl")

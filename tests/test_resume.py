@@ -80,20 +80,20 @@ def test_a_resumed_sweep_run_uses_the_new_resume_free_values_and_refuses_others(
 ) -> None:
     """A sweep rerun with, say, a perception_checkpoint resumes its stopped runs *with* it (they used to
     reload their stored config whole and train an ensemble the sweep had been told not to)."""
-    from lvspc_core import runner
+    from lvspc_core import algorithm, runner
     from lvspc_core.config import config_to_dict
     from lvspc_core.sweep import execute_run
 
     out = tmp_path / "run"
     config = toy_config(cache, episodes=2, eval_tasks=1)
-    original = runner.Controller.learn
+    original = algorithm.Controller.learn
 
-    def interrupted(self: runner.Controller, data: list, progress: bool) -> dict:
+    def interrupted(self: algorithm.Controller, data: list, progress: bool = False) -> dict:
         if len(data) == 2:
             raise KeyboardInterrupt
         return original(self, data, progress)
 
-    monkeypatch.setattr(runner.Controller, "learn", interrupted)
+    monkeypatch.setattr(algorithm.Controller, "learn", interrupted)
     with pytest.raises(KeyboardInterrupt):
         run(config, out, toy_registry(), progress=False)
     monkeypatch.undo()

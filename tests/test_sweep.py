@@ -20,7 +20,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from _toy_run import REGISTRY_FACTORY, SWEEP_DRIVER_SPEC, TESTS_DIR, read_lines, toy_registry, toy_sweep_spec
-from lvspc_core import runner
+from lvspc_core import algorithm, runner
 from lvspc_core.config import ConfigError, config_to_dict
 from lvspc_core.report import report
 from lvspc_core.sweep import PlannedRun, SweepError, execute_run, make_spec, parse_seeds, plan, run_status, run_sweep
@@ -83,14 +83,14 @@ def test_sweep_file_and_options_plan_the_grid(tmp_path: Path) -> None:
 
 def _stop_during_episode_2(planned: PlannedRun, monkeypatch: pytest.MonkeyPatch) -> None:
     """Run ``planned`` in this process until Ctrl-C arrives during episode 2, as a killed sweep leaves a run."""
-    original = runner.Controller.learn
+    original = algorithm.Controller.learn
 
-    def interrupted(self: runner.Controller, data: list[Any], progress: bool) -> dict[str, Any]:
+    def interrupted(self: algorithm.Controller, data: list[Any], progress: bool = False) -> dict[str, Any]:
         if len(data) == 2:
             raise KeyboardInterrupt
         return original(self, data, progress)
 
-    monkeypatch.setattr(runner.Controller, "learn", interrupted)
+    monkeypatch.setattr(algorithm.Controller, "learn", interrupted)
     with pytest.raises(KeyboardInterrupt):
         runner.run(planned.config, planned.out, toy_registry(), progress=False)
     monkeypatch.undo()

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from _toy_run import read_lines, toy_config, toy_registry
-from lvspc_core import runner
+from lvspc_core import algorithm, runner
 from lvspc_core.config import ConfigError
 from lvspc_core.testing.toys import TOY_MODEL
 from lvspc_core.variants import VARIANT_NAMES, VARIANTS
@@ -26,7 +26,7 @@ def test_variant_learns_what_it_declares(tmp_path: Path, cache: Path, monkeypatc
     torch.set_num_threads(1)
     variant = VARIANTS[name]
     seen: dict[str, list[Any]] = {"filter": [], "mppi": []}
-    gpukf, mppi = runner.GPUKF, runner.MPPI
+    gpukf, mppi = algorithm.GPUKF, algorithm.MPPI
 
     def filter_spy(*args: Any, transition: Any = None, **kwargs: Any) -> Any:
         seen["filter"].append(transition)
@@ -36,8 +36,8 @@ def test_variant_learns_what_it_declares(tmp_path: Path, cache: Path, monkeypatc
         seen["mppi"].append(transition)
         return mppi(*args, transition=transition, **kwargs)
 
-    monkeypatch.setattr(runner, "GPUKF", filter_spy)
-    monkeypatch.setattr(runner, "MPPI", mppi_spy)
+    monkeypatch.setattr(algorithm, "GPUKF", filter_spy)
+    monkeypatch.setattr(algorithm, "MPPI", mppi_spy)
     config = toy_config(cache, variant=name, episodes=2, eval_tasks=1)
     registry = toy_registry()
     runner.run(config, tmp_path / "run", registry, progress=False)

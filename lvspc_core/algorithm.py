@@ -1,0 +1,399 @@
+"""Algorithms 1 and 2 of the paper, in its words: act on an image, run an episode, learn after it.
+
+``act(o_t)``: the ensemble turns the image into (μʸ, Σʸ); a sample y_t ~ N(μʸ, Σʸ) updates the GP-UKF belief
+over z; MPPI plans over the transition distribution p_z = N(f̂_ρ(z, u) [+ μ_f], Q(z, u)) with the task cost and
+its β·σᶻ term, and the first action is applied. ``episode()`` repeats that until the goal, a failure or the time
+limit, and keeps (μʸ, Σʸ, u) for D. ``learn(D)`` identifies ρ on D's high-certainty windows and fits the GP
+that says where the simple model is wrong — each only if the variant learns it (lvspc_core/variants.py).
+
+Numerical trouble is local: a NaN/inf or a failed factorisation in perception, filtering or MPPI ends the
+episode as a failure naming the stage and step (one guard, :func:`_stage`); one in system identification or the
+GP fit skips that learning step (``sysid_failure`` / ``gp_failure``) and keeps the previous ρ or GP.
+Where the run's records, checkpoints and evaluations live: lvspc_core/runner.py and lvspc_core/recorder.py.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import math
+import time
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from lvspc_core.config import FilterConfig, GPConfig, MPPIConfig, RunConfig, SysIdConfig
+from lvspc_core.control.mppi import MPPI
+from lvspc_core.filtering.gpukf import GPUKF, Belief
+from lvspc_core.learning.gp import TransitionGP
+from lvspc_core.learning.sysid import identify
+from lvspc_core.perception.ensemble import Ensemble
+from lvspc_core.specs import ComplexEnv, Pairing, TrajectoryCost
+from lvspc_core.symbolic import SymbolicDynamics
+from lvspc_core.trajectory import Trajectory
+from lvspc_core.variants import VARIANTS, Variant
+
+
+def _numerical_errors() -> tuple[type[BaseException], ...]:
+    """Exceptions that mean "the numbers went bad" (not a bug): they fail an episode, never the run."""
+    errors: list[type[BaseException]] = [ArithmeticError, torch.linalg.LinAlgError]
+    try:
+        from linear_operator.utils.errors import NanError, NotPSDError
+
+        errors += [NanError, NotPSDError]
+    except ImportError:  # pragma: no cover - gpytorch always brings linear_operator
+        pass
+    return tuple(errors)
+
+
+NUMERICAL_ERRORS = _numerical_errors()
+
+
+def finite(value: Any) -> bool:
+    """True if every number in a (nested) tensor / array / float / mapping / sequence value is finite."""
+    if isinstance(value, torch.Tensor):
+        return bool(torch.isfinite(value).all()) if value.is_floating_point() or value.is_complex() else True
+    if isinstance(value, np.ndarray):
+        return bool(np.isfinite(value).all()) if np.issubdtype(value.dtype, np.inexact) else True
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, Mapping):
+        return all(finite(v) for v in value.values())
+    if isinstance(value, (list, tuple)):
+        return all(finite(v) for v in value)
+    return True
+
+
+def describe_error(exc: BaseException) -> str:
+    name = type(exc).__name__.lstrip("_")  # torch raises a private _LinAlgError subclass
+    text = str(exc).strip().splitlines()
+    return f"{name}: {text[0][:200]}" if text else name
+
+
+class EpisodeFailure(Exception):
+    """A stage of the online loop produced non-finite numbers: the episode ends as a failure with this reason."""
+
+
+@contextlib.contextmanager
+def _stage(stage: str, step: int) -> Iterator[None]:
+    try:
+        yield
+    except NUMERICAL_ERRORS as exc:
+        raise EpisodeFailure(f"numerical error ({stage}) at step {step}: {describe_error(exc)}") from exc
+
+
+def _require_finite(what: str, step: int, *values: Any) -> None:
+    if not all(finite(v) for v in values):
+        raise EpisodeFailure(f"non-finite {what} at step {step}")
+
+
+def beta_for_episode(episode: int, beta_max: float, ramp_episodes: int) -> float:
+    """β for training episode ``episode`` (1-based): 0 at the first, β_max from episode ``ramp_episodes`` on."""
+    if ramp_episodes <= 1:
+        return beta_max
+    return beta_max * min(1.0, max(0, episode - 1) / (ramp_episodes - 1))
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The sections of the run configuration the online loop and the learning read, with the task cost's
+    β_max and MPPI temperature filled in where the configuration leaves them unset."""
+
+    variant: Variant
+    filter: FilterConfig
+    mppi: MPPIConfig
+    sysid: SysIdConfig
+    gp: GPConfig
+    beta_max: float
+    seed: int
+    compile_dynamics: bool
+
+    @classmethod
+    def of(cls, config: RunConfig, pairing: Pairing) -> Settings:
+        beta_max = config.beta_max if config.beta_max is not None else pairing.cost.beta_max
+        temperature = config.mppi.temperature if config.mppi.temperature is not None else pairing.cost.temperature
+        return cls(
+            VARIANTS[config.variant],
+            config.filter,
+            config.mppi.model_copy(update={"temperature": float(temperature)}),
+            config.sysid,
+            config.gp,
+            float(beta_max),
+            config.seed,
+            config.compile_dynamics,
+        )
+
+
+@dataclass
+class EpisodeResult:
+    """What one episode produced: the data for D and the numbers for the metrics."""
+
+    trajectory: Trajectory
+    success: bool
+    steps: int
+    env_cost: float
+    events: dict[str, int]
+    failure_reason: str | None
+    wall_time_s: float
+    step_time_s: float
+    frames: list[dict[str, Any]] = field(default_factory=list)
+    task: dict[str, Any] | None = None
+
+
+@dataclass
+class _Episode:
+    """The online loop's state within one episode."""
+
+    cost: TrajectoryCost
+    beta: float
+    ukf: GPUKF
+    mppi: MPPI
+    belief: Belief | None = None
+    u_prev: torch.Tensor | None = None
+    step: int = 0
+
+
+@dataclass(frozen=True)
+class Action:
+    """One decision of Algorithm 2: the control, and what D and the recorded frames keep of it."""
+
+    u: torch.Tensor
+    mu_y: torch.Tensor
+    var_y: torch.Tensor
+    belief: Belief
+
+
+class Controller:
+    """LVSPC's online loop and learning for one (model, env) pairing."""
+
+    def __init__(self, pairing: Pairing, ensemble: Ensemble, settings: Settings, device: torch.device, dtype: torch.dtype):
+        self.pairing, self.model, self.ensemble, self.settings = pairing, pairing.model, ensemble, settings
+        self.variant = settings.variant
+        self.device, self.dtype = device, dtype
+        self.dyn = SymbolicDynamics.from_model(self.model)
+        self.rho = self.model.nominal_parameters.copy()
+        self.gp: TransitionGP | None = None
+        self.generator = torch.Generator(device="cpu").manual_seed(settings.seed)
+        self._episode: _Episode | None = None
+
+    @classmethod
+    def from_config(cls, pairing: Pairing, config: RunConfig, ensemble: Ensemble, device: torch.device, dtype: torch.dtype) -> Controller:
+        return cls(pairing, ensemble, Settings.of(config, pairing), device, dtype)
+
+    @property
+    def beta_max(self) -> float:
+        return self.settings.beta_max
+
+    def dynamics(self) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+        """The simple model's f̂_ρ at the current ρ, batched in torch."""
+        rho = torch.as_tensor(self.rho, dtype=self.dtype, device=self.device)
+        dyn = self.dyn.fused if self.settings.compile_dynamics else self.dyn
+        return lambda z, u: dyn(z, u, rho)
+
+    # Algorithm 2 --------------------------------------------------------------------------------------
+    def begin(self, task: Mapping[str, Any], beta: float) -> None:
+        """Start an episode on ``task``: its cost, a fresh filter, and MPPI over the current p_z."""
+        cost = self.pairing.cost.factory(task, self.device, self.dtype)
+        dynamics = self.dynamics()
+        in_filter = self.gp if self.variant.gp_in_filter else None
+        in_control = self.gp if self.variant.gp_in_control else None
+        ukf = GPUKF(dynamics, self.model.observation_dim, self.settings.filter, transition=in_filter, state_dim=self.model.state_dim)
+        mppi = MPPI(
+            dynamics,
+            self.model.control_lower,
+            self.model.control_upper,
+            self.settings.mppi,
+            generator=self.generator,
+            device=self.device,
+            dtype=self.dtype,
+            transition=in_control,
+        )
+        mppi.reset()
+        self._episode = _Episode(cost, beta, ukf, mppi)
+
+    def act(self, observation: np.ndarray) -> Action:
+        """Image → ensemble (μʸ, Σʸ) → y ~ N(μʸ, Σʸ) → GP-UKF belief over z → MPPI → u."""
+        e = self._episode
+        assert e is not None, "begin() an episode before act()"
+        e.step += 1
+        with _stage("perception", e.step):
+            with torch.inference_mode():
+                mu, var = self.ensemble.predict(torch.as_tensor(observation, dtype=torch.float32, device=self.device)[None])
+            mu, var = mu[0].to(self.dtype), var[0].to(self.dtype)
+            _require_finite("ensemble output (perception)", e.step, mu, var)
+        with _stage("filtering", e.step):
+            y = mu
+            if self.settings.filter.sample_observation:
+                y = mu + var.sqrt() * torch.randn(mu.shape, generator=self.generator, dtype=self.dtype).to(self.device)
+            if e.belief is None:
+                e.belief = e.ukf.initial_belief(y, var, self.model.unobserved_initial_std)
+            else:
+                e.belief = e.ukf.step(e.belief, e.u_prev, y, var)
+            _require_finite("belief (filtering, GP-UKF)", e.step, e.belief.mean, e.belief.cov)
+        with _stage("control", e.step):
+            # Only u: MPPI gives non-finite sample costs zero weight, and reading its cost would force a second rollout.
+            u = e.mppi.command(e.belief.mean, e.cost, e.beta)
+            _require_finite("control (control, MPPI)", e.step, u)
+        e.u_prev = u
+        return Action(u, mu, var, e.belief)
+
+    def episode(self, env: ComplexEnv, task: Mapping[str, Any] | None, seed: int, beta: float, max_steps: int, record: bool = False) -> EpisodeResult:
+        """Algorithm 2: act until the goal, a failure, or the time limit; return the episode's data.
+
+        Success is the first step whose ``info["goal_reached"]`` is true; ``failed``, the env's own
+        ``terminated``/``truncated`` or ``max_steps`` end it as a failure.
+        """
+        started = time.perf_counter()
+        observation, info = env.reset(seed=seed, options={"task": dict(task)} if task is not None else None)
+        episode_task = dict(info["task"]) if isinstance(info.get("task"), Mapping) else None
+        self.begin(info["task"], beta)
+        kept: list[Action] = []
+        frames: list[dict[str, Any]] = []
+        events: dict[str, int] = {}
+        env_cost, control_time = 0.0, 0.0
+        success, failure = False, "time limit"
+        for _ in range(max_steps):
+            tick = time.perf_counter()
+            try:
+                action = self.act(observation)
+            except EpisodeFailure as exc:
+                failure = str(exc)
+                break
+            finally:
+                control_time += time.perf_counter() - tick
+            kept.append(action)
+            if record:
+                frames.append(self._frame(observation, action))
+            observation, _, terminated, truncated, info = env.step(action.u.detach().cpu().numpy().astype(np.float64))
+            env_cost += float(info["env_cost"])
+            for name, happened in info["events"].items():
+                events[name] = events.get(name, 0) + int(bool(happened))
+            if info["goal_reached"]:
+                success = True
+                break
+            if info["failed"]:
+                failure = info.get("failure_reason") or "failed"
+                break
+            if terminated or truncated:
+                # Gymnasium: truncated = the env's own time limit; terminated without goal or failure = another end
+                failure = "time limit" if truncated and not terminated else "terminated by the environment"
+                break
+        steps = self._episode.step if self._episode is not None else 0
+        self._episode = None
+        return EpisodeResult(
+            self._trajectory(kept),
+            success,
+            steps,
+            env_cost,
+            events,
+            None if success else failure,
+            time.perf_counter() - started,
+            control_time / max(1, len(kept)),
+            frames,
+            episode_task,
+        )
+
+    def _trajectory(self, kept: list[Action]) -> Trajectory:
+        """(μʸ_t, Σʸ_t, u_t) of every step that chose an action: what Algorithm 2 adds to D."""
+        as_rows = lambda values, width: np.asarray([v.detach().cpu().numpy() for v in values], dtype=np.float64).reshape(-1, width)  # noqa: E731
+        m, k = self.model.observation_dim, self.model.control_dim
+        return Trajectory(as_rows([a.mu_y for a in kept], m), as_rows([a.var_y for a in kept], m), as_rows([a.u for a in kept], k))
+
+    def _frame(self, observation: np.ndarray, action: Action) -> dict[str, Any]:
+        """What a recorded episode's video shows of one step (lvspc_core/results.py ``save_episode``)."""
+        mppi = self._episode.mppi if self._episode is not None else None
+        return {
+            "image": observation.copy(),
+            "mu_y": action.mu_y.detach().cpu().numpy(),
+            "sigma_y": action.var_y.sqrt().detach().cpu().numpy(),
+            "belief": action.belief.mean.detach().cpu().numpy(),
+            "plan": mppi.last_rollout.detach().cpu().numpy() if mppi is not None else None,
+            "plan_sigma": mppi.last_sigma.detach().cpu().numpy() if mppi is not None else None,
+        }
+
+    # Algorithm 1's learning step ---------------------------------------------------------------------
+    def learn(self, data: list[Trajectory], progress: bool = False) -> dict[str, Any]:
+        """After an episode: system identification of ρ, then the GP fit — each only if the variant learns it.
+
+        Returns the metrics of both steps, and their durations as ``sysid_time_s`` / ``gp_time_s``.
+        """
+        stats: dict[str, Any] = {}
+        tick = time.perf_counter()
+        usable = [t for t in data if len(t) > self.settings.sysid.window]
+        if self.variant.identify_parameters and self.model.parameter_dim > 0 and usable:
+            stats.update(self._identify(usable, progress))
+        stats["sysid_time_s"] = time.perf_counter() - tick
+        tick = time.perf_counter()
+        if self.variant.learns_gp and any(len(t) > 1 for t in data):
+            stats.update(self._fit_gp([t for t in data if len(t) > 1], progress))
+        stats["gp_time_s"] = time.perf_counter() - tick
+        return stats
+
+    def _identify(self, usable: list[Trajectory], progress: bool) -> dict[str, Any]:
+        try:
+            result = identify(self.model, usable, self.settings.sysid, self.rho, progress=progress)
+            rho = np.asarray(result.rho, dtype=np.float64)
+            if not finite(rho):
+                raise FloatingPointError(f"system identification returned ρ = {rho.tolist()}")
+        except NUMERICAL_ERRORS as exc:
+            return {"sysid_failure": f"{describe_error(exc)}; kept ρ = {self.rho.tolist()}"}
+        self.rho = rho
+        fields = ("windows_used", "windows_dropped", "nll_before", "nll_after", "p_value", "reason")
+        return {"sysid": {**{f: getattr(result, f) for f in fields}, "fitted_rho": result.fitted_rho.tolist()}}
+
+    def _new_gp(self) -> TransitionGP:
+        return TransitionGP.create(
+            self.model.state_dim, self.model.control_dim, self.settings.gp, free_mean=self.variant.free_mean, device=self.device, dtype=self.dtype
+        )
+
+    def _fit_gp(self, data: list[Trajectory], progress: bool) -> dict[str, Any]:
+        previous = copy.deepcopy(self.gp.state_dict()) if self.gp is not None else None
+        try:
+            if self.gp is None:
+                self.gp = self._new_gp()
+            fit = self.gp.fit(data, self.dynamics(), self.settings.filter, self.model.unobserved_initial_std, generator=self.generator, progress=progress)
+            # Parameters only: buffers such as a constraint's upper bound are legitimately inf.
+            if not (finite(fit.get("loss_final")) and all(finite(q) for q in self.gp.parameters())):
+                raise FloatingPointError("the GP fit produced a non-finite loss or parameters")
+        except NUMERICAL_ERRORS as exc:
+            if previous is None:
+                self.gp = None
+            else:
+                self.gp.load_state_dict(previous)
+            return {"gp_failure": f"{describe_error(exc)}; kept {'the previous GP' if previous is not None else 'no GP'}"}
+        # Durations are not reproducible: they go to timings.jsonl, not to the metrics.
+        return {"gp": {k: v for k, v in fit.items() if isinstance(v, (int, float, str)) and not k.endswith("time_s")}}
+
+    # the learned state, for checkpoints ----------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        return {"rho": self.rho.copy(), "gp": self.gp.state_dict() if self.gp is not None else None, "generator": self.generator.get_state()}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        self.rho = np.asarray(state["rho"], dtype=np.float64)
+        self.generator.set_state(state["generator"])
+        if state["gp"] is not None:
+            self.gp = self._new_gp()
+            self.gp.load_state_dict(state["gp"])
+
+
+def episode_seed(run_seed: int, episode: int) -> int:
+    """The env's reset seed of training episode ``episode`` of a run."""
+    return run_seed * 100_003 + episode
+
+
+def evaluation_seed(task_index: int) -> int:
+    """Evaluations use the same reset seed per test task in every run, so runs compare like for like."""
+    return 1_000_000 + task_index
+
+
+def evaluate(controller: Controller, env: ComplexEnv, tasks: list[dict[str, Any]], beta: float, max_steps: int) -> dict[str, Any]:
+    """Success rate of the current controller on the fixed test tasks (nothing is learned from them), and each
+    task's outcome with its env events (steps on which each happened, e.g. the rope's snags)."""
+    outcomes = []
+    for i, task in enumerate(tasks):
+        r = controller.episode(env, task, evaluation_seed(i), beta, max_steps)
+        outcomes.append({"task": i, "success": r.success, "steps": r.steps, "failure_reason": r.failure_reason, "events": r.events})
+    return {"success_rate": sum(o["success"] for o in outcomes) / max(1, len(outcomes)), "tasks": outcomes}
