@@ -34,11 +34,11 @@ def seed_globals(seed: int) -> None:
     random.seed(seed)
 
 
-def _global_rng_state() -> dict[str, Any]:
+def global_rng_state() -> dict[str, Any]:
     return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
 
 
-def _set_global_rng_state(state: Mapping[str, Any]) -> None:
+def set_global_rng_state(state: Mapping[str, Any]) -> None:
     torch.set_rng_state(state["torch"])
     np.random.set_state(state["numpy"])
     random.setstate(state["python"])
@@ -69,7 +69,7 @@ class RunRecorder:
         if state is None:
             return [], 1
         controller.load_state_dict(state["controller"])
-        _set_global_rng_state(state["rng"])
+        set_global_rng_state(state["rng"])
         self.metrics = list(state["metrics"])
         self.evaluations = list(state["evaluations"])
         self.timings = dict(state["timings"])
@@ -122,7 +122,7 @@ class RunRecorder:
             {
                 "episode": episode,
                 "controller": controller.state_dict(),
-                "rng": _global_rng_state(),
+                "rng": global_rng_state(),
                 "data": [dataclasses.asdict(t) for t in data],  # arrays, stored as tensors (Trajectory.from_dict reads both)
                 "metrics": self.metrics,
                 "evaluations": self.evaluations,
