@@ -43,7 +43,7 @@ def test_run_stops_at_a_broken_model_with_the_checks_message(fake_dist, tmp_path
     assert code == 2
     err = capsys.readouterr().err.strip()
     assert re.match(r"lvspc run: FAIL\s+toy_integrator-check_model_shapes: .*dynamics returned shape \(1, 1\)", err)
-    assert "nothing was trained" in err and "`lvspc check toy_integrator toy_track`" in err
+    assert "`lvspc check toy_integrator toy_track-v0` runs every contract check" in err and "nothing was trained" in err
     assert len(err.splitlines()) == 1
     assert not out.exists() and not cache.exists()
 
