@@ -35,7 +35,8 @@ def validated(config_type: type[C], hyperparameters: Mapping[str, Any], algorith
         return config_type.model_validate(dict(hyperparameters))
     except ValidationError as err:
         problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in err.errors())
-        raise ValueError(f"{algorithm} hyperparameters: {problems} (allowed: {sorted(config_type.model_fields)})") from None
+        allowed = sorted(config_type.model_fields)
+        raise ValueError(f"{algorithm} hyperparameters: {problems} (allowed: {allowed})") from None
 
 
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
@@ -179,7 +180,8 @@ class PixelAgent(ABC):
             raise ValueError(f"checkpoint is of a {state.get('algorithm')!r} agent, not {self.algorithm!r}")
         mine, theirs = self._architecture(), dict(state["architecture"])
         if mine != theirs:
-            diff = {k: (theirs.get(k), mine.get(k)) for k in mine.keys() | theirs.keys() if mine.get(k) != theirs.get(k)}
+            keys = sorted(k for k in mine.keys() | theirs.keys() if mine.get(k) != theirs.get(k))
+            diff = {k: (theirs.get(k), mine.get(k)) for k in keys}
             raise ValueError(
                 f"{self.algorithm} checkpoint was made for other networks (checkpoint, this agent): {diff}; "
                 "resume with the same env and architecture hyperparameters"
@@ -196,5 +198,6 @@ class PixelAgent(ABC):
         if self.generator is not self.cpu_generator:
             self.generator.set_state(torch.as_tensor(state["generators"]["device"], dtype=torch.uint8))
         counters = state["counters"]
-        self.steps, self.updates, self.episodes = int(counters["steps"]), int(counters["updates"]), int(counters["episodes"])
+        self.steps, self.updates = int(counters["steps"]), int(counters["updates"])
+        self.episodes = int(counters["episodes"])
         self._first_frame = None

@@ -231,7 +231,9 @@ class CurlAgent(PixelAgent):
             module.to(self.device)
         for p in self.critic_target.parameters():
             p.requires_grad_(False)
-        self.critic_optimiser = torch.optim.Adam(self.critic.parameters(), cfg.critic_lr, betas=(cfg.critic_beta, 0.999))
+        self.critic_optimiser = torch.optim.Adam(
+            self.critic.parameters(), cfg.critic_lr, betas=(cfg.critic_beta, 0.999)
+        )
         self.actor_optimiser = torch.optim.Adam(self.actor.parameters(), cfg.actor_lr, betas=(cfg.actor_beta, 0.999))
         self.temperature_optimiser = torch.optim.Adam(
             self.temperature.parameters(), cfg.alpha_lr, betas=(cfg.alpha_beta, 0.999)
@@ -241,6 +243,11 @@ class CurlAgent(PixelAgent):
         )
         self.target_entropy = -float(k)
         self._stack = np.zeros((cfg.frame_stack * c, h, w), dtype=np.uint8)
+
+    @property
+    def stacked(self) -> np.ndarray:
+        """The stacked frames the policy sees now (oldest first)."""
+        return self._stack
 
     @property
     def alpha(self) -> Tensor:
@@ -282,9 +289,10 @@ class CurlAgent(PixelAgent):
         cfg = self.cfg
         batch = self.replay.sample_transitions(cfg.batch_size, cfg.frame_stack, self.cpu_generator)
         obs_u8 = torch.as_tensor(batch.observations, device=self.device)
+        next_u8 = torch.as_tensor(batch.next_observations, device=self.device)
         obs = pad_and_crop(obs_u8, cfg.crop_pad, self.generator)
         positives = pad_and_crop(obs_u8, cfg.crop_pad, self.generator)
-        next_obs = pad_and_crop(torch.as_tensor(batch.next_observations, device=self.device), cfg.crop_pad, self.generator)
+        next_obs = pad_and_crop(next_u8, cfg.crop_pad, self.generator)
         actions, rewards, not_done = (
             torch.as_tensor(x, device=self.device) for x in (batch.actions, batch.rewards, batch.not_done)
         )

@@ -42,13 +42,16 @@ class ChunkBatch:
 class _Episode:
     """One episode's arrays; the open one grows by doubling."""
 
-    def __init__(self, first_frame: np.ndarray, action_dim: int) -> None:
-        self.frames = np.empty((16, *first_frame.shape), dtype=np.uint8)
-        self.actions = np.empty((16, action_dim), dtype=np.float32)
-        self.rewards = np.empty(16, dtype=np.float32)
-        self.frames[0] = first_frame
-        self.length = 0  # transitions
-        self.terminated = False
+    def __init__(self, frames: np.ndarray, actions: np.ndarray, rewards: np.ndarray, length: int, terminated: bool):
+        self.frames, self.actions, self.rewards = frames, actions, rewards
+        self.length = length  # transitions
+        self.terminated = terminated
+
+    @classmethod
+    def opened(cls, first_frame: np.ndarray, action_dim: int) -> _Episode:
+        frames = np.empty((16, *first_frame.shape), dtype=np.uint8)
+        frames[0] = first_frame
+        return cls(frames, np.empty((16, action_dim), dtype=np.float32), np.empty(16, dtype=np.float32), 0, False)
 
     def append(self, action: np.ndarray, reward: float, frame: np.ndarray) -> None:
         if self.length + 1 == len(self.frames):
@@ -94,7 +97,7 @@ class EpisodeReplay:
     def start(self, frame: np.ndarray) -> None:
         if self._open is not None:
             raise RuntimeError("replay: an episode is already open; finish() it before start()")
-        self._open = _Episode(self._check(frame), self.action_dim)
+        self._open = _Episode.opened(self._check(frame), self.action_dim)
 
     def add(self, action: np.ndarray, reward: float, next_frame: np.ndarray, terminated: bool) -> None:
         if self._open is None:
@@ -211,8 +214,7 @@ class EpisodeReplay:
         self._episodes = []
         f = a = 0
         for n, term in zip(lengths.tolist(), terminated.tolist(), strict=True):
-            ep = _Episode(frames[f], self.action_dim)
-            ep.frames, ep.actions, ep.rewards = frames[f : f + n + 1].copy(), actions[a : a + n].copy(), rewards[a : a + n].copy()
-            ep.length, ep.terminated = n, term
-            self._episodes.append(ep)
+            self._episodes.append(
+                _Episode(frames[f : f + n + 1].copy(), actions[a : a + n].copy(), rewards[a : a + n].copy(), n, term)
+            )
             f, a = f + n + 1, a + n

@@ -1,0 +1,177 @@
+"""CURL against hand-computed references: the Bellman backup, the EMA key encoder, the detached actor,
+the contrastive task, exact resumption, and a smoke run through the harness's loop."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+import torch
+from baselines_toys import DotEnv, context, draw, drive, one_thread  # noqa: F401
+from torch.distributions import Normal
+
+from lvspc_core.safe_io import load_tree, save_tree
+from lvspc_core.specs import BaselineAgent
+
+from lvspc_baselines.curl import PRESETS, CurlAgent, pad_and_crop
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+
+def _params(module: torch.nn.Module) -> list[torch.Tensor]:
+    return [p.detach().clone() for p in module.parameters()]
+
+
+def _same(a: list[torch.Tensor], b: list[torch.Tensor]) -> bool:
+    return all(torch.equal(x, y) for x, y in zip(a, b, strict=True))
+
+
+def _obs_batch(agent: CurlAgent, batch: int, seed: int = 0) -> torch.Tensor:
+    xs = np.random.default_rng(seed).uniform(-1, 1, size=(batch, agent.cfg.frame_stack))
+    frames = [np.concatenate([draw(x) for x in row]) for row in xs]
+    return torch.as_tensor(np.stack(frames)).float() / 255.0
+
+
+def test_pad_and_crop_is_a_random_shift_of_each_image() -> None:
+    images = torch.randint(0, 256, (6, 2, 8, 8), dtype=torch.uint8, generator=torch.Generator().manual_seed(1))
+    assert torch.equal(pad_and_crop(images, 0, torch.Generator()), images.float() / 255)
+    out = pad_and_crop(images, 2, torch.Generator().manual_seed(3))
+    padded = torch.nn.functional.pad(images.float(), (2, 2, 2, 2), mode="replicate") / 255
+    for b in range(6):  # each output is one 8x8 window of its padded image, the same for both channels
+        windows = [padded[b, :, dy : dy + 8, dx : dx + 8] for dy in range(5) for dx in range(5)]
+        assert any(torch.equal(out[b], w) for w in windows), f"image {b} is not a shifted window"
+
+
+def test_bellman_target_matches_a_hand_computed_backup() -> None:
+    agent = CurlAgent(context(PRESETS["smoke"], seed=2))
+    next_obs = _obs_batch(agent, 8)
+    rewards = torch.linspace(-1.0, 0.5, 8)
+    not_done = torch.tensor([1.0, 1, 0, 1, 1, 0, 1, 1])
+    state = agent.generator.get_state()
+    got = agent.bellman_target(rewards, next_obs, not_done)
+    agent.generator.set_state(state)
+    eps = torch.randn(8, 1, generator=agent.generator)  # the same draw the agent made
+    with torch.no_grad():
+        mu, log_std = agent.actor(agent.critic.encoder.trunk(next_obs))
+        u = mu + log_std.exp() * eps
+        a = torch.tanh(u)
+        log_pi = Normal(mu, log_std.exp()).log_prob(u).sum(-1) - torch.log(1 - a**2).sum(-1)
+        q1, q2 = agent.critic_target(next_obs, a)
+        expected = rewards + not_done * 0.99 * (torch.min(q1, q2) - 0.1 * log_pi)
+    torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-5)
+    assert torch.equal(got[not_done == 0], rewards[not_done == 0])
+
+
+def test_key_encoder_is_the_ema_of_the_query_encoder() -> None:
+    agent = CurlAgent(context(PRESETS["smoke"], seed=3))
+    obs = _obs_batch(agent, 16)
+    agent.update_contrastive(obs, obs.flip(3))  # move the query encoder away from its copy
+    agent.update_critic(obs, torch.zeros(16, 1), torch.ones(16), obs, torch.ones(16))
+    query, key = _params(agent.critic.encoder), _params(agent.critic_target.encoder)
+    q_online, q_target = _params(agent.critic.q1), _params(agent.critic_target.q1)
+    assert not _same(query, key)
+    agent.update_targets()
+    for q, k, new in zip(query, key, agent.critic_target.encoder.parameters(), strict=True):
+        torch.testing.assert_close(new, 0.95 * k + 0.05 * q, rtol=0, atol=1e-7)  # encoder τ = 0.05
+    for q, k, new in zip(q_online, q_target, agent.critic_target.q1.parameters(), strict=True):
+        torch.testing.assert_close(new, 0.99 * k + 0.01 * q, rtol=0, atol=1e-7)  # critic τ = 0.01
+    assert _same(query, _params(agent.critic.encoder))
+
+
+def test_only_the_critic_and_contrastive_losses_train_the_encoder() -> None:
+    agent = CurlAgent(context(PRESETS["smoke"], seed=4))
+    obs = _obs_batch(agent, 16)
+    critic, actor = _params(agent.critic), _params(agent.actor)
+    agent.update_actor_and_temperature(obs)
+    assert _same(critic, _params(agent.critic)), "the actor's update moved the critic or its encoder"
+    assert not _same(actor, _params(agent.actor))
+    encoder = _params(agent.critic.encoder)
+    agent.update_critic(obs, torch.zeros(16, 1), torch.ones(16), obs, torch.ones(16))
+    assert not _same(encoder, _params(agent.critic.encoder))
+    encoder = _params(agent.critic.encoder)
+    agent.update_contrastive(obs, obs)
+    assert not _same(encoder, _params(agent.critic.encoder))
+
+
+def test_contrastive_accuracy_rises_above_chance_on_fixed_images() -> None:
+    agent = CurlAgent(context(PRESETS["smoke"], seed=0, frame_stack=1, crop_pad=1))
+    blocks = np.random.default_rng(0).integers(0, 256, (16, 1, 4, 4)).astype(np.uint8)
+    images = torch.as_tensor(np.kron(blocks, np.ones((1, 1, 4, 4), dtype=np.uint8)))  # 16 distinct 16x16 images
+    gen = agent.generator
+
+    def accuracy() -> float:
+        with torch.no_grad():
+            z_a = agent.critic.encoder(pad_and_crop(images, 1, gen))
+            z_k = agent.critic_target.encoder(pad_and_crop(images, 1, gen))
+            return float((agent.bilinear(z_a, z_k).argmax(1) == torch.arange(16)).float().mean())
+
+    before = accuracy()
+    losses = []
+    for i in range(30):
+        losses.append(agent.update_contrastive(pad_and_crop(images, 1, gen), pad_and_crop(images, 1, gen))["curl_loss"])
+        if i % 2 == 0:
+            agent.update_targets()
+    assert before <= 0.2  # chance is 1/16
+    assert accuracy() >= 0.5  # on crops it never trained on
+    assert np.mean(losses[-5:]) < 0.5 * np.mean(losses[:5])
+
+
+def test_frames_enter_the_stack_once_in_training_and_in_evaluation() -> None:
+    agent = CurlAgent(context(PRESETS["smoke"]))
+    o = [draw(x) for x in (-0.5, 0.0, 0.5)]
+    agent.reset(o[0])
+    agent.act(o[0], explore=False)
+    agent.act(o[1], explore=False)  # an evaluation: no observe()
+    agent.act(o[2], explore=False)
+    assert np.array_equal(agent.stacked, np.concatenate(o))
+    agent.reset(o[0])
+    a = agent.act(o[0], explore=True)
+    agent.observe(a, -1.0, o[1], False, False)
+    agent.act(o[1], explore=True)
+    assert np.array_equal(agent.stacked, np.concatenate([o[0], o[0], o[1]]))
+    assert agent.replay.transitions == 1  # the evaluation episode never reached the replay
+
+
+def test_smoke_run_counts_decisions_and_updates() -> None:
+    agent = CurlAgent(context(PRESETS["smoke"], init_steps=80, batch_size=8))
+    assert isinstance(agent, BaselineAgent)
+    log = drive(agent, DotEnv(goal=2.0, max_steps=40), episodes=6)  # an unreachable goal: no early ends
+    assert log.env_steps == 240 and log.decisions == 120
+    assert agent.steps == agent.replay.transitions == 120
+    assert agent.updates == 120 - 80 + 1
+    assert all(np.all(np.abs(a) <= 1.0) for a in log.actions)
+    trained = [loss for loss in log.losses if loss]
+    assert len(trained) == agent.updates
+    assert all(np.isfinite(v) for loss in trained for v in loss.values())
+
+
+def test_state_dict_round_trip_resumes_exactly(tmp_path) -> None:
+    ctx = context(PRESETS["smoke"], init_steps=10, batch_size=8)
+    agent = CurlAgent(ctx)
+    drive(agent, DotEnv(goal=2.0, max_steps=12), episodes=3)
+    assert agent.updates > 0
+    path = save_tree(tmp_path / "curl.safetensors", agent.state_dict())
+    resumed = CurlAgent(ctx)
+    resumed.load_state_dict(load_tree(path, remedy="rerun"))
+    twin = copy.deepcopy(agent)
+    for evaluate in (True, False):  # the same actions, exploring and greedy
+        a = drive(twin, DotEnv(max_steps=12), episodes=1, train=evaluate)
+        b = drive(resumed, DotEnv(max_steps=12), episodes=1, train=evaluate)
+        assert np.array_equal(np.stack(a.actions), np.stack(b.actions))
+        assert a.losses == b.losses
+    other = CurlAgent(context(PRESETS["smoke"], hidden_dim=32))
+    with pytest.raises(ValueError, match="hidden_dim"):
+        other.load_state_dict(agent.state_dict())
+
+
+def test_state_dict_is_refused_mid_episode_and_bad_hyperparameters_are_named() -> None:
+    agent = CurlAgent(context(PRESETS["smoke"]))
+    agent.reset(draw(0.0))
+    agent.observe(agent.act(draw(0.0), explore=True), 0.0, draw(0.1), False, False)
+    with pytest.raises(RuntimeError, match="end_episode"):
+        agent.state_dict()
+    with pytest.raises(ValueError, match="batch_size"):
+        CurlAgent(context(PRESETS["smoke"], batch_size="many"))
+    with pytest.raises(ValueError, match="bogus"):
+        CurlAgent(context(PRESETS["smoke"], bogus=1))

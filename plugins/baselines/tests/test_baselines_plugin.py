@@ -1,0 +1,50 @@
+"""The installed plugin registers both baselines, and their ``paper`` presets are the papers' values."""
+
+from __future__ import annotations
+
+import pytest
+
+from lvspc_core.plugins import load_plugins
+
+from lvspc_baselines import curl, planet
+
+
+@pytest.fixture(scope="module")
+def registry():
+    return load_plugins(strict=False)
+
+
+def test_both_baselines_are_registered_with_their_agents(registry) -> None:
+    assert registry.baseline("curl").factory is curl.CurlAgent
+    assert registry.baseline("planet").factory is planet.PlanetAgent
+    assert registry.get("baseline", "curl").provider.distribution == "lvspc-baselines"
+
+
+def test_curl_paper_preset_is_curls_dmc_table() -> None:
+    paper = curl.PRESETS["paper"]
+    expected = {
+        "batch_size": 512, "critic_lr": 1e-3, "actor_lr": 1e-3, "encoder_lr": 1e-3, "critic_tau": 0.01,
+        "encoder_tau": 0.05, "actor_update_every": 2, "critic_target_update_every": 2, "init_temperature": 0.1,
+        "replay_capacity": 100_000, "latent_dim": 50, "discount": 0.99, "init_steps": 1000, "frame_stack": 3,
+        "hidden_dim": 1024, "action_repeat": 8, "alpha_lr": 1e-4,
+    }  # fmt: skip
+    assert {k: paper[k] for k in expected} == expected
+
+
+def test_planet_paper_preset_is_planets_values() -> None:
+    paper = planet.PRESETS["paper"]
+    expected = {
+        "deter_dim": 200, "stoch_dim": 30, "min_std": 0.1, "free_nats": 3.0, "bit_depth": 5, "seed_episodes": 5,
+        "collect_interval": 100, "batch_size": 50, "chunk_length": 50, "lr": 1e-3, "adam_eps": 1e-4,
+        "exploration_noise": 0.3, "horizon": 12, "candidates": 1000, "iterations": 10, "top_k": 100,
+        "action_repeat": 8,
+    }  # fmt: skip
+    assert {k: paper[k] for k in expected} == expected
+
+
+@pytest.mark.parametrize("presets", [curl.PRESETS, planet.PRESETS], ids=["curl", "planet"])
+def test_presets_share_their_keys_and_hold_json_scalars(presets) -> None:
+    assert set(presets) == {"smoke", "quick", "paper"}
+    keys = {frozenset(p) for p in presets.values()}
+    assert len(keys) == 1
+    assert all(isinstance(v, bool | int | float | str) for p in presets.values() for v in p.values())
