@@ -66,10 +66,12 @@ class LazyFactory:
     """A factory named as ``"module:attr"`` (Gymnasium's entry-point strings), imported on its first call.
 
     Listing plugins then imports no simulator: the module that needs MuJoCo or PyBullet is imported when an env
-    is first built. ``plugin`` says who registered it, for the import error; the plugin registry fills it in.
+    is first built. ``kwargs`` are passed on every call (Gymnasium's ``EnvSpec.kwargs``: one class, several
+    registered settings). ``plugin`` says who registered it, for the import error; the plugin registry fills it in.
     """
 
     target: str
+    kwargs: Mapping[str, Any] = field(default_factory=dict)
     plugin: str = field(default="", compare=False)
 
     def resolve(self) -> Callable[..., Any]:
@@ -89,19 +91,20 @@ class LazyFactory:
         return found
 
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
-        return self.resolve()(*args, **kwargs)
+        return self.resolve()(*args, **{**self.kwargs, **kwargs})
 
 
 def _factory(spec: str, name: str, fieldname: str, value: object) -> Callable[..., Any]:
     """A factory field as given: a callable, or a ``"module:attr"`` string, which becomes a LazyFactory."""
-    if isinstance(value, str):
+    target = value.target if isinstance(value, LazyFactory) else value
+    if isinstance(target, str):
         _require(
-            bool(_TARGET.match(value)),
+            bool(_TARGET.match(target)),
             spec,
             name,
-            f"field {fieldname!r} = {value!r}: a factory given as a string must read 'package.module:attribute'",
+            f"field {fieldname!r} = {target!r}: a factory given as a string must read 'package.module:attribute'",
         )
-        return LazyFactory(value)
+        return value if isinstance(value, LazyFactory) else LazyFactory(target)
     _check_callable(spec, name, fieldname, value)
     return value  # type: ignore[return-value]
 

@@ -196,7 +196,7 @@ class _Versions:
 
     @hookimpl
     def lvspc_register_envs(self):
-        return [dataclasses.replace(toy_env_spec(), version=v, max_steps=10 + v) for v in (2, 0)]
+        return [dataclasses.replace(toy_env_spec(), version=v, description=f"task {v}") for v in (2, 0)]
 
     @hookimpl
     def lvspc_register_costs(self):
@@ -215,11 +215,24 @@ def _versions_registry():
 def test_a_bare_env_name_means_the_latest_version_and_an_id_names_one_exactly() -> None:
     registry = _versions_registry()
     assert registry.names("env") == ["toy_track-v0", "toy_track-v2"]
-    assert (registry.env("toy_track").id, registry.env("toy_track").max_steps) == ("toy_track-v2", 12)
-    assert (registry.env("toy_track-v0").version, registry.env("toy_track-v0").max_steps) == (0, 10)
+    assert (registry.env("toy_track").id, registry.env("toy_track").description) == ("toy_track-v2", "task 2")
+    assert (registry.env("toy_track-v0").version, registry.env("toy_track-v0").description) == (0, "task 0")
     assert registry.pairing("toy_integrator", "toy_track-v0").env.id == "toy_track-v0"
     assert registry.pairing("toy_integrator", "toy_track").env.id == "toy_track-v2"
     assert registry.cost("toy_track-v0", "toy_integrator").name == "toy_track/toy_integrator"
+
+
+def test_a_run_records_the_env_id_it_resolved(tmp_path) -> None:
+    """A bare --env runs the latest version, and the run directory says which (old runs named bare envs)."""
+    import json
+
+    from _toy_run import toy_config
+
+    from lvspc_core.runner import run
+
+    run(toy_config(tmp_path / "cache", episodes=1, env="toy_track"), tmp_path / "run", _versions_registry(), progress=False)
+    assert json.loads((tmp_path / "run" / "plugins.json").read_text())["env"] == "toy_track-v2"
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["env"] == "toy_track"
 
 
 def test_env_lookup_errors_list_the_installed_versions_and_suggest_a_name() -> None:
@@ -347,3 +360,14 @@ def test_discovery_is_not_an_import_side_effect() -> None:
     )
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "0"
+
+
+def test_a_lazy_factory_passes_its_arguments_and_validates_its_target() -> None:
+    from lvspc_core.specs import ImageSpec, LazyFactory, SpecError
+
+    wide = LazyFactory("lvspc_core.specs:ImageSpec", {"height": 4, "width": 6})
+    assert wide() == ImageSpec(4, 6) and wide(streams=(3,), stream_names=("rgb",)) == ImageSpec(4, 6, (3,), ("rgb",))
+    spec = dataclasses.replace(toy_env_spec(), factory=LazyFactory("lvspc_core.testing.toys:ToyTrackEnv"))
+    assert type(spec.factory()).__name__ == "ToyTrackEnv"
+    with pytest.raises(SpecError, match="'toys.ToyTrackEnv': a factory given as a string must read"):
+        dataclasses.replace(toy_env_spec(), factory=LazyFactory("toys.ToyTrackEnv"))

@@ -40,7 +40,7 @@ PHYSICS_HZ = 240
 CONTROL_DT = 0.1
 SUBSTEPS = round(PHYSICS_HZ * CONTROL_DT)
 SOLVER_ITERATIONS = 50
-MAX_STEPS = 75
+MAX_STEPS = layout.MAX_STEPS
 SETTLE_SUBSTEPS = 96  # 0.4 s for the rope to hang after it is built
 
 ARM_URDF = "kuka_iiwa/model.urdf"

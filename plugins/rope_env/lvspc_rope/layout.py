@@ -161,6 +161,9 @@ def start_distribution(
 
 
 TEST_TASK_SEED = 20210406
+#: The episode time limit in control steps (0.1 s each), here with the task rather than in the PyBullet env
+#: so that registering the env does not import PyBullet.
+MAX_STEPS = 75
 
 
 def test_starts(count: int = 10, taut: tuple[float, float] = TAUT_RANGE) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -1,16 +1,19 @@
 """The lvspc hooks of lvspc-rope: the rope env in its registered settings (:data:`ENVS`) and their task cost
-for the ``rigid_link`` model (which lives in the lvspc-rigid-link plugin; nothing here imports it)."""
+for the ``rigid_link`` model (which lives in the lvspc-rigid-link plugin; nothing here imports it).
+
+The env is named as ``"lvspc_rope.env:RopeEnv"`` with each setting's arguments, so registering it imports no
+PyBullet: the env module is imported when an env is first built.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 from lvspc_core import hookimpl
-from lvspc_core.specs import EnvSpec, ImageSpec, TaskCostSpec
+from lvspc_core.specs import EnvSpec, ImageSpec, LazyFactory, TaskCostSpec
 from lvspc_rope import layout
 from lvspc_rope.camera import Camera
 from lvspc_rope.cost import BETA_MAX, MPPI_TEMPERATURE, RopeRigidLinkCost
-from lvspc_rope.env import MAX_STEPS, RopeEnv
 
 
 @dataclass(frozen=True)
@@ -52,8 +55,11 @@ def _env_spec(name: str, setting: RopeSetting) -> EnvSpec:
         camera=Camera(setting.resolution, setting.resolution).name + ("" if setting.arms else ARMLESS),
         image_spec=ImageSpec(setting.resolution, setting.resolution, streams=(3, 1), stream_names=("rgb", "depth")),
         control_dim=6,
-        max_steps=MAX_STEPS,
-        factory=lambda: RopeEnv(setting.resolution, show_arms=setting.arms, goal=setting.goal, goal_radius=setting.goal_radius),
+        max_steps=layout.MAX_STEPS,
+        factory=LazyFactory(
+            "lvspc_rope.env:RopeEnv",
+            {"resolution": setting.resolution, "show_arms": setting.arms, "goal": setting.goal, "goal_radius": setting.goal_radius},
+        ),
         description=setting.describe(),
     )
 
