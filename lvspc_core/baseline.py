@@ -5,9 +5,9 @@ The baseline is trained on the complex env through the Gymnasium bridge (:mod:`l
 
 * training episode k resets the env with the seed LVSPC's episode k uses, so both see the same tasks;
 * every ``eval_every`` episodes (and before the first, and after the last) the agent acts without exploring
-  on the env's fixed test tasks, reset with :func:`lvspc_core.runner.evaluation_seed`, and learns nothing;
+  on the env's fixed test tasks, reset with :func:`lvspc_core.algorithm.evaluation_seed`, and learns nothing;
 * an episode succeeds when the goal is first reached; a failure, the env's own end or the time limit fails
-  it, with the same reasons as :meth:`lvspc_core.runner.Controller.rollout` records;
+  it, with the same reasons as :meth:`lvspc_core.algorithm.Controller.episode` records;
 * the run directory is the one ``lvspc run`` writes (:class:`~lvspc_core.results.RunDirectory`): config.json
   (a :class:`BaselineRunConfig`), plugins.json, metrics.jsonl, evaluations.jsonl, timings.jsonl,
   summary.json with ``evaluations`` [{episode, success_rate}], success.png; plus pretrain.jsonl when the agent
@@ -41,19 +41,14 @@ from lvspc_core.devices import resolve_device
 from lvspc_core.gym import LvspcEnv, SimpleSystemEnv
 from lvspc_core.plugins import Registry
 from lvspc_core.results import RunDirectory, atomic_write_json, plot_success
-from lvspc_core.runner import (
-    RunError,
-    _episode_seed,
-    _global_rng_state,
-    _seed_globals,
-    _set_global_rng_state,
-    evaluation_seed,
-)
+from lvspc_core.algorithm import episode_seed, evaluation_seed
+from lvspc_core.recorder import global_rng_state, set_global_rng_state, seed_globals
+from lvspc_core.runner import RunError
 from lvspc_core.safe_io import load_tree, save_tree
 from lvspc_core.specs import BaselineAgent, BaselineContext, BaselineSpec
 
 PRETRAINED = "-pretrained"
-#: Pre-training episode p resets the simple system with ``_episode_seed(seed, p) + PRETRAIN_SEED_OFFSET``:
+#: Pre-training episode p resets the simple system with ``episode_seed(seed, p) + PRETRAIN_SEED_OFFSET``:
 #: seeds no training episode of a run uses.
 PRETRAIN_SEED_OFFSET = 50_000
 PRETRAIN_FILE = "pretrain.jsonl"
@@ -284,7 +279,7 @@ def play_episode(
             reports.append(agent.observe(action, reward, obs, bool(terminated), bool(truncated)))
             agent_s += time.perf_counter() - tick
     if failure is None:
-        # Controller.rollout's rules: the goal first; then a failure event; then the env's own end or the limit.
+        # Controller.episode's rules: the goal first; then a failure event; then the env's own end or the limit.
         if info["goal_reached"]:
             success = True
         elif info["failed"]:
@@ -299,7 +294,7 @@ def play_episode(
 
 
 def evaluate_agent(agent: BaselineAgent, env: gymnasium.Env, tasks: list[dict[str, Any]]) -> dict[str, Any]:
-    """Success rate on the fixed test tasks, as :func:`lvspc_core.runner.evaluate` reports it."""
+    """Success rate on the fixed test tasks, as :func:`lvspc_core.algorithm.evaluate` reports it."""
     outcomes = []
     for i, task in enumerate(tasks):
         result = play_episode(agent, env, evaluation_seed(i), task, learn=False)
@@ -346,7 +341,7 @@ def build_agent(spec: BaselineSpec, context: BaselineContext) -> BaselineAgent:
 
 
 def run_baseline(
-    config: BaselineRunConfig,
+    config: BaselineRunConfig | None,
     out: Path,
     registry: Registry,
     resume: bool = False,
@@ -355,20 +350,22 @@ def run_baseline(
 ) -> dict[str, Any]:
     """Train and evaluate the baseline of ``config`` into the run directory ``out``; returns the summary.
 
-    With ``resume`` the stored config is used (``resume_overrides`` may change only
+    With ``resume`` the stored config is used and ``config`` may be None (``resume_overrides`` may change only
     :data:`BASELINE_RESUME_FREE_FIELDS`). The run directory's lock is held throughout, as ``lvspc run`` does.
     """
     out = Path(out)
     rundir = RunDirectory(out)
     if resume and not rundir.exists():
         raise RunError(f"--resume: {out} holds no run (no config.json); start one without --resume")
+    if config is None and not resume:
+        raise RunError("a new baseline run needs its configuration")
     with rundir.lock():
         rundir.remove_temporaries()
         return _run(config, rundir, registry, resume, progress, dict(resume_overrides or {}))
 
 
 def _run(
-    config: BaselineRunConfig, rundir: RunDirectory, registry: Registry, resume: bool, progress: bool, overrides: dict[str, Any]
+    config: BaselineRunConfig | None, rundir: RunDirectory, registry: Registry, resume: bool, progress: bool, overrides: dict[str, Any]
 ) -> dict[str, Any]:
     log = (lambda msg: tqdm.write(msg)) if progress else (lambda msg: None)
     if not set(overrides) <= BASELINE_RESUME_FREE_FIELDS:
@@ -382,10 +379,11 @@ def _run(
             raise RunError(f"{rundir.config} is not a baseline run's configuration ({why}); {remedy}") from None
     elif rundir.exists() and (rundir.metrics.exists() or rundir.state.exists()):
         raise RunError(f"{rundir.root} already holds a run; continue it with --resume or choose another --out")
+    assert config is not None
     spec = registry.baseline(config.algo)
     env_spec = registry.env(config.env)
     device = resolve_device(config.device)
-    _seed_globals(config.seed)
+    seed_globals(config.seed)
     rundir.root.mkdir(parents=True, exist_ok=True)
     atomic_write_json(rundir.config, config_to_dict(config))
     providers = {"baseline": registry.get("baseline", config.algo).provider.describe(), "env": registry.get("env", config.env).provider.describe()}
@@ -418,13 +416,13 @@ def _run(
         if not isinstance(stored, dict) or not {"agent", "rng", *progress_state} <= set(stored):
             raise RunError(f"{rundir.state} is not a baseline run's state; {remedy}")
         agent.load_state_dict(stored["agent"])
-        _set_global_rng_state(stored["rng"])
+        set_global_rng_state(stored["rng"])
         progress_state = {k: stored[k] for k in progress_state}
         log(f"resuming {rundir.root} after pre-training episode {stored['pretrained']} and episode {stored['episode']}")
 
     def save() -> None:
         try:
-            save_tree(rundir.state, {**progress_state, "agent": _plain(agent.state_dict()), "rng": _global_rng_state()})
+            save_tree(rundir.state, {**progress_state, "agent": _plain(agent.state_dict()), "rng": global_rng_state()})
         except TypeError as exc:
             raise RunError(f"baseline {config.algo!r}: its state_dict() cannot be saved: {exc}") from None
         rundir.write_lines(rundir.metrics, progress_state["metrics"])
@@ -440,7 +438,7 @@ def _run(
             simple = SimpleSystemEnv(registry.pairing(config.pretrain_on, config.env), max_steps=config.max_steps)
             try:
                 for p in range(progress_state["pretrained"] + 1, config.pretrain_episodes + 1):
-                    result = play_episode(agent, simple, _episode_seed(config.seed, p) + PRETRAIN_SEED_OFFSET, None, learn=True)
+                    result = play_episode(agent, simple, episode_seed(config.seed, p) + PRETRAIN_SEED_OFFSET, None, learn=True)
                     timings["pretrain_s"] += result.env_s + result.agent_s
                     progress_state["pretrain"].append(_row(p, result))
                     progress_state["pretrained"] = p
@@ -457,7 +455,7 @@ def _run(
         start = progress_state["episode"] + 1
         bar = tqdm(range(start, config.episodes + 1), desc=f"{config.variant}/{config.env}", disable=not progress, initial=start - 1, total=config.episodes)
         for episode in bar:
-            result = play_episode(agent, env, _episode_seed(config.seed, episode), None, learn=True)
+            result = play_episode(agent, env, episode_seed(config.seed, episode), None, learn=True)
             timings["train_env_s"] += result.env_s
             timings["train_agent_s"] += result.agent_s
             progress_state["metrics"].append(_row(episode, result))

@@ -248,6 +248,44 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_baseline(args: argparse.Namespace) -> int:
+    from lvspc_core.baseline import BASELINE_RESUME_FREE_FIELDS, resolve_baseline_config, run_baseline
+    from lvspc_core.config import config_to_dict
+
+    registry = _registry()
+    planned = None
+    if args.algo or not args.resume:
+        if not (args.algo and args.env):
+            raise UsageError("name the baseline and the env: --algo NAME --env ENV (`lvspc plugins` lists both)")
+        planned = resolve_baseline_config(
+            registry,
+            algo=args.algo,
+            env=args.env,
+            model=args.model,
+            pretrain_on=args.pretrain_on,
+            preset=args.preset or "quick",
+            seed=args.seed if args.seed is not None else 0,
+            device=args.device or "auto",
+            overrides={**parse_overrides(args.set or []), **({"episodes": args.episodes} if args.episodes else {}), **({"pretrain_episodes": args.pretrain_episodes} if args.pretrain_episodes is not None else {})},
+        )
+    out = Path(args.out) if args.out else Path("runs") / f"baseline_{planned.variant}_{planned.env}_{planned.preset}_seed{planned.seed}"  # type: ignore[union-attr]
+    overrides = None
+    if args.resume:
+        if not args.out:
+            raise UsageError("--resume continues the run in --out DIR: give --out")
+        if planned is not None and (out / "config.json").exists():  # the options given must be the stored run's
+            stored, wanted = json.loads((out / "config.json").read_text()), config_to_dict(planned)
+            differ = sorted(k for k in set(stored) | set(wanted) if k not in BASELINE_RESUME_FREE_FIELDS and stored.get(k) != wanted.get(k))
+            if differ:
+                details = ", ".join(f"{k}: {stored.get(k)!r} (stored) vs {wanted.get(k)!r} (given)" for k in differ)
+                raise UsageError(f"{out} holds another baseline run ({details}); drop those options or choose another --out")
+        overrides = {"device": args.device} if args.device else None
+    summary = run_baseline(planned, out, registry, resume=args.resume, progress=not args.no_progress, resume_overrides=overrides)
+    print(json.dumps(summary, indent=2, default=str))
+    print(f"run directory: {out}")
+    return EXIT_OK
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     from lvspc_core.config import ConfigError
     from lvspc_core.sweep import SweepError, make_spec, run_sweep
@@ -383,6 +421,22 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_options(p)
     p.add_argument("--resume", metavar="DIR", help="continue the run stored in DIR (its configuration is reused)")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("baseline", help="train an RL baseline (e.g. curl, planet) on an env; writes a run directory like `run`", description="Train the baseline --algo on --env through the Gymnasium bridge, evaluated on the env's test tasks every eval_every episodes like `lvspc run`, into the same run directory layout (report and sweep read both). Rerun with --resume after a stop.")
+    p.add_argument("--algo", help="baseline name (`lvspc plugins` lists the installed ones)")
+    p.add_argument("--env", help="complex environment name")
+    p.add_argument("--model", help="the simple model paired with --env (default: the env's only paired model)")
+    p.add_argument("--pretrain-on", metavar="MODEL", help="first train on this simple model's dynamics and renderer (the paper's pre-trained baselines)")
+    p.add_argument("--pretrain-episodes", type=int, help="episodes on the simple system (default: the preset's)")
+    p.add_argument("--seed", type=int, help="random seed (default 0)")
+    p.add_argument("--episodes", type=int, help="training episodes on --env (default: the preset's)")
+    p.add_argument("--preset", choices=("paper", "quick", "smoke"), help="the harness's and the baseline's values (default: quick)")
+    p.add_argument("--set", metavar="KEY=VALUE", action="append", help="override a baseline hyperparameter or eval_every, eval_tasks, max_steps (repeatable; JSON values)")
+    p.add_argument("--device", choices=("cpu", "cuda", "auto"), help="torch device (auto: CUDA if available)")
+    p.add_argument("--out", metavar="DIR", help="run directory")
+    p.add_argument("--resume", action="store_true", help="continue the run stored in --out (the options given must match it)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars or per-episode lines (logs, CI)")
+    p.set_defaults(func=cmd_baseline)
 
     p = sub.add_parser("sweep", help="run a grid of runs (variants x seeds) on a process pool or Ray; rerun to continue", description="Run every (task, variant, seed) of the grid into OUT/<variant>/seed-<s>/, sharing one trained perception ensemble. Re-running the same command skips finished runs and resumes stopped ones.")
     p.add_argument("file", nargs="?", metavar="SWEEP.toml", help="sweep file with [sweep] (grid, backend) and [run] (RunConfig values) tables")

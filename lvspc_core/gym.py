@@ -13,7 +13,7 @@ What an agent sees (the paper's baselines get the same): the env's image as ``ui
 RGBD as 4 channels), a float32 action Box from the env's bounds, reward ``-info["env_cost"]`` (the env's true
 cost, δ_g memory included), ``terminated`` on the goal, a failure or the env's own end, ``truncated`` at the
 time limit, the env's ``info`` unchanged. ``reset(seed=s, options={"task": t})`` starts test task ``t`` exactly
-as :func:`lvspc_core.runner.evaluate` does.
+as :func:`lvspc_core.algorithm.evaluate` does.
 
 :class:`SimpleSystemEnv` is the simple model seen the same way, for pre-training (``--pretrain-on``): its
 dynamics at nominal ρ, drawn by the pairing's renderer (one sampled appearance per episode), tasks drawn

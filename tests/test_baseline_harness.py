@@ -28,7 +28,7 @@ from lvspc_core.config import ConfigError
 from lvspc_core.gym import LvspcEnv
 from lvspc_core.hookspecs import hookimpl
 from lvspc_core.plugins import LookupFailed, Provider, Registry, load_plugins
-from lvspc_core.runner import _episode_seed, evaluation_seed
+from lvspc_core.algorithm import episode_seed, evaluation_seed
 from lvspc_core.specs import BaselineContext, BaselineSpec
 from lvspc_core.testing.toys import TOY_ENV, TOY_MODEL, ToyPlugin, ToyTrackEnv, toy_env_spec
 
@@ -232,7 +232,7 @@ def test_run_directory_holds_every_episode_and_evaluation(registry: Registry, tm
     # training episode k uses LVSPC's reset seed of episode k: the same start as the env gives it
     first = read_lines(tmp_path / "timings.jsonl")[0]
     assert first["episode"] == 1 and first["env_s"] > 0
-    assert _episode_seed(3, 1) == 3 * 100_003 + 1
+    assert episode_seed(3, 1) == 3 * 100_003 + 1
 
 
 def _files(root: Path, names: tuple[str, ...]) -> dict[str, str]:
@@ -259,3 +259,36 @@ def test_resume_after_a_kill_gives_the_uninterrupted_run(registry: Registry, tmp
     assert _files(cut, names) == _files(whole, names)
     assert summary["episodes"] == 4 and summary["pretrain_episodes"] == (2 if pretrain else 0)
     assert not list(cut.glob(".*.tmp"))
+
+
+# ----------------------------------------------------------------------------------------------- CLI
+
+
+def _cli(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    from lvspc_core import cli
+
+    monkeypatch.setattr(cli, "_registry", lambda strict=False: baseline_registry())
+    code = cli.main(["baseline", *argv])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def test_cli_names_the_installed_baselines_for_an_unknown_algo(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    code, _, err = _cli(monkeypatch, capsys, "--algo", "curl", "--env", TOY_ENV, "--out", str(tmp_path / "x"))
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "no baseline named 'curl' is installed" in err and "tiny" in err and "lvspc-tiny" in err
+    code, _, err = _cli(monkeypatch, capsys, "--algo", TINY, "--env", TOY_ENV, "--set", "batchsize=4", "--out", str(tmp_path / "x"))
+    assert code == 2 and "'batch'" in err and "eval_every" in err
+    assert not (tmp_path / "x").exists()
+
+
+def test_cli_runs_resumes_and_refuses_another_config(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    out = str(tmp_path / "run")
+    common = ("--algo", TINY, "--env", TOY_ENV, "--preset", "smoke", "--seed", "1", "--device", "cpu", "--out", out, "--no-progress")
+    code, stdout, _ = _cli(monkeypatch, capsys, *common, "--set", "max_steps=6", "--set", "eval_tasks=1", "--episodes", "1")
+    assert code == 0 and f"run directory: {out}" in stdout
+    assert [m["episode"] for m in read_lines(Path(out) / "metrics.jsonl")] == [1]
+    code, _, err = _cli(monkeypatch, capsys, *common, "--set", "max_steps=6", "--set", "eval_tasks=1", "--episodes", "2", "--resume")
+    assert code == 2 and "episodes: 1 (stored) vs 2 (given)" in err
+    code, stdout, _ = _cli(monkeypatch, capsys, "--out", out, "--resume", "--no-progress")
+    assert code == 0 and json.loads(stdout[: stdout.rindex("}") + 1])["episodes"] == 1
