@@ -20,7 +20,7 @@ FakeDist = Callable[..., md.Distribution]
 
 @pytest.fixture(scope="module")
 def one_torch_thread() -> Iterator[None]:
-    """Small-op workloads: a second intra-op thread only adds contention (20x slower on a loaded 2-core box)."""
+    """Small-op workloads: a second intra-op thread only adds synchronisation (docs/performance.md, the GP fit)."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     yield
@@ -34,17 +34,19 @@ def toy_registry() -> Registry:
 
 
 @pytest.fixture
-def site_dir(tmp_path: Path) -> Iterator[Path]:
-    """A directory on sys.path (and importable) where tests write fake distributions and their modules."""
+def site_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
+    """A directory on sys.path (and importable) where tests write fake distributions and their modules.
+
+    ``monkeypatch`` puts it first on sys.path and restores sys.path afterwards; the modules imported from it
+    are dropped here so that the next test's fakes of the same name are imported afresh.
+    """
     root = tmp_path / "site"
     root.mkdir()
-    sys.path.insert(0, str(root))
-    importlib.invalidate_caches()
+    monkeypatch.syspath_prepend(str(root))
     before = set(sys.modules)
     try:
         yield root
     finally:
-        sys.path.remove(str(root))
         for name in set(sys.modules) - before:
             module = sys.modules.get(name)
             if module is not None and str(getattr(module, "__file__", "") or "").startswith(str(root)):
