@@ -397,7 +397,7 @@ def render_episode_video(npz: Path, out: Path, fps: float = 10.0, stride: int = 
     import matplotlib.pyplot as plt
     from matplotlib.patches import Circle, Ellipse
 
-    with np.load(npz) as f:
+    with np.load(npz, allow_pickle=False) as f:
         arrays = {k: f[k] for k in f.files}
     meta = json.loads(str(arrays["meta"]))
     images, mu, sigma = arrays["image"], arrays["mu_y"], arrays["sigma_y"]

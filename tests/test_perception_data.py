@@ -149,7 +149,7 @@ def test_write_npz_is_deterministic_and_readable(tmp_path: Path) -> None:
     first = (tmp_path / "x.npz").read_bytes()
     write_npz(tmp_path / "x.npz", arrays)
     assert (tmp_path / "x.npz").read_bytes() == first
-    with np.load(tmp_path / "x.npz") as z:
+    with np.load(tmp_path / "x.npz", allow_pickle=False) as z:
         for k, v in arrays.items():
             np.testing.assert_array_equal(z[k], v)
     assert not list(tmp_path.glob("*.tmp"))

@@ -157,15 +157,33 @@ def test_a_run_another_sweep_started_or_finished_since_the_plan_is_continued_not
 # ----------------------------------------------------------------------------------------------- ray
 
 
-def test_ray_sweep_on_a_local_instance(tmp_path: Path, cache: Path) -> None:
+def _listening(port: int) -> set[str]:
+    """The addresses (hex, as /proc/net/tcp* writes them) on which something listens on ``port``."""
+    found = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in Path(table).read_text().splitlines()[1:]:
+            local, state = line.split()[1], line.split()[3]
+            address, _, hexport = local.partition(":")
+            if state == "0A" and int(hexport, 16) == port:
+                found.add(address)
+    return found
+
+
+def test_ray_sweep_on_a_local_instance_it_starts_on_loopback_only(tmp_path: Path, cache: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     ray = pytest.importorskip("ray", reason="the Ray backend needs the optional extra lvspc-core[ray]")
-    env_vars = {"PYTHONPATH": os.pathsep.join([str(TESTS_DIR), os.environ.get("PYTHONPATH", "")]), "OMP_NUM_THREADS": "1"}
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": env_vars})
+    # the local instance's workers inherit this environment: they import the toy registry from tests/
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(TESTS_DIR), os.environ.get("PYTHONPATH", "")]))
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
     try:
         out = tmp_path / "sweep"
         spec = _spec(cache, variants=["no-gp"], seeds="0-1", backend="ray", run={"episodes": 1})
         result = run_sweep(spec, out, registry_factory=REGISTRY_FACTORY, log=lambda _: None)
         assert result.ok, [o.error for o in result.outcomes]
+        host, _, port = ray.get_runtime_context().gcs_address.rpartition(":")
+        assert host == "127.0.0.1" and [n["NodeManagerAddress"] for n in ray.nodes()] == ["127.0.0.1"]
+        if Path("/proc/net/tcp").exists():  # the GCS port is bound to 127.0.0.1 (or ::ffff:127.0.0.1), not to all
+            assert _listening(int(port)) <= {"0100007F", "0000000000000000FFFF00000100007F"}, _listening(int(port))
+            assert _listening(int(port))
         for r in plan(spec, out):
             assert [m["episode"] for m in read_lines(r.out / "metrics.jsonl")] == [1]
             assert run_status(r) == "done"
@@ -270,6 +288,24 @@ def test_sigterm_to_the_sweep_stops_its_workers_and_records_the_interruption(tmp
         assert not _alive(worker), "the pool worker outlived the stopped sweep"
     statuses = [r["status"] for r in json.loads((out / "sweep.json").read_text())["runs"]]
     assert "interrupted" in statuses and set(statuses) <= {"interrupted", "done"}
+    _rerun_completes_every_episode_once(out, cache)
+
+
+def test_sigkill_of_the_parent_only_leaves_no_worker_and_starts_no_queued_run(tmp_path: Path, cache: Path) -> None:
+    """A parent killed without cleanup (kill -9 of the sweep alone): its pool worker notices within a second
+    and exits, and the second run, already queued to that worker, never starts."""
+    out = tmp_path / "sweep"
+    with _sweep_after_its_first_episode(out, cache) as (proc, first):
+        worker = int((first.out / ".lock").read_text().split()[1])
+        assert worker != proc.pid and _alive(worker)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+        deadline = time.monotonic() + 10
+        while _alive(worker) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not _alive(worker), "the pool worker outlived its killed parent by 10 s"
+        second = plan(toy_sweep_spec(cache, **copy.deepcopy(SWEEP_DRIVER_SPEC)), out)[1]
+        assert not (second.out / "run.log").exists(), "a queued run started after its parent was gone"
     _rerun_completes_every_episode_once(out, cache)
 
 
