@@ -1,7 +1,7 @@
-"""lvspc-tether: the MuJoCo tethered-mass task and its cost for the cart-pole simple model."""
+"""lvspc-tether: the MuJoCo tethered-mass task and its cost for the cart-pole simple model.
 
-from lvspc_tether.costs import CartpoleTetherCost, env_cost
-from lvspc_tether.env import TRUE_STATE_LAYOUT, TetherEnv, unpack_true_state
-from lvspc_tether.tasks import Task
-
-__all__ = ["CartpoleTetherCost", "TRUE_STATE_LAYOUT", "Task", "TetherEnv", "env_cost", "unpack_true_state"]
+The env is :class:`lvspc_tether.env.TetherEnv` (it imports MuJoCo), the cost
+:class:`lvspc_tether.costs.CartpoleTetherCost`, the task's numbers :mod:`lvspc_tether.geometry`;
+:mod:`lvspc_tether.plugin` registers them through the lvspc hooks. Importing the package imports none of
+them, so that listing plugins does not load MuJoCo.
+"""
