@@ -16,14 +16,12 @@ gets the same noise, whatever batch it is rendered in.
 
 The pole is drawn bent in a share of the frames (``pole_bend``: the sideways offset of its midpoint, as a
 fraction of the cart–mass distance, on a parabola through both ends; 0 = the straight pole), while y stays
-the cart and mass positions. Why: the env's tether is slack in ~20 % of closed-loop steps, and there an
-ensemble trained on straight poles only was off by 14 cm (median) on the mass while reporting a σʸ of
-6.5 cm (2.6 cm and 3.6 cm when taut). Fed the true positions with 3 cm of white noise instead, the same
-controller reached 0.85 of the test tasks, against 0.68 (benchmarks/tether_perception_gap.py,
-docs/results/tether.md). Trained for 24 epochs with bent poles (the `quick` data otherwise), the ensemble's
-slack error fell to 6 cm, and the same controller reached 0.90 (12 epochs were not enough: 0.72). A slack
-tether of length L over a chord c sags by about √(3c(L − c)/8): 0.2–0.3 of the chord at 90–80 % extension,
-the range drawn here.
+the cart and mass positions. Why: the env's tether is slack in ~20 % of closed-loop steps, where an
+ensemble trained on straight poles only missed the mass by 14 cm (median; 2.6 cm when taut) and its
+controller reached 0.68 of the test tasks, against 0.85 when fed the true positions with 3 cm of noise.
+Trained for 24 epochs with bent poles, the slack error fell to 6 cm and the controller reached 0.90
+(docs/results/tether.md, *Perception on a slack tether*). A slack tether of length L over a chord c sags by
+about √(3c(L − c)/8): 0.2–0.3 of the chord at 90–80 % extension, the range drawn here.
 
 Appearance keys (arrays, first axis = frame; lengths in metres, intensities in [0, 1]):
 
@@ -129,10 +127,9 @@ class CartPoleRenderer:
         threads: int | None = 1,
     ) -> None:
         """``threads``: torch intra-op threads while rendering (restored afterwards; None leaves torch's
-        setting). One by default: each op here is ~1M floats, where a second OpenMP thread gains little on
-        an idle 2-core machine and, on a loaded one, costs 10× the CPU time (measured 10,100 vs 1,060
-        frames per CPU-second at load average 9, benchmarks/bench_renderer.py). Parallelise across
-        processes instead."""
+        setting). One by default: each op here is ~1M floats, where a second OpenMP thread gains little
+        (docs/performance.md, *Cart-pole renderer*) and, on cores shared with other work, spends its time
+        waiting. Parallelise across processes instead."""
         self.threads = threads
         self.view = view
         self.ranges = ranges
