@@ -19,7 +19,7 @@ The link sags: it is drawn as ``LINK_SEGMENTS`` capsules along a parabola throug
 midpoint hangs ``link_sag`` metres below the chord, swung sideways by ``link_swing`` radians. The state is
 still the two gripper positions; the sag is appearance. Why: the env's capsule rope, held at 72–100 % of its
 length, hangs 2–10 cm (10th–90th percentile, at most 13 cm) below its chord and swings ±4 cm sideways in
-random-action rollouts of the test tasks (``benchmarks/rope_sag.py``), while a straight link taught the
+random-action rollouts of the test tasks (docs/rope.md, *Rope sag*), while a straight link taught the
 ensemble to read the grippers where the rope's pixels are: 5–7 cm too low on env frames.
 """
 

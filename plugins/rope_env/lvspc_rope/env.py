@@ -49,8 +49,9 @@ EE_LINK = 6
 TOOL_OFFSET = 0.05  # the rope is held this far beyond the flange, along the flange's axis
 POSITION_GAIN = 0.3  # FIELD-NOTES: 0.05 was sluggish, 0.3 tracked well
 JOINT_FORCE = 300.0
-#: The real LBR iiwa 7 R800's maximum joint torques (N·m, joints 1-7, KUKA's data sheet): an arm that a caught
-#: rope could hold back sooner than the default's 300 on every joint (``benchmarks/rope_protrusions.py``).
+#: The real LBR iiwa 7 R800's maximum joint torques (N·m, joints 1-7, KUKA's data sheet), below the default's 300
+#: on every joint: to ask whether a caught rope holds the real arm back (it does not: docs/results/rope.md,
+#: *What makes a snag hold*).
 IIWA_TORQUE_LIMITS: tuple[float, ...] = (176.0, 176.0, 110.0, 110.0, 110.0, 40.0, 40.0)
 #: Arm bases on the table, left and right of the gap, facing each other (world frame).
 ARM_BASES: tuple[tuple[float, float, float], tuple[float, float, float]] = ((-0.75, 0.0, 0.05), (0.75, 0.0, 0.05))
@@ -68,7 +69,7 @@ TABLE_COLOUR = (0.75, 0.7, 0.6, 1.0)
 
 @dataclass(frozen=True)
 class StepTimings:
-    """Seconds spent in the last step's stages (for ``benchmarks/rope_timings.py``)."""
+    """Seconds spent in the last step's stages, for ``python -m benchmarks.rope_timings`` (docs/rope.md)."""
 
     ik: float
     physics: float
@@ -154,7 +155,7 @@ class RopeEnv:
         protrusions); ``show_arms``: False hides the arms from the camera (RGB and depth), so the grippers must be read
         from the rope; ``joint_forces``: the position controllers' force limit per joint (``IIWA_TORQUE_LIMITS`` for
         the real arm's); ``goal``, ``goal_radius``: where the rope's centre must come (the gap's centre by default;
-        ``benchmarks/rope_protrusions.py --goals`` probes a deeper one). The registered envs set these in
+        ``layout.DEEP_GOAL`` lies below the protrusions). The registered envs set these in
         :data:`lvspc_rope.plugin.ENVS`."""
         if not 0.0 < taut[0] <= taut[1] <= 1.0:
             raise ValueError(f"taut={taut}: it must be a range (low, high) with 0 < low <= high <= 1 (fractions of the rope's length)")

@@ -53,7 +53,7 @@ def obstacles(protrusion_x: float = 0.06, protrusion_length: float = 0.04, protr
 
     The protrusions are staggered: the front one centred at x = −``protrusion_x``, the back one at +``protrusion_x``,
     each ``protrusion_length`` long in x and reaching ``protrusion_depth`` into the 8 cm slot. The defaults are
-    the task's; the others exist to probe what makes a snag hold (``benchmarks/rope_protrusions.py``).
+    the task's; the others probe what makes a snag hold (docs/results/rope.md, *What makes a snag hold*).
     """
     if not 0.0 < protrusion_depth < GAP_HALF_WIDTH:
         raise ValueError(f"protrusion_depth={protrusion_depth}: it must be in (0, {GAP_HALF_WIDTH}) m, or the slot closes")
@@ -120,7 +120,7 @@ MAX_STEP = 0.03
 
 def check_goal(goal: tuple[float, float, float], radius: float) -> tuple[tuple[float, float, float], float]:
     """``(goal, radius)`` as floats, or ValueError unless the goal is a point inside the workspace and the
-    radius positive (``RopeEnv(goal=...)`` and ``benchmarks/rope_protrusions.py --goals``)."""
+    radius positive (``RopeEnv(goal=...)``)."""
     point = np.asarray(goal, dtype=np.float64)
     if point.shape != (3,) or np.any(point < WORKSPACE_LOWER) or np.any(point > WORKSPACE_UPPER) or radius <= 0.0:
         raise ValueError(
