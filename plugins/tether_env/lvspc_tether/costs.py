@@ -22,7 +22,8 @@ How the terms are read here (and why):
   radial force balance of the mass on a pole whose pivot accelerates at ẍ_cart), is below SLACK_TENSION
   (−4 m/s²): there a rigid pole pushes the mass hard where the real tether goes slack and folds, so the
   prediction, and the collision check on it, no longer hold. Not in the paper's cost: most tether collisions
-  came from slack tethers (benchmarks/tether_collisions.py), which the cart-pole can name from its own state.
+  came from slack tethers (docs/results/tether.md, *Why episodes collide*), which the cart-pole can name from
+  its own state.
   ẍ_cart is the backward difference of the cart velocity over one control period (the first step repeats
   the second's: the trajectory starts after the first action).
 * ``end_stop``: STOP_WEIGHT·[the cart went beyond the slider's travel (SLIDER_RANGE) at or before t]. The

@@ -20,7 +20,7 @@ from lvspc_core.specs import ImageSpec
 # ----------------------------------------------------------------------------------------- physics
 #: Control period (one env step) and the MuJoCo timestep inside it. FIELD-NOTES found 5 ms stable for a gently
 #: driven 10-capsule chain, but jerky and pumping forces (a folding chain whipping its 10 g links) blew up at
-#: 5 ms within 30 episodes (benchmarks/tether_pairing.py); 2.5 ms stayed finite in 90 such episodes.
+#: 5 ms within 30 episodes; 2.5 ms stayed finite in 90 such episodes (docs/tether.md, *The system*).
 CONTROL_DT = 0.05
 TIMESTEP = 0.0025
 SUBSTEPS = round(CONTROL_DT / TIMESTEP)
