@@ -11,9 +11,9 @@ A plugin writes ``z' = f̂(z, u, ρ)`` once with CasADi ``SX`` expressions (:cla
 The torch version is *generated code*: the SX function's instruction list (already common-subexpression
 eliminated by CasADi) is translated into a straight-line Python function of torch operations on the columns
 of the inputs, compiled once with :func:`compile`. Each instruction becomes one elementwise torch op on a
-``[...]`` tensor, so a rollout costs what the same formula written by hand costs (``benchmarks/bench_symbolic.py``
-measures it side by side; ``docs/performance.md`` has the result). Walking the graph at call time, or wrapping
-CasADi's numeric evaluation in an autograd Function, would pay a Python or copy cost per sample instead.
+``[...]`` tensor, so a rollout costs what the same formula written by hand costs (``docs/performance.md``,
+*Symbolic dynamics*). Walking the graph at call time, or wrapping CasADi's numeric evaluation in an autograd
+Function, would pay a Python or copy cost per sample instead.
 """
 
 from __future__ import annotations
@@ -232,12 +232,12 @@ class SymbolicDynamics:
     def fused(self) -> Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]:
         """:meth:`__call__` through ``torch.compile``: the instructions fused into a few kernels.
 
-        Each generated instruction is one small torch op, so an eager call costs ~1.5 µs per instruction
-        whatever the batch; fused, a 1000 × 40 cart-pole rollout takes ~3× less and its backward ~5× less
-        (``benchmarks/bench_symbolic.py``). The price: compiling once per process and input kind (rank, dtype,
-        autograd or not), 15–75 s cold and a few seconds from inductor's on-disk cache. Where inductor cannot
-        compile (no C++ compiler on CPU, ...), it warns once and falls back to the eager function: the
-        numbers are the same either way, only slower.
+        Each generated instruction is one small torch op, so an eager call pays torch's per-op overhead once per
+        instruction; fused, a 1000 × 40 cart-pole rollout takes ~3× less and its backward ~5× less
+        (``docs/performance.md``, *Symbolic dynamics*). The price: compiling once per process and input kind
+        (rank, dtype, autograd or not), 15–75 s cold and a few seconds from inductor's on-disk cache. Where
+        inductor cannot compile (no C++ compiler on CPU, ...), it warns once and falls back to the eager
+        function: the numbers are the same either way, only slower.
 
         Every kind (:func:`_call_kind`) gets its own copy of the generated function, so its own dynamo cache:
         dynamo keeps at most ``recompile_limit`` (8) graphs per code object and runs every later kind

@@ -159,8 +159,8 @@ class MPPI:
 
         The variance does not change the mean, so it is evaluated once on all ``K·T`` flat (state, action)
         pairs after the mean rollout instead of step by step — or, with ``cfg.variance_stride = s > 1``, on
-        every s-th step and the last one, σ linearly interpolated in between (an approximation whose error
-        ``benchmarks/bench_control_step.py`` measures). ``with_sigma=False`` (β = 0: the cost ignores σ)
+        every s-th step and the last one, σ linearly interpolated in between (an approximation; its error:
+        docs/performance.md, *Control step*). ``with_sigma=False`` (β = 0: the cost ignores σ)
         skips it and returns zeros. With ``sigma_entries`` (the cost's declaration), only those entries' σ is
         computed and the others are NaN.
         """

@@ -13,9 +13,9 @@ Why CasADi + IPOPT rather than the paper's gradient ascent (Adam, lr 1e-2): the 
 nonlinear least squares with a box on ρ. IPOPT on the model's own ``casadi.Function`` gets exact derivatives,
 handles the box natively and converges in ~10 iterations to a tight tolerance, while Adam with a fixed
 learning rate needs thousands of steps and its progress depends on the parameter scales (kilograms vs
-N·m·s). ``benchmarks/bench_sysid.py`` measures both on the same 24 cart-pole windows (``docs/performance.md``):
-IPOPT reached ρ within 2.2% in 3 s; Adam at lr 1e-2, from the same start, was still 160% off after 500
-steps (190 s) with an NLL 1.3e5 above IPOPT's.
+N·m·s). On the same 24 cart-pole windows IPOPT reached ρ within 2.2% in 9 iterations; Adam at lr 1e-2, from
+the same start, was still 160% off after 500 steps, with an NLL 1.3e5 above IPOPT's (``docs/performance.md``,
+*System identification*).
 The Hessian is the Gauss–Newton JᵀJ of the normalised residuals, assembled from per-window blocks (see
 :class:`_WindowNLP`). Single shooting is enough because windows are short (L = 10–20 steps of a
 non-chaotic model): it keeps one state per window as the only extra unknowns, where multiple shooting would

@@ -6,8 +6,8 @@ output layer gives the mean and a softplus standard deviation of y (isotropic pe
 ``min_std``. Members are trained on normalised targets; :class:`Ensemble` un-normalises so its outputs are in
 world units.
 
-Two forms of the same weights exist because neither is fastest everywhere (``benchmarks/bench_ensemble.py``,
-``docs/performance.md``):
+Two forms of the same weights exist because neither is fastest everywhere (``docs/performance.md``, *CNN
+ensemble*):
 
 * :class:`Member` — one network; a Python loop over M of them is the simple training form;
 * :class:`GroupedEnsemble` — all M members stacked into grouped convolutions (``groups=M``) and batched
@@ -367,7 +367,7 @@ class Normaliser:
 
 #: Batches up to this size go through the grouped form, larger ones through the member loop: on CPU the
 #: grouped form is ~2× faster for one image, while oneDNN's grouped convolutions lose to M plain ones on
-#: big batches (docs/performance.md, ``benchmarks/bench_ensemble.py``).
+#: big batches (docs/performance.md, *CNN ensemble*).
 GROUPED_MAX_BATCH = 16
 
 
@@ -375,7 +375,7 @@ class Ensemble:
     """A trained ensemble ready for inference: images in ``[low, high]`` → (μʸ, σʸ²) in world units.
 
     Small batches (the online loop's one image per step) use the grouped form, large ones the member loop —
-    whichever was faster in ``benchmarks/bench_ensemble.py`` — always under ``torch.inference_mode``.
+    whichever was faster (docs/performance.md) — always under ``torch.inference_mode``.
     """
 
     def __init__(
