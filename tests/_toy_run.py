@@ -18,7 +18,7 @@ from lvspc_core.testing.toys import TOY_ENV, TOY_MODEL, ToyPlugin
 TESTS_DIR = Path(__file__).resolve().parent
 REGISTRY_FACTORY = "_toy_run:toy_registry"
 
-#: Smaller than the smoke preset: a few seconds per run on a loaded 2-core machine.
+#: Smaller than the smoke preset, so that a run takes seconds and the sweep, resume and report tests stay fast.
 TOY_RUN: dict[str, Any] = {
     "model": TOY_MODEL,
     "env": TOY_ENV,

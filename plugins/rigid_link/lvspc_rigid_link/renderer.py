@@ -177,8 +177,8 @@ class RigidLinkRenderer:
         out = np.empty((len(states), *self.image_spec.shape), dtype=np.float32)
         before = torch.get_num_threads()
         if self.threads is not None:
-            # many small elementwise ops: intra-op threads gain little and, on a loaded machine, OpenMP's
-            # contention made 2 threads ~10× slower than 1 (docs/rope.md); restored afterwards
+            # many small elementwise ops: intra-op threads gain little and, on busy cores, OpenMP's contention
+            # makes 2 threads several times slower than 1 (docs/rope.md, *Known limitations*); restored afterwards
             torch.set_num_threads(self.threads)
         try:
             with torch.inference_mode():
