@@ -442,7 +442,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file", nargs="?", metavar="SWEEP.toml", help="sweep file with [sweep] (grid, backend) and [run] (RunConfig values) tables")
     p.add_argument("--model", help="simple model name")
     p.add_argument("--env", help="complex environment name")
-    p.add_argument("--variants", help="comma-separated, e.g. full,no-gp,gp-mean (default: all three)")
+    p.add_argument("--variants", help="comma-separated LVSPC variants and installed baselines, e.g. full,no-gp,curl,planet,curl-pretrained (default: full,no-gp,gp-mean)")
     p.add_argument("--seeds", help="e.g. 0-4 or 0,2,5-7 (default: 0-4)")
     p.add_argument("--preset", choices=("paper", "quick", "smoke"), help="base configuration of every run (default: quick)")
     p.add_argument("--episodes", type=int, help="training episodes per run")

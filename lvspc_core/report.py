@@ -34,8 +34,17 @@ from lvspc_core.results import RunDirectory, atomic_write_bytes, read_json, read
 REPORT_FILE = "report.md"
 PLOT_FILE = "report-success.png"
 VIDEO_DIR = "videos"
-#: One colour per variant, the same in every figure.
-VARIANT_COLOURS = {"full": "tab:blue", "no-gp": "tab:orange", "gp-mean": "tab:green", "nominal": "tab:gray"}
+#: One colour per variant, the same in every figure (baselines too; a pre-trained one shares its colour, dotted).
+VARIANT_COLOURS = {
+    "full": "tab:blue",
+    "no-gp": "tab:orange",
+    "gp-mean": "tab:green",
+    "nominal": "tab:gray",
+    "curl": "tab:red",
+    "planet": "tab:purple",
+}
+#: The success rate whose first episode the table reports (the paper compares methods at ~90 %).
+TARGET_SUCCESS = 0.9
 
 
 class ReportError(RuntimeError):
@@ -59,11 +68,17 @@ class RunRecord:
 
     @property
     def task(self) -> tuple[str, str]:
-        return (str(self.config["model"]), str(self.config["env"]))
+        """(model, env); a baseline run on an env with no single paired model has model "-"."""
+        return (str(self.config.get("model") or "-"), str(self.config["env"]))
 
     @property
     def variant(self) -> str:
         return str(self.config["variant"])
+
+    @property
+    def baseline(self) -> bool:
+        """An RL baseline's run (``lvspc baseline``), not LVSPC's."""
+        return "algo" in self.config
 
     @property
     def seed(self) -> int:
@@ -119,6 +134,7 @@ class Curve:
     high: np.ndarray
     count: np.ndarray
     seeds: tuple[int, ...]
+    baseline: bool = False
 
 
 def curve(runs: Sequence[RunRecord]) -> Curve:
@@ -140,6 +156,7 @@ def curve(runs: Sequence[RunRecord]) -> Curve:
         high=np.asarray([v.max() for v in rates]),
         count=np.asarray([v.size for v in rates], dtype=int),
         seeds=tuple(sorted(evaluated)),
+        baseline=any(r.baseline for r in runs),
     )
 
 
@@ -169,13 +186,20 @@ def plot_curves(curves: Mapping[tuple[str, str], Mapping[str, Curve]], path: Pat
     fig, axes = plt.subplots(1, len(tasks), figsize=(5.2 * len(tasks), 3.6), squeeze=False)
     for ax, task in zip(axes[0], tasks):
         for variant, c in curves[task].items():
-            colour = VARIANT_COLOURS.get(variant)
+            colour = VARIANT_COLOURS.get(variant.removesuffix("-pretrained"))
+            style = (":" if variant.endswith("-pretrained") else "--") if c.baseline else "-"
             label = f"{variant} ({len(c.seeds)} seed{'s' if len(c.seeds) != 1 else ''})"
-            ax.plot(c.episodes, c.mean, marker="o", ms=3, color=colour, label=label)
+            ax.plot(c.episodes, c.mean, marker="o", ms=3, color=colour, ls=style, label=label)
             if len(c.seeds) > 1:
                 ax.fill_between(c.episodes, c.low, c.high, color=colour, alpha=0.2, linewidth=0)
         ax.set_title(f"{task[0]} / {task[1]}")
-        ax.set_xlabel("training episodes")
+        if any(c.baseline for c in curves[task].values()):
+            # Baselines take 10-100x the episodes (the paper's Fig. 3b/3d): a log axis, linear below 1 to show 0.
+            ax.set_xscale("symlog", linthresh=1.0)
+            ax.set_xlim(left=0)
+            ax.set_xlabel("training episodes (log scale)")
+        else:
+            ax.set_xlabel("training episodes")
         ax.set_ylabel("success rate on test tasks")
         ax.set_ylim(-0.03, 1.03)
         ax.grid(alpha=0.3)
@@ -209,8 +233,22 @@ def curves_table(curves: Mapping[tuple[str, str], Mapping[str, Curve]]) -> str:
                 partial = f" ({c.count[i]}/{len(c.seeds)})" if c.count[i] < len(c.seeds) else ""
                 cells.append(f"{c.mean[i]:.2f} [{c.low[i]:.2f}, {c.high[i]:.2f}]{partial}")
             out.append(f"| {k} | " + " | ".join(cells) + " |")
+        out.append(f"| first mean ≥ {TARGET_SUCCESS:.2f} | " + " | ".join(_first_reaching(variants[v]) for v in names) + " |")
+        out.append("| best mean | " + " | ".join(_best(variants[v]) for v in names) + " |")
         out.append("")
     return "\n".join(out)
+
+
+def _first_reaching(c: Curve) -> str:
+    hit = np.flatnonzero(c.mean >= TARGET_SUCCESS - 1e-9)
+    return f"episode {int(c.episodes[hit[0]])}" if hit.size else "not reached"
+
+
+def _best(c: Curve) -> str:
+    if c.mean.size == 0:
+        return "—"
+    i = int(np.argmax(c.mean))
+    return f"{c.mean[i]:.2f} at episode {int(c.episodes[i])}"
 
 
 # ----------------------------------------------------------------------------------------------- summary

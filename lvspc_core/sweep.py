@@ -37,7 +37,7 @@ import traceback
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
@@ -46,17 +46,21 @@ from lvspc_core.config import (
     ConfigError,
     PresetName,
     RunConfig,
-    Variant,
     config_to_dict,
     load_toml,
     resolve_config,
 )
 from lvspc_core.results import RunBusyError, RunDirectory, atomic_write_json
-from lvspc_core.variants import DEFAULT_SWEEP
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from lvspc_core.baseline import BaselineRunConfig
+from lvspc_core.variants import DEFAULT_SWEEP, VARIANT_NAMES
 
 Backend = Literal["local", "ray"]
 RAY_CLUSTER_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 SWEEP_FILE = "sweep.json"
+#: A baseline's cell in the grid: its name, or its name + "-pretrained" (pre-trained on the task's model).
+_BASELINE_VARIANT = re.compile(r"^[a-z][a-z0-9_]*(-pretrained)?$")
 
 
 class SweepError(RuntimeError):
@@ -91,7 +95,9 @@ class SweepSpec(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     tasks: tuple[tuple[str, str], ...] = Field((("cartpole", "tether"),), description="(model, env) pairs")
-    variants: tuple[Variant, ...] = Field(DEFAULT_SWEEP, min_length=1)
+    variants: tuple[str, ...] = Field(
+        DEFAULT_SWEEP, min_length=1, description="LVSPC variants and installed baselines (curl, curl-pretrained, ...)"
+    )
     seeds: tuple[int, ...] = Field((0, 1, 2, 3, 4), min_length=1)
     preset: PresetName = "quick"
     run: dict[str, Any] = Field(default_factory=dict, description="RunConfig values shared by every run")
@@ -124,6 +130,9 @@ class SweepSpec(BaseModel):
     def _distinct(cls, value: tuple[str, ...]) -> tuple[str, ...]:
         if len(set(value)) != len(value):
             raise ValueError("variants must be distinct")
+        odd = [v for v in value if v not in VARIANT_NAMES and not _BASELINE_VARIANT.match(v)]
+        if odd:
+            raise ValueError(f"{odd}: a variant is one of {list(VARIANT_NAMES)} or a baseline's name (with '-pretrained')")
         return value
 
     @field_validator("run")
@@ -155,8 +164,11 @@ def load_sweep_file(path: str | Path) -> dict[str, Any]:
     return out
 
 
-def make_spec(file: str | Path | None = None, **options: Any) -> SweepSpec:
-    """Sweep file (if any) overlaid with command-line options (``None`` values ignored) → :class:`SweepSpec`."""
+def make_spec(file: str | Path | None = None, registry: Any = None, **options: Any) -> SweepSpec:
+    """Sweep file (if any) overlaid with command-line options (``None`` values ignored) → :class:`SweepSpec`.
+
+    Variants that are not LVSPC's must be baselines of ``registry`` (default: the installed plugins).
+    """
     data = load_sweep_file(file) if file is not None else {}
     given = {k: v for k, v in options.items() if v is not None}
     run_overrides = given.pop("run", None)
@@ -169,9 +181,25 @@ def make_spec(file: str | Path | None = None, **options: Any) -> SweepSpec:
             raise ConfigError("  give either tasks or both model and env")
         data["tasks"] = [(model or "cartpole", env or "tether")]
     try:
-        return SweepSpec.model_validate(data)
+        spec = SweepSpec.model_validate(data)
     except ValidationError as exc:
         raise ConfigError(_format_validation(exc)) from None
+    if _baseline_variants(spec):
+        from lvspc_core.baseline import split_variant
+        from lvspc_core.plugins import load_plugins
+
+        installed = (registry or load_plugins(strict=False)).names("baseline")
+        missing = [v for v in _baseline_variants(spec) if split_variant(v)[0] not in installed]
+        if missing:
+            raise ConfigError(
+                f"  variants = {missing}: neither LVSPC variants {list(VARIANT_NAMES)} nor installed baselines "
+                f"{installed or '(none: install lvspc-baselines)'}"
+            )
+    return spec
+
+
+def _baseline_variants(spec: SweepSpec) -> list[str]:
+    return [v for v in spec.variants if v not in VARIANT_NAMES]
 
 
 # ----------------------------------------------------------------------------------------------- plan
@@ -185,7 +213,7 @@ class PlannedRun:
     env: str
     variant: str
     seed: int
-    config: RunConfig
+    config: RunConfig | BaselineRunConfig
     out: Path
 
     @property
@@ -193,18 +221,45 @@ class PlannedRun:
         return f"{self.model}/{self.env} {self.variant} seed {self.seed}"
 
 
-def plan(spec: SweepSpec, out: Path) -> list[PlannedRun]:
-    """Every run of the grid, in task → variant → seed order, each with its resolved config."""
+def plan(spec: SweepSpec, out: Path, registry: Any = None) -> list[PlannedRun]:
+    """Every run of the grid, in task → variant → seed order, each with its resolved config.
+
+    A baseline's cell (``registry`` has it) runs ``lvspc baseline`` with the sweep's preset, the task's env (and
+    model, pre-trained on with ``-pretrained``), and the ``[run]`` values the harness shares with LVSPC
+    (episodes, eval_every, eval_tasks, max_steps, device); the rest of ``[run]`` configures LVSPC only.
+    """
     runs = []
     for model, env in spec.tasks:
         base = Path(out) if len(spec.tasks) == 1 else Path(out) / f"{model}-{env}"
         for variant in spec.variants:
             for seed in spec.seeds:
-                # A deep copy: resolving merges dotted keys into nested tables in place.
-                overrides = {**copy.deepcopy(spec.run), "model": model, "env": env, "variant": variant, "seed": seed}
-                config = resolve_config(preset=spec.preset, overrides=overrides)
+                if variant in VARIANT_NAMES:
+                    # A deep copy: resolving merges dotted keys into nested tables in place.
+                    overrides = {**copy.deepcopy(spec.run), "model": model, "env": env, "variant": variant, "seed": seed}
+                    config: RunConfig | BaselineRunConfig = resolve_config(preset=spec.preset, overrides=overrides)
+                else:
+                    config = _baseline_config(spec, registry, variant, model, env, seed)
                 runs.append(PlannedRun(model, env, variant, seed, config, base / variant / f"seed-{seed}"))
     return runs
+
+
+def _baseline_config(spec: SweepSpec, registry: Any, variant: str, model: str, env: str, seed: int) -> BaselineRunConfig:
+    from lvspc_core.baseline import HARNESS_KEYS, resolve_baseline_config, split_variant
+
+    if registry is None:
+        raise SweepError(f"variant {variant!r} is a baseline: planning it needs the plugin registry")
+    algo, pretrained = split_variant(variant)
+    return resolve_baseline_config(
+        registry,
+        algo=algo,
+        env=env,
+        model=model,
+        pretrain_on=model if pretrained else None,
+        preset=spec.preset,
+        seed=seed,
+        device=spec.run.get("device", "auto"),
+        overrides={k: v for k, v in spec.run.items() if k in HARNESS_KEYS},
+    )
 
 
 def run_status(run: PlannedRun) -> Literal["done", "partial", "new"]:
@@ -287,6 +342,7 @@ def execute_run(
     """
     import torch
 
+    from lvspc_core.baseline import BaselineRunConfig, is_baseline_config, run_baseline
     from lvspc_core.runner import run
 
     if _parent_gone():  # a queued run never starts once the sweep that queued it is gone
@@ -298,9 +354,10 @@ def execute_run(
     log.parent.mkdir(parents=True, exist_ok=True)
     with open(log, "a", buffering=1) as fh, contextlib.redirect_stdout(fh), contextlib.redirect_stderr(fh):
         print(f"--- {'resuming' if resume else 'starting'} (pid {os.getpid()}, {threads or torch.get_num_threads()} threads)")
-        planned = RunConfig.model_validate(dict(config))
+        baseline = is_baseline_config(config)
+        planned = (BaselineRunConfig if baseline else RunConfig).model_validate(dict(config))
         # Another sweep on the same --out may have finished or started this run since it was planned.
-        now = run_status(PlannedRun(planned.model, planned.env, planned.variant, planned.seed, planned, Path(out)))
+        now = run_status(PlannedRun(planned.model or "", planned.env, planned.variant, planned.seed, planned, Path(out)))
         if now == "done":
             print("--- finished by another process since it was planned: nothing to do")
             return json.loads(RunDirectory(Path(out)).summary.read_text())
@@ -308,7 +365,8 @@ def execute_run(
         # A resumed run keeps its stored configuration except where the sweep may differ (run_status checked
         # the rest): a perception_checkpoint or device given now is the one used.
         free = {k: v for k, v in config_to_dict(planned).items() if k in RESUME_FREE_FIELDS} if resume else None
-        return run(planned, Path(out), registry, resume=resume, progress=True, resume_overrides=free)
+        entry = run_baseline if baseline else run
+        return entry(planned, Path(out), registry, resume=resume, progress=True, resume_overrides=free)  # type: ignore[operator, arg-type]
 
 
 def prepare_perception(runs: Sequence[PlannedRun], registry: Any, log: Callable[[str], None]) -> None:
@@ -318,6 +376,8 @@ def prepare_perception(runs: Sequence[PlannedRun], registry: Any, log: Callable[
 
     seen: set[tuple[str, str, str | None]] = set()
     for r in runs:
+        if not isinstance(r.config, RunConfig):  # a baseline learns from pixels: no ensemble to train
+            continue
         pairing = registry.pairing(r.model, r.env)
         key = (perception_key(pairing, r.config), str(r.config.cache_dir), r.config.perception_checkpoint)
         if key in seen:
@@ -388,7 +448,8 @@ def run_sweep(
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    runs = plan(spec, out)
+    registry = _load_registry(registry_factory) if _baseline_variants(spec) else None
+    runs = plan(spec, out, registry)
     statuses = {r.out: run_status(r) for r in runs}
     outcomes: dict[Path, RunOutcome] = {
         r.out: RunOutcome(r, "skipped") for r in runs if statuses[r.out] == "done"
@@ -397,7 +458,7 @@ def run_sweep(
     todo = [r for r in runs if statuses[r.out] != "done"]
     log(f"sweep {out}: {len(runs)} runs, {len(runs) - len(todo)} finished, {len(todo)} to run on {spec.backend}")
     if todo:
-        prepare_perception(todo, _load_registry(registry_factory), log)
+        prepare_perception(todo, registry or _load_registry(registry_factory), log)
         execute = _execute_ray if spec.backend == "ray" else _execute_local
         try:
             with _sigterm_as_interrupt():

@@ -292,3 +292,45 @@ def test_cli_runs_resumes_and_refuses_another_config(monkeypatch: pytest.MonkeyP
     assert code == 2 and "episodes: 1 (stored) vs 2 (given)" in err
     code, stdout, _ = _cli(monkeypatch, capsys, "--out", out, "--resume", "--no-progress")
     assert code == 0 and json.loads(stdout[: stdout.rindex("}") + 1])["episodes"] == 1
+
+
+# ----------------------------------------------------------------------------------------------- sweep + report
+
+
+def test_a_sweep_mixes_lvspc_and_baselines_and_the_report_draws_them_on_a_log_axis(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import matplotlib.axes
+
+    from _toy_run import toy_sweep_spec
+    from lvspc_core.report import report
+    from lvspc_core.sweep import make_spec, plan, run_sweep
+
+    with pytest.raises(ConfigError, match=r"variants = \['curl'\]: neither LVSPC variants .* nor installed baselines \['tiny'\]"):
+        make_spec(model=TOY_MODEL, env=TOY_ENV, variants=["full", "curl"], registry=baseline_registry())
+    variants = ["no-gp", TINY, f"{TINY}-pretrained"]
+    spec = toy_sweep_spec(tmp_path / "cache", variants=variants, seeds="0", registry=baseline_registry())
+    out = tmp_path / "sweep"
+    planned = {r.variant: r.config for r in plan(spec, out, baseline_registry())}
+    assert planned[TINY].episodes == planned["no-gp"].episodes == 2  # [run] values the harness shares
+    assert (planned[TINY].eval_tasks, planned[TINY].max_steps) == (1, TOY_RUN["max_steps"])
+    assert (planned[f"{TINY}-pretrained"].pretrain_on, planned[f"{TINY}-pretrained"].pretrain_episodes) == (TOY_MODEL, 1)
+
+    result = run_sweep(spec, out, registry_factory="test_baseline_harness:baseline_registry", log=lambda _: None)
+    assert result.ok, [o.error for o in result.outcomes]
+    for variant in variants:
+        metrics = read_lines(out / variant / "seed-0" / "metrics.jsonl")
+        assert [m["episode"] for m in metrics] == [1, 2]
+    assert json.loads((out / TINY / "seed-0" / "config.json").read_text())["algo"] == TINY
+    assert len(read_lines(out / f"{TINY}-pretrained" / "seed-0" / PRETRAIN_FILE)) == 1
+    again = run_sweep(spec, out, registry_factory="test_baseline_harness:baseline_registry", log=lambda _: None)
+    assert [o.status for o in again.outcomes] == ["skipped"] * 3
+
+    scales: list[str] = []
+    real = matplotlib.axes.Axes.set_xscale
+    monkeypatch.setattr(matplotlib.axes.Axes, "set_xscale", lambda ax, value, **kw: (scales.append(value), real(ax, value, **kw)))
+    files = report(out, video=False)
+    text = files.markdown.read_text()
+    assert f"| episodes | no-gp | {TINY} | {TINY}-pretrained |" in text
+    assert "| first mean ≥ 0.90 |" in text and "| best mean |" in text
+    assert scales == ["symlog"] and files.plot.exists()
+    lvspc_only = report(out / "no-gp" / "seed-0", video=False)
+    assert scales == ["symlog"] and lvspc_only.plot.exists()  # LVSPC alone keeps the linear axis
