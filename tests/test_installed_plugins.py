@@ -2,19 +2,45 @@
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+
 from lvspc_core.plugins import load_plugins
+
+SIMULATORS = ("mujoco", "pybullet", "pybullet_data")
 
 
 def test_repository_plugins_load_strictly_and_pair() -> None:
     registry = load_plugins(strict=True)
     assert registry.failures == []
     assert {"cartpole", "rigid_link"} <= set(registry.names("model"))
-    assert {"tether", "rope"} <= set(registry.names("env"))
+    assert {"tether-v1", "rope-v0"} <= set(registry.names("env"))
     tether = registry.pairing("cartpole", "tether")
+    assert tether.env.id == "tether-v1"  # the bare name is the latest version
     assert tether.renderer.camera == tether.env.camera == "tether/front"
     assert tether.cost.beta_max == 2.0
-    rope = registry.pairing("rigid_link", "rope")
+    rope = registry.pairing("rigid_link", "rope-v0")
     assert rope.renderer.image_spec == rope.env.image_spec
     assert rope.model.parameter_dim == 0 and rope.cost.beta_max == 30.0  # the paper's 1000 in metres (lvspc_rope/cost.py)
     versions = registry.versions()
     assert {"lvspc-cartpole", "lvspc-tether", "lvspc-rigid-link", "lvspc-rope"} <= set(versions)
+
+
+LIST_AND_REPORT = f"""
+import sys
+from lvspc_core.cli import main
+code = main(["plugins", "--json"])
+print("SIMULATORS", sorted(m for m in sys.modules if m.split(".")[0] in {SIMULATORS!r}), file=sys.stderr)
+sys.exit(code)
+"""
+
+
+def test_listing_plugins_imports_no_simulator_and_prints_no_banner() -> None:
+    """Env factories are ``"module:attr"`` strings, so the envs' MuJoCo and PyBullet modules stay unimported."""
+    done = subprocess.run([sys.executable, "-c", LIST_AND_REPORT], capture_output=True, text=True, timeout=300, check=True)
+    listed = json.loads(done.stdout)
+    envs = {c["name"] for c in listed["components"] if c["kind"] == "env"}
+    assert {"tether", "rope", "rope_armless_deep"} <= envs and listed["failures"] == []
+    assert "SIMULATORS []" in done.stderr.splitlines()
+    assert "pybullet build time" not in done.stdout + done.stderr
