@@ -1,0 +1,24 @@
+"""The task cost of ``cartpole_gusty``: the tether task's cost without its two tether-only allowances.
+
+:class:`lvspc_tether.costs.CartpoleTetherCost` prices a pole within ``COLLISION_MARGIN`` (0.1 m) of the target
+and a pole that would push its mass (``slack``), both standing for what a straight pole does not model of a
+bending, folding tether. Here the true system *is* the straight pole, so both are off (margin 0, slack weight
+0); every other term, β·‖σᶻ_pos‖ included, is the tether task's. With them on, true-state MPPI that steers
+clear of the band (``python -m lvspc_gusty.true_state --controllers avoid``) mostly ran out of time instead of
+reaching the target (docs/learning-envs.md).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import torch
+
+from lvspc_tether.costs import CartpoleTetherCost
+from lvspc_tether.tasks import Task
+
+
+def gusty_cost(task: Mapping[str, Any], device: torch.device | str, dtype: torch.dtype) -> CartpoleTetherCost:
+    """The ``cartpole_gusty/cartpole`` cost of one task (its ``cart_x`` is the env's business, not the cost's)."""
+    return CartpoleTetherCost(Task.from_dict(task), device, dtype, margin=0.0, slack_weight=0.0)
