@@ -93,7 +93,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": CurlConfig().model_dump(),
     "quick": CurlConfig(action_repeat=4, batch_size=128, replay_capacity=20_000, init_steps=250).model_dump(),
     "smoke": CurlConfig(
-        action_repeat=2, batch_size=16, replay_capacity=2_000, init_steps=50, hidden_dim=64
+        action_repeat=2, batch_size=16, replay_capacity=2_000, init_steps=10, hidden_dim=64
     ).model_dump(),
 }
 
