@@ -1,4 +1,4 @@
-"""lvspc hook implementations: the ``tether`` env and its ``tether/cartpole`` task cost."""
+"""lvspc hook implementations: the ``tether`` and ``tether_heavy`` envs and their task costs for ``cartpole``."""
 
 from __future__ import annotations
 
@@ -7,7 +7,11 @@ from lvspc_core.specs import EnvSpec, TaskCostSpec
 
 from lvspc_tether import geometry as g
 from lvspc_tether.costs import CartpoleTetherCost
-from lvspc_tether.env import TetherEnv
+
+#: ``tether`` is version 1: lvspc-tether 0.2.0-0.4.0 changed its task cost (the collision margin, the slack
+#: and end-stop terms), so results from before are not those of this task. Its env is named by a string, so
+#: registering it does not import MuJoCo.
+TETHER_VERSION = 1
 
 
 @hookimpl
@@ -19,12 +23,22 @@ def lvspc_register_envs() -> list[EnvSpec]:
             image_spec=g.IMAGE_SPEC,
             control_dim=1,
             max_steps=g.MAX_STEPS,
-            factory=TetherEnv,
+            factory="lvspc_tether.env:TetherEnv",
+            version=TETHER_VERSION,
             description=(
                 "MuJoCo tethered mass: a 1 m chain of 10 links with a 0.5 kg mass, swung by a slider "
                 "(u in [-1, 1] -> 20 N); bring the mass into a random target without the tether touching it"
             ),
-        )
+        ),
+        EnvSpec(
+            name="tether_heavy",
+            camera=g.CAMERA,
+            image_spec=g.IMAGE_SPEC,
+            control_dim=1,
+            max_steps=g.MAX_STEPS,
+            factory="lvspc_tether.heavy:HeavyTetherEnv",
+            description="the tether task with a 1 kg mass on a 2 kg slider (twice the cart-pole's nominal rho)",
+        ),
     ]
 
 
@@ -40,5 +54,13 @@ def lvspc_register_costs() -> list[TaskCostSpec]:
             description=(
                 "delta_g*dist(mass, goal) + OffScreen + 10*pole-touched-target (memory) + beta*||sigma_pos||"
             ),
-        )
+        ),
+        TaskCostSpec(
+            env="tether_heavy",
+            model="cartpole",
+            factory=CartpoleTetherCost.from_task,
+            beta_max=g.BETA_MAX,
+            temperature=g.MPPI_TEMPERATURE,
+            description="the tether/cartpole cost, unchanged (same tasks, geometry and units)",
+        ),
     ]

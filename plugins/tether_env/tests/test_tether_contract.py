@@ -13,26 +13,27 @@ from lvspc_core.testing import BoundCheck, Subject, check_plugin, parametrize_wi
 
 from lvspc_tether import plugin
 
-ENV = plugin.lvspc_register_envs()[0]
-COST = plugin.lvspc_register_costs()[0]
+ENVS = plugin.lvspc_register_envs()
+COSTS = plugin.lvspc_register_costs()
+ENV_BY_NAME = {env.name: env for env in ENVS}
 _INSTALLED = load_plugins()
 CARTPOLE = _INSTALLED.model("cartpole") if "cartpole" in _INSTALLED.names("model") else None
 
 
-@parametrize_with_checks([ENV])
+@parametrize_with_checks(ENVS)
 def test_env_contract(subject: Subject, check: BoundCheck) -> None:
     check(subject)
 
 
 @pytest.mark.skipif(CARTPOLE is None, reason="the cost's model 'cartpole' (lvspc-cartpole) is not installed")
-@parametrize_with_checks([(COST, CARTPOLE, ENV)] if CARTPOLE is not None else [])
+@parametrize_with_checks([(cost, CARTPOLE, ENV_BY_NAME[cost.env]) for cost in COSTS] if CARTPOLE is not None else [])
 def test_cost_contract(subject: Subject, check: BoundCheck) -> None:
     check(subject)
 
 
 def test_plugin_registers_through_the_hooks() -> None:
-    """The entry-point module registers exactly the env and the tether/cartpole cost."""
+    """The entry-point module registers exactly the two envs and their cartpole costs."""
     results = check_plugin(plugin, registry=_INSTALLED, select="check_env_test_tasks")
-    assert [r.component for r in results] == ["tether"]
+    assert [r.component for r in results] == ["tether", "tether_heavy"]
     assert not [r.line() for r in results if r.failed]
-    assert (COST.env, COST.model, COST.beta_max) == ("tether", "cartpole", 2.0)
+    assert [(c.env, c.model, c.beta_max) for c in COSTS] == [("tether", "cartpole", 2.0), ("tether_heavy", "cartpole", 2.0)]
