@@ -44,7 +44,8 @@ def test_every_installed_env_and_its_simple_systems_are_registered() -> None:
     expected = {env_id(registry.env(n)) for n in registry.names("env")}
     expected |= {simple_env_id(c.spec.model, registry.env(c.spec.env)) for c in registry.components["cost"].values()}
     assert set(INSTALLED) == expected
-    assert "lvspc/tether-v0" in INSTALLED and "lvspc/simple-cartpole-tether-v0" in INSTALLED
+    tether = registry.env("tether")
+    assert {f"lvspc/tether-v{tether.version}", f"lvspc/simple-cartpole-tether-v{tether.version}"} <= set(INSTALLED)
 
 
 @pytest.mark.parametrize("gym_id", INSTALLED)
@@ -137,13 +138,16 @@ def test_simple_system_ends_at_the_goal(toy_registry: Registry) -> None:
 
 
 def test_gymnasium_makes_an_lvspc_env_without_importing_lvspc() -> None:
+    from lvspc_core.plugins import load_plugins
+
+    tether = env_id(load_plugins(strict=False).env("tether"))
     script = (
         "import sys, gymnasium\n"
         "assert not any(m.startswith('lvspc') for m in sys.modules)\n"
-        "env = gymnasium.make('lvspc_core.gym:lvspc/tether-v0')\n"
+        f"env = gymnasium.make('lvspc_core.gym:{tether}')\n"
         "obs, info = env.reset(seed=0)\n"
         "print(env.spec.id, env.spec.max_episode_steps, obs.shape, obs.dtype, 'env_cost' in info)\n"
     )
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert out.stdout.strip().splitlines()[-1] == "lvspc/tether-v0 100 (1, 64, 64) uint8 True"
+    assert out.stdout.strip().splitlines()[-1] == f"{tether} 100 (1, 64, 64) uint8 True"
