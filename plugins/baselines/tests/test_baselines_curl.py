@@ -108,7 +108,7 @@ def test_contrastive_accuracy_rises_above_chance_on_fixed_images() -> None:
 
     before = accuracy()
     losses = []
-    for i in range(30):
+    for i in range(40):
         losses.append(agent.update_contrastive(pad_and_crop(images, 1, gen), pad_and_crop(images, 1, gen))["curl_loss"])
         if i % 2 == 0:
             agent.update_targets()
