@@ -185,7 +185,9 @@ def combine_gaussians(means: Tensor, variances: Tensor) -> tuple[Tensor, Tensor]
 # --------------------------------------------------------------------------------------------- member form
 
 
-def _conv_stack(in_channels: int, channels: Sequence[int]) -> nn.Sequential:
+def conv_stack(in_channels: int, channels: Sequence[int]) -> nn.Sequential:
+    """The member's convolutional trunk (3x3, stride 2, ReLU per layer); public so that baselines encode images
+    with the same architecture as one ensemble member, as the paper compares them."""
     layers: list[nn.Module] = []
     for c in channels:
         layers += [nn.Conv2d(in_channels, c, 3, stride=2, padding=1), nn.ReLU()]
@@ -199,7 +201,7 @@ class Member(nn.Module):
     def __init__(self, arch: Architecture) -> None:
         super().__init__()
         self.arch = arch
-        self.convs = nn.ModuleList(_conv_stack(c, arch.conv_channels) for c in arch.streams)
+        self.convs = nn.ModuleList(conv_stack(c, arch.conv_channels) for c in arch.streams)
         self.stream_fc = nn.ModuleList(nn.Linear(arch.flat_features, arch.stream_width) for _ in arch.streams)
         self.merge = (
             nn.Linear(arch.stream_width * len(arch.streams), arch.merge_hidden) if arch.multi_stream else None

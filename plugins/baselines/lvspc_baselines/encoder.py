@@ -15,7 +15,7 @@ import torch
 from torch import Tensor, nn
 
 from lvspc_core.config import PerceptionConfig
-from lvspc_core.perception.ensemble import _conv_stack
+from lvspc_core.perception.ensemble import conv_stack
 
 #: The ensemble member's conv widths (the lvspc default the paper's CNN uses).
 CONV_CHANNELS: tuple[int, ...] = tuple(PerceptionConfig().conv_channels)
@@ -26,7 +26,7 @@ class ConvTrunk(nn.Module):
 
     def __init__(self, in_channels: int, height: int, width: int, channels: Sequence[int] = CONV_CHANNELS) -> None:
         super().__init__()
-        self.convs = _conv_stack(in_channels, channels)
+        self.convs = conv_stack(in_channels, channels)
         with torch.no_grad():
             sizes = [(height, width)]
             x = torch.zeros(1, in_channels, height, width)
