@@ -84,13 +84,14 @@ class GustyEnv:
     image_spec = g.IMAGE_SPEC
     action_low = np.array([-1.0])
     action_high = np.array([1.0])
-    #: The band and its force, for diagnostics that draw it: world x range, y range (m), force (N, + = right).
-    band = {"x": g.BAND_X, "y": g.BAND_Y, "force": g.GUST_FORCE}
-
-    def __init__(self, max_steps: int = g.MAX_STEPS) -> None:
+    def __init__(self, max_steps: int = g.MAX_STEPS, gust_force: float = g.GUST_FORCE) -> None:
+        """``gust_force=0`` gives the calm cart-pole (the same tasks without the gust), for reference runs."""
         if max_steps < 1:
             raise ValueError(f"max_steps must be >= 1, got {max_steps}")
         self.max_steps = max_steps
+        self.gust_force = float(gust_force)
+        #: The band and its force, for diagnostics that draw it: world x range, y range (m), force (N, + = right).
+        self.band = {"x": g.BAND_X, "y": g.BAND_Y, "force": self.gust_force}
         self._renderer = CartPoleRenderer()
         self._appearance = {key: value.copy() for key, value in APPEARANCE.items()}
         self._rng = np.random.default_rng()
@@ -138,7 +139,7 @@ class GustyEnv:
         u = float(np.clip(a[0], -1.0, 1.0))
         events = {name: False for name in EVENT_NAMES}
         for _ in range(dynamics.SUBSTEPS):
-            self._z = dynamics.substep(self._z, u)
+            self._z = dynamics.substep(self._z, u, self.gust_force)
             events[IN_GUST] |= bool(dynamics.in_band(self._z[1], self._z[2]))
             now = self._events()
             if any(now[name] for name in FAILURES) or now["goal_reached"]:

@@ -7,14 +7,15 @@ is ``sigma`` inside the gust band and 0 outside. So it separates what the env as
 delivers:
 
 * ``nominal``: nominal ρ, no σ (``no-gp`` with perfect perception and a sysid that keeps ρ);
-* ``oracle``: σ = the gust's own one-step position error (:data:`IDEAL_SIGMA`, what a perfect zero-mean GP
-  would learn), priced at β (``--beta``, default the cost's β_max): ``full`` at its best;
+* ``oracle``: σ = the gust's own one-step position error (:func:`gust_step_error`, what a perfect zero-mean
+  GP would learn), priced at β (``--beta``, default the cost's β_max): ``full`` at its best;
 * ``avoid``: σ = 1 m per entry in the band, a band the planner all but refuses to enter: is there a path
   around it?
 * ``rho``: no σ, the simple model at ``--rho`` (e.g. the true-equivalent ρ of ``tether_heavy``).
 
     ./dev python -m lvspc_gusty.true_state --env cartpole_gusty --controllers nominal,oracle,avoid
     ./dev python -m lvspc_gusty.true_state --env tether_heavy --controllers nominal,rho --rho 2.06,1.04,0
+    ./dev python -m lvspc_gusty.true_state --calm --controllers nominal     # the same tasks without the gust
 """
 
 from __future__ import annotations
@@ -35,9 +36,6 @@ from lvspc_core.symbolic import SymbolicDynamics
 
 from lvspc_gusty import dynamics
 
-#: Median norm of the gust's one-step error on (x_cart, x_mass, y_mass) over in-band states (m; x_mass
-#: dominates): the σ a zero-mean GP would have to learn there. Measured by :func:`gust_step_error`.
-IDEAL_SIGMA = 0.029
 #: σ per position entry of the ``avoid`` controller (m).
 AVOID_SIGMA = 1.0
 POSITIONS = 3
@@ -92,12 +90,15 @@ def cartpole_state(info: Mapping[str, Any]) -> np.ndarray:
     return np.array([cart[0], mass[0], mass[1], info["cart_velocity"], omega])
 
 
-def run_tasks(env_name: str, rho: np.ndarray, sigma: float, beta: float, seed: int) -> list[dict[str, Any]]:
-    """One episode per test task (the runner's evaluation reset seeds); outcome, steps and in-gust steps."""
+def run_tasks(
+    env_name: str, rho: np.ndarray, sigma: float, beta: float, seed: int, calm: bool = False
+) -> list[dict[str, Any]]:
+    """One episode per test task (the runner's evaluation reset seeds); outcome, steps and in-gust steps.
+    ``calm``: ``cartpole_gusty`` without its gust (the same tasks, for reference)."""
     registry = load_plugins()
     model = registry.model("cartpole")
     spec = registry.cost(env_name, "cartpole")
-    env = registry.env(env_name).factory()
+    env = registry.env(env_name).factory(gust_force=0.0) if calm else registry.env(env_name).factory()
     dyn = SymbolicDynamics.from_model(model)
     rho_t = torch.as_tensor(rho, dtype=torch.float32)
     transition = BandSigma(sigma) if sigma > 0 else None
@@ -133,6 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--beta", type=float, default=None, help="β of oracle/avoid (default: the cost's β_max)")
     p.add_argument("--rho", default=None, help="ρ of the 'rho' controller, comma-separated")
     p.add_argument("--seeds", default="0", help="MPPI seeds, comma-separated")
+    p.add_argument("--calm", action="store_true", help="cartpole_gusty without the gust (reference)")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
     registry = load_plugins()
@@ -140,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     beta = args.beta if args.beta is not None else registry.cost(args.env, "cartpole").beta_max
     settings = {
         "nominal": (nominal, 0.0),
-        "oracle": (nominal, IDEAL_SIGMA),
+        "oracle": (nominal, gust_step_error() if "oracle" in args.controllers else 0.0),
         "avoid": (nominal, AVOID_SIGMA * np.sqrt(POSITIONS)),
         "rho": (np.array([float(v) for v in args.rho.split(",")]) if args.rho else nominal, 0.0),
     }
@@ -148,12 +150,12 @@ def main(argv: list[str] | None = None) -> int:
         rho, sigma = settings[name]
         for seed in (int(s) for s in args.seeds.split(",")):
             start = time.perf_counter()
-            rows = run_tasks(args.env, rho, sigma, beta, seed)
+            rows = run_tasks(args.env, rho, sigma, beta, seed, args.calm)
             wins = sum(r["outcome"] == "goal" for r in rows)
             gusts = sum(r["in_gust_steps"] for r in rows)
             fails = sorted({r["outcome"] for r in rows} - {"goal"})
             print(
-                f"{args.env} {name} (rho={np.round(rho, 3).tolist()}, sigma={sigma:.3g}, beta={beta:g}) seed {seed}: "
+                f"{args.env}{' (calm)' if args.calm else ''} {name} (rho={np.round(rho, 3).tolist()}, sigma={sigma:.3g}, beta={beta:g}) seed {seed}: "
                 f"{wins}/{len(rows)} reached, {gusts} in-gust steps, failures {fails}, "
                 f"{time.perf_counter() - start:.0f} s",
                 flush=True,

@@ -58,6 +58,15 @@ def test_inside_the_band_the_gust_pushes_the_mass_right(env: GustyEnv) -> None:
     assert abs(error[0]) < 2e-3  # the cart hardly feels a push at right angles to a hanging pole
 
 
+def test_without_the_gust_the_band_is_the_simple_model_too() -> None:
+    calm = GustyEnv(gust_force=0.0)
+    _, info = calm.reset(seed=3, options={"task": IN_BAND})
+    z = info["true_state"]
+    info = calm.step([0.0])[4]
+    assert info["events"]["in_gust"] and calm.band["force"] == 0.0
+    assert np.allclose(info["true_state"], _simple_model_step(z, 0.0), atol=1e-6)
+
+
 def test_the_kick_is_the_impulse_through_the_cart_poles_mass_matrix() -> None:
     """Against M(θ) Δq̇ = (J, J L cos θ), solved numerically, at a tilted pole."""
     length, theta, impulse = 0.9, 0.6, 0.3
