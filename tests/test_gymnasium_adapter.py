@@ -132,13 +132,13 @@ def invpend(tmp_path_factory: pytest.TempPathFactory) -> Any:
         (root / path).parent.mkdir(parents=True, exist_ok=True)
         (root / path).write_text(body)
         (root / path).with_name("__init__.py").touch()
-    sys.path.insert(0, str(root))
-    try:
-        yield importlib.import_module("lvspc_invpend.plugin")
-    finally:
-        sys.path.remove(str(root))
-        for name in [n for n in sys.modules if n.startswith("lvspc_invpend")]:
-            del sys.modules[name]
+    with pytest.MonkeyPatch.context() as patch:  # module-scoped, so not the function-scoped monkeypatch fixture
+        patch.syspath_prepend(str(root))
+        try:
+            yield importlib.import_module("lvspc_invpend.plugin")
+        finally:
+            for name in [n for n in sys.modules if n.startswith("lvspc_invpend")]:
+                del sys.modules[name]
 
 
 @pytest.mark.slow
