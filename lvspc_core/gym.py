@@ -86,11 +86,11 @@ class LvspcEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Start an episode; without a seed, the next one is drawn from the generator a seeded reset set."""
+        """Start an episode (``options`` go to the env as they are); without a seed, the next one is drawn from
+        the generator a seeded reset set."""
         super().reset(seed=seed)
         env_seed = seed if seed is not None else int(self.np_random.integers(2**31))
-        task = (options or {}).get("task")
-        obs, info = self.env.reset(seed=env_seed, options={"task": dict(task)} if task is not None else None)
+        obs, info = self.env.reset(seed=env_seed, options=dict(options) if options else None)
         self._steps = 0
         return to_uint8(obs, self.lvspc_spec.image_spec), info
 
