@@ -117,3 +117,19 @@ def test_the_command_line_runs_a_diagnostic_on_an_installed_plugins_run(run_dir:
     assert main(["diagnose", "ablation", str(run_dir), "--seeds", "0", "--settings", "nominal", "--tasks", "2"]) == 0
     out = capsys.readouterr().out
     assert "| run | final ρ | last | setting |" in out and "nominal" in out
+
+
+def test_sigma_map_is_the_gps_one_step_sigma_on_the_grid(finished: FinishedRun) -> None:
+    from lvspc_core.diagnostics.sigma_map import sigma_map
+
+    gp = finished.controller(0).gp
+    model = finished.pairing.model
+    m = sigma_map(gp, model.state_names, model.observation_dim, model.control_dim, "x", "v", (-1.0, 1.0), (-0.5, 0.5), {}, [0.3], 5)
+    # The reference: gpytorch's own predictive variance (not the cached path MPPI and the map use) at each cell.
+    gx, gy = np.meshgrid(m.xs, m.ys)
+    z = torch.tensor(np.stack([gx.ravel(), gy.ravel()], 1), dtype=torch.float32)
+    sigma = gp.gpytorch_variance(z, torch.full((z.shape[0], 1), 0.3)).sqrt().numpy().reshape(5, 5, 2)
+    np.testing.assert_allclose(m.observed, sigma[..., 0], rtol=2e-3)
+    np.testing.assert_allclose(m.unobserved, sigma[..., 1], rtol=2e-3)
+    box = m.inside((-0.1, 0.6, -0.3, 0.3))
+    assert box.sum() == 2 * 3 and box[2, 3] and not box[0, 0]  # x ∈ {0, 0.5}, v ∈ {-0.25, 0, 0.25}
