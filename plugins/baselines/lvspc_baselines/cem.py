@@ -10,6 +10,7 @@ code plans in PlaNet's RSSM and, in the tests, with an env's true dynamics.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import torch
@@ -24,38 +25,34 @@ class ReturnModel(Protocol):
         ...
 
 
+@dataclass(frozen=True)
+class CemSettings:
+    """CEM's search effort, one value for the optimiser and the planner (PlaNet's config fields of these names)."""
+
+    horizon: int  # actions per sequence
+    candidates: int  # sequences drawn per iteration
+    iterations: int  # refits of the Gaussian
+    top_k: int  # elite sequences per refit
+
+
 def cem(
-    objective: Callable[[Tensor], Tensor],
-    horizon: int,
-    action_dim: int,
-    candidates: int,
-    iterations: int,
-    top_k: int,
-    generator: torch.Generator,
+    objective: Callable[[Tensor], Tensor], action_dim: int, settings: CemSettings, generator: torch.Generator
 ) -> Tensor:
     """The CEM mean ``[horizon, k]`` maximising ``objective`` (``[N, horizon, k] → [N]``) over ``[-1, 1]``."""
     device = generator.device
-    mean = torch.zeros(horizon, action_dim, device=device)
-    std = torch.ones(horizon, action_dim, device=device)
-    for _ in range(iterations):
-        noise = torch.randn(candidates, horizon, action_dim, generator=generator, device=device)
+    shape = (settings.horizon, action_dim)
+    mean = torch.zeros(shape, device=device)
+    std = torch.ones(shape, device=device)
+    for _ in range(settings.iterations):
+        noise = torch.randn(settings.candidates, *shape, generator=generator, device=device)
         actions = (mean + std * noise).clamp(-1.0, 1.0)
-        elite = actions[objective(actions).topk(top_k).indices]
+        elite = actions[objective(actions).topk(settings.top_k).indices]
         mean, std = elite.mean(0), elite.std(0, unbiased=False)
     return mean
 
 
-def plan(
-    model: ReturnModel,
-    state: Any,
-    horizon: int,
-    action_dim: int,
-    candidates: int,
-    iterations: int,
-    top_k: int,
-    generator: torch.Generator,
-) -> Tensor:
+def plan(model: ReturnModel, state: Any, action_dim: int, settings: CemSettings, generator: torch.Generator) -> Tensor:
     """PlaNet's planner: the first action ``[k]`` of CEM's plan under ``model`` from ``state``."""
     with torch.no_grad():
         objective = lambda actions: model.imagine_returns(state, actions)  # noqa: E731
-        return cem(objective, horizon, action_dim, candidates, iterations, top_k, generator)[0]
+        return cem(objective, action_dim, settings, generator)[0]

@@ -27,7 +27,7 @@ from torch import nn
 from lvspc_core.specs import BaselineContext
 
 from lvspc_baselines.agent import PixelAgent, validated
-from lvspc_baselines.cem import plan
+from lvspc_baselines.cem import CemSettings, plan
 from lvspc_baselines.encoder import CONV_CHANNELS
 from lvspc_baselines.rssm import LatentState, WorldModel, preprocess
 
@@ -111,6 +111,7 @@ class PlanetAgent(PixelAgent):
         self.model.to(self.device)
         self.optimiser = torch.optim.Adam(self.model.parameters(), cfg.lr, eps=cfg.adam_eps)
         self._belief = self.model.initial(1)
+        self.cem = CemSettings(cfg.horizon, cfg.candidates, cfg.iterations, cfg.top_k)
 
     # ----------------------------------------------------------------------------------------- acting
 
@@ -130,10 +131,7 @@ class PlanetAgent(PixelAgent):
         cfg = self.cfg
         if explore and self.episodes < cfg.seed_episodes:
             return self._random_action()
-        action = plan(
-            self.model, self._belief, cfg.horizon, self.action_dim, cfg.candidates, cfg.iterations, cfg.top_k,
-            self.generator,
-        )
+        action = plan(self.model, self._belief, self.action_dim, self.cem, self.generator)
         if explore:
             noise = torch.randn(action.shape, generator=self.generator, device=self.device)
             action = action + cfg.exploration_noise * noise

@@ -13,7 +13,7 @@ from baselines_toys import STEP, DotEnv, DotReturns, context, draw, drive, one_t
 from lvspc_core.safe_io import load_tree, save_tree
 from lvspc_core.specs import BaselineAgent
 
-from lvspc_baselines.cem import cem, plan
+from lvspc_baselines.cem import CemSettings, cem, plan
 from lvspc_baselines.planet import PRESETS, PlanetAgent
 from lvspc_baselines.rssm import WorldModel, preprocess
 
@@ -25,7 +25,8 @@ def test_cem_finds_the_argmin_of_a_box_constrained_quadratic() -> None:
     centre = torch.tensor([[0.3, -0.7], [1.6, 0.0], [-0.2, -2.0]])  # two entries outside [-1, 1]
     weights = torch.tensor([[1.0, 3.0], [0.5, 2.0], [4.0, 1.0]])
     objective = lambda a: -(weights * (a - centre) ** 2).sum(dim=(1, 2))  # noqa: E731
-    best = cem(objective, horizon=3, action_dim=2, candidates=500, iterations=12, top_k=50, generator=gen)
+    settings = CemSettings(horizon=3, candidates=500, iterations=12, top_k=50)
+    best = cem(objective, action_dim=2, settings=settings, generator=gen)
     # a separable quadratic's minimiser over the box is the clipped unconstrained one
     torch.testing.assert_close(best, centre.clamp(-1.0, 1.0), rtol=0, atol=0.03)
 
@@ -36,7 +37,7 @@ def test_planner_with_the_true_model_beats_random_actions() -> None:
     obs, _ = env.reset()
     planned, done = 0.0, False
     while not done:
-        action = plan(DotReturns(env.goal), torch.tensor([env.x]), 5, 1, 100, 4, 10, gen)
+        action = plan(DotReturns(env.goal), torch.tensor([env.x]), 1, CemSettings(5, 100, 4, 10), gen)
         obs, reward, terminated, truncated, _ = env.step(action.numpy())
         planned += reward
         done = terminated or truncated
