@@ -38,6 +38,6 @@ def lvspc_register_costs() -> list[TaskCostSpec]:
             factory=gusty_cost,
             beta_max=tether.BETA_MAX,
             temperature=tether.MPPI_TEMPERATURE,
-            description="the tether/cartpole cost with collision margin 0 and no slack term (a rigid pole): beta*||sigma_pos||",
+            description="the tether/cartpole cost with collision margin 0 and no slack term (a rigid pole), and beta*||sigma|| over the whole state",
         )
     ]

@@ -94,8 +94,9 @@ def _exclusive_any(flags: torch.Tensor) -> torch.Tensor:
 class CartpoleTetherCost:
     """The tether task cost on cart-pole trajectories ``z [K, T, 5]`` (any leading shape ``[..., T, 5]``)."""
 
-    #: The uncertainty term reads the positions' σ only, so MPPI skips the GP's variance on the velocities.
-    sigma_entries = POSITION_ENTRIES
+    #: The uncertainty term reads the positions' σ only (by default), so MPPI skips the GP's variance on the
+    #: velocities; ``sigma_entries`` (constructor) chooses others.
+    sigma_entries: tuple[int, ...] = POSITION_ENTRIES
 
     def __init__(
         self,
@@ -106,6 +107,7 @@ class CartpoleTetherCost:
         slack_weight: float = g.SLACK_WEIGHT,
         slack_tension: float = g.SLACK_TENSION,
         stop_weight: float = g.STOP_WEIGHT,
+        sigma_entries: tuple[int, ...] = POSITION_ENTRIES,
     ):
         if not 0.0 <= margin < 2 * g.MASS_RADIUS - g.TETHER_RADIUS:
             raise ValueError(
@@ -116,6 +118,7 @@ class CartpoleTetherCost:
         self.device = torch.device(device)
         self.dtype = dtype
         self.goal = torch.tensor(task.goal, device=self.device, dtype=dtype)
+        self.sigma_entries = tuple(sigma_entries)
         self.radius = float(task.radius)
         self.margin = float(margin)
         if slack_weight < 0:
@@ -175,7 +178,7 @@ class CartpoleTetherCost:
         delta = self.goal_memory(z)
         touched = _so_far(self.collides(z)).to(z.dtype)
         off = (shapes.off_screen(mass) | shapes.off_screen(cart)).to(z.dtype)
-        std = sigma[..., list(POSITION_ENTRIES)]
+        std = sigma[..., list(self.sigma_entries)]
         return {
             "distance": delta * shapes.distance_to_goal(mass, self.goal),
             "off_screen": delta * (g.OFF_SCREEN_WEIGHT * off),
