@@ -19,14 +19,22 @@ from typing import Any, TypeVar
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ValidationError
+from pydantic import BaseModel, ConfigDict, ValidationError
 from torch import nn
 
 from lvspc_core.specs import BaselineContext
 
+from lvspc_baselines.encoder import CONV_CHANNELS
 from lvspc_baselines.replay import EpisodeReplay
 
-C = TypeVar("C", bound=BaseModel)
+
+class Hyperparameters(BaseModel):
+    """An agent's hyperparameters: strict (no "3" → 3 from ``--set``), frozen, and no unknown names."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+
+C = TypeVar("C", bound=Hyperparameters)
 
 
 def validated(config_type: type[C], hyperparameters: Mapping[str, Any], algorithm: str) -> C:
@@ -50,10 +58,12 @@ class PixelAgent(ABC):
     """Bookkeeping of one baseline agent; subclasses supply the networks, the policy and the updates."""
 
     algorithm: str
-    action_repeat: int
+    cfg: Hyperparameters
+    architecture_fields: tuple[str, ...]  # the hyperparameters that fix the networks' shapes
 
-    def __init__(self, ctx: BaselineContext, replay_capacity: int) -> None:
+    def __init__(self, ctx: BaselineContext, action_repeat: int, replay_capacity: int) -> None:
         self.ctx = ctx
+        self.action_repeat = action_repeat
         self.device = torch.device(ctx.device)
         self.frame_shape = tuple(int(v) for v in ctx.observation_shape)
         low = np.asarray(ctx.action_low, dtype=np.float32)
@@ -156,9 +166,14 @@ class PixelAgent(ABC):
     @abstractmethod
     def _optimisers(self) -> dict[str, torch.optim.Optimizer]: ...
 
-    @abstractmethod
     def _architecture(self) -> dict[str, Any]:
         """What fixes the networks' shapes (a checkpoint loads only into an agent with the same)."""
+        return {
+            "observation_shape": list(self.frame_shape),
+            "action_dim": self.action_dim,
+            "conv_channels": list(CONV_CHANNELS),
+            **{name: getattr(self.cfg, name) for name in self.architecture_fields},
+        }
 
     # ----------------------------------------------------------------------------------------- state
 

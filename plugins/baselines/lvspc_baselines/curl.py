@@ -50,19 +50,17 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 from torch import Tensor, nn
 
 from lvspc_core.specs import BaselineContext
 
-from lvspc_baselines.agent import PixelAgent, soft_update, validated
+from lvspc_baselines.agent import Hyperparameters, PixelAgent, soft_update, validated
 from lvspc_baselines.encoder import CONV_CHANNELS, ConvTrunk
 
 
-class CurlConfig(BaseModel):
+class CurlConfig(Hyperparameters):
     """CURL's hyperparameters; the defaults are the ``paper`` preset."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
     action_repeat: int = Field(8, ge=1, description="env steps per decision (CURL: 8 for cartpole)")
     frame_stack: int = Field(3, ge=1, description="frames stacked as the encoder's input channels")
@@ -210,12 +208,12 @@ class CurlAgent(PixelAgent):
     """CURL as a :class:`~lvspc_core.specs.BaselineAgent` (see the module docstring)."""
 
     algorithm = "curl"
+    architecture_fields = ("frame_stack", "latent_dim", "hidden_dim")
 
     def __init__(self, ctx: BaselineContext) -> None:
         cfg = validated(CurlConfig, ctx.hyperparameters, self.algorithm)
-        super().__init__(ctx, cfg.replay_capacity)
+        super().__init__(ctx, cfg.action_repeat, cfg.replay_capacity)
         self.cfg = cfg
-        self.action_repeat = cfg.action_repeat
         c, h, w = self.frame_shape
         k = self.action_dim
         with torch.random.fork_rng(devices=[]):
@@ -376,14 +374,4 @@ class CurlAgent(PixelAgent):
             "actor": self.actor_optimiser,
             "temperature": self.temperature_optimiser,
             "contrastive": self.contrastive_optimiser,
-        }
-
-    def _architecture(self) -> dict[str, Any]:
-        return {
-            "observation_shape": list(self.frame_shape),
-            "action_dim": self.action_dim,
-            "conv_channels": list(CONV_CHANNELS),
-            "frame_stack": self.cfg.frame_stack,
-            "latent_dim": self.cfg.latent_dim,
-            "hidden_dim": self.cfg.hidden_dim,
         }

@@ -21,21 +21,18 @@ from typing import Any, Self
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 from torch import nn
 
 from lvspc_core.specs import BaselineContext
 
-from lvspc_baselines.agent import PixelAgent, validated
+from lvspc_baselines.agent import Hyperparameters, PixelAgent, validated
 from lvspc_baselines.cem import CemSettings, plan
-from lvspc_baselines.encoder import CONV_CHANNELS
 from lvspc_baselines.rssm import LatentState, WorldModel, preprocess
 
 
-class PlanetConfig(BaseModel):
+class PlanetConfig(Hyperparameters):
     """PlaNet's hyperparameters; the defaults are the ``paper`` preset."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
     action_repeat: int = Field(8, ge=1, description="env steps per decision (PlaNet: 8 for cartpole)")
     deter_dim: int = Field(200, ge=1, description="GRU state units")
@@ -91,12 +88,12 @@ class PlanetAgent(PixelAgent):
     """PlaNet as a :class:`~lvspc_core.specs.BaselineAgent` (see the module docstring)."""
 
     algorithm = "planet"
+    architecture_fields = ("deter_dim", "stoch_dim", "hidden_dim")
 
     def __init__(self, ctx: BaselineContext) -> None:
         cfg = validated(PlanetConfig, ctx.hyperparameters, self.algorithm)
-        super().__init__(ctx, cfg.replay_capacity)
+        super().__init__(ctx, cfg.action_repeat, cfg.replay_capacity)
         self.cfg = cfg
-        self.action_repeat = cfg.action_repeat
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(ctx.seed)
             self.model = WorldModel(
@@ -178,13 +175,3 @@ class PlanetAgent(PixelAgent):
 
     def _optimisers(self) -> dict[str, torch.optim.Optimizer]:
         return {"model": self.optimiser}
-
-    def _architecture(self) -> dict[str, Any]:
-        return {
-            "observation_shape": list(self.frame_shape),
-            "action_dim": self.action_dim,
-            "conv_channels": list(CONV_CHANNELS),
-            "deter_dim": self.cfg.deter_dim,
-            "stoch_dim": self.cfg.stoch_dim,
-            "hidden_dim": self.cfg.hidden_dim,
-        }
