@@ -90,6 +90,19 @@ def _require_finite(what: str, step: int, *values: Any) -> None:
         raise EpisodeFailure(f"non-finite {what} at step {step}")
 
 
+def outcome(info: Mapping[str, Any], terminated: bool, truncated: bool) -> tuple[bool, str | None] | None:
+    """The episode rule every controller is judged by (LVSPC and the baselines alike): None while the episode
+    goes on, else (success, failure reason). The goal first, then a failure event, then the env's own end."""
+    if info["goal_reached"]:
+        return True, None
+    if info["failed"]:
+        return False, info.get("failure_reason") or "failed"
+    if terminated or truncated:
+        # Gymnasium: truncated = the env's own time limit; terminated without goal or failure = another end
+        return False, "time limit" if truncated and not terminated else "terminated by the environment"
+    return None
+
+
 def beta_for_episode(episode: int, beta_max: float, ramp_episodes: int) -> float:
     """β for training episode ``episode`` (1-based): 0 at the first, β_max from episode ``ramp_episodes`` on."""
     if ramp_episodes <= 1:
@@ -244,7 +257,7 @@ class Controller:
         """Algorithm 2: act until the goal, a failure, or the time limit; return the episode's data.
 
         Success is the first step whose ``info["goal_reached"]`` is true; ``failed``, the env's own
-        ``terminated``/``truncated`` or ``max_steps`` end it as a failure.
+        ``terminated``/``truncated`` or ``max_steps`` end it as a failure (:func:`outcome`).
         """
         started = time.perf_counter()
         observation, info = env.reset(seed=seed, options={"task": dict(task)} if task is not None else None)
@@ -271,15 +284,9 @@ class Controller:
             env_cost += float(info["env_cost"])
             for name, happened in info["events"].items():
                 events[name] = events.get(name, 0) + int(bool(happened))
-            if info["goal_reached"]:
-                success = True
-                break
-            if info["failed"]:
-                failure = info.get("failure_reason") or "failed"
-                break
-            if terminated or truncated:
-                # Gymnasium: truncated = the env's own time limit; terminated without goal or failure = another end
-                failure = "time limit" if truncated and not terminated else "terminated by the environment"
+            ended = outcome(info, terminated, truncated)
+            if ended is not None:
+                success, failure = ended
                 break
         steps = self._episode.step if self._episode is not None else 0
         self._episode = None

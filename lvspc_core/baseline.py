@@ -41,7 +41,7 @@ from lvspc_core.devices import resolve_device
 from lvspc_core.gym import LvspcEnv, SimpleSystemEnv
 from lvspc_core.plugins import Registry
 from lvspc_core.results import RunDirectory, atomic_write_json, plot_success
-from lvspc_core.algorithm import episode_seed, evaluation_seed
+from lvspc_core.algorithm import episode_seed, evaluation_seed, outcome
 from lvspc_core.recorder import global_rng_state, set_global_rng_state, seed_globals
 from lvspc_core.runner import RunError
 from lvspc_core.safe_io import load_tree, save_tree
@@ -251,7 +251,7 @@ def play_episode(
     steps = decisions = 0
     env_cost = 0.0
     failure: str | None = None
-    success = terminated = truncated = False
+    terminated = truncated = False
     low, high = env.action_space.low, env.action_space.high
     while not (terminated or truncated):
         tick = time.perf_counter()
@@ -278,14 +278,8 @@ def play_episode(
             tick = time.perf_counter()
             reports.append(agent.observe(action, reward, obs, bool(terminated), bool(truncated)))
             agent_s += time.perf_counter() - tick
-    if failure is None:
-        # Controller.episode's rules: the goal first; then a failure event; then the env's own end or the limit.
-        if info["goal_reached"]:
-            success = True
-        elif info["failed"]:
-            failure = info.get("failure_reason") or "failed"
-        else:
-            failure = "time limit" if truncated and not terminated else "terminated by the environment"
+    if failure is None:  # the loop ended with the env's terminated/truncated, so there is an outcome
+        success, failure = outcome(info, terminated, truncated) or (False, "time limit")
     if learn:
         tick = time.perf_counter()
         reports.append(agent.end_episode())
