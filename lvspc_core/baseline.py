@@ -251,7 +251,7 @@ def play_episode(
     steps = decisions = 0
     env_cost = 0.0
     failure: str | None = None
-    terminated = truncated = False
+    success = terminated = truncated = False
     low, high = env.action_space.low, env.action_space.high
     while not (terminated or truncated):
         tick = time.perf_counter()
