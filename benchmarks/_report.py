@@ -3,6 +3,7 @@ replace that ``## title`` section of a docs/ page, leaving the rest of the page 
 
 from __future__ import annotations
 
+import argparse
 import datetime as _dt
 import os
 import platform
@@ -40,6 +41,19 @@ def machine_line() -> str:
 def command_line() -> str:
     """The command that reruns this benchmark with the arguments it was given."""
     return f"./dev python -m benchmarks.{Path(sys.argv[0]).stem} {shlex.join(sys.argv[1:])}".rstrip()
+
+
+
+def parse_args(parser: argparse.ArgumentParser, threads: int) -> argparse.Namespace:
+    """Add ``--threads``, ``--seed`` and ``--write`` to a benchmark's own options, parse them, and fix torch's
+    intra-op threads (0: torch's default) before anything is timed."""
+    parser.add_argument("--threads", type=int, default=threads, help="torch intra-op threads (0: torch's default)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--write", action="store_true", help="record the result in docs/performance.md")
+    args = parser.parse_args()
+    if args.threads > 0:
+        torch.set_num_threads(args.threads)
+    return args
 
 
 def write_section(title: str, body: str, file: str | Path) -> Path:

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from benchmarks._report import publish
+from benchmarks._report import parse_args, publish
 from lvspc_core.algorithm import episode_seed
 from lvspc_core.baseline import HARNESS_PRESETS, build_agent, play_episode, resolve_baseline_config
 from lvspc_core.devices import resolve_device
@@ -156,13 +156,8 @@ def main() -> None:
     parser.add_argument("--presets", nargs="+", default=["quick"], choices=sorted(HARNESS_PRESETS))
     parser.add_argument("--episodes", type=int, default=2, help="timed training episodes per baseline and preset")
     parser.add_argument("--env-steps", type=int, default=300, help="random-action steps timing the env alone")
-    parser.add_argument("--threads", type=int, default=2, help="torch intra-op threads (0: torch's default)")
     parser.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"))
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--write", action="store_true", help="record the result in docs/performance.md")
-    args = parser.parse_args()
-    if args.threads > 0:
-        torch.set_num_threads(args.threads)
+    args = parse_args(parser, threads=2)
     registry = load_plugins()
     algos = args.algos or registry.names("baseline")
     env = LvspcEnv(registry.env(args.env))

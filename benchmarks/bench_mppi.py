@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from benchmarks._report import publish
+from benchmarks._report import parse_args, publish
 from lvspc_core.config import MPPIConfig
 from lvspc_core.control.mppi import MPPI
 from lvspc_core.plugins import load_plugins
@@ -112,12 +112,7 @@ def main() -> None:
     parser.add_argument("--tasks", type=int, default=1)
     parser.add_argument("--samples", type=int, default=1000)
     parser.add_argument("--horizon", type=int, default=40)
-    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (0: torch's default)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--write", action="store_true", help="record the result in docs/performance.md")
-    args = parser.parse_args()
-    if args.threads > 0:
-        torch.set_num_threads(args.threads)
+    args = parse_args(parser, threads=1)
     from pytorch_mppi import MPPI as PytorchMPPI
 
     registry = load_plugins()
