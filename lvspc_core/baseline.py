@@ -40,7 +40,7 @@ from lvspc_core.config import ConfigError, Device, PresetName, config_to_dict
 from lvspc_core.devices import resolve_device
 from lvspc_core.gym import LvspcEnv, SimpleSystemEnv
 from lvspc_core.plugins import Registry
-from lvspc_core.results import RunDirectory, atomic_write_json, plot_success
+from lvspc_core.results import RunDirectory, atomic_write_json, plot_success, read_jsonl
 from lvspc_core.algorithm import episode_seed, evaluation_seed, outcome
 from lvspc_core.recorder import global_rng_state, set_global_rng_state, seed_globals
 from lvspc_core.runner import RunError
@@ -64,6 +64,8 @@ HARNESS_PRESETS: dict[str, dict[str, Any]] = {
 HARNESS_KEYS: tuple[str, ...] = ("episodes", "eval_every", "eval_tasks", "max_steps", "pretrain_episodes")
 #: BaselineRunConfig fields a resumed run may change (they do not change what it computes).
 BASELINE_RESUME_FREE_FIELDS = frozenset({"device"})
+#: ... and what it may raise: more episodes extend a run (each episode still exactly once).
+BASELINE_RESUME_EXTENDS = frozenset({"episodes"})
 
 Hyperparameter = bool | int | float | str | None
 
@@ -362,8 +364,8 @@ def _run(
     config: BaselineRunConfig | None, rundir: RunDirectory, registry: Registry, resume: bool, progress: bool, overrides: dict[str, Any]
 ) -> dict[str, Any]:
     log = (lambda msg: tqdm.write(msg)) if progress else (lambda msg: None)
-    if not set(overrides) <= BASELINE_RESUME_FREE_FIELDS:
-        raise RunError(f"resume_overrides: a resumed baseline run may change {sorted(BASELINE_RESUME_FREE_FIELDS)} only")
+    if not set(overrides) <= BASELINE_RESUME_FREE_FIELDS | BASELINE_RESUME_EXTENDS:
+        raise RunError(f"resume_overrides: a resumed baseline run may change {sorted(BASELINE_RESUME_FREE_FIELDS | BASELINE_RESUME_EXTENDS)} only")
     remedy = f"this run cannot be continued: start it again with another --out (or delete {rundir.root})"
     if resume:
         try:
@@ -371,6 +373,9 @@ def _run(
         except (ValidationError, json.JSONDecodeError) as exc:
             why = exc.errors()[0]["msg"] if isinstance(exc, ValidationError) else str(exc)
             raise RunError(f"{rundir.config} is not a baseline run's configuration ({why}); {remedy}") from None
+        done = len(read_jsonl(rundir.metrics))
+        if config.episodes < done:
+            raise RunError(f"--resume {rundir.root}: it has {done} episodes already; --episodes must be at least {done}")
     elif rundir.exists() and (rundir.metrics.exists() or rundir.state.exists()):
         raise RunError(f"{rundir.root} already holds a run; continue it with --resume or choose another --out")
     assert config is not None

@@ -249,7 +249,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_baseline(args: argparse.Namespace) -> int:
-    from lvspc_core.baseline import BASELINE_RESUME_FREE_FIELDS, resolve_baseline_config, run_baseline
+    from lvspc_core.baseline import BASELINE_RESUME_EXTENDS, BASELINE_RESUME_FREE_FIELDS, resolve_baseline_config, run_baseline
     from lvspc_core.config import config_to_dict
 
     registry = _registry()
@@ -273,13 +273,18 @@ def cmd_baseline(args: argparse.Namespace) -> int:
     if args.resume:
         if not args.out:
             raise UsageError("--resume continues the run in --out DIR: give --out")
+        kept = BASELINE_RESUME_FREE_FIELDS | BASELINE_RESUME_EXTENDS
         if planned is not None and (out / "config.json").exists():  # the options given must be the stored run's
             stored, wanted = json.loads((out / "config.json").read_text()), config_to_dict(planned)
-            differ = sorted(k for k in set(stored) | set(wanted) if k not in BASELINE_RESUME_FREE_FIELDS and stored.get(k) != wanted.get(k))
+            differ = sorted(k for k in set(stored) | set(wanted) if k not in kept and stored.get(k) != wanted.get(k))
             if differ:
                 details = ", ".join(f"{k}: {stored.get(k)!r} (stored) vs {wanted.get(k)!r} (given)" for k in differ)
                 raise UsageError(f"{out} holds another baseline run ({details}); drop those options or choose another --out")
-        overrides = {"device": args.device} if args.device else None
+        elif planned is None:  # nothing to check them against: options that would change the run are refused, not dropped
+            given = [f"--{k.replace('_', '-')}" for k in ("set", "seed", "preset", "pretrain_on", "pretrain_episodes", "model") if getattr(args, k) not in (None, [])]
+            if given:
+                raise UsageError(f"--resume keeps the stored run's configuration: drop {', '.join(given)} (only --episodes, to extend it, and --device may change)")
+        overrides = {**({"device": args.device} if args.device else {}), **({"episodes": args.episodes} if args.episodes else {})} or None
     summary = run_baseline(planned, out, registry, resume=args.resume, progress=not args.no_progress, resume_overrides=overrides)
     print(json.dumps(summary, indent=2, default=str))
     print(f"run directory: {out}")

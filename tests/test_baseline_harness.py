@@ -288,10 +288,17 @@ def test_cli_runs_resumes_and_refuses_another_config(monkeypatch: pytest.MonkeyP
     code, stdout, _ = _cli(monkeypatch, capsys, *common, "--set", "max_steps=6", "--set", "eval_tasks=1", "--episodes", "1")
     assert code == 0 and f"run directory: {out}" in stdout
     assert [m["episode"] for m in read_lines(Path(out) / "metrics.jsonl")] == [1]
-    code, _, err = _cli(monkeypatch, capsys, *common, "--set", "max_steps=6", "--set", "eval_tasks=1", "--episodes", "2", "--resume")
-    assert code == 2 and "episodes: 1 (stored) vs 2 (given)" in err
+    code, _, err = _cli(monkeypatch, capsys, *common, "--set", "max_steps=7", "--set", "eval_tasks=1", "--resume")
+    assert code == 2 and "max_steps: 6 (stored) vs 7 (given)" in err
     code, stdout, _ = _cli(monkeypatch, capsys, "--out", out, "--resume", "--no-progress")
     assert code == 0 and json.loads(stdout[: stdout.rindex("}") + 1])["episodes"] == 1
+    # A resume names no option it would drop: --episodes extends the run, anything else is refused.
+    code, _, err = _cli(monkeypatch, capsys, "--out", out, "--resume", "--seed", "2")
+    assert code == 2 and "drop --seed" in err
+    code, stdout, _ = _cli(monkeypatch, capsys, "--out", out, "--resume", "--episodes", "2", "--no-progress")
+    assert code == 0 and [m["episode"] for m in read_lines(Path(out) / "metrics.jsonl")] == [1, 2]
+    code, _, err = _cli(monkeypatch, capsys, "--out", out, "--resume", "--episodes", "1")
+    assert code == 2 and "at least 2" in err
 
 
 # ----------------------------------------------------------------------------------------------- sweep + report
