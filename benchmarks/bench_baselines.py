@@ -72,6 +72,9 @@ class TimedAgent:
         finally:
             self.learn_s += time.perf_counter() - tick
 
+    def fine_tune(self, learning_rate: float) -> None:
+        self.agent.fine_tune(learning_rate)
+
     def state_dict(self) -> dict[str, Any]:
         return self.agent.state_dict()
 

@@ -56,12 +56,14 @@ PRETRAIN_FILE = "pretrain.jsonl"
 #: The harness's part of each preset (the agent's part is the BaselineSpec's presets). smoke matches
 #: LVSPC's smoke preset; quick and paper run to the episode counts of the paper's Fig. 3b/3d.
 HARNESS_PRESETS: dict[str, dict[str, Any]] = {
-    "smoke": {"episodes": 2, "eval_every": 2, "eval_tasks": 2, "max_steps": 25, "pretrain_episodes": 1},
-    "quick": {"episodes": 100, "eval_every": 10, "eval_tasks": None, "max_steps": None, "pretrain_episodes": 50},
-    "paper": {"episodes": 500, "eval_every": 10, "eval_tasks": None, "max_steps": None, "pretrain_episodes": 200},
+    "smoke": {"episodes": 2, "eval_every": 2, "eval_tasks": 2, "max_steps": 25, "pretrain_episodes": 1, "finetune_lr": 1e-4},
+    "quick": {"episodes": 100, "eval_every": 10, "eval_tasks": None, "max_steps": None, "pretrain_episodes": 50, "finetune_lr": 1e-4},
+    "paper": {"episodes": 500, "eval_every": 10, "eval_tasks": None, "max_steps": None, "pretrain_episodes": 200, "finetune_lr": 1e-4},
 }
 #: ``--set`` keys that configure the harness rather than the agent.
-HARNESS_KEYS: tuple[str, ...] = ("episodes", "eval_every", "eval_tasks", "max_steps", "pretrain_episodes")
+HARNESS_KEYS: tuple[str, ...] = ("episodes", "eval_every", "eval_tasks", "max_steps", "pretrain_episodes", "finetune_lr")
+#: Harness keys that mean something only for a pre-trained run.
+PRETRAIN_KEYS: tuple[str, ...] = ("pretrain_episodes", "finetune_lr")
 #: BaselineRunConfig fields a resumed run may change (they do not change what it computes).
 BASELINE_RESUME_FREE_FIELDS = frozenset({"device"})
 #: ... and what it may raise: more episodes extend a run (each episode still exactly once).
@@ -92,6 +94,7 @@ class BaselineRunConfig(BaseModel):
     max_steps: int | None = Field(None, ge=1, description="episode time limit (None: the env's)")
     pretrain_on: str | None = Field(None, description="simple model trained on first (its dynamics + renderer)")
     pretrain_episodes: int = Field(0, ge=0)
+    finetune_lr: float | None = Field(None, gt=0, description="every optimiser's learning rate after pre-training (the paper: 1e-4)")
     device: Device = "auto"
     hyperparameters: dict[str, Hyperparameter]
 
@@ -101,6 +104,8 @@ class BaselineRunConfig(BaseModel):
             raise ValueError(f"variant {self.variant!r} does not match algo {self.algo!r} and pretrain_on {self.pretrain_on!r}")
         if (self.pretrain_on is None) != (self.pretrain_episodes == 0):
             raise ValueError("pretrain_episodes must be >= 1 with pretrain_on, and 0 without it")
+        if (self.pretrain_on is None) != (self.finetune_lr is None):
+            raise ValueError("finetune_lr is set with pretrain_on, and None without it")
         if self.pretrain_on is not None and self.model != self.pretrain_on:
             raise ValueError(f"model {self.model!r} must be the pretrain_on model {self.pretrain_on!r}")
         return self
@@ -173,8 +178,9 @@ def resolve_baseline_config(
     if clash:
         raise ConfigError(f"  baseline {algo!r}: hyperparameters {clash} have the names of harness settings; rename them")
     overrides = dict(overrides or {})
-    if pretrain_on is None and "pretrain_episodes" in overrides:
-        raise ConfigError("  pretrain_episodes: set only with a simple model to pre-train on (--pretrain-on MODEL)")
+    for key in PRETRAIN_KEYS:
+        if pretrain_on is None and key in overrides:
+            raise ConfigError(f"  {key}: set only with a simple model to pre-train on (--pretrain-on MODEL)")
     for key, value in overrides.items():
         if key in HARNESS_KEYS:
             harness[key] = value
@@ -186,7 +192,7 @@ def resolve_baseline_config(
                 f"and {algo!r} takes {sorted(hyperparameters)}"
             )
     if pretrain_on is None:
-        harness["pretrain_episodes"] = 0
+        harness["pretrain_episodes"], harness["finetune_lr"] = 0, None
     data = {
         "algo": algo,
         "env": env,
@@ -445,6 +451,8 @@ def _run(
                     save()
             finally:
                 simple.close()
+        if config.finetune_lr is not None:
+            agent.fine_tune(config.finetune_lr)
         if not progress_state["evaluations"]:
             tick = time.perf_counter()
             ev = evaluate_agent(agent, env, tasks)

@@ -583,6 +583,14 @@ class BaselineAgent(Protocol):
         """Updates due at an episode's end (PlaNet); returns their losses."""
         ...
 
+    def fine_tune(self, learning_rate: float) -> None:
+        """Pre-training on the simple system is over: every optimiser steps at ``learning_rate`` from now.
+
+        The harness calls it after pre-training and again after each resume of a pre-trained run, so it
+        must be idempotent (the paper fine-tunes both baselines at 1e-4).
+        """
+        ...
+
     def state_dict(self) -> dict[str, Any]: ...
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None: ...

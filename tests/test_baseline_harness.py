@@ -98,13 +98,17 @@ class TinyAgent:
             (critic + 0.1 * actor).backward()
             self.optimiser.step()
             losses.append(float(critic.detach()))
-        return {"critic": float(np.mean(losses))}
+        return {"critic": float(np.mean(losses)), "lr": self.optimiser.param_groups[0]["lr"]}
 
     def end_episode(self) -> dict[str, float]:
         self.episodes += 1
         if CRASH["at"] == self.episodes:
             raise Interrupted(f"simulated kill in the agent's episode {self.episodes}")
         return {"buffer": float(len(self.buffer["r"]))}
+
+    def fine_tune(self, learning_rate: float) -> None:
+        for group in self.optimiser.param_groups:
+            group["lr"] = learning_rate
 
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -117,9 +121,12 @@ class TinyAgent:
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Keeps this agent's own learning rate, as lvspc-baselines' agents do: fine-tuning is the harness's."""
         self.actor.load_state_dict(state["actor"])
         self.critic.load_state_dict(state["critic"])
+        lr = self.optimiser.param_groups[0]["lr"]
         self.optimiser.load_state_dict(state["optimiser"])
+        self.fine_tune(lr)
         self.rng.bit_generator.state = state["rng"]
         self.buffer = dict(state["buffer"])
         self.episodes = int(state["episodes"])
@@ -178,8 +185,11 @@ def test_config_takes_the_preset_then_set_values_and_names_allowed_keys(registry
         _config(registry, updates=2.5)
     with pytest.raises(ConfigError, match="pretrain_episodes: set only with"):
         _config(registry, pretrain_episodes=3)
+    with pytest.raises(ConfigError, match="finetune_lr: set only with"):
+        _config(registry, finetune_lr=1e-3)
+    assert config.finetune_lr is None
     pretrained = _config(registry, pretrain_on=TOY_MODEL, pretrain_episodes=2)
-    assert (pretrained.variant, pretrained.pretrain_episodes) == ("tiny-pretrained", 2)
+    assert (pretrained.variant, pretrained.pretrain_episodes, pretrained.finetune_lr) == ("tiny-pretrained", 2, 1e-4)
     with pytest.raises(LookupFailed, match="Installed baselines:\n  tiny"):
         resolve_baseline_config(registry, algo="curly", env=TOY_ENV)
 
@@ -220,7 +230,7 @@ def test_run_directory_holds_every_episode_and_evaluation(registry: Registry, tm
     assert [m["episode"] for m in metrics] == [1, 2, 3, 4]
     assert all(m["steps"] <= 12 and m["decisions"] == (m["steps"] + 1) // 2 for m in metrics)
     assert all(m["success"] == (m["failure_reason"] is None) for m in metrics)
-    assert all(set(m["losses"]) == {"critic", "buffer"} for m in metrics)
+    assert all(set(m["losses"]) == {"critic", "lr", "buffer"} for m in metrics)
     # the replay buffer holds one transition per decision, across episodes
     assert [m["losses"]["buffer"] for m in metrics] == list(np.cumsum([m["decisions"] for m in metrics]).astype(float))
     evaluations = read_lines(tmp_path / "evaluations.jsonl")
@@ -258,6 +268,13 @@ def test_resume_after_a_kill_gives_the_uninterrupted_run(registry: Registry, tmp
     summary = run_baseline(_config(registry, **extra), cut, registry, resume=True, progress=False)
     assert _files(cut, names) == _files(whole, names)
     assert summary["episodes"] == 4 and summary["pretrain_episodes"] == (2 if pretrain else 0)
+    # the learning rate per phase: the preset's while pre-training, the paper's 1e-4 after it, resumes included
+    def rates(name: str) -> set[float]:  # each row holds the mean over its updates
+        return {round(row["losses"]["lr"], 12) for row in read_lines(cut / name) if "lr" in row["losses"]}
+
+    assert rates("metrics.jsonl") == ({1e-4} if pretrain else {_PRESET["lr"]})
+    if pretrain:
+        assert rates(PRETRAIN_FILE) == {_PRESET["lr"]}
     assert not list(cut.glob(".*.tmp"))
 
 

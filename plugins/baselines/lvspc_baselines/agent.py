@@ -138,6 +138,13 @@ class PixelAgent(ABC):
     def _random_action(self) -> np.ndarray:
         return (torch.rand(self.action_dim, generator=self.cpu_generator) * 2 - 1).numpy()
 
+    def fine_tune(self, learning_rate: float) -> None:
+        """Every optimiser (CURL's four, PlaNet's one) steps at ``learning_rate``: the paper's 1e-4 after
+        pre-training, one value for all as the paper gives one."""
+        for optimiser in self._optimisers().values():
+            for group in optimiser.param_groups:
+                group["lr"] = learning_rate
+
     # ----------------------------------------------------------------------------------------- subclasses
 
     @abstractmethod
@@ -190,7 +197,7 @@ class PixelAgent(ABC):
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
-        """Restore a checkpoint; the learning rates stay this agent's own (fine-tuning may lower them)."""
+        """Restore a checkpoint; the learning rates stay this agent's own (the harness re-applies ``fine_tune``)."""
         if state.get("algorithm") != self.algorithm:
             raise ValueError(f"checkpoint is of a {state.get('algorithm')!r} agent, not {self.algorithm!r}")
         mine, theirs = self._architecture(), dict(state["architecture"])

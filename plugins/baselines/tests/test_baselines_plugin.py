@@ -6,6 +6,7 @@ import pytest
 
 from lvspc_core.plugins import load_plugins
 
+from baselines_toys import context
 from lvspc_baselines import curl, planet
 
 
@@ -48,3 +49,16 @@ def test_presets_share_their_keys_and_hold_json_scalars(presets) -> None:
     keys = {frozenset(p) for p in presets.values()}
     assert len(keys) == 1
     assert all(isinstance(v, bool | int | float | str) for p in presets.values() for v in p.values())
+
+
+
+@pytest.mark.parametrize("module", [curl, planet], ids=["curl", "planet"])
+def test_fine_tune_sets_every_optimiser_and_a_reload_keeps_the_agents_rates(module) -> None:
+    agent = (module.CurlAgent if module is curl else module.PlanetAgent)(context(module.PRESETS["smoke"]))
+    rates = {lr for o in agent._optimisers().values() for lr in (g["lr"] for g in o.param_groups)}
+    assert rates and max(rates) == 1e-3  # the presets' own, above the fine-tuning rate
+    state = agent.state_dict()
+    agent.fine_tune(1e-4)
+    assert all(g["lr"] == 1e-4 for o in agent._optimisers().values() for g in o.param_groups)
+    agent.load_state_dict(state)  # a checkpoint's rates do not override the agent's: fine-tuning stays the harness's
+    assert all(g["lr"] == 1e-4 for o in agent._optimisers().values() for g in o.param_groups)
