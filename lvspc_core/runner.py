@@ -84,6 +84,8 @@ def ensure_perception(
     cache = Path(config.cache_dir) if config.cache_dir else default_cache_dir()
     folder = cache / "perception" / f"{pairing.model.name}-{pairing.renderer.name}-{perception_key(pairing, config)}"
     ready = folder / "ready.json"
+    if ready.exists():  # written atomically after training: a trained entry needs no lock
+        return _reuse(folder, log)
     folder.mkdir(parents=True, exist_ok=True)
     lock = FileLock(folder / "training.lock")
     try:
@@ -93,9 +95,7 @@ def ensure_perception(
         lock.acquire()
     try:
         if ready.exists():
-            checkpoint = verified_checkpoint(folder)
-            log(f"perception: reusing {checkpoint}")
-            return checkpoint
+            return _reuse(folder, log)
         log(f"perception: collecting simple-model data and training the ensemble in {folder}")
         data = collect_dataset(
             pairing.model, pairing.renderer, config.perception, folder / "data", config.perception_seed, progress=progress
@@ -116,6 +116,12 @@ def ensure_perception(
         return Path(checkpoint)
     finally:
         lock.release()
+
+
+def _reuse(folder: Path, log: Callable[[str], None]) -> Path:
+    checkpoint = verified_checkpoint(folder)
+    log(f"perception: reusing {checkpoint}")
+    return checkpoint
 
 
 def verified_checkpoint(folder: Path) -> Path:

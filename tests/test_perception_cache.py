@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from filelock import FileLock
 
 from _toy_run import toy_config, toy_registry
 from lvspc_core import runner
@@ -61,3 +62,24 @@ def test_concurrent_runs_with_one_key_collect_and_train_it_once(tmp_path: Path, 
     assert found["a"] == found["b"] and found["a"].exists()
     assert any("another process is training" in line for line in logs["b"])
     assert any("reusing" in line for line in logs["b"])
+
+
+def test_a_trained_entry_is_reused_while_another_process_holds_its_lock(tmp_path: Path) -> None:
+    """Reuse needs no lock: a sweep worker never waits behind another one that is only reading the entry."""
+    torch.set_num_threads(1)
+    pairing = toy_registry().pairing(TOY_MODEL, TOY_ENV)
+    config = toy_config(tmp_path)
+    first = runner.ensure_perception(pairing, config, torch.device("cpu"), False, lambda line: None)
+    folder = next(p for p in first.parents if (p / "ready.json").exists())
+    lock = FileLock(folder / "training.lock")
+    lock.acquire()
+    try:
+        logs: list[str] = []
+        result: list[Path] = []
+        worker = threading.Thread(target=lambda: result.append(runner.ensure_perception(pairing, config, torch.device("cpu"), False, logs.append)))
+        worker.start()
+        worker.join(timeout=60)
+        assert not worker.is_alive(), "reuse waited for the training lock"
+    finally:
+        lock.release()
+    assert result == [first] and logs == [f"perception: reusing {first}"]
