@@ -72,7 +72,9 @@ def parse_seeds(text: str | int | Iterable[int]) -> tuple[int, ...]:
     if isinstance(text, int):
         return (text,)
     if not isinstance(text, str):
-        seeds = tuple(int(s) for s in text)
+        seeds = tuple(text)
+        if not all(type(s) is int for s in seeds):
+            raise ConfigError(f"  seeds = {list(seeds)!r}: each seed is a whole number, e.g. [0, 1, 2] or \"0-2\"")
     else:
         seeds_list: list[int] = []
         for part in text.replace(" ", "").split(","):
@@ -92,7 +94,7 @@ def parse_seeds(text: str | int | Iterable[int]) -> tuple[int, ...]:
 class SweepSpec(BaseModel):
     """A sweep: the grid, the shared run settings, and how to execute it (stored in ``sweep.json``)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
     tasks: tuple[tuple[str, str], ...] = Field((("cartpole", "tether"),), description="(model, env) pairs")
     variants: tuple[str, ...] = Field(
@@ -124,6 +126,12 @@ class SweepSpec(BaseModel):
         if len(set(out)) != len(out):
             raise ValueError("tasks must be distinct")
         return tuple(out)
+
+    @field_validator("variants", mode="before")
+    @classmethod
+    def _listed(cls, value: Any) -> Any:
+        """A TOML or JSON list is the tuple strict mode wants (only the container is converted)."""
+        return tuple(value) if isinstance(value, list) else value
 
     @field_validator("variants")
     @classmethod

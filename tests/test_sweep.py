@@ -78,6 +78,17 @@ def test_sweep_file_and_options_plan_the_grid(tmp_path: Path) -> None:
         make_spec(variants=["full", "nope"])
 
 
+@pytest.mark.parametrize(
+    ("line", "field"),
+    [('workers = "2"', "workers"), ("seeds = [0, 1.5]", "seeds"), ("threads_per_run = 1.0", "threads_per_run"), ('variants = "full"', "variants")],
+)
+def test_a_sweep_file_value_of_the_wrong_type_is_named_not_coerced(tmp_path: Path, line: str, field: str) -> None:
+    file = tmp_path / "sweep.toml"
+    file.write_text(f'[sweep]\nmodel = "cartpole"\nenv = "tether"\n{line}\n')
+    with pytest.raises(ConfigError, match=field):
+        make_spec(file)
+
+
 # ----------------------------------------------------------------------------------------------- local pool
 
 
