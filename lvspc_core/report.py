@@ -322,6 +322,47 @@ def _failure_table(runs: Sequence[RunRecord]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _rho(values: Sequence[float]) -> str:
+    return "(" + ", ".join(f"{float(v):.2f}" for v in values) + ")"
+
+
+def _learning_table(runs: Sequence[RunRecord]) -> str:
+    """Per (model, env): each variant's mean steps per training episode of every env event, then each LVSPC
+    run's ρ after its first and its last episode.
+
+    Why: success alone cannot say whether sysid moved ρ or whether the plans changed where they go (e.g. how
+    long an episode spends in a region the model gets wrong); both are the learning's own evidence.
+    """
+    groups: dict[tuple[str, str], list[RunRecord]] = {}
+    for r in runs:
+        if r.metrics:
+            groups.setdefault(r.task, []).append(r)
+    if not groups:
+        return "No training episode finished yet.\n"
+    out = []
+    for (model, env), members in sorted(groups.items()):
+        by_variant: dict[str, list[RunRecord]] = {}
+        for r in members:
+            by_variant.setdefault(r.variant, []).append(r)
+        names = sorted({e for r in members for m in r.metrics for e in m.get("events", {})})
+        out.append(f"**{model} / {env}** — steps per training episode in which each env event held, mean over every episode of every seed\n")
+        out.append("| variant | episodes | " + " | ".join(names) + " |")
+        out.append("|---|---:|" + "---:|" * len(names))
+        order = _variant_order(by_variant)
+        for variant in order:
+            rows = [m for r in by_variant[variant] for m in r.metrics]
+            cells = [f"{np.mean([float(m.get('events', {}).get(e, 0)) for m in rows]):.1f}" for e in names]
+            out.append(f"| {variant} | {len(rows)} | " + " | ".join(cells) + " |")
+        fitted = sorted((r for r in members if any("rho" in m for m in r.metrics)), key=lambda r: (order.index(r.variant), r.seed))
+        if fitted:
+            out += ["", "| run | ρ after episode 1 | ρ after the last episode | episodes |", "|---|---|---|---:|"]
+            for r in fitted:
+                with_rho = [m for m in r.metrics if "rho" in m]
+                out.append(f"| {r.variant} seed {r.seed} | {_rho(with_rho[0]['rho'])} | {_rho(with_rho[-1]['rho'])} | {with_rho[-1]['episode']} |")
+        out.append("")
+    return "\n".join(out)
+
+
 def _test_task_table(runs: Sequence[RunRecord]) -> str:
     """Per (model, env), failed test episodes per test task and variant, over every evaluation of every seed.
 
@@ -579,6 +620,8 @@ def report(path: str | Path, video: bool = True, episodes: Sequence[int] | None 
         _failure_table(runs),
         "## Test tasks\n",
         _test_task_table(runs),
+        "## What the learning did\n",
+        _learning_table(runs),
         "## Time per stage\n",
         _stage_table(runs),
         "## Plugin versions\n",

@@ -161,3 +161,28 @@ def test_test_task_table_counts_failures_per_task_and_variant(tmp_path: Path) ->
 def test_test_task_table_says_when_no_evaluation_recorded_tasks(tmp_path: Path) -> None:
     _fake_run(tmp_path / "full" / "seed-0", "full", 0, [0.5, 0.6, 0.7])  # evaluations with "tasks": []
     assert "No evaluation recorded its test tasks yet." in report(tmp_path, video=False).markdown.read_text()
+
+
+def test_learning_table_means_event_steps_per_variant_and_shows_each_runs_rho(tmp_path: Path) -> None:
+    """Against a hand tally: `full` spends (4 + 2 + 0) / 3 = 2.0 steps in the gust per episode over its two
+    seeds, `no-gp` 5.0; ρ after the first and the last episode per run; a baseline has events but no ρ."""
+    plan = {
+        ("full", 0): [(4, [1.0, 0.5]), (2, [2.0, 1.0])],
+        ("full", 1): [(0, [1.5, 0.5])],
+        ("no-gp", 0): [(5, [1.0, 0.5]), (5, [1.0, 0.5])],
+    }
+    for (variant, seed), episodes in plan.items():
+        rd = RunDirectory(_fake_run(tmp_path / variant / f"seed-{seed}", variant, seed, [0.5, 1.0]))
+        rows = [{"episode": i + 1, "success": False, "events": {"in_gust": g, "goal_reached": 0}, "rho": rho} for i, (g, rho) in enumerate(episodes)]
+        rd.write_lines(rd.metrics, rows)
+    baseline = RunDirectory(tmp_path / "curl" / "seed-0")
+    atomic_write_json(baseline.config, {"algo": "curl", "model": "cartpole", "env": "tether", "variant": "curl", "seed": 0, "episodes": 10})
+    baseline.write_lines(baseline.metrics, [{"episode": 1, "success": True, "events": {"in_gust": 1, "goal_reached": 1}}])
+    text = report(tmp_path, video=False).markdown.read_text()
+    section = text.split("## What the learning did")[1].split("## ")[0]
+    assert "| variant | episodes | goal_reached | in_gust |" in section
+    assert "| full | 3 | 0.0 | 2.0 |" in section and "| no-gp | 2 | 0.0 | 5.0 |" in section
+    assert "| curl | 1 | 1.0 | 1.0 |" in section
+    assert "| full seed 0 | (1.00, 0.50) | (2.00, 1.00) | 2 |" in section
+    assert "| full seed 1 | (1.50, 0.50) | (1.50, 0.50) | 1 |" in section
+    assert "curl seed" not in section
