@@ -12,7 +12,11 @@ builds no simulator; ``gymnasium.make`` builds one.
 What an agent sees (the paper's baselines get the same): the env's image as ``uint8 [C, H, W]`` (the rope's
 RGBD as 4 channels), a float32 action Box from the env's bounds, reward ``-info["env_cost"]`` (the env's true
 cost, δ_g memory included), ``terminated`` on the goal, a failure or the env's own end, ``truncated`` at the
-time limit, the env's ``info`` unchanged. ``reset(seed=s, options={"task": t})`` starts test task ``t`` exactly
+time limit, the env's ``info`` unchanged. A failure is absorbing: its step's cost is charged once more for
+every step left to the time limit (:func:`reward`), as if the system stayed where it failed; the paper's
+episodes end only at the goal or the time limit, and an episode cut short at a collision, charged once,
+would cost an RL agent less than one that keeps trying (measured on the tethered mass: 38 on average against
+40 for a success and 163 for a time limit), so that crashing early would be a way to score. ``reset(seed=s, options={"task": t})`` starts test task ``t`` exactly
 as :func:`lvspc_core.algorithm.evaluate` does.
 
 :class:`SimpleSystemEnv` is the simple model seen the same way, for pre-training (``--pretrain-on``): its
@@ -68,6 +72,13 @@ def _checked_action(action: Any, space: spaces.Box) -> np.ndarray:
     return np.clip(a, space.low, space.high)
 
 
+def reward(info: Mapping[str, Any], steps: int, max_steps: int) -> float:
+    """``-env_cost`` of a step; at a failure, the step's cost for it and for each of the steps left to
+    ``max_steps`` (an absorbing failure; module docstring)."""
+    cost = float(info["env_cost"])
+    return -cost * (1 + max(max_steps - steps, 0)) if info["failed"] else -cost
+
+
 class LvspcEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     """One lvspc complex env behind the Gymnasium API (see the module docstring for what it exposes).
 
@@ -99,7 +110,7 @@ class LvspcEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._steps += 1
         ended = bool(terminated or info["goal_reached"] or info["failed"])
         truncated = not ended and (bool(truncated) or self._steps >= self.max_steps)
-        return to_uint8(obs, self.lvspc_spec.image_spec), -float(info["env_cost"]), ended, truncated, info
+        return to_uint8(obs, self.lvspc_spec.image_spec), reward(info, self._steps, self.max_steps), ended, truncated, info
 
     def close(self) -> None:
         self.env.close()
@@ -199,7 +210,7 @@ class SimpleSystemEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         truncated = not terminated and self._steps >= self.max_steps
         if not finite:
             self._z = np.nan_to_num(self._z, nan=0.0, posinf=0.0, neginf=0.0)  # a frame can still be drawn
-        return self._observe(), -info["env_cost"], terminated, truncated, info
+        return self._observe(), reward(info, self._steps, self.max_steps), terminated, truncated, info
 
     def close(self) -> None:
         self.tasks_from.close()

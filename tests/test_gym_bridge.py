@@ -89,8 +89,15 @@ def test_bridge_terminates_on_the_goal_and_on_failure() -> None:
     _, _, terminated, truncated, info = bridge.step(np.array([0.0]))
     assert info["goal_reached"] and terminated and not truncated
     bridge.reset(seed=0, options={"task": {"goal": [0.0], "start": [1.9, 1.5]}})
-    _, _, terminated, truncated, info = bridge.step(np.array([1.0]))  # 0.15 m in one step: off screen
+    _, reward, terminated, truncated, info = bridge.step(np.array([1.0]))  # 0.15 m in one step: off screen
     assert terminated and not truncated and info["failure_reason"] == "off_screen"
+    # an absorbing failure: the failing step's cost, and again for each of the 29 steps left of the toy's 30
+    assert info["env_cost"] > 0 and reward == pytest.approx(-30 * info["env_cost"], rel=1e-12)
+    short = LvspcEnv(toy_env_spec(), max_steps=7)  # the steps left count to the shortened limit
+    short.reset(seed=0, options={"task": {"goal": [0.0], "start": [1.9, 1.5]}})
+    short.step(np.array([0.0]))
+    _, reward, terminated, _, info = short.step(np.array([1.0]))
+    assert terminated and info["failed"] and reward == pytest.approx(-6 * info["env_cost"], rel=1e-12)
 
 
 def test_unseeded_resets_follow_the_seeded_one() -> None:
