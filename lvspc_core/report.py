@@ -176,7 +176,8 @@ def aggregate(runs: Sequence[RunRecord]) -> dict[tuple[str, str], dict[str, Curv
 
 
 def plot_curves(curves: Mapping[tuple[str, str], Mapping[str, Curve]], path: Path) -> Path:
-    """The Figure-3 plot: one panel per task, mean line and min/max band per variant (PNG, atomic)."""
+    """The Figure-3 plot: one panel per task, mean line and min/max band per variant (PNG, atomic); a point
+    that not every seed of its variant has reached yet (runs still going) is a hollow marker off the line."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -189,9 +190,12 @@ def plot_curves(curves: Mapping[tuple[str, str], Mapping[str, Curve]], path: Pat
             colour = VARIANT_COLOURS.get(variant.removesuffix("-pretrained"))
             style = (":" if variant.endswith("-pretrained") else "--") if c.baseline else "-"
             label = f"{variant} ({len(c.seeds)} seed{'s' if len(c.seeds) != 1 else ''})"
-            ax.plot(c.episodes, c.mean, marker="o", ms=3, color=colour, ls=style, label=label)
+            every = c.count == len(c.seeds)
+            ax.plot(c.episodes[every], c.mean[every], marker="o", ms=3, color=colour, ls=style, label=label)
             if len(c.seeds) > 1:
-                ax.fill_between(c.episodes, c.low, c.high, color=colour, alpha=0.2, linewidth=0)
+                ax.fill_between(c.episodes[every], c.low[every], c.high[every], color=colour, alpha=0.2, linewidth=0)
+            if not every.all():  # points only some seeds have reached: hollow, unjoined, so the mean's seeds show
+                ax.plot(c.episodes[~every], c.mean[~every], marker="o", ms=4, mfc="none", color=colour, ls="none")
         ax.set_title(f"{task[0]} / {task[1]}")
         if any(c.baseline for c in curves[task].values()):
             # Baselines take 10-100x the episodes (the paper's Fig. 3b/3d): a log axis, linear below 1 to show 0.

@@ -57,6 +57,25 @@ def test_a_run_stopped_before_its_first_evaluation_adds_no_seed(tmp_path: Path) 
     np.testing.assert_array_equal(c.count, [1, 1, 1])
 
 
+def test_the_figure_draws_points_not_every_seed_has_reached_hollow_and_off_the_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import matplotlib.axes
+
+    from lvspc_core.report import plot_curves
+
+    _fake_run(tmp_path / "full" / "seed-0", "full", 0, [0.5, 0.6, 0.7])
+    rd = RunDirectory(_fake_run(tmp_path / "full" / "seed-1", "full", 1, [0.1, 0.2, 0.3], finished=False))
+    rd.write_lines(rd.evaluations, [{"episode": k, "success_rate": r, "tasks": []} for k, r in zip(EPISODES[:2], [0.1, 0.2])])
+    lines: list[tuple[list[int], list[float], object, object]] = []
+    bands: list[list[int]] = []
+    real_plot, real_fill = matplotlib.axes.Axes.plot, matplotlib.axes.Axes.fill_between
+    monkeypatch.setattr(matplotlib.axes.Axes, "plot", lambda ax, x, y, **kw: (lines.append((list(x), list(y), kw.get("mfc"), kw.get("ls"))), real_plot(ax, x, y, **kw))[1])
+    monkeypatch.setattr(matplotlib.axes.Axes, "fill_between", lambda ax, x, lo, hi, **kw: (bands.append(list(x)), real_fill(ax, x, lo, hi, **kw))[1])
+    assert plot_curves(aggregate(find_runs(tmp_path)), tmp_path / "f.png").exists()
+    # episodes 0 and 5 have both seeds (mean, joined, banded); episode 10 only seed 0's 0.7: hollow, unjoined
+    assert lines == [([0, 5], [pytest.approx(0.3), pytest.approx(0.4)], None, "-"), ([10], [0.7], "none", "none")]
+    assert bands == [[0, 5]]
+
+
 def test_runs_of_two_sweeps_on_one_out_are_all_found(tmp_path: Path) -> None:
     """The second sweep's ``sweep.json`` lists only its grid; the first one's runs still count, listed runs first."""
     for variant, seed in (("full", 0), ("full", 1), ("gp-mean", 0)):
