@@ -12,12 +12,14 @@ builds no simulator; ``gymnasium.make`` builds one.
 What an agent sees (the paper's baselines get the same): the env's image as ``uint8 [C, H, W]`` (the rope's
 RGBD as 4 channels), a float32 action Box from the env's bounds, reward ``-info["env_cost"]`` (the env's true
 cost, δ_g memory included), ``terminated`` on the goal, a failure or the env's own end, ``truncated`` at the
-time limit, the env's ``info`` unchanged. A failure is absorbing: its step's cost is charged once more for
-every step left to the time limit (:func:`reward`), as if the system stayed where it failed; the paper's
-episodes end only at the goal or the time limit, and an episode cut short at a collision, charged once,
-would cost an RL agent less than one that keeps trying (measured on the tethered mass: 38 on average against
-40 for a success and 163 for a time limit), so that crashing early would be a way to score. ``reset(seed=s, options={"task": t})`` starts test task ``t`` exactly
-as :func:`lvspc_core.algorithm.evaluate` does.
+time limit, the env's ``info`` unchanged. ``reset(seed=s, options={"task": t})`` starts test task ``t``
+exactly as :func:`lvspc_core.algorithm.evaluate` does.
+
+A failure is absorbing: its step's cost is charged once more for every step left to the time limit
+(:func:`reward`), as if the system stayed where it failed. The paper's episodes end only at the goal or the
+time limit; an episode cut short at a collision and charged once would cost an RL agent less than one that
+keeps trying (on the tethered mass: 38 on average, against 40 for a success and 163 for a time limit), so
+crashing early would be a way to score (docs/results/baselines.md).
 
 :class:`SimpleSystemEnv` is the simple model seen the same way, for pre-training (``--pretrain-on``): its
 dynamics at nominal ρ, drawn by the pairing's renderer (one sampled appearance per episode), tasks drawn
