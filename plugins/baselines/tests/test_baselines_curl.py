@@ -38,9 +38,10 @@ def test_pad_and_crop_is_a_random_shift_of_each_image() -> None:
     assert torch.equal(pad_and_crop(images, 0, torch.Generator()), images.float() / 255)
     out = pad_and_crop(images, 2, torch.Generator().manual_seed(3))
     padded = torch.nn.functional.pad(images.float(), (2, 2, 2, 2), mode="replicate") / 255
-    for b in range(6):  # each output is one 8x8 window of its padded image, the same for both channels
-        windows = [padded[b, :, dy : dy + 8, dx : dx + 8] for dy in range(5) for dx in range(5)]
-        assert any(torch.equal(out[b], w) for w in windows), f"image {b} is not a shifted window"
+    dy, dx = torch.randint(5, (2, 6), generator=torch.Generator().manual_seed(3))  # the offsets it drew
+    for b in range(6):  # each output is its own 8x8 window of its edge-padded image, the same for both channels
+        assert torch.equal(out[b], padded[b, :, dy[b] : dy[b] + 8, dx[b] : dx[b] + 8]), f"image {b}"
+    assert len({(int(y), int(x)) for y, x in zip(dy, dx, strict=True)}) > 1  # not one shift for the batch
 
 
 def test_bellman_target_matches_a_hand_computed_backup() -> None:
