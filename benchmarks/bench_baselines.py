@@ -9,11 +9,13 @@ Per (baseline, preset) the agent trains through :func:`lvspc_core.baseline.play_
 agent's ``act`` and its learning (``observe`` + ``end_episode``) timed apart from the env's steps.
 
 Reported: env steps per second of the env alone (through the Gymnasium bridge), milliseconds per exploring
-decision (PlaNet: one CEM plan), gradient updates per second (the agent's own
-``updates`` attribute, the lvspc-baselines agents' convention; "—" for an agent without it) and per training episode, and training
-episodes per hour. The last adds, per training episode, a greedy evaluation of the env's test tasks every
-``eval_every`` episodes of the harness preset of the same name, each costed as a training episode's env and
-acting time.
+decision (PlaNet: one CEM plan), gradient updates per second (the agent's own ``updates`` attribute, the
+lvspc-baselines agents' convention; "—" for an agent without it) and per training episode, and training
+episodes per hour. Early episodes end at a failure well before the time limit, so the decisions per timed
+episode are printed beside the time limit's: an episode of a policy that survives costs more (CURL updates
+once per decision; PlaNet updates a fixed number of times per episode and plans every decision). The last
+column adds, per training episode, a greedy evaluation of the env's test tasks every ``eval_every``
+episodes of the harness preset of the same name, each costed as a training episode's env and acting time.
 """
 
 from __future__ import annotations
@@ -96,6 +98,8 @@ class Row:
     act_ms: float
     updates_per_s: float | None
     updates_per_episode: float | None
+    decisions_per_episode: float
+    decisions_at_limit: int
     episode_s: float
     episodes_per_hour: float
     warmup: int
@@ -146,6 +150,8 @@ def measure(registry: Any, env: LvspcEnv, env_name: str, algo: str, preset: str,
         act_ms=1000 * agent.act_s / decisions,
         updates_per_s=done / agent.learn_s if done else None,
         updates_per_episode=done / episodes if done is not None else None,
+        decisions_per_episode=decisions / episodes,
+        decisions_at_limit=-(-env.max_steps // agent.action_repeat),
         episode_s=train_s / episodes,
         episodes_per_hour=3600 / (train_s / episodes + evaluation),
         warmup=warmup,
@@ -177,12 +183,12 @@ def main() -> None:
         f"{alone:,.0f} steps/s with random actions. Per baseline, {args.episodes} timed training episodes after "
         "the warm-up (random actions until the first gradient update):",
         "",
-        "| baseline | preset | env steps/s in training | ms per decision (act) | gradient updates/s | updates per episode | s per training episode | training episodes/hour (with evaluations) | warm-up episodes |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| baseline | preset | env steps/s in training | ms per decision (act) | gradient updates/s | updates per episode | decisions per episode (timed / time limit) | s per training episode | training episodes/hour (with evaluations) | warm-up episodes |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     lines += [
         f"| {r.algo} | {r.preset} | {r.env_steps_per_s:,.0f} | {r.act_ms:.1f} | {number(r.updates_per_s, '.2f')} | "
-        f"{number(r.updates_per_episode, '.0f')} | {r.episode_s:.1f} | {r.episodes_per_hour:,.0f} | {r.warmup} |"
+        f"{number(r.updates_per_episode, '.0f')} | {r.decisions_per_episode:.0f} / {r.decisions_at_limit} | {r.episode_s:.1f} | {r.episodes_per_hour:,.0f} | {r.warmup} |"
         for r in rows
     ]
     publish("Baselines (CURL, PlaNet)", lines, "performance.md", load_before, args.write)
