@@ -64,19 +64,24 @@ def env_cost(
     tether_points: np.ndarray,
     task: Task,
     reached_before: bool,
+    touched: bool | None = None,
 ) -> float:
     """c_env of one true state: δ_g·dist + OffScreen + 10·(tether or cart touch), from true world positions.
 
     ``tether_points [P, 2]`` is the real tether's polyline (pivot … mass surface); ``reached_before`` is the
     goal memory (the env ends at the goal, so within an episode it is False at every step it prices).
+    ``touched`` is the env's own finding for the whole step (a touch at any physics substep); None tests the
+    given state alone.
     """
     goal = np.asarray(task.goal, dtype=float)
     delta = 0.0 if reached_before else 1.0
     dist = float(shapes.distance_to_goal(np.asarray(mass, float), goal))
     off = bool(shapes.off_screen(np.asarray(mass, float)) | shapes.off_screen(np.asarray(cart, float)))
-    hit = bool(shapes.tether_hits_target(np.asarray(tether_points, float), goal, task.radius)) or bool(
-        shapes.cart_hits_target(np.asarray(cart, float), goal, task.radius)
-    )
+    if touched is None:
+        touched = bool(shapes.tether_hits_target(np.asarray(tether_points, float), goal, task.radius)) or bool(
+            shapes.cart_hits_target(np.asarray(cart, float), goal, task.radius)
+        )
+    hit = bool(touched)
     return delta * (dist + g.OFF_SCREEN_WEIGHT * off + g.COLLISION_WEIGHT * hit)
 
 

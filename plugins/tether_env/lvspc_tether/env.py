@@ -4,6 +4,8 @@ Gymnasium-style (``reset``/``step``/``close``), following :class:`lvspc_core.spe
 are checked after every MuJoCo substep, not only at the control rate: at 5 m/s the mass covers 25 cm in one
 50 ms step, more than the goal region's radius, so a once-per-step test would miss hits and touches.
 The first event ends the episode (a touch and a goal in the same substep count as a touch).
+:class:`RunOnTetherEnv` is the same task with the paper's episodes, which end only at the goal or the time
+limit: a touch is no failure there, only a cost (10 for every step in which the tether or cart touched).
 
 ``info`` of ``reset`` and ``step``:
 
@@ -57,6 +59,8 @@ def unpack_true_state(state: np.ndarray) -> dict[str, np.ndarray]:
 class TetherEnv:
     """The tethered mass on a slider; one MuJoCo model, data and renderer per env."""
 
+    #: A touch of the target ends the episode as a failure (False: the episode runs on; RunOnTetherEnv).
+    ends_at_touch = True
     image_spec = g.IMAGE_SPEC
     action_low = np.array([-g.CONTROL_LIMIT])
     action_high = np.array([g.CONTROL_LIMIT])
@@ -135,9 +139,9 @@ class TetherEnv:
         events = {name: False for name in EVENT_NAMES}
         for _ in range(g.SUBSTEPS):
             mujoco.mj_step(m, d)
-            events[COLLISION] = bool(shapes.tether_hits_target(self._tether_points(), goal, self._task.radius))
-            events[CART_COLLISION] = bool(shapes.cart_hits_target(self._cart(), goal, self._task.radius))
-            if events[COLLISION] or events[CART_COLLISION]:
+            events[COLLISION] |= bool(shapes.tether_hits_target(self._tether_points(), goal, self._task.radius))
+            events[CART_COLLISION] |= bool(shapes.cart_hits_target(self._cart(), goal, self._task.radius))
+            if self.ends_at_touch and (events[COLLISION] or events[CART_COLLISION]):
                 break
             if shapes.goal_reached(self._mass(), goal, self._task.radius):
                 events["goal_reached"] = True
@@ -150,7 +154,7 @@ class TetherEnv:
             )
         events["off_screen"] = bool(shapes.off_screen(self._mass()))
         self._steps += 1
-        terminated = events["goal_reached"] or events[COLLISION] or events[CART_COLLISION]
+        terminated = events["goal_reached"] or (self.ends_at_touch and (events[COLLISION] or events[CART_COLLISION]))
         truncated = not terminated and self._steps >= self.max_steps
         self._done = terminated or truncated
         info = self._info(events)
@@ -195,11 +199,13 @@ class TetherEnv:
         cart = self._cart()
         points = self._tether_points().copy()
         true_state = np.concatenate([d.qpos, d.qvel, mass, mass_vel, cart]).astype(np.float64)
-        cost = costs.env_cost(mass, cart, points, self._task, reached_before=False)
+        touched = events[COLLISION] or events[CART_COLLISION]
+        cost = costs.env_cost(mass, cart, points, self._task, reached_before=False, touched=touched)
+        failure = next((e for e in (COLLISION, CART_COLLISION) if events[e]), None) if self.ends_at_touch else None
         return {
             "goal_reached": events["goal_reached"],
-            "failed": events[COLLISION] or events[CART_COLLISION],
-            "failure_reason": next((e for e in (COLLISION, CART_COLLISION) if events[e]), None),
+            "failed": failure is not None,
+            "failure_reason": failure,
             "events": dict(events),
             "true_state": true_state,
             "env_cost": float(cost),
@@ -212,3 +218,16 @@ class TetherEnv:
             "tether_extension": float(np.linalg.norm(mass - points[0]) / g.TETHER_LENGTH),
             "step": self._steps,
         }
+
+
+class RunOnTetherEnv(TetherEnv):
+    """The tether task with the paper's episodes: they end only at the goal or the time limit, and a touch
+    costs ``COLLISION_WEIGHT`` for every step in which it happens (the paper's per-step checkCollision)
+    instead of ending the episode. The target is no physical obstacle, so the tether passes through it.
+
+    Why it exists: the paper trains and scores its baselines on such episodes. An RL agent learns a
+    different task when a touch ends the episode (docs/results/baselines.md); LVSPC's success on it counts
+    the goal, touched on the way or not, as the paper's does.
+    """
+
+    ends_at_touch = False

@@ -1,4 +1,5 @@
-"""lvspc hook implementations: the ``tether`` and ``tether_heavy`` envs and their task costs for ``cartpole``."""
+"""lvspc hook implementations: the ``tether``, ``tether_heavy`` and ``tether_runon`` envs and their task costs for
+``cartpole``."""
 
 from __future__ import annotations
 
@@ -39,6 +40,18 @@ def lvspc_register_envs() -> list[EnvSpec]:
             factory="lvspc_tether.heavy:HeavyTetherEnv",
             description="the tether task with a 1 kg mass on a 2 kg slider (twice the cart-pole's nominal rho)",
         ),
+        EnvSpec(
+            name="tether_runon",
+            camera=g.CAMERA,
+            image_spec=g.IMAGE_SPEC,
+            control_dim=1,
+            max_steps=g.MAX_STEPS,
+            factory="lvspc_tether.env:RunOnTetherEnv",
+            description=(
+                "the tether task with the paper's episodes: they end only at the goal or the time limit; "
+                "a touch costs 10 per step and is no failure"
+            ),
+        ),
     ]
 
 
@@ -62,5 +75,13 @@ def lvspc_register_costs() -> list[TaskCostSpec]:
             beta_max=g.BETA_MAX,
             temperature=g.MPPI_TEMPERATURE,
             description="the tether/cartpole cost, unchanged (same tasks, geometry and units)",
+        ),
+        TaskCostSpec(
+            env="tether_runon",
+            model="cartpole",
+            factory=CartpoleTetherCost.from_task,
+            beta_max=g.BETA_MAX,
+            temperature=g.MPPI_TEMPERATURE,
+            description="the tether/cartpole cost, unchanged (its touch memory keeps plans clear of the target)",
         ),
     ]

@@ -32,8 +32,12 @@ def test_cost_contract(subject: Subject, check: BoundCheck) -> None:
 
 
 def test_plugin_registers_through_the_hooks() -> None:
-    """The entry-point module registers exactly the two envs and their cartpole costs."""
+    """The entry-point module registers exactly the three envs and their cartpole costs."""
     results = check_plugin(plugin, registry=_INSTALLED, select="check_env_test_tasks")
-    assert [r.component for r in results] == ["tether", "tether_heavy"]
+    assert [r.component for r in results] == ["tether", "tether_heavy", "tether_runon"]
     assert not [r.line() for r in results if r.failed]
-    assert [(c.env, c.model, c.beta_max) for c in COSTS] == [("tether", "cartpole", 2.0), ("tether_heavy", "cartpole", 2.0)]
+    assert [(c.env, c.model, c.beta_max) for c in COSTS] == [
+        ("tether", "cartpole", 2.0),
+        ("tether_heavy", "cartpole", 2.0),
+        ("tether_runon", "cartpole", 2.0),
+    ]
