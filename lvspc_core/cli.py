@@ -266,7 +266,7 @@ def cmd_baseline(args: argparse.Namespace) -> int:
             preset=args.preset or "quick",
             seed=args.seed if args.seed is not None else 0,
             device=args.device or "auto",
-            overrides={**parse_overrides(args.set or []), **({"episodes": args.episodes} if args.episodes else {}), **({"pretrain_episodes": args.pretrain_episodes} if args.pretrain_episodes is not None else {})},
+            overrides={**parse_overrides(args.set or []), **({"episodes": args.episodes} if args.episodes is not None else {}), **({"pretrain_episodes": args.pretrain_episodes} if args.pretrain_episodes is not None else {})},
         )
     out = Path(args.out) if args.out else Path("runs") / f"baseline_{planned.variant}_{planned.env}_{planned.preset}_seed{planned.seed}"  # type: ignore[union-attr]
     overrides = None
@@ -284,7 +284,7 @@ def cmd_baseline(args: argparse.Namespace) -> int:
             given = [f"--{k.replace('_', '-')}" for k in ("set", "seed", "preset", "pretrain_on", "pretrain_episodes", "model") if getattr(args, k) not in (None, [])]
             if given:
                 raise UsageError(f"--resume keeps the stored run's configuration: drop {', '.join(given)} (only --episodes, to extend it, and --device may change)")
-        overrides = {**({"device": args.device} if args.device else {}), **({"episodes": args.episodes} if args.episodes else {})} or None
+        overrides = {**({"device": args.device} if args.device else {}), **({"episodes": args.episodes} if args.episodes is not None else {})} or None
     summary = run_baseline(planned, out, registry, resume=args.resume, progress=not args.no_progress, resume_overrides=overrides)
     print(json.dumps(summary, indent=2, default=str))
     print(f"run directory: {out}")

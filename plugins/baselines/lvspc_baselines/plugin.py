@@ -1,11 +1,11 @@
-"""lvspc hook implementations: the ``curl`` and ``planet`` baselines."""
+"""lvspc hook implementations: the ``curl`` and ``planet`` baselines, and ``random``, the floor they must beat."""
 
 from __future__ import annotations
 
 from lvspc_core import hookimpl
 from lvspc_core.specs import BaselineSpec
 
-from lvspc_baselines import curl, planet
+from lvspc_baselines import curl, planet, random_policy
 
 
 @hookimpl
@@ -22,5 +22,11 @@ def lvspc_register_baselines() -> list[BaselineSpec]:
             factory=planet.PlanetAgent,
             presets=planet.PRESETS,
             description="PlaNet: RSSM world model with CEM planning in its latent space (Hafner et al. 2019)",
+        ),
+        BaselineSpec(
+            name="random",
+            factory=random_policy.RandomAgent,
+            presets=random_policy.PRESETS,
+            description="uniform random actions held for action_repeat steps (the baselines' warm-up policy); learns nothing",
         ),
     ]

@@ -1,4 +1,5 @@
-"""The installed plugin registers both baselines, and their ``paper`` presets are the papers' values."""
+"""The installed plugin registers both baselines and the random floor, and their ``paper`` presets are the papers'
+values."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import pytest
 from lvspc_core.plugins import load_plugins
 
 from baselines_toys import context
-from lvspc_baselines import curl, planet
+from lvspc_baselines import curl, planet, random_policy
 
 
 @pytest.fixture(scope="module")
@@ -18,6 +19,7 @@ def registry():
 def test_both_baselines_are_registered_with_their_agents(registry) -> None:
     assert registry.baseline("curl").factory is curl.CurlAgent
     assert registry.baseline("planet").factory is planet.PlanetAgent
+    assert registry.baseline("random").factory is random_policy.RandomAgent
     assert registry.get("baseline", "curl").provider.distribution == "lvspc-baselines"
 
 
@@ -43,7 +45,7 @@ def test_planet_paper_preset_is_planets_values() -> None:
     assert {k: paper[k] for k in expected} == expected
 
 
-@pytest.mark.parametrize("presets", [curl.PRESETS, planet.PRESETS], ids=["curl", "planet"])
+@pytest.mark.parametrize("presets", [curl.PRESETS, planet.PRESETS, random_policy.PRESETS], ids=["curl", "planet", "random"])
 def test_presets_share_their_keys_and_hold_json_scalars(presets) -> None:
     assert set(presets) == {"smoke", "quick", "paper"}
     keys = {frozenset(p) for p in presets.values()}
