@@ -1,5 +1,6 @@
 """CURL against hand-computed references: the Bellman backup, the EMA key encoder, the detached actor,
-the contrastive task, exact resumption, and a smoke run through the harness's loop."""
+the contrastive task, exact resumption, a smoke run through the harness's loop, and learning the dot task
+to near its optimal return (a check that the whole of SAC works, not only its parts)."""
 
 from __future__ import annotations
 
@@ -15,6 +16,8 @@ from lvspc_core.safe_io import load_tree, save_tree
 from lvspc_core.specs import BaselineAgent
 
 from lvspc_baselines.curl import PRESETS, CurlAgent, pad_and_crop
+from lvspc_baselines.random_policy import PRESETS as RANDOM_PRESETS
+from lvspc_baselines.random_policy import RandomAgent
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -176,3 +179,16 @@ def test_state_dict_is_refused_mid_episode_and_bad_hyperparameters_are_named() -
         CurlAgent(context(PRESETS["smoke"], batch_size="many"))
     with pytest.raises(ValueError, match="bogus"):
         CurlAgent(context(PRESETS["smoke"], bogus=1))
+
+
+def test_curl_learns_to_push_the_dot_to_its_goal_near_the_optimal_return() -> None:
+    """From pixels alone: the dot starts at -0.8, the goal is 0.6, a step moves it at most 0.25, so the best
+    episode is 6 decisions with return -(1.15 + 0.9 + 0.65 + 0.4 + 0.15 + 0) = -3.25; uniform random actions
+    score about -25 (they rarely reach the goal in 20 steps). 80 episodes are ~900 updates."""
+    hp = {**PRESETS["smoke"], "action_repeat": 1, "batch_size": 32, "init_steps": 100, "hidden_dim": 64}
+    agent = CurlAgent(context(hp, seed=0))
+    random_return = np.mean(drive(RandomAgent(context({**RANDOM_PRESETS["smoke"], "action_repeat": 1})), DotEnv(), 20, train=False).returns)
+    drive(agent, DotEnv(), 80, train=True)
+    greedy = drive(agent, DotEnv(), 1, train=False)
+    assert random_return < -15
+    assert greedy.returns[0] > -4.0 and greedy.decisions <= 7, (greedy.returns, greedy.decisions)
