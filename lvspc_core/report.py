@@ -20,6 +20,7 @@ from __future__ import annotations
 import io
 import json
 import re
+import zlib
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -42,7 +43,17 @@ VARIANT_COLOURS = {
     "nominal": "tab:gray",
     "curl": "tab:red",
     "planet": "tab:purple",
+    "random": "black",
 }
+#: Colours for variants the table above does not name (a third party's baseline), picked by name so a
+#: variant keeps its colour from figure to figure and never takes one of the named variants'.
+SPARE_COLOURS = ("tab:brown", "tab:pink", "tab:olive", "tab:cyan")
+
+
+def variant_colour(variant: str) -> str:
+    """The variant's colour in every figure; a pre-trained baseline shares its own (drawn dotted)."""
+    name = variant.removesuffix("-pretrained")
+    return VARIANT_COLOURS.get(name) or SPARE_COLOURS[zlib.crc32(name.encode()) % len(SPARE_COLOURS)]
 #: The success rate whose first episode the table reports (the paper compares methods at ~90 %).
 TARGET_SUCCESS = 0.9
 
@@ -187,7 +198,7 @@ def plot_curves(curves: Mapping[tuple[str, str], Mapping[str, Curve]], path: Pat
     fig, axes = plt.subplots(1, len(tasks), figsize=(5.2 * len(tasks), 3.6), squeeze=False)
     for ax, task in zip(axes[0], tasks):
         for variant, c in curves[task].items():
-            colour = VARIANT_COLOURS.get(variant.removesuffix("-pretrained"))
+            colour = variant_colour(variant)
             style = (":" if variant.endswith("-pretrained") else "--") if c.baseline else "-"
             label = f"{variant} ({len(c.seeds)} seed{'s' if len(c.seeds) != 1 else ''})"
             every = c.count == len(c.seeds)

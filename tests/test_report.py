@@ -76,6 +76,18 @@ def test_the_figure_draws_points_not_every_seed_has_reached_hollow_and_off_the_l
     assert bands == [[0, 5]]
 
 
+def test_every_variant_keeps_one_colour_of_its_own_in_every_figure() -> None:
+    from matplotlib.colors import to_hex
+
+    from lvspc_core.report import VARIANT_COLOURS, variant_colour
+
+    named = {v: to_hex(variant_colour(v)) for v in VARIANT_COLOURS}
+    assert len(set(named.values())) == len(named)  # the named variants never share one
+    assert variant_colour("curl-pretrained") == variant_colour("curl")
+    for other in ("sac", "dreamer", "my-baseline"):  # an unnamed variant: not a named one's, and stable
+        assert to_hex(variant_colour(other)) not in named.values() and variant_colour(other) == variant_colour(other)
+
+
 def test_runs_of_two_sweeps_on_one_out_are_all_found(tmp_path: Path) -> None:
     """The second sweep's ``sweep.json`` lists only its grid; the first one's runs still count, listed runs first."""
     for variant, seed in (("full", 0), ("full", 1), ("gp-mean", 0)):
