@@ -225,9 +225,9 @@ class RunOnTetherEnv(TetherEnv):
     costs ``COLLISION_WEIGHT`` for every step in which it happens (the paper's per-step checkCollision)
     instead of ending the episode. The target is no physical obstacle, so the tether passes through it.
 
-    Why it exists: the paper trains and scores its baselines on such episodes. An RL agent learns a
-    different task when a touch ends the episode (docs/results/baselines.md); LVSPC's success on it counts
-    the goal, touched on the way or not, as the paper's does.
+    Why it exists: the paper's text describes such episodes (it does not say whether a success may touch),
+    and an RL agent learns a different task when a touch ends the episode (docs/results/baselines.md).
+    Success counts the goal, touched on the way or not.
     """
 
     ends_at_touch = False
