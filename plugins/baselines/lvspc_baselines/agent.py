@@ -47,6 +47,15 @@ def validated(config_type: type[C], hyperparameters: Mapping[str, Any], algorith
         raise ValueError(f"{algorithm} hyperparameters: {problems} (allowed: {allowed})") from None
 
 
+def action_bounds(ctx: BaselineContext, algorithm: str) -> tuple[np.ndarray, np.ndarray]:
+    """The env's action bounds as float32, or one line saying why they are unusable."""
+    low = np.asarray(ctx.action_low, dtype=np.float32)
+    high = np.asarray(ctx.action_high, dtype=np.float32)
+    if low.shape != high.shape or low.ndim != 1 or not np.all(high > low):
+        raise ValueError(f"{algorithm}: action bounds must be 1-D with high > low, got {low} and {high}")
+    return low, high
+
+
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
     """Polyak averaging ``θ' ← (1 − τ) θ' + τ θ`` (SAC's target networks, CURL's momentum key encoder)."""
     with torch.no_grad():
@@ -66,10 +75,7 @@ class PixelAgent(ABC):
         self.action_repeat = action_repeat
         self.device = torch.device(ctx.device)
         self.frame_shape = tuple(int(v) for v in ctx.observation_shape)
-        low = np.asarray(ctx.action_low, dtype=np.float32)
-        high = np.asarray(ctx.action_high, dtype=np.float32)
-        if low.shape != high.shape or low.ndim != 1 or not np.all(high > low):
-            raise ValueError(f"{self.algorithm}: action bounds must be 1-D with high > low, got {low} and {high}")
+        low, high = action_bounds(ctx, self.algorithm)
         self._low, self._high = low, high
         self.action_dim = int(low.shape[0])
         self.cpu_generator = torch.Generator().manual_seed(ctx.seed)

@@ -17,7 +17,7 @@ from pydantic import Field
 
 from lvspc_core.specs import BaselineContext
 
-from lvspc_baselines.agent import Hyperparameters, validated
+from lvspc_baselines.agent import Hyperparameters, action_bounds, validated
 
 
 class RandomConfig(Hyperparameters):
@@ -39,10 +39,7 @@ class RandomAgent:
     def __init__(self, ctx: BaselineContext) -> None:
         cfg = validated(RandomConfig, ctx.hyperparameters, self.algorithm)
         self.action_repeat = cfg.action_repeat
-        self._low = np.asarray(ctx.action_low, dtype=np.float32)
-        self._high = np.asarray(ctx.action_high, dtype=np.float32)
-        if self._low.shape != self._high.shape or self._low.ndim != 1 or not np.all(self._high > self._low):
-            raise ValueError(f"random: action bounds must be 1-D with high > low, got {self._low} and {self._high}")
+        self._low, self._high = action_bounds(ctx, self.algorithm)
         self.generator = torch.Generator().manual_seed(ctx.seed)
         self.steps = 0  # decisions observed
         self.episodes = 0  # training episodes ended
