@@ -43,7 +43,7 @@ from lvspc_core.plugins import Registry
 from lvspc_core.results import RunDirectory, atomic_write_json, plot_success, read_jsonl
 from lvspc_core.algorithm import episode_seed, evaluation_seed, outcome
 from lvspc_core.recorder import global_rng_state, set_global_rng_state, seed_globals
-from lvspc_core.runner import RunError
+from lvspc_core.runner import RunError, run_env_id
 from lvspc_core.safe_io import load_tree, save_tree
 from lvspc_core.specs import BaselineAgent, BaselineContext, BaselineSpec
 
@@ -386,13 +386,13 @@ def _run(
         raise RunError(f"{rundir.root} already holds a run; continue it with --resume or choose another --out")
     assert config is not None
     spec = registry.baseline(config.algo)
-    env_spec = registry.env(config.env)
+    env_spec = registry.env(run_env_id(rundir, config.env, registry, resume))
     device = resolve_device(config.device)
     seed_globals(config.seed)
     rundir.root.mkdir(parents=True, exist_ok=True)
     atomic_write_json(rundir.config, config_to_dict(config))
-    providers = {"baseline": registry.get("baseline", config.algo).provider.describe(), "env": registry.get("env", config.env).provider.describe()}
-    atomic_write_json(rundir.plugins, {"providers": providers, "versions": registry.versions()})
+    providers = {"baseline": registry.get("baseline", config.algo).provider.describe(), "env": registry.get("env", env_spec.id).provider.describe()}
+    atomic_write_json(rundir.plugins, {"env": env_spec.id, "providers": providers, "versions": registry.versions()})
 
     env = LvspcEnv(env_spec, max_steps=config.max_steps)
     context = BaselineContext(
@@ -440,7 +440,7 @@ def _run(
     timings = progress_state["timings"]
     try:
         if config.pretrain_on is not None and progress_state["pretrained"] < config.pretrain_episodes:
-            simple = SimpleSystemEnv(registry.pairing(config.pretrain_on, config.env), max_steps=config.max_steps)
+            simple = SimpleSystemEnv(registry.pairing(config.pretrain_on, env_spec.id), max_steps=config.max_steps)
             try:
                 for p in range(progress_state["pretrained"] + 1, config.pretrain_episodes + 1):
                     result = play_episode(agent, simple, episode_seed(config.seed, p) + PRETRAIN_SEED_OFFSET, None, learn=True)

@@ -103,6 +103,14 @@ class RunDirectory:
     def exists(self) -> bool:
         return self.config.exists()
 
+    def recorded_env(self) -> str | None:
+        """The versioned env id the run was made on (plugins.json), or None where it was not recorded."""
+        try:
+            found = json.loads(self.plugins.read_text()).get("env")
+        except (OSError, ValueError, AttributeError):
+            return None
+        return found if isinstance(found, str) else None
+
     def remove_temporaries(self) -> list[Path]:
         """Delete the half-written temporary files a kill can leave (the real files are never partial)."""
         stale = [p for p in self.root.glob(".*.tmp") if p.is_file()] if self.root.exists() else []

@@ -206,6 +206,21 @@ def _resumed_config(rundir: RunDirectory, overrides: Mapping[str, Any]) -> RunCo
     return config
 
 
+def run_env_id(rundir: RunDirectory, env: str, registry: Registry, resume: bool) -> str:
+    """The env a run steps: ``env`` as given (a bare name: the latest version), and on resume the versioned id
+    it was made on, so that installing a newer env version never changes a run's task halfway."""
+    recorded = rundir.recorded_env() if resume else None
+    if recorded is None:
+        return env
+    if recorded not in registry.names("env"):
+        installed = ", ".join(k for k in registry.names("env") if k.startswith(f"{recorded.rsplit('-v', 1)[0]}-v"))
+        raise RunError(
+            f"--resume {rundir.root}: the run was made on env {recorded}, which no installed plugin provides "
+            f"(installed: {installed or 'none'}); install the plugin release that has it, or start a new run"
+        )
+    return recorded
+
+
 def _run(
     config: RunConfig, out: Path, registry: Registry, resume: bool, progress: bool, overrides: dict[str, Any]
 ) -> dict[str, Any]:
@@ -222,7 +237,7 @@ def _run(
     torch.manual_seed(config.seed)
     device = resolve_device(config.device)
     dtype = resolve_dtype(config.dtype)
-    pairing = registry.pairing(config.model, config.env)
+    pairing = registry.pairing(config.model, run_env_id(rundir, config.env, registry, resume))
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(rundir.config, config_to_dict(config))
     # The env id as resolved (a bare --env means the latest installed version): which task this run measured.

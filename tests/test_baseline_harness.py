@@ -7,6 +7,7 @@ workers build the same registry as the test.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Mapping
 from pathlib import Path
@@ -30,7 +31,17 @@ from lvspc_core.hookspecs import hookimpl
 from lvspc_core.plugins import LookupFailed, Provider, Registry, load_plugins
 from lvspc_core.algorithm import episode_seed, evaluation_seed
 from lvspc_core.specs import BaselineContext, BaselineSpec
-from lvspc_core.testing.toys import TOY_ENV, TOY_MODEL, ToyPlugin, ToyTrackEnv, toy_env_spec
+from lvspc_core.runner import RunError
+from lvspc_core.testing.toys import (
+    TOY_ENV,
+    TOY_MODEL,
+    ToyPlugin,
+    ToyTrackEnv,
+    toy_cost_spec,
+    toy_env_spec,
+    toy_model,
+    toy_renderer_spec,
+)
 
 TINY = "tiny"
 _PRESET = {"lr": 0.05, "batch": 8, "updates": 2, "action_repeat": 2, "noise": 0.5, "constant_action": None}
@@ -276,6 +287,62 @@ def test_resume_after_a_kill_gives_the_uninterrupted_run(registry: Registry, tmp
     if pretrain:
         assert rates(PRETRAIN_FILE) == {_PRESET["lr"]}
     assert not list(cut.glob(".*.tmp"))
+
+
+def _never_built(**_: Any) -> Any:
+    raise AssertionError("a resumed run built the newer env version")
+
+
+class NewerToyPlugin:
+    """A later release of the toys: the env at version 1 (and, with ``keep_old``, still version 0)."""
+
+    def __init__(self, keep_old: bool) -> None:
+        self.keep_old = keep_old
+
+    @hookimpl
+    def lvspc_register_models(self) -> list[Any]:
+        return [toy_model()]
+
+    @hookimpl
+    def lvspc_register_renderers(self) -> list[Any]:
+        return [toy_renderer_spec()]
+
+    @hookimpl
+    def lvspc_register_envs(self) -> list[Any]:
+        newer = dataclasses.replace(toy_env_spec(), version=1, factory=_never_built)
+        return [newer, toy_env_spec()] if self.keep_old else [newer]
+
+    @hookimpl
+    def lvspc_register_costs(self) -> list[Any]:
+        return [toy_cost_spec()]
+
+
+def _registry_with_newer_env(keep_old: bool) -> Registry:
+    return load_plugins(
+        strict=True,
+        entry_points=[],
+        extra=[
+            (NewerToyPlugin(keep_old), Provider("toy", "lvspc-toy", "1.0", "toy")),
+            (TinyBaselinePlugin(), Provider("tiny", "lvspc-tiny", "0.1", "tiny")),
+        ],
+    )
+
+
+def test_a_resume_keeps_the_env_version_the_run_was_made_on(registry: Registry, tmp_path: Path) -> None:
+    """A bare --env means the latest version when a run starts; installing a newer one must not change the
+    task of a run halfway, and where its version is gone the resume is refused in one line."""
+    whole, cut = tmp_path / "whole", tmp_path / "cut"
+    run_baseline(_config(registry), whole, registry, progress=False)
+    run_baseline(_config(registry, episodes=2), cut, registry, progress=False)
+    assert json.loads((cut / "plugins.json").read_text())["env"] == f"{TOY_ENV}-v0"
+    newer = _registry_with_newer_env(keep_old=True)
+    assert newer.env(TOY_ENV).id == f"{TOY_ENV}-v1"
+    run_baseline(None, cut, newer, resume=True, resume_overrides={"episodes": 4}, progress=False)
+    names = ("metrics.jsonl", "evaluations.jsonl")
+    assert _files(cut, names) == _files(whole, names)
+    assert json.loads((cut / "plugins.json").read_text())["env"] == f"{TOY_ENV}-v0"
+    with pytest.raises(RunError, match=rf"made on env {TOY_ENV}-v0, which no installed plugin provides \(installed: {TOY_ENV}-v1\)"):
+        run_baseline(None, cut, _registry_with_newer_env(keep_old=False), resume=True, progress=False)
 
 
 # ----------------------------------------------------------------------------------------------- CLI
