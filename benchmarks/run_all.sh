@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Rerun every speed benchmark and record it in docs/performance.md (docs/rope.md for the rope env's timings).
+# Rerun every speed benchmark and record it in docs/performance.md (docs/rope.md for the rope env's timings),
+# and the tether's integration stability per timestep (docs/tether.md; not a timing).
 # Run it on a quiet machine, from anywhere:   ./dev bash benchmarks/run_all.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -11,4 +12,5 @@ python -m benchmarks.bench_mppi --commands 30 --tasks 2 --threads 2 --write
 python -m benchmarks.bench_control_step --steps 10 --threads 1 2 --write
 python -m benchmarks.bench_sysid --write
 python -m benchmarks.rope_timings --write
+python -m benchmarks.tether_stability --episodes 10000 --write
 if [ -f benchmarks/bench_baselines.py ]; then python -m benchmarks.bench_baselines --write; fi

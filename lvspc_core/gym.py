@@ -4,7 +4,7 @@ Importing this module registers ``lvspc/<env>-v<version>`` for every installed e
 ``lvspc/simple-<model>-<env>-v0`` for every (env, model) pair with a task cost. Gymnasium 1.x imports the
 module named before a colon in an id, so a script that never imports lvspc can write::
 
-    env = gymnasium.make("lvspc_core.gym:lvspc/tether-v0")
+    env = gymnasium.make("lvspc_core.gym:lvspc/tether-v2")
 
 Registration stores string entry points (``"lvspc_core.gym:make_env"``): it reads the plugins' specs but
 builds no simulator; ``gymnasium.make`` builds one.

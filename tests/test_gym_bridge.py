@@ -42,7 +42,12 @@ def test_every_installed_env_and_its_simple_systems_are_registered() -> None:
 
     registry = load_plugins(strict=False)
     expected = {env_id(registry.env(n)) for n in registry.names("env")}
-    expected |= {simple_env_id(c.spec.model, registry.env(c.spec.env)) for c in registry.components["cost"].values()}
+    expected |= {  # every version of an env has its simple systems (the tasks are the same)
+        simple_env_id(c.spec.model, registry.env(n))
+        for n in registry.names("env")
+        for c in registry.components["cost"].values()
+        if c.spec.env == registry.env(n).name
+    }
     assert set(INSTALLED) == expected
     tether = registry.env("tether")
     assert {f"lvspc/tether-v{tether.version}", f"lvspc/simple-cartpole-tether-v{tether.version}"} <= set(INSTALLED)

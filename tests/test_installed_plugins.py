@@ -15,9 +15,10 @@ def test_repository_plugins_load_strictly_and_pair() -> None:
     registry = load_plugins(strict=True)
     assert registry.failures == []
     assert {"cartpole", "rigid_link"} <= set(registry.names("model"))
-    assert {"tether-v1", "rope-v0"} <= set(registry.names("env"))
+    assert {"tether-v2", "tether-v1", "rope-v0"} <= set(registry.names("env"))
     tether = registry.pairing("cartpole", "tether")
-    assert tether.env.id == "tether-v1"  # the bare name is the latest version
+    assert tether.env.id == "tether-v2"  # the bare name is the latest version
+    assert registry.pairing("cartpole", "tether-v1").cost == tether.cost  # a cost serves every version
     assert tether.renderer.camera == tether.env.camera == "tether/front"
     assert tether.cost.beta_max == 2.0
     rope = registry.pairing("rigid_link", "rope-v0")

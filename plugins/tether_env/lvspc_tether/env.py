@@ -65,11 +65,16 @@ class TetherEnv:
     action_low = np.array([-g.CONTROL_LIMIT])
     action_high = np.array([g.CONTROL_LIMIT])
 
-    def __init__(self, max_steps: int = g.MAX_STEPS) -> None:
+    def __init__(self, max_steps: int = g.MAX_STEPS, timestep: float = g.TIMESTEP) -> None:
+        """``timestep``: MuJoCo's, a whole fraction of CONTROL_DT (an older env version's keeps its runs' physics)."""
         if max_steps < 1:
             raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+        substeps = round(g.CONTROL_DT / timestep)
+        if not timestep > 0 or abs(substeps * timestep - g.CONTROL_DT) > 1e-12:
+            raise ValueError(f"timestep must divide the control period {g.CONTROL_DT} s into whole substeps, got {timestep}")
         self.max_steps = max_steps
-        self.model = mjcf.build_model()
+        self.substeps = substeps
+        self.model = mjcf.build_model(timestep)
         self.data = mujoco.MjData(self.model)
         self._renderer: mujoco.Renderer | None = None
         self._rng = np.random.default_rng()
@@ -137,7 +142,7 @@ class TetherEnv:
         d.ctrl[0] = float(np.clip(a[0], -g.CONTROL_LIMIT, g.CONTROL_LIMIT))
         goal = np.asarray(self._task.goal)
         events = {name: False for name in EVENT_NAMES}
-        for _ in range(g.SUBSTEPS):
+        for _ in range(self.substeps):
             mujoco.mj_step(m, d)
             events[COLLISION] |= bool(shapes.tether_hits_target(self._tether_points(), goal, self._task.radius))
             events[CART_COLLISION] |= bool(shapes.cart_hits_target(self._cart(), goal, self._task.radius))
@@ -150,7 +155,7 @@ class TetherEnv:
             self._done = True
             raise RuntimeError(
                 f"MuJoCo became unstable at step {self._steps + 1} (t = {d.time:.3f} s); "
-                "the tether model needs a smaller TIMESTEP"
+                f"the tether model's {self.model.opt.timestep * 1e3:g} ms timestep is too coarse for this motion"
             )
         events["off_screen"] = bool(shapes.off_screen(self._mass()))
         self._steps += 1

@@ -20,10 +20,13 @@ from lvspc_core.specs import ImageSpec
 # ----------------------------------------------------------------------------------------- physics
 #: Control period (one env step) and the MuJoCo timestep inside it. FIELD-NOTES found 5 ms stable for a gently
 #: driven 10-capsule chain, but jerky and pumping forces (a folding chain whipping its 10 g links) blew up at
-#: 5 ms within 30 episodes; 2.5 ms stayed finite in 90 such episodes (docs/tether.md, *The system*).
+#: 5 ms within 30 episodes. 2.5 ms (tether-v1) still diverged in 1.2% of 100-step bang-bang episodes (a cart
+#: slammed into a stop whips the chain past ~500 rad/s), and in long run-on episodes; 1.25 ms diverged in none
+#: of 10,000 (docs/tether.md, *The system*).
 CONTROL_DT = 0.05
-TIMESTEP = 0.0025
-SUBSTEPS = round(CONTROL_DT / TIMESTEP)
+TIMESTEP = 0.00125
+#: The timestep of tether-v1 (and tether_heavy-v0, tether_runon-v0), kept so runs made with it resume unchanged.
+TIMESTEP_V1 = 0.0025
 
 #: Slider (cart) on the rail at world y = 0, joint range in metres.
 RAIL_Y = 0.0

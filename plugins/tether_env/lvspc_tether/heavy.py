@@ -29,9 +29,9 @@ MASS_FACTORS: dict[str, float] = {mjcf.CART_BODY: 2.0, mjcf.MASS_BODY: 2.0}
 TRUE_EQUIVALENT_RHO = (2.06, 1.04, 0.0)
 
 
-def heavy_model() -> mujoco.MjModel:
+def heavy_model(timestep: float = g.TIMESTEP) -> mujoco.MjModel:
     """The tether model with MASS_FACTORS applied (mass and inertia scale together: the same shapes, denser)."""
-    model = mjcf.build_model()
+    model = mjcf.build_model(timestep)
     for body, factor in MASS_FACTORS.items():
         index = model.body(body).id
         model.body_mass[index] *= factor
@@ -43,7 +43,7 @@ def heavy_model() -> mujoco.MjModel:
 class HeavyTetherEnv(TetherEnv):
     """:class:`TetherEnv` on :func:`heavy_model`; tasks, events, images and costs are the tether env's."""
 
-    def __init__(self, max_steps: int = g.MAX_STEPS) -> None:
-        super().__init__(max_steps)
-        self.model = heavy_model()
+    def __init__(self, max_steps: int = g.MAX_STEPS, timestep: float = g.TIMESTEP) -> None:
+        super().__init__(max_steps, timestep)
+        self.model = heavy_model(timestep)
         self.data = mujoco.MjData(self.model)

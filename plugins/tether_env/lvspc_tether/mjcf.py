@@ -2,7 +2,7 @@
 
 A slider on a horizontal rail (one actuated prismatic joint) carries a chain of ``N_LINKS`` capsules on
 unsprung hinge joints, ending in the mass. MuJoCo 4 has no ``<composite>`` or cable plugin; a hinge chain
-with ``implicitfast`` and a little armature was the stable option at a 5 ms timestep (FIELD-NOTES). Contacts
+with ``implicitfast`` and a little armature was the stable option (FIELD-NOTES; the timestep: ``geometry``). Contacts
 are disabled: the target is not a physical obstacle (touching it is detected geometrically and ends the
 episode), and a folding planar chain may pass through itself without changing what the camera sees.
 
@@ -67,7 +67,7 @@ def _mass_body() -> str:
 
 
 @functools.cache
-def model_xml() -> str:
+def model_xml(timestep: float = g.TIMESTEP) -> str:
     """MJCF text of the tethered mass (the target starts at the origin; the env moves it per trial)."""
     cam_z = 0.5 * (g.VIEW_Y[0] + g.VIEW_Y[1])
     cam_x = 0.5 * (g.VIEW_X[0] + g.VIEW_X[1])
@@ -76,7 +76,7 @@ def model_xml() -> str:
     return f"""
 <mujoco model="tethered_mass">
   <compiler angle="radian"/>
-  <option timestep="{g.TIMESTEP}" integrator="implicitfast" gravity="0 0 {-g.GRAVITY}">
+  <option timestep="{timestep}" integrator="implicitfast" gravity="0 0 {-g.GRAVITY}">
     <flag contact="disable"/>
   </option>
   <visual>
@@ -116,6 +116,6 @@ def model_xml() -> str:
 """
 
 
-def build_model() -> mujoco.MjModel:
+def build_model(timestep: float = g.TIMESTEP) -> mujoco.MjModel:
     """A fresh compiled model (each env owns one: the target's mocap pose lives in its MjData)."""
-    return mujoco.MjModel.from_xml_string(model_xml())
+    return mujoco.MjModel.from_xml_string(model_xml(timestep))

@@ -1,44 +1,43 @@
-"""lvspc hook implementations: the ``tether``, ``tether_heavy`` and ``tether_runon`` envs and their task costs for
-``cartpole``."""
+"""lvspc hook implementations: the ``tether``, ``tether_heavy`` and ``tether_runon`` envs (current and previous
+version each) and their task costs for ``cartpole``."""
 
 from __future__ import annotations
 
-from typing import Any
-
 from lvspc_core import hookimpl
-from lvspc_core.specs import EnvSpec, TaskCostSpec
+from lvspc_core.specs import EnvSpec, LazyFactory, TaskCostSpec
 
 from lvspc_tether import geometry as g
 from lvspc_tether.costs import CartpoleTetherCost
 
-#: ``tether`` is version 1: lvspc-tether 0.2.0-0.4.0 changed its task cost (the collision margin, the slack
-#: and end-stop terms), so results from before are not those of this task. Its env is named by a string, so
-#: registering it does not import MuJoCo.
-TETHER_VERSION = 1
-
-#: (name, factory, description, extra EnvSpec fields) of each env: one rig, camera and task, three variants.
-ENVS: tuple[tuple[str, str, str, dict[str, Any]], ...] = (
+#: (name, factory, description, version) of each env: one rig, camera and task, three variants. ``tether`` is
+#: version 2 (lvspc-tether 0.2.0-0.4.0 changed its task cost, making v1; 0.7.0 halved the MuJoCo timestep, which
+#: changes every trajectory of the chaotic chain, making v2); the other two got their v1 with the timestep.
+#: Factories are named by strings, so registering the envs does not import MuJoCo.
+ENVS: tuple[tuple[str, str, str, int], ...] = (
     (
         "tether",
         "lvspc_tether.env:TetherEnv",
         "MuJoCo tethered mass: a 1 m chain of 10 links with a 0.5 kg mass, swung by a slider "
         "(u in [-1, 1] -> 20 N); bring the mass into a random target without the tether touching it",
-        {"version": TETHER_VERSION},
+        2,
     ),
     (
         "tether_heavy",
         "lvspc_tether.heavy:HeavyTetherEnv",
         "the tether task with a 1 kg mass on a 2 kg slider (twice the cart-pole's nominal rho)",
-        {},
+        1,
     ),
     (
         "tether_runon",
         "lvspc_tether.env:RunOnTetherEnv",
         "the tether task with the paper's episodes: they end only at the goal or the time limit; "
         "a touch costs 10 per step and is no failure",
-        {},
+        1,
     ),
 )
+#: The version before each env's current one: MuJoCo at TIMESTEP_V1, which can diverge under violent swings.
+#: Registered so that runs made with it resume and reproduce on its physics (``--env tether-v1``).
+PREVIOUS_VERSION_NOTE = f" [previous version: {g.TIMESTEP_V1 * 1e3:g} ms MuJoCo timestep, can diverge; kept for its runs]"
 #: The cart-pole task cost's description per env (the same cost on all three: same tasks, geometry, units).
 COST_DESCRIPTIONS = {
     "tether": "delta_g*dist(mass, goal) + OffScreen + 10*pole-touched-target (memory) + beta*||sigma_pos||",
@@ -56,11 +55,12 @@ def lvspc_register_envs() -> list[EnvSpec]:
             image_spec=g.IMAGE_SPEC,
             control_dim=1,
             max_steps=g.MAX_STEPS,
-            factory=factory,
-            description=description,
-            **extra,
+            factory=LazyFactory(factory) if current else LazyFactory(factory, {"timestep": g.TIMESTEP_V1}),
+            description=description if current else description + PREVIOUS_VERSION_NOTE,
+            version=version if current else version - 1,
         )
-        for name, factory, description, extra in ENVS
+        for name, factory, description, version in ENVS
+        for current in (True, False)
     ]
 
 

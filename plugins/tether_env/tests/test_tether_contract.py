@@ -11,6 +11,7 @@ import pytest
 from lvspc_core.plugins import load_plugins
 from lvspc_core.testing import BoundCheck, Subject, check_plugin, parametrize_with_checks
 
+from lvspc_tether import geometry as g
 from lvspc_tether import plugin
 
 ENVS = plugin.lvspc_register_envs()
@@ -32,9 +33,13 @@ def test_cost_contract(subject: Subject, check: BoundCheck) -> None:
 
 
 def test_plugin_registers_through_the_hooks() -> None:
-    """The entry-point module registers exactly the three envs and their cartpole costs."""
+    """The entry-point module registers the three envs (current and previous version) and their cartpole costs."""
     results = check_plugin(plugin, registry=_INSTALLED, select="check_env_test_tasks")
-    assert [r.component for r in results] == ["tether", "tether_heavy", "tether_runon"]
+    assert [r.component for r in results] == [name for name in ("tether", "tether_heavy", "tether_runon") for _ in "vv"]
+    assert [e.id for e in ENVS] == [
+        "tether-v2", "tether-v1", "tether_heavy-v1", "tether_heavy-v0", "tether_runon-v1", "tether_runon-v0"
+    ]
+    assert [e.factory().model.opt.timestep for e in ENVS[:2]] == [g.TIMESTEP, g.TIMESTEP_V1]
     assert not [r.line() for r in results if r.failed]
     assert [(c.env, c.model, c.beta_max) for c in COSTS] == [
         ("tether", "cartpole", 2.0),

@@ -199,3 +199,48 @@ def test_sampled_tasks_need_a_swing_and_start_clear() -> None:
     assert len(fixed) == g.N_TEST_TASKS == len({tuple(t["goal"]) for t in fixed})
     assert all(t["goal"] == [round(v, 2) for v in t["goal"]] for t in fixed)
     assert rng is not None
+
+
+def _bang_bang(seed: int) -> list[float]:
+    """Full force one way or the other, switching after 1-24 steps: slams the cart into its stops."""
+    rng = np.random.default_rng(seed)
+    out: list[float] = []
+    while len(out) < g.MAX_STEPS:
+        out += [float(rng.choice([-1.0, 1.0]))] * int(rng.integers(1, 25))
+    return out[: g.MAX_STEPS]
+
+
+def _slam(env: TetherEnv, seed: int) -> float:
+    """Run one bang-bang episode with the target out of reach; the largest hinge speed (rad/s)."""
+    env.reset(seed=seed, options={"task": FAR, "init_cart_x": 0.0})
+    fastest = 0.0
+    for u in _bang_bang(seed):
+        qvel = unpack_true_state(env.step(np.array([u]))[4]["true_state"])["qvel"]
+        fastest = max(fastest, float(np.abs(qvel[1:]).max()))
+    return fastest
+
+
+#: Bang-bang episodes whose chain whip made MuJoCo diverge at the previous version's 2.5 ms timestep
+#: (2 of 400 such episodes did; at 1.25 ms none of 10,000 in benchmarks.tether_stability did, hinges below 460 rad/s).
+WHIPPING_SEEDS = (49, 151)
+
+
+def test_the_timestep_keeps_a_slammed_whipping_chain_finite() -> None:
+    previous, current = TetherEnv(timestep=g.TIMESTEP_V1), TetherEnv()
+    diverged = 0
+    for seed in WHIPPING_SEEDS:
+        try:
+            _slam(previous, seed)
+        except RuntimeError as exc:
+            assert "MuJoCo became unstable" in str(exc) and "2.5 ms timestep" in str(exc)
+            diverged += 1
+        assert _slam(current, seed) < 1000.0  # finite, and no numerical blow-up (healthy whips stay < 500)
+    previous.close()
+    current.close()
+    assert diverged >= 1  # the episodes do reach the motion the coarse timestep cannot integrate
+    assert previous.substeps == 20 and current.substeps == 40 and current.model.opt.timestep == g.TIMESTEP
+
+
+def test_a_timestep_that_does_not_divide_the_control_period_is_refused() -> None:
+    with pytest.raises(ValueError, match="whole substeps"):
+        TetherEnv(timestep=0.003)
