@@ -32,16 +32,7 @@ from lvspc_core.plugins import LookupFailed, Provider, Registry, load_plugins
 from lvspc_core.algorithm import episode_seed, evaluation_seed
 from lvspc_core.specs import BaselineContext, BaselineSpec
 from lvspc_core.runner import RunError
-from lvspc_core.testing.toys import (
-    TOY_ENV,
-    TOY_MODEL,
-    ToyPlugin,
-    ToyTrackEnv,
-    toy_cost_spec,
-    toy_env_spec,
-    toy_model,
-    toy_renderer_spec,
-)
+from lvspc_core.testing.toys import TOY_ENV, TOY_MODEL, ToyPlugin, ToyTrackEnv, toy_env_spec
 
 TINY = "tiny"
 _PRESET = {"lr": 0.05, "batch": 8, "updates": 2, "action_repeat": 2, "noise": 0.5, "constant_action": None}
@@ -293,28 +284,16 @@ def _never_built(**_: Any) -> Any:
     raise AssertionError("a resumed run built the newer env version")
 
 
-class NewerToyPlugin:
+class NewerToyPlugin(ToyPlugin):
     """A later release of the toys: the env at version 1 (and, with ``keep_old``, still version 0)."""
 
     def __init__(self, keep_old: bool) -> None:
         self.keep_old = keep_old
 
     @hookimpl
-    def lvspc_register_models(self) -> list[Any]:
-        return [toy_model()]
-
-    @hookimpl
-    def lvspc_register_renderers(self) -> list[Any]:
-        return [toy_renderer_spec()]
-
-    @hookimpl
     def lvspc_register_envs(self) -> list[Any]:
         newer = dataclasses.replace(toy_env_spec(), version=1, factory=_never_built)
         return [newer, toy_env_spec()] if self.keep_old else [newer]
-
-    @hookimpl
-    def lvspc_register_costs(self) -> list[Any]:
-        return [toy_cost_spec()]
 
 
 def _registry_with_newer_env(keep_old: bool) -> Registry:
