@@ -32,7 +32,7 @@ from lvspc_core.plugins import Registry
 from lvspc_core.recorder import RunRecorder, seed_globals
 from lvspc_core.results import RunDirectory, atomic_write_json, read_jsonl
 from lvspc_core.safe_io import ArtifactError, contained, sha256_file
-from lvspc_core.specs import ComplexEnv, Pairing
+from lvspc_core.specs import ComplexEnv, Pairing, parse_env_id
 
 
 class RunError(RuntimeError):
@@ -213,7 +213,8 @@ def run_env_id(rundir: RunDirectory, env: str, registry: Registry, resume: bool)
     if recorded is None:
         return env
     if recorded not in registry.names("env"):
-        installed = ", ".join(k for k in registry.names("env") if k.startswith(f"{recorded.rsplit('-v', 1)[0]}-v"))
+        name = parse_env_id(recorded)[0]
+        installed = ", ".join(k for k in registry.names("env") if parse_env_id(k)[0] == name)
         raise RunError(
             f"--resume {rundir.root}: the run was made on env {recorded}, which no installed plugin provides "
             f"(installed: {installed or 'none'}); install the plugin release that has it, or start a new run"
