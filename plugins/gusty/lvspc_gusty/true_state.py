@@ -154,9 +154,11 @@ def main(argv: list[str] | None = None) -> int:
             wins = sum(r["outcome"] == "goal" for r in rows)
             gusts = sum(r["in_gust_steps"] for r in rows)
             fails = sorted({r["outcome"] for r in rows} - {"goal"})
+            steps = [r["steps"] for r in rows if r["outcome"] == "goal"]
+            span = f" in {min(steps)}–{max(steps)} steps (median {np.median(steps):g})" if steps else ""
             print(
                 f"{args.env}{' (calm)' if args.calm else ''} {name} (rho={np.round(rho, 3).tolist()}, sigma={sigma:.3g}, beta={beta:g}) seed {seed}: "
-                f"{wins}/{len(rows)} reached, {gusts} in-gust steps, failures {fails}, "
+                f"{wins}/{len(rows)} reached{span}, {gusts} in-gust steps, failures {fails}, "
                 f"{time.perf_counter() - start:.0f} s",
                 flush=True,
             )
