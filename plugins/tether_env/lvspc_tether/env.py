@@ -74,7 +74,7 @@ class TetherEnv:
             raise ValueError(f"timestep must divide the control period {g.CONTROL_DT} s into whole substeps, got {timestep}")
         self.max_steps = max_steps
         self.substeps = substeps
-        self.model = mjcf.build_model(timestep)
+        self.model = self.build_model(timestep)
         self.data = mujoco.MjData(self.model)
         self._renderer: mujoco.Renderer | None = None
         self._rng = np.random.default_rng()
@@ -88,6 +88,10 @@ class TetherEnv:
         self._done = False
 
     # ------------------------------------------------------------------------------------ API
+    def build_model(self, timestep: float) -> mujoco.MjModel:
+        """This env's MuJoCo model (a variant of the rig overrides it: same bodies, other masses)."""
+        return mjcf.build_model(timestep)
+
     def test_tasks(self) -> list[dict[str, Any]]:
         return tasks.test_tasks()
 

@@ -43,7 +43,5 @@ def heavy_model(timestep: float = g.TIMESTEP) -> mujoco.MjModel:
 class HeavyTetherEnv(TetherEnv):
     """:class:`TetherEnv` on :func:`heavy_model`; tasks, events, images and costs are the tether env's."""
 
-    def __init__(self, max_steps: int = g.MAX_STEPS, timestep: float = g.TIMESTEP) -> None:
-        super().__init__(max_steps, timestep)
-        self.model = heavy_model(timestep)
-        self.data = mujoco.MjData(self.model)
+    def build_model(self, timestep: float) -> mujoco.MjModel:
+        return heavy_model(timestep)
