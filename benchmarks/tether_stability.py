@@ -22,10 +22,7 @@ import numpy as np
 from benchmarks._report import parse_args, publish
 from lvspc_tether import geometry as g
 from lvspc_tether import mjcf
-
-
-def diverged(data: mujoco.MjData) -> bool:
-    return data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0 or not np.all(np.isfinite(data.qpos))
+from lvspc_tether.env import diverged
 
 
 def slam_episodes(timestep: float, episodes: int, seed: int) -> tuple[int, np.ndarray]:

@@ -47,6 +47,11 @@ CART_COLLISION = "cart_collision"
 EVENT_NAMES = ("goal_reached", COLLISION, CART_COLLISION, "off_screen")
 
 
+def diverged(data: mujoco.MjData) -> bool:
+    """MuJoCo's integration blew up: it reported a bad acceleration, or the state is no longer finite."""
+    return data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0 or not np.all(np.isfinite(data.qpos))
+
+
 def unpack_true_state(state: np.ndarray) -> dict[str, np.ndarray]:
     """Split ``true_state [..., TRUE_STATE_DIM]`` into its named blocks."""
     out, start = {}, 0
@@ -155,7 +160,7 @@ class TetherEnv:
             if shapes.goal_reached(self._mass(), goal, self._task.radius):
                 events["goal_reached"] = True
                 break
-        if d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0 or not np.all(np.isfinite(d.qpos)):
+        if diverged(d):
             self._done = True
             raise RuntimeError(
                 f"MuJoCo became unstable at step {self._steps + 1} (t = {d.time:.3f} s); "
