@@ -50,7 +50,10 @@ class Contrast:
 def contrast(inside: np.ndarray, outside: np.ndarray) -> Contrast:
     """The contrast of σ values ``inside[N]`` against ``outside[M]`` (both non-empty)."""
     if inside.size == 0 or outside.size == 0:
-        raise ValueError(f"need states inside and outside the region (got {inside.size} inside, {outside.size} outside)")
+        raise ValueError(
+            f"need states inside and outside the region (got {inside.size} inside, {outside.size} outside): "
+            "choose a region that holds some of the states, not all"
+        )
     return Contrast(float(np.median(inside)), float(np.median(outside)), auc(inside, outside))
 
 
