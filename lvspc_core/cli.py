@@ -349,6 +349,22 @@ def cmd_report(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+# --------------------------------------------------------------------------------------------- config
+
+
+def cmd_config(args: argparse.Namespace) -> int:
+    from lvspc_core.settings_doc import config_toml, settings_markdown
+
+    if args.markdown:
+        if args.json or args.preset or args.config or args.set:
+            raise UsageError("--markdown prints the reference of every setting: drop --json, --preset, --config and --set")
+        print(settings_markdown(), end="")
+        return EXIT_OK
+    config = config_from_args(args)
+    print(json.dumps(config.model_dump(mode="json"), indent=2) if args.json else config_toml(config), end="\n" if args.json else "")
+    return EXIT_OK
+
+
 # --------------------------------------------------------------------------------------------- diagnose
 
 
@@ -465,6 +481,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", help="comma-separated episode numbers to render (default: every recorded one)")
     p.add_argument("--fps", type=float, default=10.0, help="frames per second of the GIFs")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("config", help="print a resolved run configuration, or the reference of every setting", description="Print the configuration that preset → --config → --set resolve to, as TOML that --config reads back (or --json), or with --markdown the settings reference (docs/settings.md).")
+    show = p.add_mutually_exclusive_group()
+    show.add_argument("--show", action="store_true", help="print the resolved configuration (the default)")
+    show.add_argument("--markdown", action="store_true", help="print the reference of every setting (docs/settings.md)")
+    p.add_argument("--json", action="store_true", help="JSON instead of TOML")
+    p.add_argument("--preset", choices=("paper", "quick", "smoke"), help="base configuration (default: quick)")
+    p.add_argument("--config", metavar="FILE", help="TOML file with configuration values")
+    p.add_argument("--set", metavar="KEY=VALUE", action="append", help="override, e.g. mppi.noise_std=0.3 (repeatable; JSON values)")
+    p.set_defaults(func=cmd_config)
 
     p = sub.add_parser("diagnose", help="study finished run folders (what the learned parts do, why episodes fail, ...)", description="Run the diagnostic NAME on finished run folders; `lvspc diagnose NAME --help` lists its options, `--list` the diagnostics.")
     p.add_argument("--list", action="store_true", help="list the installed diagnostics")

@@ -44,15 +44,15 @@ class _Section(BaseModel):
 class PerceptionConfig(_Section):
     """Offline data collection and the probabilistic CNN ensemble (paper: Simple Model Data, Architectures)."""
 
-    trajectories: int = Field(5000, ge=1, description="simple-model rollouts with random actions")
+    trajectories: int = Field(5000, ge=1, description="simple-model rollouts with random actions, rendered for the training set")
     steps: int = Field(20, ge=1, description="time steps per rollout (frames = trajectories * steps)")
     chunk_size: int = Field(2000, ge=1, description="frames per compressed dataset chunk")
     members: int = Field(10, ge=1, description="ensemble size M")
-    conv_channels: IntTuple4 = Field((32, 64, 128, 256), description="4 conv layers, 3x3 stride 2")
+    conv_channels: IntTuple4 = Field((32, 64, 128, 256), description="output channels of the 4 conv layers (3x3, stride 2) of each image stream")
     hidden: int = Field(2048, ge=1, description="fully connected units after a single stream's convs")
     stream_hidden: int = Field(512, ge=1, description="units after each stream's convs (multi-stream images)")
     merge_hidden: int = Field(1024, ge=1, description="units after merging the streams (multi-stream images)")
-    epochs: int = Field(20, ge=1, description="upper bound on training epochs")
+    epochs: int = Field(20, ge=1, description="upper bound on training epochs (early stopping may end sooner)")
     patience: int = Field(3, ge=1, description="early stopping: epochs without validation improvement")
     batch_size: int = Field(64, ge=1, description="images per member per optimiser step")
     lr: float = Field(1e-3, gt=0, description="Adam learning rate (paper: 1e-3)")
@@ -78,22 +78,22 @@ class PerceptionConfig(_Section):
 class FilterConfig(_Section):
     """GP-UKF (scaled unscented transform of Wan & van der Merwe: λ = α²(n+κ) − n)."""
 
-    alpha: float = Field(1.0, gt=0, le=1, description="sigma-point spread")
-    beta: float = Field(2.0, ge=0, description="prior-knowledge weight (2 is optimal for Gaussians)")
-    kappa: float = Field(0.0, description="secondary scaling")
-    process_noise_floor: float = Field(1e-4, ge=0, description="variance added to Q for numerical safety")
-    sample_observation: bool = Field(True, description="Algorithm 2: feed y ~ N(μʸ, σʸ) (False: μʸ)")
+    alpha: float = Field(1.0, gt=0, le=1, description="α: sigma-point spread around the mean (dimensionless; 1: the unscaled transform)")
+    beta: float = Field(2.0, ge=0, description="β: prior-knowledge weight of the centre point's covariance (dimensionless; 2 is optimal for Gaussians)")
+    kappa: float = Field(0.0, description="κ: secondary scaling of the spread (dimensionless)")
+    process_noise_floor: float = Field(1e-4, ge=0, description="variance added to every diagonal entry of the process noise Q, in squared units of each state entry (z's own units); without a GP Q is this floor alone")
+    sample_observation: bool = Field(True, description="Algorithm 2: feed the filter a sample y ~ N(μʸ, σʸ²) (False: the ensemble's mean μʸ)")
 
 
 class MPPIConfig(_Section):
     """Model Predictive Path Integral control (paper: K = 1000, T = 40, no control cost)."""
 
-    samples: int = Field(1000, ge=1, description="K sampled control sequences per command")
-    horizon: int = Field(40, ge=1, description="T steps per sampled sequence")
+    samples: int = Field(1000, ge=1, description="K: sampled control sequences per command")
+    horizon: int = Field(40, ge=1, description="T: control steps per sampled sequence (each the model's dt long)")
     temperature: float | None = Field(
-        None, gt=0, description="λ of the path-integral weights (None: the task cost's, TaskCostSpec.temperature)"
+        None, gt=0, description="λ of the path-integral weights exp(−S/λ), in the units of the cost's trajectory totals S (None: the task cost's, TaskCostSpec.temperature)"
     )
-    noise_std: float = Field(0.5, gt=0, description="exploration std as a fraction of each control's half-range")
+    noise_std: float = Field(0.5, gt=0, description="exploration noise std, relative: a fraction of each control's half-range (upper − lower) / 2 from the model's control bounds, not an absolute value")
     iterations: int = Field(1, ge=1, description="MPPI refinement iterations per command")
     rollout_threads: int = Field(
         1,
@@ -113,10 +113,18 @@ class MPPIConfig(_Section):
 class SysIdConfig(_Section):
     """Maximum-likelihood system identification on high-certainty windows (paper: System Identification)."""
 
-    window: int = Field(10, ge=2, description="sub-trajectory length L (< episode length)")
-    uncertainty_threshold: float = Field(0.05, gt=0, description="α: drop windows whose mean σʸ exceeds it")
-    max_iterations: int = Field(200, ge=1, description="optimiser iterations")
-    max_windows: int = Field(200, ge=1, description="most recent high-certainty windows used")
+    window: int = Field(10, ge=2, description="L: steps per sub-trajectory window (below the episode length max_steps)")
+    uncertainty_threshold: float = Field(
+        0.05,
+        gt=0,
+        description=(
+            "α: windows whose mean σʸ exceeds it are not used; absolute, in the units of the labels y = z[:m] "
+            "(the ensemble's σʸ, averaged over the window's steps and all m entries), so scale it with y: "
+            "perception.json's val_mean_sigma is σʸ on the simple model's own images, a floor for α"
+        ),
+    )
+    max_iterations: int = Field(200, ge=1, description="IPOPT iterations per solve")
+    max_windows: int = Field(200, ge=1, description="only the most recent windows that pass α are used, at most this many")
     significance: float | None = Field(
         0.05,
         gt=0,
@@ -131,12 +139,12 @@ class SysIdConfig(_Section):
 class GPConfig(_Section):
     """The PPGP transition-uncertainty GP (paper: 200 inducing points, RBF-ARD, lr 1e-2)."""
 
-    inducing_points: int = Field(200, ge=1)
-    lr: float = Field(1e-2, gt=0)
+    inducing_points: int = Field(200, ge=1, description="inducing points of the sparse GP (per output dimension)")
+    lr: float = Field(1e-2, gt=0, description="Adam learning rate of a fit (paper: 1e-2)")
     iterations: int = Field(300, ge=1, description="optimiser steps per fit (after each episode)")
     observation_samples: int = Field(4, ge=1, description="reparameterised samples of y per ELBO evaluation")
-    fast_variance: Literal["exact", "lowrank"] = Field("exact", description="predictive-variance path in MPPI")
-    lowrank_rank: int = Field(32, ge=1, description="rank of the low-rank variance path")
+    fast_variance: Literal["exact", "lowrank"] = Field("exact", description="how MPPI evaluates the GP's σᶻ: exact, or a rank-lowrank_rank approximation")
+    lowrank_rank: int = Field(32, ge=1, description="rank of the low-rank variance path (fast_variance = \"lowrank\")")
     objective: Literal["elbo", "marginal"] = Field(
         "marginal",
         description=(
@@ -162,14 +170,14 @@ class RunConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
-    model: str = "cartpole"
-    env: str = "tether"
-    variant: Variant = "full"
-    preset: PresetName = "quick"
-    episodes: int = Field(20, ge=1)
-    seed: int = Field(0, ge=0)
-    device: Device = "auto"
-    dtype: DType = "float32"
+    model: str = Field("cartpole", description="the simple model's name (`lvspc plugins` lists them)")
+    env: str = Field("tether", description="the complex env: a versioned id (tether-v2) or a bare name (its latest version)")
+    variant: Variant = Field("full", description="what the run learns (docs/experiments.md)")
+    preset: PresetName = Field("quick", description="the base values every other setting starts from")
+    episodes: int = Field(20, ge=1, description="training episodes K")
+    seed: int = Field(0, ge=0, description="seed of the online loop: each episode's reset seed and torch's generator (filter samples, MPPI noise)")
+    device: Device = Field("auto", description="torch device of the online loop (auto: CUDA if available)")
+    dtype: DType = Field("float32", description="torch dtype of the online loop")
     compile_dynamics: bool = Field(
         False,
         description=(
@@ -181,7 +189,7 @@ class RunConfig(BaseModel):
     eval_every: int = Field(5, ge=1, description="evaluate on the env's test tasks every N episodes")
     eval_tasks: int | None = Field(None, ge=1, description="first N test tasks per evaluation (None: all)")
     max_steps: int | None = Field(None, ge=1, description="episode time limit (None: the env's)")
-    beta_max: float | None = Field(None, ge=0, description="final uncertainty weight (None: the cost's)")
+    beta_max: float | None = Field(None, ge=0, description="final uncertainty weight β of the cost's uncertainty term, in the cost's units (None: the cost's TaskCostSpec.beta_max)")
     beta_ramp_episodes: int = Field(10, ge=0, description="β rises linearly from 0 to β_max over these")
     perception_seed: int = Field(0, ge=0, description="seed of data collection and training (shared across runs)")
     perception_checkpoint: str | None = Field(None, description="use this ensemble checkpoint (None: cache)")

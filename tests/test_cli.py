@@ -15,7 +15,7 @@ import pytest
 
 from lvspc_core.cli import build_parser, main, parse_overrides
 
-COMMANDS = ("plugins", "check", "collect", "train", "run", "baseline", "sweep", "report", "diagnose")
+COMMANDS = ("plugins", "check", "collect", "train", "run", "baseline", "sweep", "report", "diagnose", "config")
 
 GOOD = """
 from lvspc_core.testing.toys import ToyPlugin
