@@ -90,6 +90,8 @@ def cmd_plugins(args: argparse.Namespace) -> int:
     components = [
         {
             "name": comp.name,
+            "id": comp.key,  # an env's versioned id (tether-v2): one entry per installed version
+            "env_version": comp.spec.version if comp.kind == "env" else None,
             "kind": comp.kind,
             "distribution": comp.provider.distribution,
             "version": comp.provider.version,
@@ -97,7 +99,7 @@ def cmd_plugins(args: argparse.Namespace) -> int:
             "description": getattr(comp.spec, "description", ""),
         }
         for table in registry.components.values()
-        for comp in sorted(table.values(), key=lambda c: c.name)
+        for comp in sorted(table.values(), key=lambda c: (c.name, getattr(c.spec, "version", 0)))
     ]
     failures = [
         {
@@ -118,7 +120,7 @@ def cmd_plugins(args: argparse.Namespace) -> int:
 
 def _print_table(components: list[dict[str, Any]], failures: list[dict[str, Any]]) -> None:
     columns = ("name", "kind", "distribution", "version")
-    rows = [[str(c[col]) for col in columns] for c in components]
+    rows = [[str(c["id"] if col == "name" else c[col]) for col in columns] for c in components]
     widths = [max([len(col), *(len(r[i]) for r in rows)]) for i, col in enumerate(columns)]
     print("  ".join(col.upper().ljust(w) for col, w in zip(columns, widths)).rstrip())
     for row in rows:
@@ -415,7 +417,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"lvspc {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
-    p = sub.add_parser("plugins", help="list installed plugins and their components", description="List every installed component (name, kind, distribution, version) and every plugin that failed to load.")
+    p = sub.add_parser("plugins", help="list installed plugins and their components", description="List every installed component (name, kind, distribution, version; an env once per version, by its versioned id, e.g. tether-v2) and every plugin that failed to load.")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.add_argument("--strict", action="store_true", help="exit 1 if a plugin failed to load (also: LVSPC_STRICT_PLUGINS=1)")
     p.set_defaults(func=cmd_plugins)

@@ -119,6 +119,51 @@ def test_plugins_table_and_strict_mode(plugins, capsys, monkeypatch) -> None:
     capsys.readouterr()
 
 
+#: A second pairing beside the toy plugin's: its own model, renderer, two versions of its env, and its cost.
+TWIN = """
+import dataclasses
+from lvspc_core import hookimpl
+from lvspc_core.testing.toys import toy_cost_spec, toy_env_spec, toy_model, toy_renderer_spec
+
+
+@hookimpl
+def lvspc_register_models():
+    return [dataclasses.replace(toy_model(), name="twin_model")]
+
+
+@hookimpl
+def lvspc_register_renderers():
+    return [dataclasses.replace(toy_renderer_spec(), name="twin_dot", model="twin_model")]
+
+
+@hookimpl
+def lvspc_register_envs():
+    return [dataclasses.replace(toy_env_spec(), name="twin_env", version=v) for v in (1, 2)]
+
+
+@hookimpl
+def lvspc_register_costs():
+    return [dataclasses.replace(toy_cost_spec(), env="twin_env", model="twin_model")]
+"""
+
+
+@pytest.fixture
+def twin(plugins, fake_dist) -> None:
+    fake_dist("lvspc-twin", "0.4.0", {"twin": "cli_twin_plugin"}, {"cli_twin_plugin": TWIN})
+
+
+def test_plugins_list_each_version_of_an_env_once_with_its_version(twin, capsys) -> None:
+    assert main(["plugins"]) == 0
+    rows = [cells for line in capsys.readouterr().out.splitlines() if (cells := line.split())[:1] and "lvspc-twin" in cells and cells[1] == "env"]
+    assert rows == [["twin_env-v1", "env", "lvspc-twin", "0.4.0"], ["twin_env-v2", "env", "lvspc-twin", "0.4.0"]]
+    assert main(["plugins", "--json"]) == 0
+    listing = json.loads(capsys.readouterr().out)["components"]
+    envs = [(c["name"], c["id"], c["env_version"]) for c in listing if c["distribution"] == "lvspc-twin" and c["kind"] == "env"]
+    assert envs == [("twin_env", "twin_env-v1", 1), ("twin_env", "twin_env-v2", 2)]
+    [model] = [c for c in listing if c["name"] == "twin_model"]
+    assert (model["id"], model["env_version"]) == ("twin_model", None)
+
+
 def test_check_passes_a_good_model_and_env_with_their_pairing(plugins, capsys) -> None:
     assert main(["check", "toy_integrator", "toy_track"]) == 0
     lines = capsys.readouterr().out.splitlines()
