@@ -164,6 +164,23 @@ def test_plugins_list_each_version_of_an_env_once_with_its_version(twin, capsys)
     assert (model["id"], model["env_version"]) == ("twin_model", None)
 
 
+def test_check_of_two_pairings_pairs_only_components_with_a_cost(twin, capsys) -> None:
+    assert main(["check", "toy_integrator", "toy_track", "twin_model", "twin_env-v2"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    pairings = sorted(line for line in lines if "check_pairing" in line)
+    assert pairings == [
+        "PASS  toy_track_toy_integrator-check_pairing: renderer toy_dot, cost toy_track/toy_integrator",
+        "PASS  twin_env_twin_model-check_pairing: renderer twin_dot, cost twin_env/twin_model",
+    ]
+    assert not any(line.startswith("FAIL") for line in lines)
+
+
+def test_check_of_a_model_and_env_without_a_cost_reports_the_missing_cost(twin, capsys) -> None:
+    assert main(["check", "twin_model", "toy_track", "-k", "check_pairing"]) == 1
+    out = capsys.readouterr().out
+    assert "FAIL  toy_track_twin_model-check_pairing" in out and "toy_track/twin_model" in out
+
+
 def test_check_passes_a_good_model_and_env_with_their_pairing(plugins, capsys) -> None:
     assert main(["check", "toy_integrator", "toy_track"]) == 0
     lines = capsys.readouterr().out.splitlines()

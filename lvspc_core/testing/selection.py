@@ -5,7 +5,9 @@ four kinds (a model and a renderer may share a name; a cost is named ``env/model
 with the companions the registry provides (a renderer's model, a cost's model and env), and two checks are
 added that only a registry can answer: an env has a renderer with its camera and image spec, and a model and
 env given together can be paired (renderer, cost, control size) — the renderer and cost of such a pair are
-then checked too, so ``lvspc check cartpole tether`` covers everything ``lvspc run`` would use.
+then checked too, so ``lvspc check cartpole tether`` covers everything ``lvspc run`` would use. With several
+models and envs named, each env is paired only with the named models that have a cost for it (an env with
+none of them, with every named model, so the missing cost is reported).
 """
 
 from __future__ import annotations
@@ -123,9 +125,10 @@ def check_registry(
     models = [spec.name for kind, spec in chosen if kind == "model"]
     envs = [spec for kind, spec in chosen if kind == "env"]
     for env_spec in envs:
-        for model in models:
-            if names is None and f"{env_spec.name}/{model}" not in registry.components["cost"]:
-                continue  # checking everything: only pairs a cost was written for
+        costed = [m for m in models if f"{env_spec.name}/{m}" in registry.components["cost"]]
+        # Only pairs a cost was written for; named components with no cost among them are still paired, so
+        # `lvspc check MODEL ENV` says which part is missing (checking everything: only the costed pairs).
+        for model in costed if costed or names is None else models:
             env = key_of(env_spec)
             paired = check_pairing(registry, model, env)
             if select is None or select in "check_pairing":
