@@ -286,8 +286,18 @@ class SymbolicDynamics:
         return z, u, rho
 
     def rollout(self, z0: torch.Tensor, controls: torch.Tensor, rho: torch.Tensor) -> torch.Tensor:
-        """States ``[B, T+1, n]`` from ``z0[B, n]`` under ``controls[B, T, k]``."""
-        states = [z0]
+        """The states ``[..., T+1, n]`` visited from ``z0`` under ``controls``, ``z0`` first.
+
+        Shapes: ``z0[..., n]``, ``controls[..., T, k]`` (T ≥ 0 steps), ``rho[p]`` or ``rho[..., p]``. The leading
+        dimensions ``...`` of the three (for ``controls``, those before ``T``) broadcast as in torch, and the
+        result has their broadcast shape: one start under K control sequences is ``z0[n]``,
+        ``controls[K, T, k]`` → ``[K, T+1, n]``; B starts each under its own sequence and its own ρ are
+        ``z0[B, n]``, ``controls[B, T, k]``, ``rho[B, p]`` → ``[B, T+1, n]``; ``z0[B, 1, n]`` with
+        ``controls[K, T, k]`` gives every pair, ``[B, K, T+1, n]``. Step t applies ``controls[..., t, :]``;
+        dtype and device are ``z0``'s (controls and ρ are converted), and autograd flows through every step.
+        """
+        lead = torch.broadcast_shapes(z0.shape[:-1], controls.shape[:-2], rho.shape[:-1])
+        states = [z0.expand(*lead, z0.shape[-1])]
         for t in range(controls.shape[-2]):
             states.append(self(states[-1], controls[..., t, :], rho))
         return torch.stack(states, -2)

@@ -235,3 +235,61 @@ def test_fused_dynamics_compile_every_input_kind_within_dynamos_recompile_limit(
     limited = [reason for reason in counters["unimplemented"] if "recompile limit" in reason.lower()]
     assert not limited, limited
     assert counters["stats"]["unique_graphs"] >= 18  # 6 shapes × 3 modes, each compiled
+
+
+def _casadi_rollout(dyn: SymbolicDynamics, z0: np.ndarray, controls: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """One trajectory ``[T+1, n]`` stepped with CasADi's own evaluation."""
+    states = [np.asarray(z0, dtype=np.float64)]
+    for u in controls:
+        states.append(np.asarray(dyn.function(states[-1], u, rho)).ravel())
+    return np.stack(states)
+
+
+def _lead(draw, rank: int) -> tuple[int, ...]:
+    return tuple(draw(st.lists(st.sampled_from([1, 2, 3]), min_size=rank, max_size=rank)))
+
+
+@st.composite
+def _broadcastable_leads(draw):
+    """Leading shapes of z0, controls and rho that broadcast: each axis of a shared shape, some set to 1 or dropped."""
+    full = _lead(draw, draw(st.integers(0, 3)))
+    def part():
+        keep = draw(st.integers(0, len(full)))  # torch broadcasting aligns trailing axes
+        axes = full[len(full) - keep :]
+        return tuple(1 if draw(st.booleans()) else a for a in axes)
+    return part(), part(), part() if draw(st.booleans()) else None
+
+
+@settings(max_examples=40, deadline=None)
+@given(leads=_broadcastable_leads(), steps=st.integers(0, 3), seed=st.integers(0, 2**16))
+def test_rollout_broadcasts_leading_dimensions_like_torch(leads, steps, seed):
+    """z0[..., n], controls[..., T, k], rho[p] or rho[..., p] → [broadcast(...), T+1, n], each trajectory CasADi's."""
+    z_lead, u_lead, rho_lead = leads
+    dyn = SymbolicDynamics.from_model(_model())
+    rng = np.random.default_rng(seed)
+    z0 = rng.normal(size=(*z_lead, 4))
+    controls = rng.uniform(-1, 1, size=(*u_lead, steps, 1))
+    rho = rng.uniform(0.2, 1.5, size=(2,) if rho_lead is None else (*rho_lead, 2))
+    out = dyn.rollout(torch.from_numpy(z0), torch.from_numpy(controls), torch.from_numpy(rho))
+    lead = np.broadcast_shapes(z_lead, u_lead, () if rho_lead is None else rho_lead)
+    assert out.shape == (*lead, steps + 1, 4)
+    z_b = np.broadcast_to(z0, (*lead, 4))
+    u_b = np.broadcast_to(controls, (*lead, steps, 1))
+    rho_b = np.broadcast_to(rho, (*lead, 2))
+    for index in np.ndindex(*lead):
+        expected = _casadi_rollout(dyn, z_b[index], u_b[index], rho_b[index])
+        np.testing.assert_allclose(out[index].numpy(), expected, rtol=1e-12, atol=1e-12)
+
+
+def test_rollout_of_one_start_under_many_sequences_and_every_pair():
+    """The docstring's examples: z0[n] with controls[K, T, k]; z0[B, 1, n] with controls[K, T, k]."""
+    dyn = SymbolicDynamics.from_model(_model())
+    rng = np.random.default_rng(4)
+    rho = torch.tensor([1.0, 0.2], dtype=torch.float64)
+    controls = torch.from_numpy(rng.uniform(-1, 1, size=(5, 3, 1)))
+    one = dyn.rollout(torch.from_numpy(rng.normal(size=4)), controls, rho)
+    assert one.shape == (5, 4, 4) and torch.equal(one[:, 0], one[:1, 0].expand(5, 4))
+    starts = torch.from_numpy(rng.normal(size=(2, 1, 4)))
+    pairs = dyn.rollout(starts, controls, rho)
+    assert pairs.shape == (2, 5, 4, 4)
+    torch.testing.assert_close(pairs[1, 3], dyn.rollout(starts[1, 0], controls[3], rho))
