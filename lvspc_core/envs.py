@@ -84,7 +84,9 @@ class GymnasiumEnv:
     seed, for start noise). ``goal(state, task)``: the goal rule. ``failures``: named failure rules
     ``(state, task) -> bool``; the first that holds fails the episode under its name. ``cost(state, task)``:
     the true-state cost, ``info["env_cost"]`` (reward = −cost). ``sample_task(rng)``: the task of a reset
-    without one (training episodes); by default one of ``tasks``, drawn from the seed.
+    without one (training episodes); by default one of ``tasks``, drawn from the seed. ``hold_steps``: the goal
+    is reached once its rule has held on that many consecutive observations, the reset's included (1: as soon
+    as it holds), for goals such as "keep the pole upright for 50 steps".
 
     The wrapped env's own ``terminated`` fails the episode as ``"terminated"`` unless the goal is reached at
     that step (write a failure rule to give the event a better name); its ``truncated`` and ``max_steps`` end
@@ -106,7 +108,10 @@ class GymnasiumEnv:
         sample_task: Callable[[np.random.Generator], dict[str, Any]] | None = None,
         action_low: Sequence[float] | None = None,
         action_high: Sequence[float] | None = None,
+        hold_steps: int = 1,
     ) -> None:
+        if hold_steps < 1:
+            raise ValueError(f"hold_steps must be at least 1 (1: the goal is reached when it first holds), got {hold_steps}")
         if not tasks:
             raise ValueError("GymnasiumEnv needs at least one test task (tasks=[{...}, ...])")
         if "goal_reached" in (failures or {}):
@@ -123,8 +128,10 @@ class GymnasiumEnv:
         self._state, self._start, self._goal, self._cost = state, start, goal, cost
         self._failures = dict(failures or {})
         self._sample_task = sample_task
+        self.hold_steps = int(hold_steps)
         self._task: dict[str, Any] = self._tasks[0]
         self._steps = 0
+        self._held = 0  # consecutive observations, the reset's included, at which the goal rule held
         self._closed = False
 
     def test_tasks(self) -> list[dict[str, Any]]:
@@ -138,7 +145,8 @@ class GymnasiumEnv:
 
     def _info(self, terminated: bool) -> dict[str, Any]:
         state = np.array(self._state(self.env), dtype=np.float64).reshape(-1)
-        reached = bool(self._goal(state, self._task))
+        self._held = self._held + 1 if self._goal(state, self._task) else 0
+        reached = self._held >= self.hold_steps
         events = {"goal_reached": reached, **{name: bool(rule(state, self._task)) for name, rule in self._failures.items()}}
         reason = next((name for name in self._failures if events[name]), None)
         if reason is None and terminated and not reached:
@@ -162,7 +170,7 @@ class GymnasiumEnv:
         self._task = copy.deepcopy(dict(task))
         self.env.reset(seed=seed)
         self._start(self.env, self._task, rng)
-        self._steps = 0
+        self._steps = self._held = 0
         return self._observe(), self._info(terminated=False)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:

@@ -83,9 +83,9 @@ class Rail:
         self.closed += 1
 
 
-def rail_env(max_steps: int = 10, failures: dict | None = None) -> GymnasiumEnv:
+def rail_env(max_steps: int = 10, failures: dict | None = None, hold_steps: int = 1, start: float = 0.5) -> GymnasiumEnv:
     return GymnasiumEnv(
-        Rail(), image_spec=ImageSpec(8, 8), max_steps=max_steps, tasks=[{"goal": 2.0, "start": 0.5}],
+        Rail(), image_spec=ImageSpec(8, 8), max_steps=max_steps, tasks=[{"goal": 2.0, "start": start}], hold_steps=hold_steps,
         state=lambda env: np.array([env.x]),
         start=lambda env, task, rng: setattr(env, "x", task["start"]),
         goal=lambda z, task: abs(z[0] - task["goal"]) < 0.1,
@@ -118,6 +118,26 @@ def test_a_named_failure_rule_wins_and_max_steps_truncates() -> None:
     assert terminated and info["failure_reason"] == "behind" and info["events"] == {"goal_reached": False, "behind": True, "terminated": False}
     _, _, _, truncated, _ = env.step(np.array([1.0]))
     assert truncated
+
+
+def test_hold_steps_reach_the_goal_after_that_many_consecutive_holds() -> None:
+    env = rail_env(hold_steps=3)
+    env.reset(seed=0)  # x = 0.5; the goal region is |x - 2| < 0.1
+    reached = [env.step(np.array([a]))[4]["goal_reached"] for a in (1.0, 0.5, 0.0, 0.5, -0.5, 0.0, 0.0)]
+    # x: 1.5, 2.0 (held 1), 2.0 (2), 2.5 (the streak breaks), 2.0 (1), 2.0 (2), 2.0 (3: reached)
+    assert reached == [False, False, False, False, False, False, True]
+    _, info = env.reset(seed=1)  # a new episode starts a new streak
+    assert not info["goal_reached"] and not env.step(np.array([1.5]))[4]["goal_reached"]
+
+
+def test_hold_steps_count_the_resets_state_and_must_be_positive() -> None:
+    env = rail_env(hold_steps=2, start=2.0)
+    _, info = env.reset(seed=0)
+    assert not info["goal_reached"]
+    _, _, terminated, _, info = env.step(np.array([0.0]))
+    assert info["goal_reached"] and info["events"]["goal_reached"] and not terminated
+    with pytest.raises(ValueError, match="hold_steps must be at least 1"):
+        rail_env(hold_steps=0)
 
 
 @pytest.fixture(scope="module")
