@@ -136,6 +136,8 @@ def test_hold_steps_count_the_resets_state_and_must_be_positive() -> None:
     assert not info["goal_reached"]
     _, _, terminated, _, info = env.step(np.array([0.0]))
     assert info["goal_reached"] and info["events"]["goal_reached"] and not terminated
+    _, info = env.reset(seed=1)  # the streak starts again: one observation held
+    assert not info["goal_reached"] and env.step(np.array([0.0]))[4]["goal_reached"]
     with pytest.raises(ValueError, match="hold_steps must be at least 1"):
         rail_env(hold_steps=0)
 
