@@ -11,6 +11,7 @@ python -m benchmarks.bench_gp_variance --fit-iterations 60 --repeats 3 --threads
 python -m benchmarks.bench_mppi --commands 30 --tasks 2 --threads 2 --write
 python -m benchmarks.bench_control_step --steps 10 --threads 1 2 --write
 python -m benchmarks.bench_sysid --write
+python -m benchmarks.bench_frames --write
 python -m benchmarks.rope_timings --write
 python -m benchmarks.tether_stability --episodes 10000 --write
 if [ -f benchmarks/bench_baselines.py ]; then python -m benchmarks.bench_baselines --write; fi

@@ -51,6 +51,10 @@ def frames_to_images(frames: np.ndarray, spec: ImageSpec) -> np.ndarray:
     covers (area interpolation, so thin objects fade instead of vanishing between samples); enlarging is
     bilinear. Rendering at the spec's size in the first place (Gymnasium's MuJoCo envs take ``width`` and
     ``height``) skips the resize and is the sharpest. Renderers may call this too, to match their env exactly.
+
+    Large frames (``Pendulum-v1`` renders 500×500) are the cost: the luma is taken on the frames as they come
+    (channels last, one pass) and the scaling to ``[low, high]`` on the small result: a 500×500 → 64×64 frame
+    takes 2–4× less than converting the whole frame channels first (``docs/performance.md``, *Frames to images*).
     """
     frames = np.asarray(frames)
     if frames.ndim < 3 or frames.shape[-1] != 3:
@@ -61,16 +65,17 @@ def frames_to_images(frames: np.ndarray, spec: ImageSpec) -> np.ndarray:
             f"(streams {spec.streams}); declare ImageSpec(streams=(1,)) or ImageSpec(streams=(3,), stream_names=('rgb',))"
         )
     lead = frames.shape[:-3]
-    x = torch.from_numpy(np.ascontiguousarray(frames.reshape(-1, *frames.shape[-3:]), dtype=np.float32) / 255.0)
-    x = x.permute(0, 3, 1, 2)  # [B, 3, h, w]
+    x = torch.from_numpy(np.ascontiguousarray(frames.reshape(-1, *frames.shape[-3:]))).to(torch.float32)  # [B, h, w, 3]
     if spec.channels == 1:
-        x = (x * torch.tensor(LUMA, dtype=x.dtype).view(1, 3, 1, 1)).sum(dim=1, keepdim=True)
+        x = torch.tensordot(x, torch.tensor(LUMA, dtype=x.dtype), dims=([-1], [0])).unsqueeze(1)  # [B, 1, h, w]
+    else:
+        x = x.permute(0, 3, 1, 2).contiguous()  # [B, 3, h, w]
     h, w = x.shape[-2:]
     size = (spec.height, spec.width)
     if (h, w) != size:
         shrink = spec.height <= h and spec.width <= w
         x = F.interpolate(x, size=size, mode="area") if shrink else F.interpolate(x, size=size, mode="bilinear", align_corners=False)
-    x = (spec.low + (spec.high - spec.low) * x).clamp(spec.low, spec.high)
+    x = (spec.low + (spec.high - spec.low) / 255.0 * x).clamp(spec.low, spec.high)
     return x.numpy().astype(np.float32, copy=False).reshape(*lead, spec.channels, *size)
 
 
