@@ -422,7 +422,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strict", action="store_true", help="exit 1 if a plugin failed to load (also: LVSPC_STRICT_PLUGINS=1)")
     p.set_defaults(func=cmd_plugins)
 
-    p = sub.add_parser("check", help="run the contract suite on installed components", description="Run the contract checks on the named components (a model, renderer, env, or cost env/model); a model and env named together are also checked as a pair. Exit 1 if any check fails.")
+    p = sub.add_parser("check", help="run the contract suite on installed components", description="Run the contract checks on the named components (a model, renderer, env, or cost env/model); a model and env named together are also checked as a pair (with several of each, only the pairs that have a cost). Exit 1 if any check fails.")
     p.add_argument("names", nargs="*", metavar="NAME", help="component names, e.g. cartpole tether")
     p.add_argument("--all", action="store_true", help="every installed component, and every (env, model) pair that has a cost")
     p.add_argument("-k", "--select", help="only checks whose name contains this text")

@@ -274,7 +274,7 @@ def identify(
     if not kept:
         return result(
             f"no window of {cfg.window} steps with mean σʸ ≤ {cfg.uncertainty_threshold} "
-            f"({len(windows)} windows, {dropped} too uncertain)"
+            f"({len(windows)} windows, {dropped} too uncertain; α is sysid.uncertainty_threshold, in the units of y)"
         )
 
     lower, upper = model.parameter_bounds
