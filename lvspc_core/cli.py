@@ -355,6 +355,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_config(args: argparse.Namespace) -> int:
+    from lvspc_core.config import config_to_dict
     from lvspc_core.settings_doc import config_toml, settings_markdown
 
     if args.markdown:
@@ -363,7 +364,7 @@ def cmd_config(args: argparse.Namespace) -> int:
         print(settings_markdown(), end="")
         return EXIT_OK
     config = config_from_args(args)
-    print(json.dumps(config.model_dump(mode="json"), indent=2) if args.json else config_toml(config), end="\n" if args.json else "")
+    print(json.dumps(config_to_dict(config), indent=2) if args.json else config_toml(config).rstrip("\n"))
     return EXIT_OK
 
 

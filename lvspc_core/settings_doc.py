@@ -52,7 +52,7 @@ def _type_name(annotation: Any) -> str:
     if origin is typing.Annotated:
         return _type_name(typing.get_args(annotation)[0])
     if origin is typing.Literal:
-        return " \\| ".join(f"`{json.dumps(choice)}`" for choice in typing.get_args(annotation))
+        return " | ".join(f"`{json.dumps(choice)}`" for choice in typing.get_args(annotation))
     if origin in (typing.Union, types.UnionType):
         return " or ".join("None" if a is type(None) else _type_name(a) for a in typing.get_args(annotation))
     if origin is tuple:
@@ -93,7 +93,7 @@ def _rows(model: type[BaseModel], prefix: tuple[str, ...], defaults: dict[str, A
                 changes.append(f"{preset}: `{_value(value)}`")
         kind = _type_name(info.annotation) + (f", {_bounds(info)}" if _bounds(info) else "")
         cells = [f"`{'.'.join(path)}`", kind, f"`{_value(defaults[name])}`", "; ".join(changes), info.description or ""]
-        rows.append("| " + " | ".join(cell.replace("|", "\\|") if i == 4 else cell for i, cell in enumerate(cells)) + " |")
+        rows.append("| " + " | ".join(cell.replace("|", "\\|") for cell in cells) + " |")  # a pipe would end a cell
     return rows
 
 
