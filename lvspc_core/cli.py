@@ -90,6 +90,8 @@ def cmd_plugins(args: argparse.Namespace) -> int:
     components = [
         {
             "name": comp.name,
+            "id": comp.key,  # an env's versioned id (tether-v2): one entry per installed version
+            "env_version": comp.spec.version if comp.kind == "env" else None,
             "kind": comp.kind,
             "distribution": comp.provider.distribution,
             "version": comp.provider.version,
@@ -97,7 +99,7 @@ def cmd_plugins(args: argparse.Namespace) -> int:
             "description": getattr(comp.spec, "description", ""),
         }
         for table in registry.components.values()
-        for comp in sorted(table.values(), key=lambda c: c.name)
+        for comp in sorted(table.values(), key=lambda c: (c.name, getattr(c.spec, "version", 0)))
     ]
     failures = [
         {
@@ -118,7 +120,7 @@ def cmd_plugins(args: argparse.Namespace) -> int:
 
 def _print_table(components: list[dict[str, Any]], failures: list[dict[str, Any]]) -> None:
     columns = ("name", "kind", "distribution", "version")
-    rows = [[str(c[col]) for col in columns] for c in components]
+    rows = [[str(c["id"] if col == "name" else c[col]) for col in columns] for c in components]
     widths = [max([len(col), *(len(r[i]) for r in rows)]) for i, col in enumerate(columns)]
     print("  ".join(col.upper().ljust(w) for col, w in zip(columns, widths)).rstrip())
     for row in rows:
@@ -349,6 +351,23 @@ def cmd_report(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+# --------------------------------------------------------------------------------------------- config
+
+
+def cmd_config(args: argparse.Namespace) -> int:
+    from lvspc_core.config import config_to_dict
+    from lvspc_core.settings_doc import config_toml, settings_markdown
+
+    if args.markdown:
+        if args.json or args.preset or args.config or args.set:
+            raise UsageError("--markdown prints the reference of every setting: drop --json, --preset, --config and --set")
+        print(settings_markdown(), end="")
+        return EXIT_OK
+    config = config_from_args(args)
+    print(json.dumps(config_to_dict(config), indent=2) if args.json else config_toml(config).rstrip("\n"))
+    return EXIT_OK
+
+
 # --------------------------------------------------------------------------------------------- diagnose
 
 
@@ -399,12 +418,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"lvspc {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
-    p = sub.add_parser("plugins", help="list installed plugins and their components", description="List every installed component (name, kind, distribution, version) and every plugin that failed to load.")
+    p = sub.add_parser("plugins", help="list installed plugins and their components", description="List every installed component (name, kind, distribution, version; an env once per version, by its versioned id, e.g. tether-v2) and every plugin that failed to load.")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.add_argument("--strict", action="store_true", help="exit 1 if a plugin failed to load (also: LVSPC_STRICT_PLUGINS=1)")
     p.set_defaults(func=cmd_plugins)
 
-    p = sub.add_parser("check", help="run the contract suite on installed components", description="Run the contract checks on the named components (a model, renderer, env, or cost env/model); a model and env named together are also checked as a pair. Exit 1 if any check fails.")
+    p = sub.add_parser("check", help="run the contract suite on installed components", description="Run the contract checks on the named components (a model, renderer, env, or cost env/model); a model and env named together are also checked as a pair (with several of each, only the pairs that have a cost). Exit 1 if any check fails.")
     p.add_argument("names", nargs="*", metavar="NAME", help="component names, e.g. cartpole tether")
     p.add_argument("--all", action="store_true", help="every installed component, and every (env, model) pair that has a cost")
     p.add_argument("-k", "--select", help="only checks whose name contains this text")
@@ -465,6 +484,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", help="comma-separated episode numbers to render (default: every recorded one)")
     p.add_argument("--fps", type=float, default=10.0, help="frames per second of the GIFs")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("config", help="print a resolved run configuration, or the reference of every setting", description="Print the configuration that preset → --config → --set resolve to, as TOML that --config reads back (or --json), or with --markdown the settings reference (docs/settings.md).")
+    show = p.add_mutually_exclusive_group()
+    show.add_argument("--show", action="store_true", help="print the resolved configuration (the default)")
+    show.add_argument("--markdown", action="store_true", help="print the reference of every setting (docs/settings.md)")
+    p.add_argument("--json", action="store_true", help="JSON instead of TOML")
+    p.add_argument("--preset", choices=("paper", "quick", "smoke"), help="base configuration (default: quick)")
+    p.add_argument("--config", metavar="FILE", help="TOML file with configuration values")
+    p.add_argument("--set", metavar="KEY=VALUE", action="append", help="override, e.g. mppi.noise_std=0.3 (repeatable; JSON values)")
+    p.set_defaults(func=cmd_config)
 
     p = sub.add_parser("diagnose", help="study finished run folders (what the learned parts do, why episodes fail, ...)", description="Run the diagnostic NAME on finished run folders; `lvspc diagnose NAME --help` lists its options, `--list` the diagnostics.")
     p.add_argument("--list", action="store_true", help="list the installed diagnostics")
