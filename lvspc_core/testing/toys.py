@@ -215,7 +215,7 @@ GOAL_TOLERANCE = 0.1
 
 
 class ToyTrackCost:
-    """c_t = δ_g |x_t − goal| + β Σ σᶻ_t, with δ_g = 0 once the goal was reached at an earlier step."""
+    """c_t = δ_g |x_t − goal| + β ‖σᶻ_t‖, with δ_g = 0 once the goal was reached at an earlier step."""
 
     def __init__(self, task: Mapping[str, Any], device: torch.device, dtype: torch.dtype) -> None:
         self.goal = torch.as_tensor(float(task["goal"][0]), device=device, dtype=dtype)
@@ -233,11 +233,11 @@ class ToyTrackCost:
         hit_before[..., 0] = 0.0
         return {
             "goal": (1.0 - hit_before) * (z[..., 0] - self.goal).abs(),
-            "uncertainty": beta * sigma.sum(dim=-1),
+            "uncertainty": beta * torch.linalg.vector_norm(sigma, dim=-1),
         }
 
     def __call__(self, z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float) -> torch.Tensor:
-        return sum(t.sum(dim=-1) for t in self.terms(z, sigma, u, beta).values())
+        return torch.stack(list(self.terms(z, sigma, u, beta).values())).sum(dim=0).sum(dim=-1)
 
 
 def toy_cost_spec() -> TaskCostSpec:
