@@ -31,6 +31,7 @@ import torch
 
 from benchmarks._report import publish
 from lvspc_core.config import PRESETS, FilterConfig, GPConfig, MPPIConfig, PerceptionConfig, resolve_config
+from lvspc_core.control.cost import build_cost
 from lvspc_core.control.mppi import MPPI, variance_knots
 from lvspc_core.diagnostics._load import load_run
 from lvspc_core.filtering.gpukf import GPUKF
@@ -216,7 +217,7 @@ def main() -> None:
         obs, *_ = env.step(np.array([0.6]))
         frames.append(obs)
     env.close()
-    cost = pairing.cost.factory(info["task"], torch.device("cpu"), dtype)
+    cost = build_cost(pairing.cost, info["task"], torch.device("cpu"), dtype)
 
     episodes = simulated_episodes(model, dyn, 20, 60, 0)
     tick = time.perf_counter()

@@ -32,6 +32,7 @@ import torch
 
 from benchmarks._report import parse_args, publish
 from lvspc_core.config import MPPIConfig
+from lvspc_core.control.cost import build_cost
 from lvspc_core.control.mppi import MPPI
 from lvspc_core.plugins import load_plugins
 from lvspc_core.symbolic import SymbolicDynamics
@@ -131,7 +132,7 @@ def main() -> None:
     for i, task in enumerate(env.test_tasks()[: args.tasks]):
         _, info = env.reset(seed=args.seed + i, options={"task": task})
         z0 = torch.as_tensor(cartpole_state(info), dtype=DTYPE)
-        cost = spec.factory(task, torch.device("cpu"), DTYPE)
+        cost = build_cost(spec, task, torch.device("cpu"), DTYPE)
         outcomes = []
 
         ours = MPPI(dynamics, lower, upper, cfg, torch.Generator().manual_seed(args.seed), "cpu", DTYPE)

@@ -26,12 +26,13 @@ import numpy as np
 import torch
 
 from lvspc_core.config import FilterConfig, GPConfig, MPPIConfig, RunConfig, SysIdConfig
+from lvspc_core.control.cost import PlanningCost, build_cost
 from lvspc_core.control.mppi import MPPI
 from lvspc_core.filtering.gpukf import GPUKF, Belief
 from lvspc_core.learning.gp import TransitionGP
 from lvspc_core.learning.sysid import identify
 from lvspc_core.perception.ensemble import Ensemble
-from lvspc_core.specs import ComplexEnv, Pairing, TrajectoryCost
+from lvspc_core.specs import ComplexEnv, Pairing
 from lvspc_core.symbolic import SymbolicDynamics
 from lvspc_core.trajectory import Trajectory
 from lvspc_core.variants import VARIANTS, Variant
@@ -160,7 +161,7 @@ class EpisodeResult:
 class _Episode:
     """The online loop's state within one episode."""
 
-    cost: TrajectoryCost
+    cost: PlanningCost
     beta: float
     ukf: GPUKF
     mppi: MPPI
@@ -209,7 +210,7 @@ class Controller:
     # Algorithm 2 --------------------------------------------------------------------------------------
     def begin(self, task: Mapping[str, Any], beta: float) -> None:
         """Start an episode on ``task``: its cost, a fresh filter, and MPPI over the current p_z."""
-        cost = self.pairing.cost.factory(task, self.device, self.dtype)
+        cost = build_cost(self.pairing.cost, task, self.device, self.dtype)
         dynamics = self.dynamics()
         in_filter = self.gp if self.variant.gp_in_filter else None
         in_control = self.gp if self.variant.gp_in_control else None

@@ -61,7 +61,7 @@ def config_from_args(args: argparse.Namespace) -> Any:
 
     overrides: dict[str, Any] = {
         key: getattr(args, key, None)
-        for key in ("model", "env", "variant", "preset", "episodes", "seed", "device", "dtype")
+        for key in ("model", "env", "cost", "variant", "preset", "episodes", "seed", "device", "dtype")
     }
     overrides.update(parse_overrides(args.set or []))
     try:
@@ -89,7 +89,7 @@ def cmd_plugins(args: argparse.Namespace) -> int:
     registry = load_plugins(strict=False)
     components = [
         {
-            "name": comp.name,
+            "name": comp.key if comp.kind == "cost" else comp.name,
             "kind": comp.kind,
             "distribution": comp.provider.distribution,
             "version": comp.provider.version,
@@ -217,7 +217,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         out, config = Path(args.resume), resolve_config()  # the runner reloads the stored configuration
         # Options given with --resume are checked against the stored run (never silently dropped).
-        given = {k: getattr(args, k) for k in ("model", "env", "variant", "preset", "episodes", "seed", "device", "dtype")}
+        given = {k: getattr(args, k) for k in ("model", "env", "cost", "variant", "preset", "episodes", "seed", "device", "dtype")}
         try:
             from_file = load_toml(args.config) if args.config else {}
         except ConfigError as exc:
@@ -227,7 +227,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     else:
         config = config_from_args(args)
         registry = _registry()
-        _lookup(lambda: registry.pairing(config.model, config.env))
+        _lookup(lambda: registry.pairing(config.model, config.env, config.cost))
         from lvspc_core.preflight import PreflightError, preflight
 
         try:  # the contract checks of everything the run wires, before any data or training
@@ -298,6 +298,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     run_values = parse_overrides(args.set or [])
     if args.episodes is not None:
         run_values["episodes"] = args.episodes
+    if args.cost is not None:
+        run_values["cost"] = args.cost
     try:
         spec = make_spec(
             args.file,
@@ -379,6 +381,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("configuration (preset → --config → options → --set)")
     g.add_argument("--model", help="simple model name (see `lvspc plugins`)")
     g.add_argument("--env", help="complex environment name")
+    g.add_argument("--cost", metavar="NAME", help="task cost of the env and model, e.g. cartpole_paper (default: the model's own; see `lvspc plugins`)")
     g.add_argument("--variant", choices=VARIANT_NAMES, help="LVSPC variant (docs/experiments.md: what each learns)")
     g.add_argument("--preset", choices=("paper", "quick", "smoke"), help="base configuration (default: quick)")
     g.add_argument("--episodes", type=int, help="training episodes")
@@ -447,6 +450,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file", nargs="?", metavar="SWEEP.toml", help="sweep file with [sweep] (grid, backend) and [run] (RunConfig values) tables")
     p.add_argument("--model", help="simple model name")
     p.add_argument("--env", help="complex environment name")
+    p.add_argument("--cost", metavar="NAME", help="task cost of every LVSPC run, e.g. cartpole_paper (default: the model's own)")
     p.add_argument("--variants", help="comma-separated LVSPC variants and installed baselines, e.g. full,no-gp,curl,planet,curl-pretrained (default: full,no-gp,gp-mean)")
     p.add_argument("--seeds", help="e.g. 0-4 or 0,2,5-7 (default: 0-4)")
     p.add_argument("--preset", choices=("paper", "quick", "smoke"), help="base configuration of every run (default: quick)")

@@ -165,6 +165,7 @@ class RunConfig(BaseModel):
     model: str = "cartpole"
     env: str = "tether"
     variant: Variant = "full"
+    cost: str | None = Field(None, description="the task cost of the env and model to plan with (None: the model's own; `lvspc plugins` lists them)")
     preset: PresetName = "quick"
     episodes: int = Field(20, ge=1)
     seed: int = Field(0, ge=0)

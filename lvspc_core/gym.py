@@ -37,6 +37,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from lvspc_core.control.cost import build_cost
 from lvspc_core.plugins import Registry, load_plugins
 from lvspc_core.specs import ComplexEnv, EnvSpec, ImageSpec, Pairing
 
@@ -182,7 +183,7 @@ class SimpleSystemEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         if task is None:
             task = self.tasks_from.reset(seed=env_seed)[1]["task"]
         self._task = dict(task)
-        self._cost = self.pairing.cost.factory(self._task, torch.device("cpu"), torch.float64)
+        self._cost = build_cost(self.pairing.cost, self._task, torch.device("cpu"), torch.float64)
         zero_u = np.zeros(self.model.control_dim)
         for _ in range(START_REDRAWS):
             self._z = np.asarray(self.model.sample_states(rng, 1), dtype=np.float64)[0]

@@ -7,7 +7,8 @@ loads: a plugin that cannot be imported or has a misspelt or mis-signed hook is 
 raises or returns something that is not a valid spec drops that hook's components only, and the failure
 names the hook. In strict mode (``strict=True`` or ``LVSPC_STRICT_PLUGINS=1``) the first failure is raised.
 
-Envs are registered under their versioned id (``tether-v1``); a bare name means the latest installed version.
+Envs are registered under their versioned id (``tether-v1``), costs under their env's (``tether-v2/cartpole``); a
+bare env name means the latest installed version.
 Factories named as ``"module:attr"`` strings are labelled with their plugin here and imported on first use.
 """
 
@@ -36,6 +37,7 @@ from lvspc_core.specs import (
     SimpleModel,
     SpecError,
     TaskCostSpec,
+    cost_id,
     parse_env_id,
 )
 
@@ -118,7 +120,8 @@ class Registry:
         return sorted(self.components[kind])
 
     def find(self, kind: str, name: str) -> Component | None:
-        """The component ``name`` names, or None; a bare name of a versioned kind means its latest version."""
+        """The component ``name`` names, or None; a bare env name (``tether``, ``tether/cartpole``) means the
+        latest version."""
         table = self.components.get(kind, {})
         if name in table:
             return table[name]
@@ -126,9 +129,16 @@ class Registry:
         return versions[-1] if versions else None
 
     def _versions(self, kind: str, bare: str) -> list[Component]:
-        """The versioned components whose spec is called ``bare``, oldest first (none for unversioned kinds)."""
-        found = [c for c in self.components.get(kind, {}).values() if c.spec.name == bare and c.key != bare]
-        return sorted(found, key=lambda c: c.spec.version)
+        """The versioned components ``bare`` names without a version, oldest first: an env's versions for
+        ``tether``, a cost's for ``tether/cartpole`` (none for unversioned kinds)."""
+        table = self.components.get(kind, {}).values()
+        if kind == "env":
+            return sorted((c for c in table if c.spec.name == bare and c.key != bare), key=lambda c: c.spec.version)
+        if kind == "cost":
+            env, _, name = bare.partition("/")
+            found = [c for c in table if (c.spec.env, c.spec.name) == (env, name) and c.key != bare]
+            return sorted(found, key=lambda c: c.spec.env_version)
+        return []
 
     def get(self, kind: str, name: str) -> Component:
         if kind not in self.components:
@@ -167,9 +177,21 @@ class Registry:
     def renderer(self, name: str) -> RendererSpec:
         return self.get("renderer", name).spec
 
-    def cost(self, env: str, model: str) -> TaskCostSpec:
-        """The cost of ``env`` (a name, or a versioned id: a cost serves every version of its env) for ``model``."""
-        return self.get("cost", f"{parse_env_id(env)[0]}/{model}").spec
+    def cost(self, env: str, model: str, name: str | None = None) -> TaskCostSpec:
+        """The cost ``name`` (None: the model's own, its default cost) of ``env`` (a versioned id, or a bare name:
+        the latest version) for ``model``; LookupFailed, in one line naming the costs there are, if none."""
+        env_spec = self.env(env)
+        wanted = name or model
+        found = self.components["cost"].get(cost_id(env_spec.name, env_spec.version, wanted))
+        if found is not None and found.spec.model == model:
+            return found.spec
+        there = sorted(
+            c.spec.name for c in self.components["cost"].values() if c.spec.env_id == env_spec.id and c.spec.model == model
+        )
+        raise LookupFailed(
+            f"no cost named '{env_spec.name}/{wanted}' is installed for env {env_spec.id} and model {model!r}; "
+            f"its costs: {', '.join(there) or 'none'} (choose one with --cost NAME)"
+        )
 
     def baseline(self, name: str) -> BaselineSpec:
         return self.get("baseline", name).spec
@@ -190,27 +212,34 @@ class Registry:
             f"{env_spec.image_spec.shape}). Renderers of {model!r}: {seen}."
         )
 
-    def pairing(self, model: str, env: str) -> Pairing:
-        """Everything ``--model M --env E`` needs, or a LookupFailed that says what is missing.
+    def pairing(self, model: str, env: str, cost: str | None = None) -> Pairing:
+        """Everything ``--model M --env E [--cost C]`` needs, or a LookupFailed that says what is missing.
 
-        ``env`` is a versioned id or a bare name (the latest version); ``Pairing.env.id`` says which it was.
+        ``env`` is a versioned id or a bare name (the latest version); ``Pairing.env.id`` says which it was and
+        ``Pairing.cost.id`` which cost of that version (``cost``: its name; None: the model's own).
         """
         model_spec = self.model(model)
         env_spec = self.env(env)
         renderer = self.renderer_for(model, env_spec.id)
-        cost = self.cost(env_spec.name, model)
+        cost_spec = self.cost(env_spec.id, model, cost)
         if env_spec.control_dim != model_spec.control_dim:
             raise LookupFailed(
                 f"env {env!r} takes {env_spec.control_dim} controls but model {model!r} has "
                 f"{model_spec.control_dim}: they cannot be paired"
             )
+        outside = [i for i in cost_spec.sigma_entries or () if i >= model_spec.state_dim]
+        if outside:
+            raise LookupFailed(
+                f"cost {cost_spec.id} reads sigma entries {outside}, but model {model!r} has {model_spec.state_dim} "
+                "state entries: fix the cost's sigma_entries"
+            )
         providers = {
             "model": self.get("model", model).provider.describe(),
             "env": self.get("env", env_spec.id).provider.describe(),
             "renderer": self.get("renderer", renderer.name).provider.describe(),
-            "cost": self.get("cost", cost.name).provider.describe(),
+            "cost": self.get("cost", cost_spec.id).provider.describe(),
         }
-        return Pairing(model_spec, renderer, env_spec, cost, providers)
+        return Pairing(model_spec, renderer, env_spec, cost_spec, providers)
 
     def versions(self) -> dict[str, str]:
         """distribution → version of every plugin that contributed a component."""
@@ -281,7 +310,8 @@ class Registry:
 
 
 def key_of(spec: Any) -> str:
-    """What the registry files a spec under: an env's versioned id (``tether-v1``), else its name."""
+    """What the registry files a spec under: an env's or a cost's versioned id (``tether-v1``,
+    ``tether-v1/cartpole``), else its name."""
     return getattr(spec, "id", spec.name)
 
 

@@ -22,7 +22,7 @@ def preflight(registry: Registry, config: RunConfig) -> None:
     from lvspc_core.perception.ensemble import check_image_size
     from lvspc_core.testing import ContractError, run_quick_checks
 
-    pairing = registry.pairing(config.model, config.env)
+    pairing = registry.pairing(config.model, config.env, config.cost)
     try:
         run_quick_checks(pairing)
     except ContractError as exc:

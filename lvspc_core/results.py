@@ -105,8 +105,15 @@ class RunDirectory:
 
     def recorded_env(self) -> str | None:
         """The versioned env id the run was made on (plugins.json), or None where it was not recorded."""
+        return self._recorded("env")
+
+    def recorded_cost(self) -> str | None:
+        """The versioned cost id the run planned with (plugins.json), or None where it was not recorded."""
+        return self._recorded("cost")
+
+    def _recorded(self, key: str) -> str | None:
         try:
-            found = json.loads(self.plugins.read_text()).get("env")
+            found = json.loads(self.plugins.read_text()).get(key)
         except (OSError, ValueError, AttributeError):
             return None
         return found if isinstance(found, str) else None

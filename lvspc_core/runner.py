@@ -238,11 +238,21 @@ def _run(
     torch.manual_seed(config.seed)
     device = resolve_device(config.device)
     dtype = resolve_dtype(config.dtype)
-    pairing = registry.pairing(config.model, run_env_id(rundir, config.env, registry, resume))
+    pairing = registry.pairing(config.model, run_env_id(rundir, config.env, registry, resume), config.cost)
+    recorded_cost = rundir.recorded_cost() if resume else None
+    if recorded_cost is not None and recorded_cost != pairing.cost.id:
+        raise RunError(
+            f"--resume {rundir.root}: the run planned with cost {recorded_cost}, but its configuration now resolves "
+            f"to {pairing.cost.id}; install the plugin release that has {recorded_cost}, or start a new run"
+        )
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(rundir.config, config_to_dict(config))
-    # The env id as resolved (a bare --env means the latest installed version): which task this run measured.
-    atomic_write_json(rundir.plugins, {"env": pairing.env.id, "providers": dict(pairing.providers), "versions": registry.versions()})
+    # The env and cost ids as resolved (a bare --env means the latest installed version; no --cost, the model's
+    # own cost): which task this run measured, and with which cost it planned.
+    atomic_write_json(
+        rundir.plugins,
+        {"env": pairing.env.id, "cost": pairing.cost.id, "providers": dict(pairing.providers), "versions": registry.versions()},
+    )
     record = RunRecorder(rundir, config, log)
 
     with record.timed("perception"):

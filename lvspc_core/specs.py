@@ -451,39 +451,54 @@ class TransitionModel(Protocol):
 # --------------------------------------------------------------------------------------------- task cost
 
 
-class TrajectoryCost(Protocol):
-    """The LVSPC cost c(z, σᶻ, u) of a batch of predicted trajectories for one task.
+@dataclass(frozen=True)
+class TaskTerms:
+    """A task's per-step cost terms on predicted states, named, each ``[..., T]``.
 
-    ``terms(z, sigma, u, beta)`` takes ``z [K, T, n]`` (mean states), ``sigma [K, T, n]`` (one-step standard
-    deviations from the GP; zeros when there is no GP), ``u [K, T, k]`` and the uncertainty weight β, and
-    returns named per-step terms ``[K, T]``; their sum over names is the per-step cost. It is not memoryless:
-    the goal term of step t is multiplied by δ_g, which is 0 once the goal was reached at an earlier step of
-    the same trajectory, and the term named ``"uncertainty"`` is β·(something non-decreasing in σ).
-    ``__call__`` returns the total ``[K]`` (sum over steps and terms).
-
-    Optional attribute ``sigma_entries: tuple[int, ...]``: the state entries whose σ the cost reads. MPPI then
-    evaluates the GP's variance for those outputs only (the variance is the online loop's dominant cost, and a
-    cost on positions need not pay for velocities) and passes NaN in the other entries, so that a cost reading
-    an entry it did not declare fails loudly; the contract suite checks the declaration. Absent: every entry.
+    ``gated`` are the terms the goal memory δ_g multiplies (they stop counting once the goal was reached at an
+    earlier step); ``ungated`` count at every step. The core adds β·penalty(σᶻ) and sums
+    (:mod:`lvspc_core.control.cost`), so a plugin never writes δ_g, the uncertainty term or the sum.
     """
 
-    def terms(
-        self, z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float
-    ) -> dict[str, torch.Tensor]: ...
+    gated: Mapping[str, torch.Tensor]
+    ungated: Mapping[str, torch.Tensor] = field(default_factory=dict)
 
-    def __call__(self, z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float) -> torch.Tensor: ...
+
+class TaskCost(Protocol):
+    """What a plugin's cost factory returns for one task: the task's terms on ``z [..., T, n]`` and the goal."""
+
+    def task_terms(self, z: torch.Tensor) -> TaskTerms: ...
 
     def reached(self, z: torch.Tensor) -> torch.Tensor:
-        """Bool ``[K, T]``: state z_t is inside the goal region."""
+        """Bool ``[..., T]``: state z_t is inside the goal region."""
         ...
 
     def goal_state(self) -> torch.Tensor:
-        """A state ``[n]`` inside the goal region (lets the contract suite check δ_g)."""
+        """A state ``[n]`` inside the goal region (lets the contract suite check ``reached``)."""
         ...
 
 
+class TrajectoryCost(Protocol):
+    """The LVSPC cost c(z, σᶻ, u) of a batch of predicted trajectories for one task, as MPPI scores it.
+
+    ``__call__(z [K, T, n], sigma [K, T, n], u [K, T, k], beta)`` returns the total ``[K]``; ``sigma`` holds
+    the GP's one-step standard deviations (zeros without a GP). ``sigma_entries`` names the state entries whose
+    σ the cost reads (None: every entry): MPPI evaluates the GP's variance for those outputs only (the online
+    loop's dominant cost) and passes NaN in the others. :class:`lvspc_core.control.cost.PlanningCost` is the
+    one the runner builds from a :class:`TaskCostSpec`.
+    """
+
+    sigma_entries: tuple[int, ...] | None
+
+    def __call__(self, z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float) -> torch.Tensor: ...
+
+
 def sigma_entries_of(cost: TrajectoryCost, state_dim: int) -> tuple[int, ...] | None:
-    """The cost's declared ``sigma_entries``, validated against ``state_dim``; None when it reads every entry."""
+    """The cost's ``sigma_entries``, validated against ``state_dim``; None when it reads every entry.
+
+    :class:`~lvspc_core.control.cost.PlanningCost` always has it (its spec's field); a plain callable cost (a
+    test's, a benchmark's) without one reads every entry.
+    """
     entries = getattr(cost, "sigma_entries", None)
     if entries is None:
         return None
@@ -491,16 +506,26 @@ def sigma_entries_of(cost: TrajectoryCost, state_dim: int) -> tuple[int, ...] | 
     if not declared or not all(isinstance(i, int) and 0 <= i < state_dim for i in declared) or len(set(declared)) != len(declared):
         raise ValueError(
             f"{type(cost).__name__}.sigma_entries = {entries!r}: expected distinct state indices in [0, {state_dim}), "
-            "or no attribute to read every entry"
+            "or None to read every entry"
         )
     return None if len(declared) == state_dim else tuple(sorted(declared))
 
 
+def cost_id(env: str, env_version: int, name: str) -> str:
+    """``tether``, 2, ``cartpole_paper`` → ``tether-v2/cartpole_paper``."""
+    return f"{env_id(env, env_version)}/{name}"
+
+
 @dataclass(frozen=True)
 class TaskCostSpec:
-    """The cost for one (environment, simple model) pair.
+    """A task cost for one version of an environment and one simple model.
 
-    ``factory(task, device, dtype)`` builds the cost for one episode's task (``info["task"]`` of the env).
+    ``factory(task, device, dtype)`` builds the :class:`TaskCost` of one episode's task (``info["task"]`` of the
+    env): its terms and goal; the core applies the paper's rule to them (:mod:`lvspc_core.control.cost`).
+    The cost is filed under ``id`` = ``env-vN/name`` (``tether-v2/cartpole``): a new env version needs its own
+    cost, so a version's runs keep the cost they were made with. ``name`` defaults to the model's (the pair's
+    default cost); other names (``cartpole_paper``) are chosen per run with ``--cost``.
+    ``sigma_entries``: the state entries whose σᶻ the uncertainty term β·‖σᶻ[sigma_entries]‖ reads (None: all).
     ``beta_max`` is the final uncertainty weight for this pair, reached by the runner's linear ramp over the
     first episodes. It only means something in the units of the cost's other terms: the paper's 2.0 (tether)
     is kept, its 1000 (rope) became 30 in metres (lvspc_rope/cost.py). ``temperature`` is MPPI's λ for this cost: the weights
@@ -510,31 +535,61 @@ class TaskCostSpec:
 
     env: str
     model: str
-    factory: Callable[[Mapping[str, Any], "torch.device", "torch.dtype"], TrajectoryCost] | str
+    factory: Callable[[Mapping[str, Any], "torch.device", "torch.dtype"], TaskCost] | str
     beta_max: float
     description: str = ""
     temperature: float = 1.0
+    env_version: int = 0
+    name: str = ""
+    sigma_entries: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
         _check_name("TaskCostSpec.env", self.env)
         _check_name("TaskCostSpec.model", self.model)
+        if not self.name:
+            object.__setattr__(self, "name", self.model)
+        _check_name("TaskCostSpec.name", self.name)
+        where = cost_id(self.env, self.env_version, self.name) if isinstance(self.env_version, int) else self.env
+        _require(
+            isinstance(self.env_version, int) and not isinstance(self.env_version, bool) and self.env_version >= 0,
+            "TaskCostSpec",
+            where,
+            f"env_version must be an int >= 0, got {self.env_version!r}",
+        )
         _require(
             self.beta_max >= 0 and math.isfinite(self.beta_max),
             "TaskCostSpec",
-            f"{self.env}/{self.model}",
+            where,
             "beta_max must be finite and >= 0",
         )
         _require(
             self.temperature > 0 and math.isfinite(self.temperature),
             "TaskCostSpec",
-            f"{self.env}/{self.model}",
+            where,
             "temperature must be finite and > 0",
         )
-        object.__setattr__(self, "factory", _factory("TaskCostSpec", f"{self.env}/{self.model}", "factory", self.factory))
+        if self.sigma_entries is not None:
+            entries = tuple(self.sigma_entries)
+            _require(
+                bool(entries)
+                and all(isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in entries)
+                and len(set(entries)) == len(entries),
+                "TaskCostSpec",
+                where,
+                f"sigma_entries must be distinct state indices >= 0, or None for every entry; got {self.sigma_entries!r}",
+            )
+            object.__setattr__(self, "sigma_entries", entries)
+        object.__setattr__(self, "factory", _factory("TaskCostSpec", where, "factory", self.factory))
 
     @property
-    def name(self) -> str:
-        return f"{self.env}/{self.model}"
+    def id(self) -> str:
+        """The versioned id, e.g. ``tether-v2/cartpole``."""
+        return cost_id(self.env, self.env_version, self.name)
+
+    @property
+    def env_id(self) -> str:
+        """The env version this cost serves, e.g. ``tether-v2``."""
+        return env_id(self.env, self.env_version)
 
 
 # --------------------------------------------------------------------------------------------- baselines

@@ -98,7 +98,7 @@ def test_plugins_json_lists_components_and_failures(plugins, capsys) -> None:
         ("toy_integrator", "model", "lvspc-toy", "1.0.0"),
         ("toy_dot", "renderer", "lvspc-toy", "1.0.0"),
         ("toy_track", "env", "lvspc-toy", "1.0.0"),
-        ("toy_track/toy_integrator", "cost", "lvspc-toy", "1.0.0"),
+        ("toy_track-v0/toy_integrator", "cost", "lvspc-toy", "1.0.0"),
     }
     [failure] = [f for f in listing["failures"] if f["plugin"] == "broken"]
     assert failure["distribution"] == "lvspc-broken" and failure["version"] == "0.2.0"
@@ -125,9 +125,9 @@ def test_check_passes_a_good_model_and_env_with_their_pairing(plugins, capsys) -
     assert "PASS  toy_integrator-check_dynamics_finite" in lines
     assert "PASS  toy_track-check_env_seeded_determinism" in lines
     assert "PASS  toy_track-check_env_has_renderer: renderers: toy_dot" in lines
-    assert "PASS  toy_track_toy_integrator-check_pairing: renderer toy_dot, cost toy_track/toy_integrator" in lines
+    assert "PASS  toy_track_toy_integrator-check_pairing: renderer toy_dot, cost toy_track-v0/toy_integrator" in lines
     assert "PASS  toy_dot-check_renderer_states_differ" in lines  # the pair's renderer and cost are checked too
-    assert "PASS  toy_track_toy_integrator-check_cost_goal_memory" in lines
+    assert "PASS  toy_track_toy_integrator-check_cost_reached" in lines
     assert not any(line.startswith("FAIL") for line in lines)
 
 

@@ -24,7 +24,7 @@ import pytest
 import torch
 
 from lvspc_core import symbolic
-from lvspc_core.specs import EnvSpec, RendererSpec, SimpleModel, Spec, TaskCostSpec
+from lvspc_core.specs import EnvSpec, RendererSpec, SimpleModel, Spec, TaskCostSpec, TaskTerms
 from lvspc_core.testing import CheckResult, ContractError, Subject, check_plugin, checks_for, run_checks
 from lvspc_core.testing import toys
 from lvspc_core.testing.toys import (
@@ -205,49 +205,49 @@ def _env(factory: Callable[[], Any]) -> EnvSpec:
 # --------------------------------------------------------------------------------------------- broken costs
 
 
-class _KeepdimTotal(ToyTrackCost):
-    def __call__(self, z, sigma, u, beta):
-        return super().__call__(z, sigma, u, beta)[:, None]
+class _TermKeepsNoStepAxis(ToyTrackCost):
+    def task_terms(self, z):
+        return TaskTerms(gated={"goal": super().task_terms(z).gated["goal"].sum(dim=-1)})
+
+
+class _NamesItsTermUncertainty(ToyTrackCost):
+    """Supplies its own 'uncertainty' term, which the core adds (and which the task cannot see σ for)."""
+
+    def task_terms(self, z):
+        return TaskTerms(gated=super().task_terms(z).gated, ungated={"uncertainty": z[..., 1].abs()})
 
 
 class _SpeedRootCost(ToyTrackCost):
-    def terms(self, z, sigma, u, beta):
-        return {**super().terms(z, sigma, u, beta), "speed": torch.sqrt(z[..., 1])}
+    def task_terms(self, z):
+        return TaskTerms(gated=super().task_terms(z).gated, ungated={"speed": torch.sqrt(z[..., 1])})
 
 
 class _BatchCentredCost(ToyTrackCost):
-    def terms(self, z, sigma, u, beta):
-        out = super().terms(z, sigma, u, beta)
-        out["goal"] = out["goal"] - out["goal"].mean(dim=0, keepdim=True)
-        return out
+    def task_terms(self, z):
+        goal = super().task_terms(z).gated["goal"]
+        return TaskTerms(gated={"goal": goal - goal.mean(dim=0, keepdim=True)})
 
 
-class _RewardsUncertainty(ToyTrackCost):
-    def terms(self, z, sigma, u, beta):
-        return {**super().terms(z, sigma, u, beta), "uncertainty": -beta * sigma.sum(dim=-1)}
+class _GoalStateOutsideGoal(ToyTrackCost):
+    """Its goal_state misses the goal region (so δ_g could never be tested against it)."""
+
+    def goal_state(self):
+        return super().goal_state() + 1.0
 
 
-class _UncertaintyWithoutBeta(ToyTrackCost):
-    def terms(self, z, sigma, u, beta):
-        return {**super().terms(z, sigma, u, beta), "uncertainty": 0.5 * sigma.sum(dim=-1)}
+class _ReachedLingers(ToyTrackCost):
+    """reached stays True after a visit (a memory inside reached: δ_g would then hide nothing it should not,
+    but reached no longer says where the goal region is)."""
 
-
-class _Memoryless(ToyTrackCost):
-    def terms(self, z, sigma, u, beta):
-        return {**super().terms(z, sigma, u, beta), "goal": (z[..., 0] - self.goal).abs()}
+    def reached(self, z):
+        return torch.cumsum(super().reached(z).to(torch.int32), dim=-1) > 0
 
 
 class _AlwaysFloat64(ToyTrackCost):
     """Ignores the dtype it is built for: its terms come out in float64 (e.g. a float64 constant table)."""
 
-    def terms(self, z, sigma, u, beta):
-        return {name: value.double() for name, value in super().terms(z, sigma, u, beta).items()}
-
-
-class _DeclaresTooFewSigmaEntries(ToyTrackCost):
-    """Says it reads σ of entry 0 only (so MPPI would skip the rest), but its uncertainty term sums every entry."""
-
-    sigma_entries = (0,)
+    def task_terms(self, z):
+        return TaskTerms(gated={name: value.double() for name, value in super().task_terms(z).gated.items()})
 
 
 def _cost(factory: Callable[..., Any]) -> TaskCostSpec:
@@ -285,14 +285,14 @@ BROKEN: dict[str, Broken] = {
     "info_lacks_events": Broken("check_env_info_keys", lambda: _env(_NoEvents)),
     "drifting_tasks": Broken("check_env_test_tasks", lambda: _env(_DriftingTasks)),
     "close_once_only": Broken("check_env_close_twice", lambda: _env(_CloseOnce)),
-    "total_keeps_step_axis": Broken("check_cost_shapes", lambda: _cost(_KeepdimTotal)),
+    "term_lacks_step_axis": Broken("check_cost_shapes", lambda: _cost(_TermKeepsNoStepAxis)),
+    "task_term_named_uncertainty": Broken("check_cost_shapes", lambda: _cost(_NamesItsTermUncertainty)),
+    "sigma_entry_outside_state": Broken("check_cost_shapes", lambda: dataclasses.replace(toy_cost_spec(), sigma_entries=(2,))),
     "nan_speed_term": Broken("check_cost_finite", lambda: _cost(_SpeedRootCost)),
     "batch_centred_cost": Broken("check_cost_batch_independent", lambda: _cost(_BatchCentredCost)),
-    "rewards_uncertainty": Broken("check_cost_uncertainty_monotone", lambda: _cost(_RewardsUncertainty)),
-    "uncertainty_ignores_beta": Broken("check_cost_uncertainty_monotone", lambda: _cost(_UncertaintyWithoutBeta)),
-    "memoryless_cost": Broken("check_cost_goal_memory", lambda: _cost(_Memoryless)),
+    "goal_state_outside_goal": Broken("check_cost_reached", lambda: _cost(_GoalStateOutsideGoal)),
+    "reached_lingers": Broken("check_cost_reached", lambda: _cost(_ReachedLingers)),
     "always_float64": Broken("check_cost_float32", lambda: _cost(_AlwaysFloat64)),
-    "undeclared_sigma_entry": Broken("check_cost_sigma_entries", lambda: _cost(_DeclaresTooFewSigmaEntries)),
 }
 
 
@@ -353,7 +353,7 @@ def test_check_plugin_on_a_plugin_object_checks_every_component_and_pairing() ->
     assert {r.kind for r in results} == {"model", "renderer", "env", "cost", "pairing"}
     assert not [r.line() for r in results if r.failed]
     pairing = next(r for r in results if r.check == "check_pairing")
-    assert "toy_dot" in pairing.message and "toy_track/toy_integrator" in pairing.message
+    assert "toy_dot" in pairing.message and "toy_track-v0/toy_integrator" in pairing.message
 
 
 def test_check_plugin_on_a_spec_takes_companions_from_a_registry(toy_registry) -> None:
@@ -435,7 +435,7 @@ def test_parametrize_with_checks_and_the_fixture_in_a_plugins_own_pytest_file(tm
     total = sum(len(checks_for(k)) for k in ("model", "renderer", "env", "cost"))
     assert f"{total} passed, 1 xpassed" in everything.stdout  # total - 1 checks + the fixture test; 1 declared xfail
     assert "test_contract[toy_integrator-check_dynamics_finite]" in everything.stdout
-    assert "test_contract[toy_track_toy_integrator-check_cost_goal_memory]" in everything.stdout
+    assert "test_contract[toy_track_toy_integrator-check_cost_reached]" in everything.stdout
     assert "XPASS test_plugin_contract.py::test_contract[toy_track-check_env_close_twice]" in everything.stdout
 
 

@@ -62,7 +62,7 @@ def test_good_plugin_is_discovered_with_its_distribution(fake_dist) -> None:
         "model": ["toy_integrator"],
         "renderer": ["toy_dot"],
         "env": ["toy_track-v0"],
-        "cost": ["toy_track/toy_integrator"],
+        "cost": ["toy_track-v0/toy_integrator"],
         "baseline": [],
     }
     provider = registry.get("model", "toy_integrator").provider
@@ -192,7 +192,8 @@ def test_lookup_failures_suggest_the_closest_name_and_list_what_is_installed(toy
 
 
 class _Versions:
-    """toy_track in versions 0 and 2 (a task that changed twice), with its cost."""
+    """toy_track in versions 0 and 2 (a task that changed twice), with a cost for each (β_max 0 and 2), and a
+    second cost, ``other``, for version 0 only."""
 
     @hookimpl
     def lvspc_register_envs(self):
@@ -202,7 +203,8 @@ class _Versions:
     def lvspc_register_costs(self):
         from lvspc_core.testing.toys import toy_cost_spec
 
-        return [toy_cost_spec()]
+        each = [dataclasses.replace(toy_cost_spec(), env_version=v, beta_max=float(v)) for v in (2, 0)]
+        return [*each, dataclasses.replace(toy_cost_spec(), name="other")]
 
 
 def _versions_registry():
@@ -219,7 +221,29 @@ def test_a_bare_env_name_means_the_latest_version_and_an_id_names_one_exactly() 
     assert (registry.env("toy_track-v0").version, registry.env("toy_track-v0").description) == (0, "task 0")
     assert registry.pairing("toy_integrator", "toy_track-v0").env.id == "toy_track-v0"
     assert registry.pairing("toy_integrator", "toy_track").env.id == "toy_track-v2"
-    assert registry.cost("toy_track-v0", "toy_integrator").name == "toy_track/toy_integrator"
+    assert registry.cost("toy_track-v0", "toy_integrator").id == "toy_track-v0/toy_integrator"
+
+
+def test_costs_are_filed_under_their_env_version_and_a_bare_env_means_the_latest() -> None:
+    registry = _versions_registry()
+    assert registry.names("cost") == ["toy_track-v0/other", "toy_track-v0/toy_integrator", "toy_track-v2/toy_integrator"]
+    assert registry.cost("toy_track", "toy_integrator").beta_max == 2.0
+    assert registry.cost("toy_track-v0", "toy_integrator").beta_max == 0.0
+    assert registry.get("cost", "toy_track/toy_integrator").key == "toy_track-v2/toy_integrator"
+    assert registry.get("cost", "toy_track-v0/toy_integrator").key == "toy_track-v0/toy_integrator"
+    assert registry.pairing("toy_integrator", "toy_track-v0", cost="other").cost.id == "toy_track-v0/other"
+
+
+def test_an_unknown_cost_is_refused_in_one_line_that_lists_the_env_versions_costs() -> None:
+    registry = _versions_registry()
+    with pytest.raises(LookupFailed) as err:
+        registry.pairing("toy_integrator", "toy_track-v0", cost="paper")
+    assert str(err.value) == (
+        "no cost named 'toy_track/paper' is installed for env toy_track-v0 and model 'toy_integrator'; "
+        "its costs: other, toy_integrator (choose one with --cost NAME)"
+    )
+    with pytest.raises(LookupFailed, match="for env toy_track-v2 .*its costs: toy_integrator "):
+        registry.pairing("toy_integrator", "toy_track", cost="other")  # "other" serves version 0 only
 
 
 def test_a_run_records_the_env_id_it_resolved(tmp_path) -> None:
@@ -232,6 +256,7 @@ def test_a_run_records_the_env_id_it_resolved(tmp_path) -> None:
 
     run(toy_config(tmp_path / "cache", episodes=1, env="toy_track"), tmp_path / "run", _versions_registry(), progress=False)
     assert json.loads((tmp_path / "run" / "plugins.json").read_text())["env"] == "toy_track-v2"
+    assert json.loads((tmp_path / "run" / "plugins.json").read_text())["cost"] == "toy_track-v2/toy_integrator"
     assert json.loads((tmp_path / "run" / "config.json").read_text())["env"] == "toy_track"
 
 

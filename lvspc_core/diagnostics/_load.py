@@ -104,7 +104,7 @@ def load_run(run_dir: Path, registry: Registry | None = None) -> FinishedRun:
     config = rundir.load_config()
     registry = registry if registry is not None else load_plugins()
     try:
-        pairing = registry.pairing(config.model, config.env)
+        pairing = registry.pairing(config.model, config.env, config.cost)
     except LookupFailed as exc:
         raise RunLoadError(f"{path}: {exc}") from None
     return FinishedRun(

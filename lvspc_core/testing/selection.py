@@ -45,9 +45,9 @@ def _lookup_message(registry: Registry, kind: str, name: str) -> str:
 
 def subject_from_registry(registry: Registry, spec: Spec, task: Mapping | None = None) -> Subject:
     """The spec with the companions its checks need, taken from the registry (missing ones stay None; a
-    cost's env is the latest installed version)."""
+    cost's env is the version it serves)."""
     model = registry.find("model", spec.model) if isinstance(spec, (RendererSpec, TaskCostSpec)) else None
-    env = registry.find("env", spec.env) if isinstance(spec, TaskCostSpec) else None
+    env = registry.find("env", spec.env_id) if isinstance(spec, TaskCostSpec) else None
     return Subject(spec, model=model and model.spec, env=env and env.spec, task=task)
 
 
@@ -94,7 +94,7 @@ def check_pairing(registry: Registry, model: str, env: str) -> CheckResult:
 
     def body() -> str:
         pairing = registry.pairing(model, env)
-        return f"renderer {pairing.renderer.name}, cost {pairing.cost.name}"
+        return f"renderer {pairing.renderer.name}, cost {pairing.cost.id}"
 
     return _registry_check(f"{parse_env_id(env)[0]}/{model}", "pairing", "check_pairing", body)
 
@@ -124,7 +124,7 @@ def check_registry(
     envs = [spec for kind, spec in chosen if kind == "env"]
     for env_spec in envs:
         for model in models:
-            if names is None and f"{env_spec.name}/{model}" not in registry.components["cost"]:
+            if names is None and f"{key_of(env_spec)}/{model}" not in registry.components["cost"]:
                 continue  # checking everything: only pairs a cost was written for
             env = key_of(env_spec)
             paired = check_pairing(registry, model, env)

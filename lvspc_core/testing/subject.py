@@ -32,7 +32,9 @@ class Subject(Generic[S]):
 
     @property
     def name(self) -> str:
-        return self.spec.name
+        """The spec's name; a cost's is ``env/name`` (``tether/cartpole_paper``), like an env's without its version."""
+        spec = self.spec
+        return f"{spec.env}/{spec.name}" if isinstance(spec, TaskCostSpec) else spec.name
 
     @property
     def id(self) -> str:

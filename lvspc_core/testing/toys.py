@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from lvspc_core.hookspecs import hookimpl
-from lvspc_core.specs import EnvSpec, ImageSpec, Parameter, RendererSpec, SimpleModel, TaskCostSpec
+from lvspc_core.specs import EnvSpec, ImageSpec, Parameter, RendererSpec, SimpleModel, TaskCostSpec, TaskTerms
 
 TOY_MODEL = "toy_integrator"
 TOY_RENDERER = "toy_dot"
@@ -215,7 +215,7 @@ GOAL_TOLERANCE = 0.1
 
 
 class ToyTrackCost:
-    """c_t = δ_g |x_t − goal| + β ‖σᶻ_t‖, with δ_g = 0 once the goal was reached at an earlier step."""
+    """The toy task's term: δ_g·|x_t − goal| (the core adds β‖σᶻ‖ and the sum), reached within GOAL_TOLERANCE."""
 
     def __init__(self, task: Mapping[str, Any], device: torch.device, dtype: torch.dtype) -> None:
         self.goal = torch.as_tensor(float(task["goal"][0]), device=device, dtype=dtype)
@@ -227,17 +227,8 @@ class ToyTrackCost:
     def goal_state(self) -> torch.Tensor:
         return torch.stack([self.goal, torch.zeros_like(self.goal)])
 
-    def terms(self, z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float) -> dict[str, torch.Tensor]:
-        hit = self.reached(z).to(z.dtype)
-        hit_before = torch.cummax(hit, dim=-1).values.roll(1, dims=-1)
-        hit_before[..., 0] = 0.0
-        return {
-            "goal": (1.0 - hit_before) * (z[..., 0] - self.goal).abs(),
-            "uncertainty": beta * torch.linalg.vector_norm(sigma, dim=-1),
-        }
-
-    def __call__(self, z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float) -> torch.Tensor:
-        return torch.stack(list(self.terms(z, sigma, u, beta).values())).sum(dim=0).sum(dim=-1)
+    def task_terms(self, z: torch.Tensor) -> TaskTerms:
+        return TaskTerms(gated={"goal": (z[..., 0] - self.goal).abs()})
 
 
 def toy_cost_spec() -> TaskCostSpec:

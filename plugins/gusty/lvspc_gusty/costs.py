@@ -6,7 +6,8 @@ bending, folding tether. Here the true system *is* the straight pole, so both ar
 0). With them on, true-state MPPI that steers clear of the band (``python -m lvspc_gusty.true_state
 --controllers avoid``) mostly ran out of time instead of reaching the target (docs/learning-envs.md).
 
-The uncertainty term is the paper's β·‖σᶻ‖ over the whole state, not the tether cost's position entries: a gust
+The uncertainty term (the core's) is the paper's β·‖σᶻ‖ over the whole state (the spec's ``sigma_entries`` is
+None), not the tether cost's position entries: a gust
 is a force, so the GP learns it as velocity noise (tests/test_gp_regional.py: σ on the velocity 4× higher in a
 band, σ on the position not at all), and MPPI records one-step σ, which never carries a velocity error into the
 positions. Pricing positions only would make this env unable to test the GP.
@@ -19,13 +20,10 @@ from typing import Any
 
 import torch
 
-from lvspc_tether.costs import CARTPOLE_STATE_DIM, CartpoleTetherCost
+from lvspc_tether.costs import CartpoleTetherCost
 from lvspc_tether.tasks import Task
-
-#: Every entry of z = [x_cart, x_mass, y_mass, ẋ_cart, θ̇]: the paper's β·‖σᶻ‖.
-ALL_ENTRIES = tuple(range(CARTPOLE_STATE_DIM))
 
 
 def gusty_cost(task: Mapping[str, Any], device: torch.device | str, dtype: torch.dtype) -> CartpoleTetherCost:
     """The ``cartpole_gusty/cartpole`` cost of one task (its ``cart_x`` is the env's business, not the cost's)."""
-    return CartpoleTetherCost(Task.from_dict(task), device, dtype, margin=0.0, slack_weight=0.0, sigma_entries=ALL_ENTRIES)
+    return CartpoleTetherCost(Task.from_dict(task), device, dtype, margin=0.0, slack_weight=0.0)

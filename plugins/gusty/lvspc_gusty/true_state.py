@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from lvspc_core.config import MPPIConfig
+from lvspc_core.control.cost import build_cost
 from lvspc_core.control.mppi import MPPI
 from lvspc_core.plugins import load_plugins
 from lvspc_core.algorithm import evaluation_seed
@@ -110,7 +111,7 @@ def run_tasks(
                 MPPIConfig(temperature=spec.temperature), torch.Generator().manual_seed(seed * 1000 + i),
                 "cpu", torch.float32, transition=transition,
             )
-            cost = spec.factory(task, torch.device("cpu"), torch.float32)
+            cost = build_cost(spec, task, torch.device("cpu"), torch.float32)
             _, info = env.reset(seed=evaluation_seed(i), options={"task": task})
             gusts = 0
             for t in range(env.max_steps):

@@ -1,11 +1,21 @@
-"""The task cost for the rope env with the rigid-link model (paper, rope: distToGoal + β·σᶻ + 100·checkCollision).
+"""The rope env's task costs for the rigid-link model (paper, rope: distToGoal + β·σᶻ + 100·checkCollision).
+
+The core applies δ_g, β·‖σᶻ‖ and the sum (:mod:`lvspc_core.control.cost`); the classes here supply the terms.
+
+* :class:`PaperRopeCost` (``rigid_link_paper``) is the paper's cost, exactly: no δ_g, β rising to the paper's
+  1000 (in our metres that makes β·‖σᶻ‖ ~50× the distance term; see below).
+* :class:`RopeRigidLinkCost` (``rigid_link``, the default) is a designed cost: the paper's terms plus δ_g on the
+  distance, and β_max = 30 instead of 1000.
+
+Terms (both costs):
 
 * ``goal``: the grid distance field (:mod:`lvspc_rope.distance_field`, the same one ``c_env`` uses) at the
   link's centre, the midpoint of the grippers, times δ_g. The paper's rope cost has no δ_g; it is kept here
   because the protocol asks for it and it changes nothing that matters: the env terminates as soon as the
   rope's centre reaches the goal, so what a planned trajectory does after reaching it is never executed, and
   with δ_g a plan that arrives earlier is (correctly) cheaper.
-* ``uncertainty``: β·‖σᶻ‖ (Euclidean norm over the six coordinates of the one-step GP standard deviation).
+* uncertainty (the core's): β·‖σᶻ‖ (Euclidean norm over the six coordinates of the one-step GP standard
+  deviation; the spec's ``sigma_entries`` is None).
 * ``collision``: 100 per step at which the link (a segment of the rope's radius) meets an obstacle, a
   protrusion or the table (:mod:`lvspc_rope.collision`).
 
@@ -21,6 +31,7 @@ from typing import Any
 
 import torch
 
+from lvspc_core.specs import TaskTerms
 from lvspc_rope import layout
 from lvspc_rope.collision import box_bounds, segment_collides
 from lvspc_rope.distance_field import rope_distance_field
@@ -28,6 +39,8 @@ from lvspc_rope.distance_field import rope_distance_field
 #: The GP's one-step ‖σᶻ‖ is 0.010-0.012 m on visited states; at 30 that is 0.30-0.36 per step, the scale of the
 #: distance term (0.21 ± 0.07 per step). At the paper's 1000 it was 10.9 ± 0.9, and MPPI ranked plans by σ's noise.
 BETA_MAX = 30.0
+#: The paper's final β for the rope (its own units; see BETA_MAX).
+PAPER_BETA_MAX = 1000.0
 COLLISION_WEIGHT = 100.0
 #: MPPI's λ for this cost. Trajectory totals here differ by tenths (0.2 m of distance per step), so the
 #: core's λ = 1 averaged the samples almost uniformly: MPPI on the env's true gripper positions then hovered
@@ -38,7 +51,8 @@ GOAL_LINK_LENGTH = 0.92 * layout.ROPE_LENGTH
 
 
 class RopeRigidLinkCost:
-    """c(z, σᶻ, u) for z = [p_L, p_R] and one task of the rope env (its ``info["task"]``)."""
+    """The designed rope cost for z = [p_L, p_R] and one task of the rope env (its ``info["task"]``): δ_g on the
+    distance, which the paper's rope cost does not have."""
 
     def __init__(self, task: Mapping[str, Any], device: torch.device, dtype: torch.dtype) -> None:
         self.device, self.dtype = torch.device(device), dtype
@@ -58,20 +72,21 @@ class RopeRigidLinkCost:
         half = torch.tensor([0.5 * GOAL_LINK_LENGTH, 0.0, 0.0], device=self.device, dtype=self.dtype)
         return torch.cat([self.goal - half, self.goal + half])
 
-    def terms(self, z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float) -> dict[str, torch.Tensor]:
-        centre = 0.5 * (z[..., 0:3] + z[..., 3:6])
-        reached = self.reached(z)
-        # δ_g(t) = 0 iff the goal was reached at some step before t
-        before = torch.cummax(reached.to(torch.uint8), dim=-1).values
-        before = torch.cat([torch.zeros_like(before[..., :1]), before[..., :-1]], dim=-1)
-        delta = 1.0 - before.to(z.dtype)
-        low = torch.minimum(z[..., 1], z[..., 4]) <= self.floor
-        collision = (low | segment_collides(z[..., 0:3], z[..., 3:6], self.lower, self.upper)).to(z.dtype)
-        return {
-            "goal": delta * self.field(centre),
-            "uncertainty": beta * torch.linalg.vector_norm(sigma, dim=-1),
-            "collision": COLLISION_WEIGHT * collision,
-        }
+    def distance(self, z: torch.Tensor) -> torch.Tensor:
+        """The grid distance ``[..., T]`` of the link's centre to the goal."""
+        return self.field(0.5 * (z[..., 0:3] + z[..., 3:6]))
 
-    def __call__(self, z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float) -> torch.Tensor:
-        return torch.stack(list(self.terms(z, sigma, u, beta).values())).sum(dim=(0, -1))
+    def collision(self, z: torch.Tensor) -> torch.Tensor:
+        """COLLISION_WEIGHT ``[..., T]`` at each step the link meets an obstacle, a protrusion or the table."""
+        low = torch.minimum(z[..., 1], z[..., 4]) <= self.floor
+        return COLLISION_WEIGHT * (low | segment_collides(z[..., 0:3], z[..., 3:6], self.lower, self.upper)).to(z.dtype)
+
+    def task_terms(self, z: torch.Tensor) -> TaskTerms:
+        return TaskTerms(gated={"goal": self.distance(z)}, ungated={"collision": self.collision(z)})
+
+
+class PaperRopeCost(RopeRigidLinkCost):
+    """The paper's rope cost: ``distToGoal + β·σᶻ + 100·checkCollision``, every term at every step (no δ_g)."""
+
+    def task_terms(self, z: torch.Tensor) -> TaskTerms:
+        return TaskTerms(gated={}, ungated={"goal": self.distance(z), "collision": self.collision(z)})

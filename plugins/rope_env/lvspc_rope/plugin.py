@@ -13,7 +13,7 @@ from lvspc_core import hookimpl
 from lvspc_core.specs import EnvSpec, ImageSpec, LazyFactory, TaskCostSpec
 from lvspc_rope import layout
 from lvspc_rope.camera import Camera
-from lvspc_rope.cost import BETA_MAX, MPPI_TEMPERATURE, RopeRigidLinkCost
+from lvspc_rope.cost import BETA_MAX, MPPI_TEMPERATURE, PAPER_BETA_MAX, PaperRopeCost, RopeRigidLinkCost
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,7 @@ ENVS: dict[str, RopeSetting] = {
 }
 ARMLESS = "-armless"  # camera-name suffix of the views without the arms (lvspc_rigid_link.camera.ARMLESS)
 MODEL = "rigid_link"
+PAPER_COST = "rigid_link_paper"
 
 
 def _env_spec(name: str, setting: RopeSetting) -> EnvSpec:
@@ -71,14 +72,27 @@ def lvspc_register_envs() -> list[EnvSpec]:
 
 @hookimpl
 def lvspc_register_costs() -> list[TaskCostSpec]:
-    return [
-        TaskCostSpec(
-            env=name,
-            model=MODEL,
-            factory=RopeRigidLinkCost,
-            beta_max=BETA_MAX,
-            temperature=MPPI_TEMPERATURE,
-            description="grid distance of the link centre to the gap (δ_g) + β‖σᶻ‖ + 100·link collision",
-        )
-        for name in ENVS
-    ]
+    """Per env: the designed cost (``rigid_link``, the default) and the paper's (``rigid_link_paper``)."""
+    costs = []
+    for name in ENVS:
+        costs += [
+            TaskCostSpec(
+                env=name,
+                model=MODEL,
+                factory=RopeRigidLinkCost,
+                beta_max=BETA_MAX,
+                temperature=MPPI_TEMPERATURE,
+                description="designed: grid distance of the link centre to the gap (δ_g, not in the paper) + β‖σᶻ‖ "
+                "(β 30) + 100·link collision",
+            ),
+            TaskCostSpec(
+                env=name,
+                model=MODEL,
+                name=PAPER_COST,
+                factory=PaperRopeCost,
+                beta_max=PAPER_BETA_MAX,
+                temperature=MPPI_TEMPERATURE,
+                description="the paper's: grid distance of the link centre to the gap + β‖σᶻ‖ (β 1000) + 100·link collision",
+            ),
+        ]
+    return costs

@@ -15,7 +15,9 @@ from lvspc_core.testing import BoundCheck, Subject, parametrize_with_checks
 from lvspc_rope import layout, plugin
 
 ENV, ENV_128, ENV_ARMLESS, ENV_DEEP = plugin.lvspc_register_envs()
-COST, COST_128, COST_ARMLESS, COST_DEEP = plugin.lvspc_register_costs()
+COSTS = {cost.id: cost for cost in plugin.lvspc_register_costs()}
+COST, COST_128, COST_ARMLESS, COST_DEEP = (COSTS[f"{env}-v0/{plugin.MODEL}"] for env in plugin.ENVS)
+PAPER_COST = COSTS[f"rope-v0/{plugin.PAPER_COST}"]
 _INSTALLED = load_plugins()
 RIGID_LINK = _INSTALLED.model("rigid_link") if "rigid_link" in _INSTALLED.names("model") else None
 
@@ -26,7 +28,7 @@ def test_env_contract(subject: Subject, check: BoundCheck) -> None:
 
 
 @pytest.mark.skipif(RIGID_LINK is None, reason="the cost's model 'rigid_link' (lvspc-rigid-link) is not installed")
-@parametrize_with_checks([(COST, RIGID_LINK, ENV)] if RIGID_LINK is not None else [])
+@parametrize_with_checks([(COST, RIGID_LINK, ENV), (PAPER_COST, RIGID_LINK, ENV)] if RIGID_LINK is not None else [])
 def test_cost_contract(subject: Subject, check: BoundCheck) -> None:
     check(subject)
 
@@ -34,12 +36,13 @@ def test_cost_contract(subject: Subject, check: BoundCheck) -> None:
 def test_every_view_is_registered_alike() -> None:
     assert (ENV.name, ENV.camera, ENV.image_spec.shape) == ("rope", "rope/overhead64", (4, 64, 64))
     assert (ENV_ARMLESS.name, ENV_ARMLESS.camera, ENV_ARMLESS.image_spec) == ("rope_armless", "rope/overhead64-armless", ENV.image_spec)
-    assert COST_ARMLESS.name == "rope_armless/rigid_link" and COST_ARMLESS.beta_max == COST.beta_max
+    assert COST_ARMLESS.id == "rope_armless-v0/rigid_link" and COST_ARMLESS.beta_max == COST.beta_max
     assert (ENV_128.name, ENV_128.camera, ENV_128.image_spec.shape) == ("rope128", "rope/overhead128", (4, 128, 128))
     assert ENV.image_spec.streams == (3, 1) and ENV.image_spec.stream_names == ("rgb", "depth")
-    assert (COST.name, COST_128.name) == ("rope/rigid_link", "rope128/rigid_link")
+    assert (COST.id, COST_128.id) == ("rope-v0/rigid_link", "rope128-v0/rigid_link")
+    assert sorted(COSTS) == sorted(f"{env}-v0/{name}" for env in plugin.ENVS for name in ("rigid_link", "rigid_link_paper"))
     assert COST.beta_max == COST_128.beta_max == 30.0  # the paper's 1000 rescaled to metres (lvspc_rope/cost.py)
-    assert (ENV_DEEP.name, ENV_DEEP.camera, COST_DEEP.name) == ("rope_armless_deep", ENV_ARMLESS.camera, "rope_armless_deep/rigid_link")
+    assert (ENV_DEEP.name, ENV_DEEP.camera, COST_DEEP.id) == ("rope_armless_deep", ENV_ARMLESS.camera, "rope_armless_deep-v0/rigid_link")
 
 
 def test_the_deep_variant_moves_the_goal_and_nothing_else() -> None:

@@ -9,14 +9,16 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from lvspc_core.control.cost import PlanningCost
 from lvspc_rope import layout
 from lvspc_rope.collision import box_bounds, segment_box_hits
-from lvspc_rope.cost import COLLISION_WEIGHT, RopeRigidLinkCost
+from lvspc_rope.cost import COLLISION_WEIGHT, PAPER_BETA_MAX, PaperRopeCost, RopeRigidLinkCost
 from lvspc_rope.distance_field import rope_distance_field
 from lvspc_rope.env import make_task
 
 TASK = make_task(np.array([-0.23, 0.3, 0.25]), np.array([0.23, 0.3, 0.25]))
-COST = RopeRigidLinkCost(TASK, torch.device("cpu"), torch.float64)
+COST = PlanningCost(RopeRigidLinkCost(TASK, torch.device("cpu"), torch.float64), None)  # as registered: every σ entry
+PAPER = PlanningCost(PaperRopeCost(TASK, torch.device("cpu"), torch.float64), None)
 LOWER, UPPER = box_bounds(layout.OBSTACLES, 0.0, dtype=torch.float64)
 
 
@@ -62,7 +64,7 @@ def test_terms_on_known_links() -> None:
 
 
 def test_link_touching_the_table_collides() -> None:
-    cost = RopeRigidLinkCost(TASK, torch.device("cpu"), torch.float64)
+    cost = PlanningCost(RopeRigidLinkCost(TASK, torch.device("cpu"), torch.float64), None)
     low = torch.tensor([[[-0.23, 0.005, 0.3, 0.23, 0.005, 0.3]]], dtype=torch.float64)
     assert float(cost.terms(low, torch.zeros_like(low), torch.zeros_like(low), 0.0)["collision"]) == COLLISION_WEIGHT
 
@@ -83,5 +85,29 @@ def test_the_collision_check_uses_the_obstacles_the_task_names() -> None:
     zero = torch.zeros(1, 6, dtype=torch.float64)
     for obstacles, expected in ((layout.OBSTACLES, 0.0), (deep, COLLISION_WEIGHT)):
         task = make_task(np.array([-0.23, 0.3, 0.25]), np.array([0.23, 0.3, 0.25]), obstacles=obstacles)
-        cost = RopeRigidLinkCost(task, torch.device("cpu"), torch.float64)
+        cost = PlanningCost(RopeRigidLinkCost(task, torch.device("cpu"), torch.float64), None)
         assert float(cost.terms(link, zero, zero, 0.0)["collision"][0]) == expected
+
+
+def test_the_paper_cost_has_no_goal_memory_and_the_same_terms() -> None:
+    """distToGoal + β·σᶻ + 100·checkCollision at every step: after a visit the distance still counts."""
+    away = torch.tensor([-0.23, 0.35, 0.25, 0.23, 0.35, 0.25], dtype=torch.float64)
+    traj = away.repeat(1, 4, 1)
+    traj[0, 1] = COST.goal_state()
+    sigma = torch.full_like(traj, 0.01)
+    paper = PAPER.terms(traj, sigma, torch.zeros_like(traj), 2.0)
+    designed = COST.terms(traj, sigma, torch.zeros_like(traj), 2.0)
+    assert list(paper) == ["uncertainty", "goal", "collision"]
+    d_away = float(designed["goal"][0, 0])
+    np.testing.assert_allclose(paper["goal"][0].numpy(), [d_away, float(designed["goal"][0, 1]), d_away, d_away], rtol=1e-12)
+    np.testing.assert_allclose(designed["goal"][0, 2:].numpy(), [0.0, 0.0])
+    torch.testing.assert_close(paper["uncertainty"], designed["uncertainty"], rtol=0, atol=0)
+    torch.testing.assert_close(paper["collision"], designed["collision"], rtol=0, atol=0)
+
+
+def test_the_paper_cost_is_registered_with_the_papers_beta() -> None:
+    from lvspc_rope import plugin
+
+    specs = {spec.id: spec for spec in plugin.lvspc_register_costs()}
+    assert specs["rope-v0/rigid_link_paper"].beta_max == PAPER_BETA_MAX == 1000.0
+    assert specs["rope-v0/rigid_link"].beta_max == 30.0

@@ -1,9 +1,17 @@
-"""The tether task's costs: c_env on the true state (baselines, metrics) and c(z, σᶻ) for the cart-pole.
+"""The tether task's costs: c_env on the true state (baselines, metrics) and two task costs for the cart-pole.
 
 Paper (Sec. V-B): ``c(z_t, σᶻ_t) = δ_g·distToGoal + OffScreen(z_t) + 10·checkCollision(z_t) + β·σᶻ_t`` and
 ``c_env(x_t)`` the same without the β term, where δ_g is 0 if the goal was reached *before* t and 1 otherwise.
+The core applies δ_g, β·‖σᶻ[sigma_entries]‖ and the sum (:mod:`lvspc_core.control.cost`); the classes here
+supply the task terms on z and ``reached``.
 
-How the terms are read here (and why):
+* :class:`PaperTetherCost` (``cartpole_paper``) is the paper's cost, exactly (how each term is read: its
+  docstring). What keeps its plans clear of what the straight pole mispredicts is the GP's σᶻ and β·σᶻ.
+* :class:`CartpoleTetherCost` (``cartpole``, the default) is a designed cost: it adds what the paper's cost does
+  not have (a collision margin, a touch memory, the ``slack`` and ``end_stop`` terms, δ_g on every term) so
+  that the straight pole's plans hold for a bending tether without learning.
+
+How the designed cost's terms are read (and why):
 
 * ``distance``: δ_g[t]·‖mass_t − goal‖. δ_g is exclusive: the step that reaches the goal still pays its
   (small, < GOAL_TOLERANCE) distance, the steps after it pay nothing, because the task is to *hit* the target,
@@ -33,10 +41,10 @@ How the terms are read here (and why):
   ``collision``, and as costly: nothing the plan predicts after the stop holds. Not in the paper's cost,
   whose rail presumably spans the view; here the view (±1.6 m) is wider than the travel (±1.2 m), so the
   off-screen term never priced it.
-* ``uncertainty``: β·‖σᶻ[..., :3]‖₂, the norm of the one-step standard deviation over the position
-  entries (cart x, mass x, mass y). They are in metres, the unit of the distance term, so β weighs an expected
-  prediction error against distance to the goal directly; velocities (m/s, rad/s) would mix units, and their
-  errors show up in the positions one step later anyway.
+* uncertainty (the core's): β·‖σᶻ[..., :3]‖₂, the norm of the one-step standard deviation over the position
+  entries (cart x, mass x, mass y; the spec's ``sigma_entries``). They are in metres, the unit of the distance
+  term, so β weighs an expected prediction error against distance to the goal directly; velocities (m/s,
+  rad/s) would mix units, and their errors show up in the positions one step later anyway.
 """
 
 from __future__ import annotations
@@ -47,6 +55,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from lvspc_core.specs import TaskTerms
 from lvspc_tether import geometry as g
 from lvspc_tether import shapes
 from lvspc_tether.tasks import Task
@@ -54,7 +63,7 @@ from lvspc_tether.tasks import Task
 #: Index of each cart-pole state entry: z = [x_cart, x_mass, y_mass, ẋ_cart, θ̇] (the paper's order).
 CART_X, MASS_X, MASS_Y, CART_VX, THETA_DOT = range(5)
 CARTPOLE_STATE_DIM = 5
-#: Entries of σᶻ the uncertainty term uses (the position entries, contiguous).
+#: Entries of σᶻ the designed cost's uncertainty term reads (the position entries, contiguous).
 POSITION_ENTRIES = (CART_X, MASS_X, MASS_Y)
 
 
@@ -91,17 +100,8 @@ def _so_far(flags: torch.Tensor) -> torch.Tensor:
     return torch.cumsum(flags.to(torch.int32), dim=-1) > 0
 
 
-def _exclusive_any(flags: torch.Tensor) -> torch.Tensor:
-    """``out[..., t]`` = any(flags[..., :t]) (False at t = 0): "happened before t"."""
-    return (torch.cumsum(flags.to(torch.int32), dim=-1) - flags.to(torch.int32)) > 0
-
-
 class CartpoleTetherCost:
-    """The tether task cost on cart-pole trajectories ``z [K, T, 5]`` (any leading shape ``[..., T, 5]``)."""
-
-    #: The uncertainty term reads the positions' σ only (by default), so MPPI skips the GP's variance on the
-    #: velocities; ``sigma_entries`` (constructor) chooses others.
-    sigma_entries: tuple[int, ...] = POSITION_ENTRIES
+    """The designed tether task cost on cart-pole trajectories ``z [..., T, 5]`` (terms: the module docstring)."""
 
     def __init__(
         self,
@@ -112,7 +112,6 @@ class CartpoleTetherCost:
         slack_weight: float = g.SLACK_WEIGHT,
         slack_tension: float = g.SLACK_TENSION,
         stop_weight: float = g.STOP_WEIGHT,
-        sigma_entries: tuple[int, ...] = POSITION_ENTRIES,
     ):
         if not 0.0 <= margin < 2 * g.MASS_RADIUS - g.TETHER_RADIUS:
             raise ValueError(
@@ -123,7 +122,6 @@ class CartpoleTetherCost:
         self.device = torch.device(device)
         self.dtype = dtype
         self.goal = torch.tensor(task.goal, device=self.device, dtype=dtype)
-        self.sigma_entries = tuple(sigma_entries)
         self.radius = float(task.radius)
         self.margin = float(margin)
         if slack_weight < 0:
@@ -136,6 +134,7 @@ class CartpoleTetherCost:
 
     @classmethod
     def from_task(cls, task: Mapping[str, Any], device: torch.device | str, dtype: torch.dtype) -> CartpoleTetherCost:
+        """The cost of one env task (``info["task"]``): the spec's factory."""
         return cls(Task.from_dict(task), device, dtype)
 
     # ------------------------------------------------------------------------------------ geometry
@@ -173,30 +172,24 @@ class CartpoleTetherCost:
         accel = torch.cat([accel[..., :1], accel], dim=-1) if accel.shape[-1] else torch.zeros_like(v)
         return length * z[..., THETA_DOT].square() - (g.GRAVITY * dy + accel * dx) / length
 
-    def goal_memory(self, z: torch.Tensor) -> torch.Tensor:
-        """δ_g ``[..., T]``: 0 where the goal was reached at an earlier step of the trajectory, else 1."""
-        return (~_exclusive_any(self.reached(z))).to(z.dtype)
+    def off_screen(self, z: torch.Tensor) -> torch.Tensor:
+        """Bool ``[..., T]``: the mass or the cart is outside the camera's view."""
+        cart, mass = self._positions(z)
+        return shapes.off_screen(mass) | shapes.off_screen(cart)
 
     # ------------------------------------------------------------------------------------ cost
-    def terms(self, z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float) -> dict[str, torch.Tensor]:
-        cart, mass = self._positions(z)
-        delta = self.goal_memory(z)
-        touched = _so_far(self.collides(z)).to(z.dtype)
-        off = (shapes.off_screen(mass) | shapes.off_screen(cart)).to(z.dtype)
-        std = sigma[..., list(self.sigma_entries)]
-        return {
-            "distance": delta * shapes.distance_to_goal(mass, self.goal),
-            "off_screen": delta * (g.OFF_SCREEN_WEIGHT * off),
-            "collision": delta * (g.COLLISION_WEIGHT * touched),
-            "slack": delta * (self.slack_weight * (self.tension(z) < self.slack_tension).to(z.dtype)),
-            "end_stop": delta * (self.stop_weight * _so_far(self.beyond_stops(z)).to(z.dtype)),
-            "uncertainty": float(beta) * torch.linalg.vector_norm(std, dim=-1),
-        }
-
-    def __call__(self, z: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, beta: float) -> torch.Tensor:
-        """Total cost ``[...]``: every term summed over the horizon."""
-        per_step = torch.stack(list(self.terms(z, sigma, u, beta).values())).sum(dim=0)
-        return per_step.sum(dim=-1)
+    def task_terms(self, z: torch.Tensor) -> TaskTerms:
+        """Every term stops once the goal is reached (δ_g): the real episode ends there."""
+        _, mass = self._positions(z)
+        return TaskTerms(
+            gated={
+                "distance": shapes.distance_to_goal(mass, self.goal),
+                "off_screen": g.OFF_SCREEN_WEIGHT * self.off_screen(z).to(z.dtype),
+                "collision": g.COLLISION_WEIGHT * _so_far(self.collides(z)).to(z.dtype),
+                "slack": self.slack_weight * (self.tension(z) < self.slack_tension).to(z.dtype),
+                "end_stop": self.stop_weight * _so_far(self.beyond_stops(z)).to(z.dtype),
+            }
+        )
 
     def goal_state(self) -> torch.Tensor:
         """A resting cart-pole state ``[5]`` whose mass overlaps the target while the pole stays clear of it.
@@ -217,3 +210,38 @@ class CartpoleTetherCost:
         mass = goal - short * unit
         z = [cart[0], mass[0], mass[1], 0.0, 0.0]
         return torch.tensor(z, device=self.device, dtype=self.dtype)
+
+
+class PaperTetherCost(CartpoleTetherCost):
+    """The paper's tether cost on cart-pole trajectories: ``δ_g·distToGoal + OffScreen + 10·checkCollision``
+    (+ the core's β·σᶻ), nothing else.
+
+    How the paper's text is read, term by term:
+
+    * ``distToGoal``: ‖mass_t − goal‖ (the paper: "a euclidean distance to goal"), the only term δ_g gates: the
+      formula puts δ_g on it alone.
+    * ``OffScreen(z_t)``: 1 at each step the mass or the cart is outside the camera's view (no weight in the
+      formula), whether or not the goal was reached.
+    * ``checkCollision(z_t)``: a per-step indicator, 10 at each step the straight pole (cart pivot to mass
+      surface) overlaps the target disk or the cart does, with no margin: the formula makes it a function of
+      z_t alone, so there is no memory of an earlier touch, and it is not gated by δ_g.
+    * ``β·σᶻ_t``: σᶻ_t is a vector; its Euclidean norm over every state entry (``sigma_entries`` None) is the
+      scalar, as in the rope cost: the paper names no entries, and a norm over all of them is what ``σᶻ_t``
+      without an index reads as. β rises to the paper's 2.0.
+
+    No margin, no slack term, no end-stop term: the env's slider keeps its physical stops, and a plan that runs
+    into them or slackens the tether is for the GP's σᶻ to price.
+    """
+
+    def __init__(self, task: Task, device: torch.device | str = "cpu", dtype: torch.dtype = torch.float32):
+        super().__init__(task, device, dtype, margin=0.0, slack_weight=0.0, stop_weight=0.0)
+
+    def task_terms(self, z: torch.Tensor) -> TaskTerms:
+        _, mass = self._positions(z)
+        return TaskTerms(
+            gated={"distance": shapes.distance_to_goal(mass, self.goal)},
+            ungated={
+                "off_screen": g.OFF_SCREEN_WEIGHT * self.off_screen(z).to(z.dtype),
+                "collision": g.COLLISION_WEIGHT * self.collides(z).to(z.dtype),
+            },
+        )

@@ -1,5 +1,6 @@
 """lvspc hook implementations: the ``tether``, ``tether_heavy`` and ``tether_runon`` envs (current and previous
-version each) and their task costs for ``cartpole``."""
+version each) and two task costs for ``cartpole`` on each version: ``cartpole`` (designed, the default) and
+``cartpole_paper`` (the paper's)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from lvspc_core import hookimpl
 from lvspc_core.specs import EnvSpec, LazyFactory, TaskCostSpec
 
 from lvspc_tether import geometry as g
-from lvspc_tether.costs import CartpoleTetherCost
+from lvspc_tether.costs import POSITION_ENTRIES, CartpoleTetherCost, PaperTetherCost
 
 #: (name, factory, description, version) of each env: one rig, camera and task, three variants. ``tether`` is
 #: version 2 (lvspc-tether 0.2.0-0.4.0 changed its task cost, making v1; 0.7.0 halved the MuJoCo timestep, which
@@ -38,12 +39,16 @@ ENVS: tuple[tuple[str, str, str, int], ...] = (
 #: The version before each env's current one: MuJoCo at TIMESTEP_V1, which can diverge under violent swings.
 #: Registered so that runs made with it resume and reproduce on its physics (``--env tether-v1``).
 PREVIOUS_VERSION_NOTE = f" [previous version: {g.TIMESTEP_V1 * 1e3:g} ms MuJoCo timestep, can diverge; kept for its runs]"
-#: The cart-pole task cost's description per env (the same cost on all three: same tasks, geometry, units).
+#: The designed cart-pole task cost's description per env (the same cost on all three: same tasks, geometry,
+#: units).
 COST_DESCRIPTIONS = {
-    "tether": "delta_g*dist(mass, goal) + OffScreen + 10*pole-touched-target (memory) + beta*||sigma_pos||",
-    "tether_heavy": "the tether/cartpole cost, unchanged (same tasks, geometry and units)",
-    "tether_runon": "the tether/cartpole cost, unchanged (its touch memory keeps plans clear of the target)",
+    "tether": "designed: delta_g*(dist(mass, goal) + OffScreen + 10*pole-within-0.1m-of-target (memory) + slack "
+    "+ end_stop) + beta*||sigma_pos||; adds terms the paper's cost does not have",
+    "tether_heavy": "the designed tether/cartpole cost, unchanged (same tasks, geometry and units)",
+    "tether_runon": "the designed tether/cartpole cost, unchanged (its touch memory keeps plans clear of the target)",
 }
+PAPER_COST = "cartpole_paper"
+PAPER_COST_DESCRIPTION = "the paper's: delta_g*dist(mass, goal) + OffScreen + 10*pole-touches-target (per step) + beta*||sigma||"
 
 
 @hookimpl
@@ -66,14 +71,25 @@ def lvspc_register_envs() -> list[EnvSpec]:
 
 @hookimpl
 def lvspc_register_costs() -> list[TaskCostSpec]:
-    return [
-        TaskCostSpec(
-            env=env,
-            model="cartpole",
-            factory=CartpoleTetherCost.from_task,
-            beta_max=g.BETA_MAX,
-            temperature=g.MPPI_TEMPERATURE,
-            description=description,
-        )
-        for env, description in COST_DESCRIPTIONS.items()
-    ]
+    """Both costs for every registered version of each env (a cost is filed under its env's versioned id)."""
+    costs = []
+    for env, _factory, _description, version in ENVS:
+        for env_version in (version, version - 1):
+            common = {"env": env, "env_version": env_version, "model": "cartpole", "temperature": g.MPPI_TEMPERATURE}
+            costs += [
+                TaskCostSpec(
+                    **common,
+                    factory=CartpoleTetherCost.from_task,
+                    beta_max=g.BETA_MAX,
+                    sigma_entries=POSITION_ENTRIES,
+                    description=COST_DESCRIPTIONS[env],
+                ),
+                TaskCostSpec(
+                    **common,
+                    name=PAPER_COST,
+                    factory=PaperTetherCost.from_task,
+                    beta_max=g.BETA_MAX,
+                    description=PAPER_COST_DESCRIPTION,
+                ),
+            ]
+    return costs

@@ -16,7 +16,7 @@ from lvspc_tether import plugin
 
 ENVS = plugin.lvspc_register_envs()
 COSTS = plugin.lvspc_register_costs()
-ENV_BY_NAME = {env.name: env for env in ENVS}
+ENV_BY_ID = {env.id: env for env in ENVS}
 _INSTALLED = load_plugins()
 CARTPOLE = _INSTALLED.model("cartpole") if "cartpole" in _INSTALLED.names("model") else None
 
@@ -27,13 +27,14 @@ def test_env_contract(subject: Subject, check: BoundCheck) -> None:
 
 
 @pytest.mark.skipif(CARTPOLE is None, reason="the cost's model 'cartpole' (lvspc-cartpole) is not installed")
-@parametrize_with_checks([(cost, CARTPOLE, ENV_BY_NAME[cost.env]) for cost in COSTS] if CARTPOLE is not None else [])
+@parametrize_with_checks([(cost, CARTPOLE, ENV_BY_ID[cost.env_id]) for cost in COSTS] if CARTPOLE is not None else [])
 def test_cost_contract(subject: Subject, check: BoundCheck) -> None:
     check(subject)
 
 
 def test_plugin_registers_through_the_hooks() -> None:
-    """The entry-point module registers the three envs (current and previous version) and their cartpole costs."""
+    """The entry-point module registers the three envs (current and previous version) and, for each version, the
+    designed and the paper's cartpole cost."""
     results = check_plugin(plugin, registry=_INSTALLED, select="check_env_test_tasks")
     assert [r.component for r in results] == [name for name in ("tether", "tether_heavy", "tether_runon") for _ in "vv"]
     assert [e.id for e in ENVS] == [
@@ -41,8 +42,6 @@ def test_plugin_registers_through_the_hooks() -> None:
     ]
     assert [e.factory().model.opt.timestep for e in ENVS[:2]] == [g.TIMESTEP, g.TIMESTEP_V1]
     assert not [r.line() for r in results if r.failed]
-    assert [(c.env, c.model, c.beta_max) for c in COSTS] == [
-        ("tether", "cartpole", 2.0),
-        ("tether_heavy", "cartpole", 2.0),
-        ("tether_runon", "cartpole", 2.0),
+    assert [(c.id, c.model, c.beta_max) for c in COSTS] == [
+        (f"{env.id}/{name}", "cartpole", 2.0) for env in ENVS for name in ("cartpole", "cartpole_paper")
     ]

@@ -8,9 +8,10 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from lvspc_core.control.cost import PlanningCost, goal_memory
 from lvspc_tether import geometry as g
 from lvspc_tether import shapes, tasks
-from lvspc_tether.costs import CartpoleTetherCost, env_cost
+from lvspc_tether.costs import POSITION_ENTRIES, CartpoleTetherCost, PaperTetherCost, env_cost
 from lvspc_tether.env import TetherEnv
 
 TASK = {"goal": [0.3, -0.5], "radius": g.TARGET_RADIUS}
@@ -19,6 +20,14 @@ F64 = torch.float64
 
 def _cost(task=TASK, dtype=F64) -> CartpoleTetherCost:
     return CartpoleTetherCost.from_task(task, "cpu", dtype)
+
+
+def _terms(
+    cost: CartpoleTetherCost, z: torch.Tensor, sigma: torch.Tensor | None = None, beta: float = 0.0, entries=POSITION_ENTRIES
+) -> dict[str, torch.Tensor]:
+    """The per-step terms under the core's rule, with the σ entries the registered cost declares."""
+    sigma = torch.zeros_like(z) if sigma is None else sigma
+    return PlanningCost(cost, entries).terms(z, sigma, torch.zeros(*z.shape[:-1], 1, dtype=z.dtype), beta)
 
 
 def _state(cart_x: float, mass: tuple[float, float]) -> list[float]:
@@ -34,8 +43,8 @@ def test_goal_memory_is_exclusive_and_switches_off_every_task_term() -> None:
     cost = _cost()
     goal = cost.goal_state()
     z = torch.tensor([AWAY, AWAY, goal.tolist(), AWAY, TOUCH, AWAY], dtype=F64)[None]
-    terms = cost.terms(z, torch.zeros_like(z), torch.zeros(1, 6, 1, dtype=F64), 0.0)
-    assert cost.goal_memory(z)[0].tolist() == [1, 1, 1, 0, 0, 0]
+    terms = _terms(cost, z, beta=0.0)
+    assert goal_memory(cost.reached(z), F64)[0].tolist() == [1, 1, 1, 0, 0, 0]
     d_away = float(np.hypot(-0.5 - 0.3, -1.0 + 0.5))
     d_goal = float(torch.linalg.vector_norm(goal[1:3] - torch.tensor(TASK["goal"], dtype=F64)))
     assert torch.allclose(terms["distance"][0], torch.tensor([d_away, d_away, d_goal, 0, 0, 0], dtype=F64))
@@ -47,7 +56,7 @@ def test_goal_memory_is_exclusive_and_switches_off_every_task_term() -> None:
 def test_a_touch_costs_ten_at_every_later_step() -> None:
     cost = _cost()
     z = torch.tensor([AWAY, TOUCH, AWAY, AWAY], dtype=F64)[None]
-    terms = cost.terms(z, torch.zeros_like(z), torch.zeros(1, 4, 1, dtype=F64), 1.0)
+    terms = _terms(cost, z, beta=1.0)
     assert cost.collides(z)[0].tolist() == [False, True, False, False]
     assert terms["collision"][0].tolist() == [0.0, 10.0, 10.0, 10.0]
 
@@ -83,7 +92,7 @@ def test_off_screen_counts_the_mass_and_the_cart() -> None:
     z = torch.tensor(
         [AWAY, _state(-0.5, (-1.65, -0.7)), _state(1.2, (1.2, -1.0)), _state(-0.5, (-0.5, -1.45))], dtype=F64
     )[None]
-    terms = cost.terms(z, torch.zeros_like(z), torch.zeros(1, 4, 1, dtype=F64), 0.0)
+    terms = _terms(cost, z, beta=0.0)
     assert terms["off_screen"][0].tolist() == [0.0, 1.0, 0.0, 1.0]
 
 
@@ -93,7 +102,7 @@ def test_uncertainty_is_beta_times_the_norm_of_the_position_std(sigma: list[floa
     cost = _cost()
     z = torch.tensor([[AWAY]], dtype=F64)
     s = torch.tensor([[sigma]], dtype=F64)
-    term = cost.terms(z, s, torch.zeros(1, 1, 1, dtype=F64), beta)["uncertainty"]
+    term = _terms(cost, z, s, beta)["uncertainty"]
     assert term.item() == pytest.approx(beta * float(np.linalg.norm(sigma[:3])), rel=1e-12, abs=1e-12)
 
 
@@ -130,10 +139,10 @@ def test_slack_costs_its_weight_where_the_pole_would_push() -> None:
     positions = [-0.8, -0.8 + np.sin(theta), -np.cos(theta)]
     velocities = np.cumsum([0.0, 0.9 * critical, 1.1 * critical, -1.0]) * g.CONTROL_DT
     z = torch.tensor([[[*positions, v, 0.0] for v in velocities]], dtype=F64)
-    terms = cost.terms(z, torch.zeros_like(z), torch.zeros(1, 4, 1, dtype=F64), 0.0)
+    terms = _terms(cost, z, beta=0.0)
     assert terms["slack"][0].tolist() == [0.0, 0.0, 1.5, 0.0]  # the first step repeats the second's ẍ
     off = CartpoleTetherCost(tasks.Task.from_dict(TASK), "cpu", F64, slack_weight=0.0)
-    assert off.terms(z, torch.zeros_like(z), torch.zeros(1, 4, 1, dtype=F64), 0.0)["slack"].abs().sum() == 0
+    assert _terms(off, z, beta=0.0)["slack"].abs().sum() == 0
     with pytest.raises(ValueError, match="slack weight"):
         CartpoleTetherCost(tasks.Task.from_dict(TASK), "cpu", F64, slack_weight=-1.0)
 
@@ -145,7 +154,7 @@ def test_the_cart_beyond_a_slider_stop_costs_the_weight_from_then_on() -> None:
     xs = [0.0, lo + 0.01, lo - 0.01, 0.0, hi + 0.01]
     z = torch.tensor([[_state(x, (x, -1.0)) for x in xs]], dtype=F64)
     assert cost.beyond_stops(z)[0].tolist() == [False, False, True, False, True]
-    terms = cost.terms(z, torch.zeros_like(z), torch.zeros(1, 5, 1, dtype=F64), 0.0)
+    terms = _terms(cost, z, beta=0.0)
     assert terms["end_stop"][0].tolist() == [0.0, 0.0, 4.0, 4.0, 4.0]  # back inside, the plan has still hit it
     assert _cost().stop_weight == g.STOP_WEIGHT  # the registered weight
     with pytest.raises(ValueError, match="end-stop weight"):
@@ -162,7 +171,7 @@ def test_goal_state_of_every_test_task_reaches_without_touching() -> None:
 
 
 def test_float32_and_unbatched_inputs() -> None:
-    cost = _cost(dtype=torch.float32)
+    cost = PlanningCost(_cost(dtype=torch.float32), POSITION_ENTRIES)
     z = torch.tensor([AWAY, TOUCH], dtype=torch.float32)
     total = cost(z, torch.zeros_like(z), torch.zeros(2, 1), 2.0)
     assert total.dtype == torch.float32 and total.shape == ()
@@ -177,7 +186,7 @@ def test_task_cost_agrees_with_the_env_cost_on_a_straight_tether() -> None:
     compared = 0
     for seed in range(4):
         _, info = env.reset(seed=seed)
-        cost = _cost(info["task"])
+        cost = PlanningCost(_cost(info["task"]), POSITION_ENTRIES)
         rng = np.random.default_rng(seed)
         for _ in range(30):
             pts = info["tether_points"]
@@ -197,3 +206,72 @@ def test_task_cost_agrees_with_the_env_cost_on_a_straight_tether() -> None:
                 break
     env.close()
     assert compared >= 4
+
+
+# --------------------------------------------------------------------------------------------- the paper's cost
+
+
+def _paper(task=TASK) -> PaperTetherCost:
+    return PaperTetherCost.from_task(task, "cpu", F64)
+
+
+def _paper_terms(z: torch.Tensor, sigma: torch.Tensor | None = None, beta: float = 0.0) -> dict[str, torch.Tensor]:
+    return _terms(_paper(), z, sigma, beta, entries=None)  # the paper's σᶻ: every entry (the registered spec's)
+
+
+def test_the_paper_cost_has_the_papers_terms_only() -> None:
+    z = torch.tensor([[AWAY]], dtype=F64)
+    assert list(_paper_terms(z)) == ["distance", "uncertainty", "off_screen", "collision"]
+
+
+def test_the_paper_collision_is_a_per_step_indicator_of_the_straight_pole_touching_with_no_margin() -> None:
+    """10 at each step the pole overlaps the target (radius + tether radius), none within the designed 0.1 m band."""
+    gx, gy = TASK["goal"]
+    touching = gx - (g.TARGET_RADIUS + g.TETHER_RADIUS) + 0.005  # a vertical pole hanging beside the target
+    near = gx - (g.TARGET_RADIUS + g.TETHER_RADIUS) - 0.05  # inside the designed cost's margin, not touching
+    z = torch.tensor(
+        [[AWAY, _state(touching, (touching, gy - 0.5)), AWAY, _state(near, (near, gy - 0.5)), TOUCH]], dtype=F64
+    )
+    assert _paper_terms(z)["collision"][0].tolist() == [0.0, 10.0, 0.0, 0.0, 10.0]
+    assert _terms(_cost(), z)["collision"][0].tolist() == [0.0, 10.0, 10.0, 10.0, 10.0]  # the designed: margin, memory
+
+
+def test_the_paper_off_screen_is_one_per_step_outside_the_view_even_after_the_goal() -> None:
+    paper = _paper()
+    goal = paper.goal_state().tolist()
+    outside = _state(-0.5, (-1.65, -0.7))  # the mass beyond the view's left edge
+    z = torch.tensor([[outside, AWAY, goal, outside, AWAY]], dtype=F64)
+    assert _paper_terms(z)["off_screen"][0].tolist() == [1.0, 0.0, 0.0, 1.0, 0.0]
+
+
+def test_the_paper_goal_memory_switches_off_the_distance_only() -> None:
+    """δ_g gates distToGoal alone: after the goal, a touch still costs 10 (the formula puts δ_g on one term)."""
+    paper = _paper()
+    goal = paper.goal_state()
+    z = torch.tensor([[AWAY, goal.tolist(), AWAY, TOUCH]], dtype=F64)
+    terms = _paper_terms(z)
+    d_away = float(np.hypot(-0.5 - 0.3, -1.0 + 0.5))
+    d_goal = float(torch.linalg.vector_norm(goal[1:3] - torch.tensor(TASK["goal"], dtype=F64)))
+    assert torch.allclose(terms["distance"][0], torch.tensor([d_away, d_goal, 0.0, 0.0], dtype=F64))
+    d_touch = float(np.hypot(0.0, -1.0 + 0.5))
+    total = PlanningCost(paper, None)(z, torch.zeros_like(z), torch.zeros(1, 4, 1, dtype=F64), 0.0)
+    assert total.item() == pytest.approx(d_away + d_goal + 10.0, rel=1e-12)  # the touch at t=3, no distance
+    assert d_touch > 0  # the touch state is not at the goal: its distance was gated, not zero
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.floats(0.0, 3.0), min_size=5, max_size=5), st.floats(0.0, 5.0))
+def test_the_paper_uncertainty_is_beta_times_the_norm_over_every_entry(sigma: list[float], beta: float) -> None:
+    z = torch.tensor([[AWAY]], dtype=F64)
+    term = _paper_terms(z, torch.tensor([[sigma]], dtype=F64), beta)["uncertainty"]
+    assert term.item() == pytest.approx(beta * float(np.linalg.norm(sigma)), rel=1e-12, abs=1e-12)
+
+
+def test_both_costs_are_registered_for_every_env_version_with_the_papers_beta() -> None:
+    from lvspc_tether import plugin
+
+    specs = {spec.id: spec for spec in plugin.lvspc_register_costs()}
+    for env, version in (("tether", 2), ("tether", 1), ("tether_runon", 1), ("tether_heavy", 0)):
+        designed, paper = specs[f"{env}-v{version}/cartpole"], specs[f"{env}-v{version}/cartpole_paper"]
+        assert (designed.sigma_entries, paper.sigma_entries) == (POSITION_ENTRIES, None)
+        assert paper.beta_max == designed.beta_max == 2.0
