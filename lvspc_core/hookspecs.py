@@ -60,10 +60,12 @@ def lvspc_register_envs() -> list[EnvSpec]:
 
 @hookspec
 def lvspc_register_costs() -> list[TaskCostSpec]:
-    """Task costs this plugin provides, one per (environment, simple model) pair.
+    """Task costs this plugin provides, each for one env version and one simple model (id ``env-vN/name``).
 
-    Return a list of :class:`~lvspc_core.specs.TaskCostSpec`: the pair it serves, the final uncertainty
-    weight β_max, and a factory that builds the batched trajectory cost c(z, σᶻ, u) for one task.
+    Return a list of :class:`~lvspc_core.specs.TaskCostSpec`: the pair and env version it serves, its name
+    (default: the model's), the final uncertainty weight β_max, the σᶻ entries the uncertainty term reads, and
+    a factory that builds the task's terms and goal (:class:`~lvspc_core.specs.TaskCost`) for one task; the
+    core applies the paper's rule to them (:mod:`lvspc_core.control.cost`).
     """
 
 
