@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -18,7 +19,10 @@ def test_repository_plugins_load_strictly_and_pair() -> None:
     assert {"tether-v2", "tether-v1", "rope-v0"} <= set(registry.names("env"))
     tether = registry.pairing("cartpole", "tether")
     assert tether.env.id == "tether-v2"  # the bare name is the latest version
-    assert registry.pairing("cartpole", "tether-v1").cost == tether.cost  # a cost serves every version
+    previous = registry.pairing("cartpole", "tether-v1").cost  # each version has its own cost, filed by version
+    assert (previous.id, tether.cost.id) == ("tether-v1/cartpole", "tether-v2/cartpole")
+    assert dataclasses.replace(previous, env_version=2) == tether.cost  # the same designed cost on both
+    assert registry.pairing("cartpole", "tether", cost="cartpole_paper").cost.id == "tether-v2/cartpole_paper"
     assert tether.renderer.camera == tether.env.camera == "tether/front"
     assert tether.cost.beta_max == 2.0
     rope = registry.pairing("rigid_link", "rope-v0")

@@ -224,7 +224,9 @@ class PaperTetherCost(CartpoleTetherCost):
       formula), whether or not the goal was reached.
     * ``checkCollision(z_t)``: a per-step indicator, 10 at each step the straight pole (cart pivot to mass
       surface) overlaps the target disk or the cart does, with no margin: the formula makes it a function of
-      z_t alone, so there is no memory of an earlier touch, and it is not gated by δ_g.
+      z_t alone, so there is no memory of an earlier touch, and it is not gated by δ_g. The cart counts
+      because c is the paper's "equivalent cost based on the simple model state" of c_env, whose collision
+      term here counts a tether or cart touch (:func:`env_cost`); the mass reaching the target is the goal.
     * ``β·σᶻ_t``: σᶻ_t is a vector; its Euclidean norm over every state entry (``sigma_entries`` None) is the
       scalar, as in the rope cost: the paper names no entries, and a norm over all of them is what ``σᶻ_t``
       without an index reads as. β rises to the paper's 2.0.
