@@ -1,4 +1,6 @@
-"""The task cost of ``cartpole_gusty``: the tether task's cost without its two tether-only allowances.
+"""The task cost of ``cartpole_gusty``: the tether task's designed cost without its two tether-only allowances.
+
+Still a designed cost, not the paper's: it keeps the touch memory, the ``end_stop`` term and δ_g on every term.
 
 :class:`lvspc_tether.costs.CartpoleTetherCost` prices a pole within ``COLLISION_MARGIN`` (0.1 m) of the target
 and a pole that would push its mass (``slack``), both standing for what a straight pole does not model of a

@@ -101,7 +101,9 @@ def _so_far(flags: torch.Tensor) -> torch.Tensor:
 
 
 class CartpoleTetherCost:
-    """The designed tether task cost on cart-pole trajectories ``z [..., T, 5]`` (terms: the module docstring)."""
+    """The designed tether task cost on cart-pole trajectories ``z [..., T, 5]``, not the paper's: it adds a
+    collision margin, a touch memory, the ``slack`` and ``end_stop`` terms and δ_g on every term (each term and
+    why: the module docstring; the paper's cost is :class:`PaperTetherCost`)."""
 
     def __init__(
         self,

@@ -4,6 +4,8 @@ version each) and two task costs for ``cartpole`` on each version: ``cartpole`` 
 
 from __future__ import annotations
 
+from typing import Any
+
 from lvspc_core import hookimpl
 from lvspc_core.specs import EnvSpec, LazyFactory, TaskCostSpec
 
@@ -75,7 +77,9 @@ def lvspc_register_costs() -> list[TaskCostSpec]:
     costs = []
     for env, _factory, _description, version in ENVS:
         for env_version in (version, version - 1):
-            common = {"env": env, "env_version": env_version, "model": "cartpole", "temperature": g.MPPI_TEMPERATURE}
+            common: dict[str, Any] = {
+                "env": env, "env_version": env_version, "model": "cartpole", "temperature": g.MPPI_TEMPERATURE
+            }
             costs += [
                 TaskCostSpec(
                     **common,
