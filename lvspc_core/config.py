@@ -173,6 +173,7 @@ class RunConfig(BaseModel):
     model: str = Field("cartpole", description="the simple model's name (`lvspc plugins` lists them)")
     env: str = Field("tether", description="the complex env: a versioned id (tether-v2) or a bare name (its latest version)")
     variant: Variant = Field("full", description="what the run learns (docs/experiments.md)")
+    cost: str | None = Field(None, description="the task cost of the env and model to plan with (None: the model's own; `lvspc plugins` lists them)")
     preset: PresetName = Field("quick", description="the base values every other setting starts from")
     episodes: int = Field(20, ge=1, description="training episodes K")
     seed: int = Field(0, ge=0, description="seed of the online loop: each episode's reset seed and torch's generator (filter samples, MPPI noise)")

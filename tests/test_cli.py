@@ -98,7 +98,7 @@ def test_plugins_json_lists_components_and_failures(plugins, capsys) -> None:
         ("toy_integrator", "model", "lvspc-toy", "1.0.0"),
         ("toy_dot", "renderer", "lvspc-toy", "1.0.0"),
         ("toy_track", "env", "lvspc-toy", "1.0.0"),
-        ("toy_track/toy_integrator", "cost", "lvspc-toy", "1.0.0"),
+        ("toy_track-v0/toy_integrator", "cost", "lvspc-toy", "1.0.0"),
     }
     [failure] = [f for f in listing["failures"] if f["plugin"] == "broken"]
     assert failure["distribution"] == "lvspc-broken" and failure["version"] == "0.2.0"
@@ -143,7 +143,7 @@ def lvspc_register_envs():
 
 @hookimpl
 def lvspc_register_costs():
-    return [dataclasses.replace(toy_cost_spec(), env="twin_env", model="twin_model")]
+    return [dataclasses.replace(toy_cost_spec(), env="twin_env", env_version=2, model="twin_model", name="twin_model")]
 """
 
 
@@ -169,8 +169,8 @@ def test_check_of_two_pairings_pairs_only_components_with_a_cost(twin, capsys) -
     lines = capsys.readouterr().out.splitlines()
     pairings = sorted(line for line in lines if "check_pairing" in line)
     assert pairings == [
-        "PASS  toy_track_toy_integrator-check_pairing: renderer toy_dot, cost toy_track/toy_integrator",
-        "PASS  twin_env_twin_model-check_pairing: renderer twin_dot, cost twin_env/twin_model",
+        "PASS  toy_track_toy_integrator-check_pairing: renderer toy_dot, cost toy_track-v0/toy_integrator",
+        "PASS  twin_env_twin_model-check_pairing: renderer twin_dot, cost twin_env-v2/twin_model",
     ]
     assert not any(line.startswith("FAIL") for line in lines)
 
@@ -187,9 +187,9 @@ def test_check_passes_a_good_model_and_env_with_their_pairing(plugins, capsys) -
     assert "PASS  toy_integrator-check_dynamics_finite" in lines
     assert "PASS  toy_track-check_env_seeded_determinism" in lines
     assert "PASS  toy_track-check_env_has_renderer: renderers: toy_dot" in lines
-    assert "PASS  toy_track_toy_integrator-check_pairing: renderer toy_dot, cost toy_track/toy_integrator" in lines
+    assert "PASS  toy_track_toy_integrator-check_pairing: renderer toy_dot, cost toy_track-v0/toy_integrator" in lines
     assert "PASS  toy_dot-check_renderer_states_differ" in lines  # the pair's renderer and cost are checked too
-    assert "PASS  toy_track_toy_integrator-check_cost_goal_memory" in lines
+    assert "PASS  toy_track_toy_integrator-check_cost_reached" in lines
     assert not any(line.startswith("FAIL") for line in lines)
 
 
