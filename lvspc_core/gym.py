@@ -10,21 +10,21 @@ Registration stores string entry points (``"lvspc_core.gym:make_env"``): it read
 builds no simulator; ``gymnasium.make`` builds one.
 
 What an agent sees (the paper's baselines get the same): the env's image as ``uint8 [C, H, W]`` (the rope's
-RGBD as 4 channels), a float32 action Box from the env's bounds, reward ``-info["env_cost"]`` (the env's true
-cost, δ_g memory included), ``terminated`` on the goal, a failure or the env's own end, ``truncated`` at the
+RGBD as 4 channels), a float32 action Box from the env's bounds, a reward from ``info["env_cost"]`` (the env's true
+cost, δ_g memory included; below), ``terminated`` on the goal, a failure or the env's own end, ``truncated`` at the
 time limit, the env's ``info`` unchanged. ``reset(seed=s, options={"task": t})`` starts test task ``t``
 exactly as :func:`lvspc_core.algorithm.evaluate` does.
 
-A failure is absorbing: its step's cost is charged once more for every step left to the time limit
-(:func:`reward`), as if the system stayed where it failed. The paper's episodes end only at the goal or the
-time limit; an episode cut short at a collision and charged once would cost an RL agent less than one that
-keeps trying (on the tethered mass: 38 on average, against 40 for a success and 163 for a time limit), so
-crashing early would be a way to score (docs/results/baselines.md).
+The reward follows ``reward_mode`` (:mod:`lvspc_core.rewards`): by default ``bounded-v1``, ``-c / (1 + |c|)``
+per step and ``-max_steps`` once at a failure. The paper's episodes end only at the goal or the time limit; an
+episode cut short at a collision and charged once would cost an RL agent less than one that keeps trying (on
+the tethered mass: 38 on average, against 40 for a success and 163 for a time limit), so a failure is charged
+more than any episode without one can cost (docs/results/baselines.md).
 
 :class:`SimpleSystemEnv` is the simple model seen the same way, for pre-training (``--pretrain-on``): its
 dynamics at nominal ρ, drawn by the pairing's renderer (one sampled appearance per episode), tasks drawn
-by the complex env's own reset, reward ``-c`` of the pairing's task cost on the true simple state (σ = 0,
-β = 0), the goal by the cost's ``reached``. Its spaces equal the complex env's, so an agent trained on it
+by the complex env's own reset, the reward of the pairing's task cost ``c`` on the true simple state (σ = 0,
+β = 0) by the same ``reward_mode``, the goal by the cost's ``reached``. Its spaces equal the complex env's, so an agent trained on it
 continues on the complex env unchanged.
 """
 
@@ -38,6 +38,7 @@ import numpy as np
 from gymnasium import spaces
 
 from lvspc_core.plugins import Registry, load_plugins
+from lvspc_core.rewards import DEFAULT_REWARD_MODE, RewardMode, checked_reward_mode, reward
 from lvspc_core.specs import ComplexEnv, EnvSpec, ImageSpec, Pairing
 
 NAMESPACE = "lvspc"
@@ -74,25 +75,41 @@ def _checked_action(action: Any, space: spaces.Box) -> np.ndarray:
     return np.clip(a, space.low, space.high)
 
 
-def reward(info: Mapping[str, Any], steps: int, max_steps: int) -> float:
-    """``-env_cost`` of a step; at a failure, the step's cost for it and for each of the steps left to
-    ``max_steps`` (an absorbing failure; module docstring)."""
-    cost = float(info["env_cost"])
-    return -cost * (1 + max(max_steps - steps, 0)) if info["failed"] else -cost
+def time_limit(env_limit: int, max_steps: int | None) -> int:
+    """The episode's time limit: the env's, or ``max_steps`` where that is shorter (it never lengthens it)."""
+    if max_steps is None:
+        return env_limit
+    if type(max_steps) is not int or max_steps < 1:
+        raise ValueError(f"max_steps must be an int >= 1 (or None for the env's {env_limit}), got {max_steps!r}")
+    return min(env_limit, max_steps)
+
+
+def _task_option(options: Mapping[str, Any] | None) -> dict[str, Any] | None:
+    """``options`` as a dict, after checking that its ``task`` (if any) is a task dict."""
+    if not options:
+        return None
+    task = options.get("task")
+    if task is not None and not isinstance(task, Mapping):
+        raise ValueError(
+            f"options['task'] must be a task dict such as env.unwrapped.env.test_tasks()[i], got {task!r}"
+        )
+    return dict(options)
 
 
 class LvspcEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     """One lvspc complex env behind the Gymnasium API (see the module docstring for what it exposes).
 
     ``max_steps`` shortens the env's time limit (a harness preset's ``max_steps``); it never lengthens it.
+    ``reward_mode`` chooses the reward (:mod:`lvspc_core.rewards`).
     """
 
     metadata: dict[str, Any] = {"render_modes": []}
 
-    def __init__(self, spec: EnvSpec, max_steps: int | None = None) -> None:
+    def __init__(self, spec: EnvSpec, max_steps: int | None = None, reward_mode: RewardMode = DEFAULT_REWARD_MODE) -> None:
         self.lvspc_spec = spec
+        self.max_steps = time_limit(spec.max_steps, max_steps)
+        self.reward_mode = checked_reward_mode(reward_mode)
         self.env: ComplexEnv = spec.factory()
-        self.max_steps = min(spec.max_steps, max_steps) if max_steps else spec.max_steps
         self.observation_space, self.action_space = _spaces(spec.image_spec, self.env.action_low, self.env.action_high)
         self._steps = 0
 
@@ -103,7 +120,7 @@ class LvspcEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         the generator a seeded reset set."""
         super().reset(seed=seed)
         env_seed = seed if seed is not None else int(self.np_random.integers(2**31))
-        obs, info = self.env.reset(seed=env_seed, options=dict(options) if options else None)
+        obs, info = self.env.reset(seed=env_seed, options=_task_option(options))
         self._steps = 0
         return to_uint8(obs, self.lvspc_spec.image_spec), info
 
@@ -112,7 +129,8 @@ class LvspcEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._steps += 1
         ended = bool(terminated or info["goal_reached"] or info["failed"])
         truncated = not ended and (bool(truncated) or self._steps >= self.max_steps)
-        return to_uint8(obs, self.lvspc_spec.image_spec), reward(info, self._steps, self.max_steps), ended, truncated, info
+        r = reward(info, self._steps, self.max_steps, self.reward_mode)
+        return to_uint8(obs, self.lvspc_spec.image_spec), r, ended, truncated, info
 
     def close(self) -> None:
         self.env.close()
@@ -123,18 +141,19 @@ class SimpleSystemEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
     metadata: dict[str, Any] = {"render_modes": []}
 
-    def __init__(self, pairing: Pairing, max_steps: int | None = None) -> None:
+    def __init__(self, pairing: Pairing, max_steps: int | None = None, reward_mode: RewardMode = DEFAULT_REWARD_MODE) -> None:
         import torch
 
         from lvspc_core.symbolic import SymbolicDynamics
 
+        self.max_steps = time_limit(pairing.env.max_steps, max_steps)
+        self.reward_mode = checked_reward_mode(reward_mode)
         self.pairing = pairing
         self.model = pairing.model
         self.dynamics = SymbolicDynamics.from_model(self.model)
         self.rho = torch.as_tensor(self.model.nominal_parameters, dtype=torch.float64)
         self.renderer = pairing.renderer.factory()
         self.tasks_from: ComplexEnv = pairing.env.factory()  # draws each episode's task as the complex env would
-        self.max_steps = min(pairing.env.max_steps, max_steps) if max_steps else pairing.env.max_steps
         self.observation_space, self.action_space = _spaces(
             pairing.env.image_spec, self.tasks_from.action_low, self.tasks_from.action_high
         )
@@ -178,7 +197,7 @@ class SimpleSystemEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         super().reset(seed=seed)
         env_seed = seed if seed is not None else int(self.np_random.integers(2**31))
         rng = np.random.default_rng(env_seed)
-        task = (options or {}).get("task")
+        task = (_task_option(options) or {}).get("task")
         if task is None:
             task = self.tasks_from.reset(seed=env_seed)[1]["task"]
         self._task = dict(task)
@@ -212,7 +231,7 @@ class SimpleSystemEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         truncated = not terminated and self._steps >= self.max_steps
         if not finite:
             self._z = np.nan_to_num(self._z, nan=0.0, posinf=0.0, neginf=0.0)  # a frame can still be drawn
-        return self._observe(), reward(info, self._steps, self.max_steps), terminated, truncated, info
+        return self._observe(), reward(info, self._steps, self.max_steps, self.reward_mode), terminated, truncated, info
 
     def close(self) -> None:
         self.tasks_from.close()
@@ -221,14 +240,32 @@ class SimpleSystemEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 # --------------------------------------------------------------------------------------------- registration
 
 
-def make_env(env: str, max_steps: int | None = None) -> LvspcEnv:
-    """Gymnasium entry point of ``lvspc/<env>-vN``: the installed env ``env`` behind the bridge."""
-    return LvspcEnv(load_plugins(strict=False).env(env), max_steps=max_steps)
+def _check_registered(gym_id: str | None, built: str, env: str) -> None:
+    """An ``env=`` given to ``gymnasium.make`` replaces the registered one: refuse one naming another env."""
+    if gym_id is not None and built != gym_id:
+        raise ValueError(f"{gym_id} is not env {env!r} (that is {built}): make {built!r} instead, without env=")
 
 
-def make_simple_env(model: str, env: str, max_steps: int | None = None) -> SimpleSystemEnv:
-    """Gymnasium entry point of ``lvspc/simple-<model>-<env>-v0``."""
-    return SimpleSystemEnv(load_plugins(strict=False).pairing(model, env), max_steps=max_steps)
+def make_env(
+    env: str, max_steps: int | None = None, reward_mode: RewardMode = DEFAULT_REWARD_MODE, gym_id: str | None = None
+) -> LvspcEnv:
+    """Gymnasium entry point of ``lvspc/<env>-vN`` (``gym_id``): the installed env ``env`` behind the bridge."""
+    spec = load_plugins(strict=False).env(env)
+    _check_registered(gym_id, env_id(spec), env)
+    return LvspcEnv(spec, max_steps=max_steps, reward_mode=reward_mode)
+
+
+def make_simple_env(
+    model: str,
+    env: str,
+    max_steps: int | None = None,
+    reward_mode: RewardMode = DEFAULT_REWARD_MODE,
+    gym_id: str | None = None,
+) -> SimpleSystemEnv:
+    """Gymnasium entry point of ``lvspc/simple-<model>-<env>-vN`` (``gym_id``)."""
+    pairing = load_plugins(strict=False).pairing(model, env)
+    _check_registered(gym_id, simple_env_id(model, pairing.env), f"{model}, {env}")
+    return SimpleSystemEnv(pairing, max_steps=max_steps, reward_mode=reward_mode)
 
 
 def register_envs(registry: Registry) -> list[str]:
@@ -250,7 +287,10 @@ def register_envs(registry: Registry) -> list[str]:
             if gym_id in gymnasium.registry:
                 continue
             gymnasium.register(
-                id=gym_id, entry_point=f"{__name__}:{factory}", kwargs=kwargs, max_episode_steps=spec.max_steps
+                id=gym_id,
+                entry_point=f"{__name__}:{factory}",
+                kwargs={**kwargs, "gym_id": gym_id},
+                max_episode_steps=spec.max_steps,
             )
             added.append(gym_id)
     return added

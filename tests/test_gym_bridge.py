@@ -70,7 +70,7 @@ def test_toys_pass_gymnasiums_checker(toy_registry: Registry) -> None:
 
 
 def test_bridge_shows_the_env_as_uint8_with_reward_minus_cost_and_the_limits() -> None:
-    bridge = LvspcEnv(toy_env_spec(), max_steps=7)
+    bridge = LvspcEnv(toy_env_spec(), max_steps=7, reward_mode="absorbing-v0")
     direct = ToyTrackEnv()
     task = direct.test_tasks()[1]
     obs, info = bridge.reset(seed=11, options={"task": task})
@@ -89,7 +89,7 @@ def test_bridge_shows_the_env_as_uint8_with_reward_minus_cost_and_the_limits() -
 
 
 def test_bridge_terminates_on_the_goal_and_on_failure() -> None:
-    bridge = LvspcEnv(toy_env_spec())
+    bridge = LvspcEnv(toy_env_spec(), reward_mode="absorbing-v0")
     bridge.reset(seed=0, options={"task": {"goal": [-0.95], "start": [-1.0, 0.0]}})
     _, _, terminated, truncated, info = bridge.step(np.array([0.0]))
     assert info["goal_reached"] and terminated and not truncated
@@ -98,7 +98,7 @@ def test_bridge_terminates_on_the_goal_and_on_failure() -> None:
     assert terminated and not truncated and info["failure_reason"] == "off_screen"
     # an absorbing failure: the failing step's cost, and again for each of the 29 steps left of the toy's 30
     assert info["env_cost"] > 0 and reward == pytest.approx(-30 * info["env_cost"], rel=1e-12)
-    short = LvspcEnv(toy_env_spec(), max_steps=7)  # the steps left count to the shortened limit
+    short = LvspcEnv(toy_env_spec(), max_steps=7, reward_mode="absorbing-v0")  # the steps left count to the shortened limit
     short.reset(seed=0, options={"task": {"goal": [0.0], "start": [1.9, 1.5]}})
     short.step(np.array([0.0]))
     _, reward, terminated, _, info = short.step(np.array([1.0]))
@@ -114,7 +114,7 @@ def test_unseeded_resets_follow_the_seeded_one() -> None:
 
 
 def test_simple_system_steps_the_nominal_model_draws_one_appearance_and_prices_the_task(toy_registry: Registry) -> None:
-    env = SimpleSystemEnv(toy_registry.pairing(TOY_MODEL, TOY_ENV))
+    env = SimpleSystemEnv(toy_registry.pairing(TOY_MODEL, TOY_ENV), reward_mode="absorbing-v0")
     assert env.observation_space == LvspcEnv(toy_env_spec()).observation_space
     assert env.action_space == LvspcEnv(toy_env_spec()).action_space
     obs, info = env.reset(seed=21)
@@ -139,7 +139,7 @@ def test_simple_system_steps_the_nominal_model_draws_one_appearance_and_prices_t
 
 
 def test_simple_system_ends_at_the_goal(toy_registry: Registry) -> None:
-    env = SimpleSystemEnv(toy_registry.pairing(TOY_MODEL, TOY_ENV))
+    env = SimpleSystemEnv(toy_registry.pairing(TOY_MODEL, TOY_ENV), reward_mode="absorbing-v0")
     seed = next(s for s in range(100) if abs(toy_sample_states(np.random.default_rng(s), 1)[0, 1]) > 1.2)
     x, v = toy_sample_states(np.random.default_rng(seed), 1)[0]
     x_next = x + TOY_DT * (v - TOY_DT * 0.1 * v)  # u = 0, nominal damping
@@ -163,3 +163,27 @@ def test_gymnasium_makes_an_lvspc_env_without_importing_lvspc() -> None:
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip().splitlines()[-1] == f"{tether} 100 (1, 64, 64) uint8 True"
+
+
+def test_bad_bridge_arguments_are_one_clear_error(toy_registry: Registry) -> None:
+    for bad in (-5, 0, 2.5):
+        with pytest.raises(ValueError, match=r"max_steps must be an int >= 1 \(or None for the env's 30\), got"):
+            LvspcEnv(toy_env_spec(), max_steps=bad)  # type: ignore[arg-type]
+        with pytest.raises(ValueError, match="max_steps must be an int >= 1"):
+            SimpleSystemEnv(toy_registry.pairing(TOY_MODEL, TOY_ENV), max_steps=bad)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"reward_mode must be one of \['absorbing-v0', 'bounded-v1'\], got 'v2'"):
+        LvspcEnv(toy_env_spec(), reward_mode="v2")  # type: ignore[arg-type]
+    for env in (LvspcEnv(toy_env_spec()), SimpleSystemEnv(toy_registry.pairing(TOY_MODEL, TOY_ENV))):
+        with pytest.raises(ValueError, match=r"options\['task'\] must be a task dict such as .*test_tasks\(\)\[i\], got 999"):
+            env.reset(seed=0, options={"task": 999})
+
+
+def test_gymnasium_make_refuses_an_env_other_than_its_id_names() -> None:
+    from lvspc_core.plugins import load_plugins
+
+    heavy = env_id(load_plugins(strict=False).env("tether_heavy"))
+    tether = env_id(load_plugins(strict=False).env("tether"))
+    with pytest.raises(ValueError, match=f"{tether} is not env 'tether_heavy' \\(that is {heavy}\\): make '{heavy}' instead"):
+        gymnasium.make(tether, env="tether_heavy")
+    with pytest.raises(ValueError, match="max_steps must be an int >= 1"):
+        gymnasium.make(tether, max_steps=-5)
