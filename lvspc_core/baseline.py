@@ -13,6 +13,11 @@ The baseline is trained on the complex env through the Gymnasium bridge (:mod:`l
   summary.json with ``evaluations`` [{episode, success_rate}], success.png; plus pretrain.jsonl when the agent
   was first trained on the simple system (``--pretrain-on MODEL``: :class:`~lvspc_core.gym.SimpleSystemEnv`).
 
+The reward is the run's ``reward_mode`` (:mod:`lvspc_core.rewards`, recorded in config.json and
+summary.json). A run whose random warm-up (the agent's ``BaselineSpec.warmup_steps``) would take more than
+:data:`WARMUP_SHARE` of its env-step budget (episodes × time limit) is refused before it starts: such a run
+measures the warm-up, not the algorithm.
+
 Each agent decision repeats its action ``agent.action_repeat`` env steps and passes the summed reward to
 ``agent.observe``. After every episode the agent's ``state_dict()``, the harness's counters and the global
 RNG states are saved with :func:`lvspc_core.safe_io.save_tree` (atomic, never a pickle), so ``resume=True``
@@ -43,6 +48,7 @@ from lvspc_core.plugins import Registry
 from lvspc_core.results import RunDirectory, atomic_write_json, plot_success, read_jsonl
 from lvspc_core.algorithm import episode_seed, evaluation_seed, outcome
 from lvspc_core.recorder import global_rng_state, set_global_rng_state, seed_globals
+from lvspc_core.rewards import DEFAULT_REWARD_MODE, LEGACY_REWARD_MODE, RewardMode
 from lvspc_core.runner import RunError, run_env_id
 from lvspc_core.safe_io import load_tree, save_tree
 from lvspc_core.specs import BaselineAgent, BaselineContext, BaselineSpec
@@ -60,8 +66,14 @@ HARNESS_PRESETS: dict[str, dict[str, Any]] = {
     "quick": {"episodes": 100, "eval_every": 10, "eval_tasks": None, "max_steps": None, "pretrain_episodes": 50, "finetune_lr": 1e-4},
     "paper": {"episodes": 500, "eval_every": 10, "eval_tasks": None, "max_steps": None, "pretrain_episodes": 200, "finetune_lr": 1e-4},
 }
+for _values in HARNESS_PRESETS.values():
+    _values["reward_mode"] = DEFAULT_REWARD_MODE
 #: ``--set`` keys that configure the harness rather than the agent.
-HARNESS_KEYS: tuple[str, ...] = ("episodes", "eval_every", "eval_tasks", "max_steps", "pretrain_episodes", "finetune_lr")
+HARNESS_KEYS: tuple[str, ...] = ("episodes", "eval_every", "eval_tasks", "max_steps", "pretrain_episodes", "finetune_lr", "reward_mode")
+#: The most of a run's env-step budget (episodes × time limit) its random warm-up may take. CURL's own
+#: warm-up, 1,000 decisions at action repeat 8, is 8 % of its 100k-step benchmark; PlaNet's 5 seed episodes
+#: are 1 % of its 500.
+WARMUP_SHARE = 0.1
 #: Harness keys that mean something only for a pre-trained run.
 PRETRAIN_KEYS: tuple[str, ...] = ("pretrain_episodes", "finetune_lr")
 #: BaselineRunConfig fields a resumed run may change (they do not change what it computes).
@@ -96,6 +108,9 @@ class BaselineRunConfig(BaseModel):
     pretrain_episodes: int = Field(0, ge=0)
     finetune_lr: float | None = Field(None, gt=0, description="every optimiser's learning rate after pre-training (the paper: 1e-4)")
     device: Device = "auto"
+    reward_mode: RewardMode = Field(
+        LEGACY_REWARD_MODE, description="how c_env becomes the reward (lvspc_core.rewards); a config.json without it predates the modes"
+    )
     hyperparameters: dict[str, Hyperparameter]
 
     @model_validator(mode="after")
@@ -126,6 +141,27 @@ def split_variant(variant: str) -> tuple[str, bool]:
 def is_baseline_config(config: Mapping[str, Any]) -> bool:
     """A stored or planned config dict of a baseline run (LVSPC's RunConfig has no ``algo``)."""
     return "algo" in config
+
+
+def with_recorded_reward_mode(stored: Mapping[str, Any]) -> dict[str, Any]:
+    """A stored baseline config.json with the reward mode it was made with, also where it predates the field
+    (:data:`~lvspc_core.rewards.LEGACY_REWARD_MODE`), so it compares equal to the same run planned today."""
+    return {"reward_mode": LEGACY_REWARD_MODE, **stored}
+
+
+def check_warmup(spec: BaselineSpec, config: BaselineRunConfig, env_limit: int) -> None:
+    """Refuse, in one line, a run whose random warm-up takes more than :data:`WARMUP_SHARE` of its budget."""
+    if spec.warmup_steps is None:
+        return
+    limit = min(env_limit, config.max_steps or env_limit)
+    warmup, budget = spec.warmup_steps(config.hyperparameters, limit), config.episodes * limit
+    if warmup > WARMUP_SHARE * budget:
+        needed = math.ceil(warmup / (WARMUP_SHARE * limit))
+        raise ConfigError(
+            f"  {config.algo} warm-up: {warmup} env steps of random actions is {warmup / budget:.0%} of this run's "
+            f"{config.episodes} episodes × {limit} steps (at most {WARMUP_SHARE:.0%}): run --episodes {needed} or more, "
+            "or shorten the warm-up with --set"
+        )
 
 
 def _paired_model(registry: Registry, env: str) -> str | None:
@@ -160,7 +196,7 @@ def resolve_baseline_config(
     installed; an unknown ``--set`` key or a bad value raises :class:`~lvspc_core.config.ConfigError`.
     """
     spec: BaselineSpec = registry.baseline(algo)
-    registry.env(env)
+    env_limit = registry.env(env).max_steps
     if preset not in HARNESS_PRESETS:
         raise ConfigError(f"  preset = {preset!r}: unknown preset; choose one of {sorted(HARNESS_PRESETS)}")
     if pretrain_on is not None:
@@ -206,10 +242,12 @@ def resolve_baseline_config(
         **harness,
     }
     try:
-        return BaselineRunConfig.model_validate(data)
+        config = BaselineRunConfig.model_validate(data)
     except ValidationError as exc:
         lines = [f"  {'.'.join(str(p) for p in e['loc']) or '(config)'} = {e.get('input')!r}: {e['msg']}" for e in exc.errors()]
         raise ConfigError("invalid baseline configuration:\n" + "\n".join(lines)) from None
+    check_warmup(spec, config, env_limit)
+    return config
 
 
 # --------------------------------------------------------------------------------------------- episodes
@@ -394,7 +432,7 @@ def _run(
     providers = {"baseline": registry.get("baseline", config.algo).provider.describe(), "env": registry.get("env", env_spec.id).provider.describe()}
     atomic_write_json(rundir.plugins, {"env": env_spec.id, "providers": providers, "versions": registry.versions()})
 
-    env = LvspcEnv(env_spec, max_steps=config.max_steps)
+    env = LvspcEnv(env_spec, max_steps=config.max_steps, reward_mode=config.reward_mode)
     context = BaselineContext(
         observation_shape=env.observation_space.shape,  # type: ignore[arg-type]
         action_low=env.action_space.low.copy(),
@@ -440,7 +478,9 @@ def _run(
     timings = progress_state["timings"]
     try:
         if config.pretrain_on is not None and progress_state["pretrained"] < config.pretrain_episodes:
-            simple = SimpleSystemEnv(registry.pairing(config.pretrain_on, env_spec.id), max_steps=config.max_steps)
+            simple = SimpleSystemEnv(
+                registry.pairing(config.pretrain_on, env_spec.id), max_steps=config.max_steps, reward_mode=config.reward_mode
+            )
             try:
                 for p in range(progress_state["pretrained"] + 1, config.pretrain_episodes + 1):
                     result = play_episode(agent, simple, episode_seed(config.seed, p) + PRETRAIN_SEED_OFFSET, None, learn=True)
@@ -491,6 +531,7 @@ def _write_summary(rundir: RunDirectory, config: BaselineRunConfig, state: Mappi
         "env": config.env,
         "variant": config.variant,
         "seed": config.seed,
+        "reward_mode": config.reward_mode,
         "episodes": len(metrics),
         "evaluations": [{"episode": e["episode"], "success_rate": e["success_rate"]} for e in state["evaluations"]],
         "training_success_rate": (sum(m["success"] for m in metrics) / len(metrics)) if metrics else math.nan,

@@ -249,7 +249,13 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_baseline(args: argparse.Namespace) -> int:
-    from lvspc_core.baseline import BASELINE_RESUME_EXTENDS, BASELINE_RESUME_FREE_FIELDS, resolve_baseline_config, run_baseline
+    from lvspc_core.baseline import (
+        BASELINE_RESUME_EXTENDS,
+        BASELINE_RESUME_FREE_FIELDS,
+        resolve_baseline_config,
+        run_baseline,
+        with_recorded_reward_mode,
+    )
     from lvspc_core.config import config_to_dict
 
     registry = _registry()
@@ -275,7 +281,8 @@ def cmd_baseline(args: argparse.Namespace) -> int:
             raise UsageError("--resume continues the run in --out DIR: give --out")
         kept = BASELINE_RESUME_FREE_FIELDS | BASELINE_RESUME_EXTENDS
         if planned is not None and (out / "config.json").exists():  # the options given must be the stored run's
-            stored, wanted = json.loads((out / "config.json").read_text()), config_to_dict(planned)
+            stored = with_recorded_reward_mode(json.loads((out / "config.json").read_text()))
+            wanted = config_to_dict(planned)
             differ = sorted(k for k in set(stored) | set(wanted) if k not in kept and stored.get(k) != wanted.get(k))
             if differ:
                 details = ", ".join(f"{k}: {stored.get(k)!r} (stored) vs {wanted.get(k)!r} (given)" for k in differ)

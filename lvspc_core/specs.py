@@ -608,13 +608,16 @@ class BaselineSpec:
 
     ``presets`` maps each of :data:`BASELINE_PRESETS` to hyperparameters; every preset has the same keys,
     so ``--set key=value`` means the same thing under each, and values are JSON scalars (they are stored in
-    the run's config.json).
+    the run's config.json). ``warmup_steps(hyperparameters, time_limit)`` is at most how many env steps the
+    agent acts at random before it first learns (None: it has no warm-up); the harness refuses a run it
+    would mostly fill.
     """
 
     name: str
     factory: Callable[[BaselineContext], BaselineAgent] | str
     presets: Mapping[str, Mapping[str, Any]]
     description: str = ""
+    warmup_steps: Callable[[Mapping[str, Any], int], int] | None = None
 
     def __post_init__(self) -> None:
         _check_name("BaselineSpec", self.name)

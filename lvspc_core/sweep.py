@@ -279,7 +279,10 @@ def run_status(run: PlannedRun) -> Literal["done", "partial", "new"]:
     rundir = RunDirectory(run.out)
     if not rundir.exists():
         return "new"
+    from lvspc_core.baseline import is_baseline_config, with_recorded_reward_mode
+
     stored = json.loads(rundir.config.read_text())
+    stored = with_recorded_reward_mode(stored) if is_baseline_config(stored) else stored
     planned = config_to_dict(run.config)
     differ = sorted(k for k in set(stored) | set(planned) if k not in RESUME_FREE_FIELDS and stored.get(k) != planned.get(k))
     if differ:

@@ -24,8 +24,9 @@ from lvspc_core.baseline import (
     play_episode,
     resolve_baseline_config,
     run_baseline,
+    with_recorded_reward_mode,
 )
-from lvspc_core.config import ConfigError
+from lvspc_core.config import ConfigError, config_to_dict
 from lvspc_core.gym import LvspcEnv
 from lvspc_core.hookspecs import hookimpl
 from lvspc_core.plugins import LookupFailed, Provider, Registry, load_plugins
@@ -194,6 +195,51 @@ def test_config_takes_the_preset_then_set_values_and_names_allowed_keys(registry
     assert (pretrained.variant, pretrained.pretrain_episodes, pretrained.finetune_lr) == ("tiny-pretrained", 2, 1e-4)
     with pytest.raises(LookupFailed, match="Installed baselines:\n  tiny"):
         resolve_baseline_config(registry, algo="curly", env=TOY_ENV)
+
+
+def test_the_reward_mode_is_bounded_by_default_selectable_and_recorded(registry: Registry, tmp_path: Path) -> None:
+    assert _config(registry).reward_mode == "bounded-v1"
+    old = _config(registry, reward_mode="absorbing-v0")
+    assert old.reward_mode == "absorbing-v0"
+    with pytest.raises(ConfigError, match="reward_mode"):
+        _config(registry, reward_mode="bounded-v9")
+    for name, config in (("new", _config(registry, episodes=2)), ("old", _config(registry, episodes=2, reward_mode="absorbing-v0"))):
+        summary = run_baseline(config, tmp_path / name, registry, progress=False)
+        assert summary["reward_mode"] == config.reward_mode
+        assert json.loads((tmp_path / name / "config.json").read_text())["reward_mode"] == config.reward_mode
+    new, old_rows = (read_lines(tmp_path / n / "metrics.jsonl") for n in ("new", "old"))
+    assert new[0]["losses"] != old_rows[0]["losses"]  # the agent learned from other rewards
+    # a config.json from before the modes existed was made with absorbing-v0, and resumes with it
+    stored = json.loads((tmp_path / "old" / "config.json").read_text())
+    del stored["reward_mode"]
+    (tmp_path / "old" / "config.json").write_text(json.dumps(stored))
+    assert run_baseline(None, tmp_path / "old", registry, resume=True, progress=False)["reward_mode"] == "absorbing-v0"
+    assert with_recorded_reward_mode(stored) == config_to_dict(old.model_copy(update={"episodes": 2}))
+
+
+def _registry_with_warmup(steps_per_update: int) -> Registry:
+    """The tiny baseline declaring a warm-up of ``updates × steps_per_update`` env steps."""
+
+    class WarmingPlugin:
+        @hookimpl
+        def lvspc_register_baselines(self) -> list[BaselineSpec]:
+            warmup = lambda hp, limit: int(hp["updates"]) * steps_per_update  # noqa: E731
+            return [BaselineSpec(TINY, TinyAgent, PRESETS, "tiny with a warm-up (test)", warmup_steps=warmup)]
+
+    return load_plugins(
+        strict=True,
+        entry_points=[],
+        extra=[(ToyPlugin(), Provider("toy", "lvspc-toy", "0.0", "toy")), (WarmingPlugin(), Provider("w", "lvspc-w", "0.1", "w"))],
+    )
+
+
+def test_a_run_whose_warmup_exceeds_a_tenth_of_its_budget_is_refused(registry: Registry) -> None:
+    # 4 episodes x 12 steps = 48 env steps: a warm-up of 2 updates x 2 steps (8 %) runs, x 3 steps (12 %) does not
+    assert _config(_registry_with_warmup(2)).episodes == 4
+    with pytest.raises(ConfigError, match=r"^  tiny warm-up: 6 env steps of random actions is 12% of this run's 4 episodes × 12 steps \(at most 10%\): run --episodes 5 or more"):
+        _config(_registry_with_warmup(3))
+    assert _config(_registry_with_warmup(3), episodes=5).episodes == 5
+    assert _config(_registry_with_warmup(3), max_steps=30).episodes == 4  # the toy's own limit is 30: 4 x 30
 
 
 # ----------------------------------------------------------------------------------------------- episodes

@@ -36,15 +36,19 @@ member does (linear layers are orthogonal, as in CURL).
 Presets: ``paper`` is CURL's DMC table (batch 512, lr 1e-3, critic τ 0.01, encoder τ 0.05, actor and target
 updates every 2, initial temperature 0.1, replay 100k, latent 50, discount 0.99, 1000 initial random steps,
 frame stack 3) with action repeat 8, CURL's value for cartpole, the DMC task closest to the tethered mass.
-``quick`` is sized for a 2-core CPU: batch 128, 20k replay, 250 initial steps, and action repeat 4 (CURL's
+``quick`` is sized for a 2-core CPU: batch 128, 20k replay, 150 initial steps, and action repeat 4 (CURL's
 value for most DMC tasks: a 100-step tether episode is 25 decisions of 0.2 s). ``smoke`` checks the
-plumbing in seconds.
+plumbing in seconds. Each preset's warm-up is at most 10 % of its harness preset's env-step budget on every
+installed env (:func:`warmup_steps`; CURL's own 1,000 decisions at repeat 8 are 8 % of its 100k-step
+benchmark), except ``paper``'s, which keeps CURL's 1,000 and so needs 800 episodes of 100 steps: the
+harness refuses a shorter run.
 """
 
 from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -89,11 +93,17 @@ class CurlConfig(Hyperparameters):
 
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": CurlConfig().model_dump(),
-    "quick": CurlConfig(action_repeat=4, batch_size=128, replay_capacity=20_000, init_steps=250).model_dump(),
+    "quick": CurlConfig(action_repeat=4, batch_size=128, replay_capacity=20_000, init_steps=150).model_dump(),
     "smoke": CurlConfig(
-        action_repeat=2, batch_size=16, replay_capacity=2_000, init_steps=10, hidden_dim=64
+        action_repeat=2, batch_size=16, replay_capacity=2_000, init_steps=2, hidden_dim=64
     ).model_dump(),
 }
+
+
+def warmup_steps(hyperparameters: Mapping[str, Any], time_limit: int) -> int:
+    """Env steps of uniform random actions before the first update: ``init_steps`` decisions, each
+    ``action_repeat`` steps (fewer only where an episode ends inside one)."""
+    return int(hyperparameters["init_steps"]) * int(hyperparameters["action_repeat"])
 
 
 # --------------------------------------------------------------------------------------------- networks

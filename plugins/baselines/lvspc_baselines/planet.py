@@ -12,11 +12,13 @@ C = 100 updates of 50 × 50, Adam 1e-3 with ε 1e-4 and clipping at 1000, CEM ho
 its PlaNet with horizon 40 (``--set horizon=40``). A tether episode of 100 steps is only 13 decisions at
 repeat 8, so most of a 50-frame chunk is padding there; chunks never cross an episode's end.
 ``quick`` fits a 2-core CPU: action repeat 4 (25 decisions per tether episode), 16 × 16 chunks, 20 updates
-per episode, CEM 200 candidates × 5 iterations, top 20. ``smoke`` checks the plumbing in seconds.
+per episode, CEM 200 candidates × 5 iterations, top 20. ``smoke`` checks the plumbing in seconds; it plans
+from its first episode (no seed episode), since one episode is already half of its two.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any, Self
 
 import numpy as np
@@ -41,7 +43,7 @@ class PlanetConfig(Hyperparameters):
     min_std: float = Field(0.1, gt=0, description="floor on the prior's and posterior's std")
     free_nats: float = Field(3.0, ge=0, description="KL per step below this costs nothing")
     bit_depth: int = Field(5, ge=1, le=8, description="frames are quantised to this many bits")
-    seed_episodes: int = Field(5, ge=1, description="episodes of uniform random actions before training")
+    seed_episodes: int = Field(5, ge=0, description="episodes of uniform random actions before training (0: plan from the first)")
     collect_interval: int = Field(100, ge=1, description="updates after each training episode (C)")
     batch_size: int = Field(50, ge=1, description="chunks per update (B)")
     chunk_length: int = Field(50, ge=2, description="frames per chunk (L)")
@@ -72,7 +74,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         deter_dim=32,
         stoch_dim=8,
         hidden_dim=32,
-        seed_episodes=1,
+        seed_episodes=0,
         collect_interval=2,
         batch_size=4,
         chunk_length=8,
@@ -82,6 +84,12 @@ PRESETS: dict[str, dict[str, Any]] = {
         top_k=4,
     ).model_dump(),
 }
+
+
+
+def warmup_steps(hyperparameters: Mapping[str, Any], time_limit: int) -> int:
+    """Env steps of uniform random actions before the first update: at most ``seed_episodes`` full episodes."""
+    return int(hyperparameters["seed_episodes"]) * time_limit
 
 
 class PlanetAgent(PixelAgent):

@@ -15,12 +15,14 @@ def lvspc_register_baselines() -> list[BaselineSpec]:
             name="curl",
             factory=curl.CurlAgent,
             presets=curl.PRESETS,
+            warmup_steps=curl.warmup_steps,
             description="CURL: SAC from stacked frames with a contrastive loss on random shifts (Srinivas et al. 2020)",
         ),
         BaselineSpec(
             name="planet",
             factory=planet.PlanetAgent,
             presets=planet.PRESETS,
+            warmup_steps=planet.warmup_steps,
             description="PlaNet: RSSM world model with CEM planning in its latent space (Hafner et al. 2019)",
         ),
         BaselineSpec(

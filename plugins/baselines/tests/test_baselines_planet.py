@@ -121,14 +121,15 @@ def test_padding_does_not_reach_the_loss() -> None:
     torch.testing.assert_close(losses[0], losses[1])
 
 
-def test_smoke_run_seeds_then_trains_after_every_episode() -> None:
-    cfg = PRESETS["smoke"]
+@pytest.mark.parametrize("seed_episodes", [2, 0])
+def test_smoke_run_seeds_then_trains_after_every_episode(seed_episodes: int) -> None:
+    cfg = {**PRESETS["smoke"], "seed_episodes": seed_episodes}
     agent = PlanetAgent(context(cfg))
     assert isinstance(agent, BaselineAgent)
     log = drive(agent, DotEnv(goal=2.0, max_steps=40), episodes=6)  # an unreachable goal: no early ends
     assert log.env_steps == 240 and agent.steps == agent.replay.transitions == 120
     trained = [loss for loss in log.losses if loss]
-    assert len(trained) == 6 - cfg["seed_episodes"] + 1  # one report per episode once seeding is done
+    assert len(trained) == 6 - max(seed_episodes, 1) + 1  # one report per episode once seeding is done (no data before)
     assert agent.updates == len(trained) * cfg["collect_interval"]
     assert all(np.isfinite(v) for loss in trained for v in loss.values())
     assert all(np.all(np.abs(a) <= 1.0) for a in log.actions)

@@ -1,10 +1,14 @@
 """The installed plugin registers both baselines and the random floor, and their ``paper`` presets are the papers'
-values."""
+values, and no preset's warm-up takes more than a tenth of its run."""
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
+from lvspc_core.baseline import HARNESS_PRESETS, resolve_baseline_config
+from lvspc_core.config import ConfigError
 from lvspc_core.plugins import load_plugins
 
 from baselines_toys import context
@@ -64,3 +68,23 @@ def test_fine_tune_sets_every_optimiser_and_a_reload_keeps_the_agents_rates(modu
     assert all(g["lr"] == 1e-4 for o in agent._optimisers().values() for g in o.param_groups)
     agent.load_state_dict(state)  # a checkpoint's rates do not override the agent's: fine-tuning stays the harness's
     assert all(g["lr"] == 1e-4 for o in agent._optimisers().values() for g in o.param_groups)
+
+
+@pytest.mark.parametrize("algo", ["curl", "planet"])
+@pytest.mark.parametrize("preset", ["smoke", "quick", "paper"])
+def test_no_preset_spends_more_than_a_tenth_of_its_budget_on_the_warmup(registry, algo: str, preset: str) -> None:
+    """Every installed env at the preset's episode count: the random warm-up is at most 10 % of the env steps
+    (episodes × time limit); CURL ``paper`` keeps CURL's 1,000 decisions and is refused below 800 episodes
+    of 100 steps, in one line naming the episodes it needs."""
+    spec = registry.baseline(algo)
+    for env in registry.names("env"):
+        limit = min(registry.env(env).max_steps, HARNESS_PRESETS[preset]["max_steps"] or 10**9)
+        warmup = spec.warmup_steps(spec.presets[preset], limit)
+        if algo == "curl" and preset == "paper":
+            episodes = math.ceil(warmup / (0.1 * limit))
+            with pytest.raises(ConfigError, match=rf"^  curl warm-up: 8000 env steps .* run --episodes {episodes} or more"):
+                resolve_baseline_config(registry, algo=algo, env=env, preset=preset)
+            resolve_baseline_config(registry, algo=algo, env=env, preset=preset, overrides={"episodes": episodes})
+            continue
+        config = resolve_baseline_config(registry, algo=algo, env=env, preset=preset)
+        assert warmup <= 0.1 * config.episodes * limit, (env, warmup)
