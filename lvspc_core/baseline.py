@@ -430,7 +430,8 @@ def _run(
     rundir.root.mkdir(parents=True, exist_ok=True)
     atomic_write_json(rundir.config, config_to_dict(config))
     providers = {"baseline": registry.get("baseline", config.algo).provider.describe(), "env": registry.get("env", env_spec.id).provider.describe()}
-    atomic_write_json(rundir.plugins, {"env": env_spec.id, "providers": providers, "versions": registry.versions()})
+    threads = _torch_threads(rundir, resume, log)
+    atomic_write_json(rundir.plugins, {"env": env_spec.id, "providers": providers, "versions": registry.versions(), "torch_threads": threads})
 
     env = LvspcEnv(env_spec, max_steps=config.max_steps, reward_mode=config.reward_mode)
     context = BaselineContext(
@@ -521,6 +522,18 @@ def _run(
     finally:
         env.close()
     return _write_summary(rundir, config, progress_state)
+
+
+def _torch_threads(rundir: RunDirectory, resume: bool, log: Any) -> int:
+    """The torch thread count the run was made with (kept across resumes); a resume with another count is
+    told that its values will leave the uninterrupted run's (another count sums in another order)."""
+    import torch
+
+    now = torch.get_num_threads()
+    made = json.loads(rundir.plugins.read_text()).get("torch_threads") if resume and rundir.plugins.exists() else None
+    if made is not None and made != now:
+        log(f"warning: {rundir.root} was made with {made} torch threads and resumes with {now}: set OMP_NUM_THREADS={made} to continue it exactly")
+    return int(made or now)
 
 
 def _write_summary(rundir: RunDirectory, config: BaselineRunConfig, state: Mapping[str, Any]) -> dict[str, Any]:

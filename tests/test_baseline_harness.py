@@ -217,6 +217,19 @@ def test_the_reward_mode_is_bounded_by_default_selectable_and_recorded(registry:
     assert with_recorded_reward_mode(stored) == config_to_dict(old.model_copy(update={"episodes": 2}))
 
 
+def test_the_torch_thread_count_is_recorded_and_kept_across_a_resume(registry: Registry, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    threads = torch.get_num_threads()
+    run_baseline(_config(registry, episodes=1), tmp_path, registry, progress=False)
+    assert json.loads((tmp_path / "plugins.json").read_text())["torch_threads"] == threads
+    torch.set_num_threads(threads + 1)
+    try:
+        run_baseline(None, tmp_path, registry, resume=True, resume_overrides={"episodes": 2}, progress=True)
+    finally:
+        torch.set_num_threads(threads)
+    assert json.loads((tmp_path / "plugins.json").read_text())["torch_threads"] == threads
+    assert f"was made with {threads} torch threads and resumes with {threads + 1}: set OMP_NUM_THREADS={threads}" in capsys.readouterr().out
+
+
 def _registry_with_warmup(steps_per_update: int) -> Registry:
     """The tiny baseline declaring a warm-up of ``updates × steps_per_update`` env steps."""
 
