@@ -423,6 +423,30 @@ def test_cli_runs_resumes_and_refuses_another_config(monkeypatch: pytest.MonkeyP
     assert code == 2 and "at least 2" in err
 
 
+def test_cli_resumes_a_run_from_before_reward_modes_only_with_its_reward(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    out = str(tmp_path / "run")
+    common = ("--algo", TINY, "--env", TOY_ENV, "--preset", "smoke", "--seed", "1", "--device", "cpu", "--out", out, "--no-progress", "--set", "eval_tasks=1")
+    code, _, _ = _cli(monkeypatch, capsys, *common, "--episodes", "1", "--set", "reward_mode=absorbing-v0")
+    config = Path(out) / "config.json"
+    config.write_text(json.dumps({k: v for k, v in json.loads(config.read_text()).items() if k != "reward_mode"}))
+    code, _, err = _cli(monkeypatch, capsys, *common, "--episodes", "2", "--resume")
+    assert code == 2 and "reward_mode: 'absorbing-v0' (stored) vs 'bounded-v1' (given)" in err
+    code, _, _ = _cli(monkeypatch, capsys, *common, "--episodes", "2", "--resume", "--set", "reward_mode=absorbing-v0")
+    assert code == 0 and [m["episode"] for m in read_lines(Path(out) / "metrics.jsonl")] == [1, 2]
+
+
+def test_a_sweep_continues_a_run_from_before_reward_modes_only_with_its_reward(registry: Registry, tmp_path: Path) -> None:
+    from lvspc_core.sweep import PlannedRun, SweepError, run_status
+
+    old = _config(registry, episodes=1, reward_mode="absorbing-v0")
+    run_baseline(old, tmp_path, registry, progress=False)
+    config = tmp_path / "config.json"
+    config.write_text(json.dumps({k: v for k, v in json.loads(config.read_text()).items() if k != "reward_mode"}))
+    assert run_status(PlannedRun(TOY_MODEL, TOY_ENV, TINY, 3, old, tmp_path)) == "done"
+    with pytest.raises(SweepError, match="reward_mode: 'absorbing-v0' \\(stored\\) vs 'bounded-v1' \\(sweep\\)"):
+        run_status(PlannedRun(TOY_MODEL, TOY_ENV, TINY, 3, old.model_copy(update={"reward_mode": "bounded-v1"}), tmp_path))
+
+
 # ----------------------------------------------------------------------------------------------- sweep + report
 
 
