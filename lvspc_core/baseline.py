@@ -62,12 +62,13 @@ PRETRAIN_FILE = "pretrain.jsonl"
 #: The harness's part of each preset (the agent's part is the BaselineSpec's presets). smoke matches
 #: LVSPC's smoke preset; quick and paper run to the episode counts of the paper's Fig. 3b/3d.
 HARNESS_PRESETS: dict[str, dict[str, Any]] = {
-    "smoke": {"episodes": 2, "eval_every": 2, "eval_tasks": 2, "max_steps": 25, "pretrain_episodes": 1, "finetune_lr": 1e-4},
-    "quick": {"episodes": 100, "eval_every": 10, "eval_tasks": None, "max_steps": None, "pretrain_episodes": 50, "finetune_lr": 1e-4},
-    "paper": {"episodes": 500, "eval_every": 10, "eval_tasks": None, "max_steps": None, "pretrain_episodes": 200, "finetune_lr": 1e-4},
+    name: {**values, "reward_mode": DEFAULT_REWARD_MODE}
+    for name, values in {
+        "smoke": {"episodes": 2, "eval_every": 2, "eval_tasks": 2, "max_steps": 25, "pretrain_episodes": 1, "finetune_lr": 1e-4},
+        "quick": {"episodes": 100, "eval_every": 10, "eval_tasks": None, "max_steps": None, "pretrain_episodes": 50, "finetune_lr": 1e-4},
+        "paper": {"episodes": 500, "eval_every": 10, "eval_tasks": None, "max_steps": None, "pretrain_episodes": 200, "finetune_lr": 1e-4},
+    }.items()
 }
-for _values in HARNESS_PRESETS.values():
-    _values["reward_mode"] = DEFAULT_REWARD_MODE
 #: ``--set`` keys that configure the harness rather than the agent.
 HARNESS_KEYS: tuple[str, ...] = ("episodes", "eval_every", "eval_tasks", "max_steps", "pretrain_episodes", "finetune_lr", "reward_mode")
 #: The most of a run's env-step budget (episodes × time limit) its random warm-up may take. CURL's own
@@ -109,7 +110,8 @@ class BaselineRunConfig(BaseModel):
     finetune_lr: float | None = Field(None, gt=0, description="every optimiser's learning rate after pre-training (the paper: 1e-4)")
     device: Device = "auto"
     reward_mode: RewardMode = Field(
-        LEGACY_REWARD_MODE, description="how c_env becomes the reward (lvspc_core.rewards); a config.json without it predates the modes"
+        LEGACY_REWARD_MODE,
+        description="how c_env becomes the reward (lvspc_core.rewards); a config.json without it predates the modes",
     )
     hyperparameters: dict[str, Hyperparameter]
 
@@ -431,7 +433,9 @@ def _run(
     atomic_write_json(rundir.config, config_to_dict(config))
     providers = {"baseline": registry.get("baseline", config.algo).provider.describe(), "env": registry.get("env", env_spec.id).provider.describe()}
     threads = _torch_threads(rundir, resume, log)
-    atomic_write_json(rundir.plugins, {"env": env_spec.id, "providers": providers, "versions": registry.versions(), "torch_threads": threads})
+    atomic_write_json(
+        rundir.plugins, {"env": env_spec.id, "providers": providers, "versions": registry.versions(), "torch_threads": threads}
+    )
 
     env = LvspcEnv(env_spec, max_steps=config.max_steps, reward_mode=config.reward_mode)
     context = BaselineContext(
@@ -532,7 +536,10 @@ def _torch_threads(rundir: RunDirectory, resume: bool, log: Any) -> int:
     now = torch.get_num_threads()
     made = json.loads(rundir.plugins.read_text()).get("torch_threads") if resume and rundir.plugins.exists() else None
     if made is not None and made != now:
-        log(f"warning: {rundir.root} was made with {made} torch threads and resumes with {now}: set OMP_NUM_THREADS={made} to continue it exactly")
+        log(
+            f"warning: {rundir.root} was made with {made} torch threads and resumes with {now}: "
+            f"set OMP_NUM_THREADS={made} to continue it exactly"
+        )
     return int(made or now)
 
 

@@ -10,9 +10,9 @@ Registration stores string entry points (``"lvspc_core.gym:make_env"``): it read
 builds no simulator; ``gymnasium.make`` builds one.
 
 What an agent sees (the paper's baselines get the same): the env's image as ``uint8 [C, H, W]`` (the rope's
-RGBD as 4 channels), a float32 action Box from the env's bounds, a reward from ``info["env_cost"]`` (the env's true
-cost, δ_g memory included; below), ``terminated`` on the goal, a failure or the env's own end, ``truncated`` at the
-time limit, the env's ``info`` unchanged. ``reset(seed=s, options={"task": t})`` starts test task ``t``
+RGBD as 4 channels), a float32 action Box from the env's bounds, a reward from ``info["env_cost"]`` (the
+env's true cost, δ_g memory included; below), ``terminated`` on the goal, a failure or the env's own end,
+``truncated`` at the time limit, the env's ``info`` unchanged. ``reset(seed=s, options={"task": t})`` starts test task ``t``
 exactly as :func:`lvspc_core.algorithm.evaluate` does.
 
 The reward follows ``reward_mode`` (:mod:`lvspc_core.rewards`): by default ``bounded-v1``, ``-c / (1 + |c|)``
@@ -24,8 +24,8 @@ more than any episode without one can cost (docs/results/baselines.md).
 :class:`SimpleSystemEnv` is the simple model seen the same way, for pre-training (``--pretrain-on``): its
 dynamics at nominal ρ, drawn by the pairing's renderer (one sampled appearance per episode), tasks drawn
 by the complex env's own reset, the reward of the pairing's task cost ``c`` on the true simple state (σ = 0,
-β = 0) by the same ``reward_mode``, the goal by the cost's ``reached``. Its spaces equal the complex env's, so an agent trained on it
-continues on the complex env unchanged.
+β = 0) by the same ``reward_mode``, the goal by the cost's ``reached``. Its spaces equal the complex env's, so
+an agent trained on it continues on the complex env unchanged.
 """
 
 from __future__ import annotations

@@ -40,8 +40,7 @@ def checked_reward_mode(mode: str) -> RewardMode:
 def reward(info: Mapping[str, Any], steps: int, max_steps: int, mode: RewardMode) -> float:
     """The reward of the step that produced ``info``, the ``steps``-th of an episode limited to ``max_steps``."""
     cost = float(info["env_cost"])
-    if mode == "bounded-v1":
-        return -float(max_steps) if info["failed"] else -cost / (1.0 + abs(cost))
-    if mode == "absorbing-v0":
-        return -cost * (1 + max(max_steps - steps, 0)) if info["failed"] else -cost
-    raise ValueError(f"reward_mode must be one of {list(REWARD_MODES)}, got {mode!r}")
+    bounded = checked_reward_mode(mode) == "bounded-v1"
+    if info["failed"]:
+        return -float(max_steps) if bounded else -cost * (1 + max(max_steps - steps, 0))
+    return -cost / (1.0 + abs(cost)) if bounded else -cost
