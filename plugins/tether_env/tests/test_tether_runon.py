@@ -70,16 +70,21 @@ def test_the_goal_after_a_touch_ends_a_run_on_episode_as_a_success() -> None:
     assert sum(info["events"]["tether_collision"] for *_, info in steps) == 3
 
 
-def test_the_bridge_charges_a_run_on_touch_per_step_not_as_an_absorbing_failure() -> None:
-    """The plain env's failure costs the rest of the time limit at once (lvspc_core.gym.reward); the run-on
-    env has no failure, so every reward is that step's own -c_env."""
+@pytest.mark.parametrize("mode", ["absorbing-v0", "bounded-v1"])
+def test_the_bridge_charges_a_run_on_touch_per_step_not_as_a_failure(mode: str) -> None:
+    """The plain env's failure is charged as one (lvspc_core.rewards: the rest of the time limit at once, or
+    -T); the run-on env has no failure, so every reward is that step's own c_env's."""
     registry = load_plugins()
-    plain, runon = LvspcEnv(registry.env("tether")), LvspcEnv(registry.env("tether_runon"), max_steps=30)
+    plain = LvspcEnv(registry.env("tether"), reward_mode=mode)  # type: ignore[arg-type]
+    runon = LvspcEnv(registry.env("tether_runon"), max_steps=30, reward_mode=mode)  # type: ignore[arg-type]
     try:
         strict, going = _drive(plain, BESIDE, True, 30), _drive(runon, BESIDE, True, 30)
     finally:
         plain.close()
         runon.close()
     r_fail, _, _, info = strict[-1]
-    assert info["failed"] and r_fail == pytest.approx(-info["env_cost"] * (1 + g.MAX_STEPS - len(strict)))
-    assert len(going) == 30 and all(r == pytest.approx(-info["env_cost"]) for r, _, _, info in going)
+    step = (lambda c: -c) if mode == "absorbing-v0" else (lambda c: -c / (1 + c))
+    failure = -info["env_cost"] * (1 + g.MAX_STEPS - len(strict)) if mode == "absorbing-v0" else -g.MAX_STEPS
+    assert info["failed"] and r_fail == pytest.approx(failure)
+    assert len(going) == 30 and all(r == pytest.approx(step(info["env_cost"])) for r, _, _, info in going)
+    assert any(info["env_cost"] > 10 for _, _, _, info in going)  # it touched, and ran on
