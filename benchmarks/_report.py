@@ -14,6 +14,8 @@ from pathlib import Path
 
 import torch
 
+from lvspc_core.safe_io import atomic_write_bytes
+
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 
 
@@ -66,7 +68,7 @@ def write_section(title: str, body: str, file: str | Path) -> Path:
         text = pattern.sub(lambda _m: block + "\n", text, count=1)
     else:
         text = text.rstrip() + "\n\n" + block
-    path.write_text(text.rstrip() + "\n")
+    atomic_write_bytes(path, (text.rstrip() + "\n").encode())
     return path
 
 

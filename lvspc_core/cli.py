@@ -179,8 +179,10 @@ def _model_and_renderer(args: argparse.Namespace) -> tuple[Any, Any, Any]:
 
 
 def _collect(args: argparse.Namespace, config: Any, model: Any, renderer: Any, out: Path) -> Path:
-    from lvspc_core.perception.data import collect_dataset
+    from lvspc_core.perception.data import MANIFEST, collect_dataset
+    from lvspc_core.safe_io import own_folder
 
+    own_folder(out, "dataset", made_before_marker=(MANIFEST,))
     return collect_dataset(model, renderer, config.perception, out, config.seed, progress=not args.no_progress)
 
 
@@ -195,9 +197,13 @@ def cmd_collect(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     config, model, renderer = _model_and_renderer(args)
     from lvspc_core.devices import resolve_device
-    from lvspc_core.perception.training import train_ensemble
+    from lvspc_core.perception.training import CHECKPOINT, train_ensemble
+    from lvspc_core.safe_io import own_folder
 
     out = _out(args, config, "perception_{c.model}_{c.env}_{c.preset}_seed{c.seed}")
+    own_folder(out, "ensemble", made_before_marker=(CHECKPOINT,))
+    if (out / CHECKPOINT).exists() and not args.force:
+        raise UsageError(f"{out / CHECKPOINT} exists: pass --force to replace it, or choose another --out")
     data = Path(args.data) if args.data else _collect(args, config, model, renderer, out / "data")
     try:
         device = resolve_device(config.device)
@@ -349,6 +355,48 @@ def cmd_report(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+# --------------------------------------------------------------------------------------------- cache
+
+
+def _size(n: int) -> str:
+    return f"{n / 1e6:.1f} MB" if n >= 100_000 else f"{n / 1e3:.1f} kB"
+
+
+def cmd_cache(args: argparse.Namespace) -> int:
+    from lvspc_core.perception.cache import default_cache_dir, list_entries, remove_entry
+    from lvspc_core.safe_io import LockHeld
+
+    cache = Path(args.cache_dir) if args.cache_dir else default_cache_dir()
+    entries = list_entries(cache)
+    if args.action == "list":
+        if args.key is not None:
+            raise UsageError("`lvspc cache list` takes no KEY (`lvspc cache clear KEY` removes one entry)")
+        rows = [[e.key, e.model, e.env, _size(e.size_bytes), "ready" if e.ready else "not ready", e.created] for e in entries]
+        header = ["KEY", "MODEL", "ENV", "SIZE", "STATE", "CREATED"]
+        widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+        for row in [header, *rows]:
+            print("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip())
+        if not rows:
+            print(f"(no entries in {cache / 'perception'})")
+        return EXIT_OK
+    if args.key is not None:
+        entries = [e for e in entries if args.key in (e.key, e.path.name)]
+        if not entries:
+            raise UsageError(f"no cache entry {args.key!r} in {cache / 'perception'}; `lvspc cache list` shows the keys")
+    busy = 0
+    for e in entries:
+        try:
+            remove_entry(e)
+        except LockHeld as held:
+            busy += 1
+            print(f"lvspc cache: kept {e.path}: it is being trained by {held.holder or 'another process'}", file=sys.stderr)
+            continue
+        print(f"removed {e.path} ({_size(e.size_bytes)})")
+    if not entries:
+        print(f"(no entries in {cache / 'perception'})")
+    return EXIT_FAILED if busy else EXIT_OK
+
+
 # --------------------------------------------------------------------------------------------- diagnose
 
 
@@ -420,6 +468,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="train the perception ensemble (collects data first unless --data)", description="Train the probabilistic CNN ensemble image → (μʸ, σʸ) on a collected dataset.")
     _add_run_options(p)
     p.add_argument("--data", metavar="DIR", help="an existing dataset directory (default: collect into OUT/data)")
+    p.add_argument("--force", action="store_true", help="replace the ensemble already in --out")
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("run", help="run LVSPC episodes (Algorithm 1) and write a run directory", description="Run LVSPC on --env with --model: perception, GP-UKF, MPPI, system identification and the GP after each episode.")
@@ -465,6 +514,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", help="comma-separated episode numbers to render (default: every recorded one)")
     p.add_argument("--fps", type=float, default=10.0, help="frames per second of the GIFs")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("cache", help="list or clear the trained-ensemble cache", description="List the perception cache's entries (key, model, env, size, ready or not, created), or remove one entry (by key) or all of them; the cache is $LVSPC_CACHE, else ~/.cache/lvspc.")
+    p.add_argument("action", choices=("list", "clear"), help="list the entries, or remove them")
+    p.add_argument("key", nargs="?", metavar="KEY", help="with clear: the one entry to remove (default: all)")
+    p.add_argument("--cache-dir", metavar="DIR", help="the cache folder (default: $LVSPC_CACHE, else ~/.cache/lvspc)")
+    p.set_defaults(func=cmd_cache)
 
     p = sub.add_parser("diagnose", help="study finished run folders (what the learned parts do, why episodes fail, ...)", description="Run the diagnostic NAME on finished run folders; `lvspc diagnose NAME --help` lists its options, `--list` the diagnostics.")
     p.add_argument("--list", action="store_true", help="list the installed diagnostics")

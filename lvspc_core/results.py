@@ -12,10 +12,12 @@ Layout of ``OUT/``::
                        lvspc_core.safe_io: a non-executable format (an old pickle-based state.pt is refused)
     success.png        success rate on the test tasks versus training episodes
     episodes/          episode-NNNN.npz: recorded frames of the episodes in ``record_episodes`` (for videos)
+    .lvspc             written first: marks the folder as a run lvspc made (any other non-empty --out is refused)
     .lock              held (flock) by the process running the run, so two never write it at once
     run.log            progress lines of a run executed by ``lvspc sweep`` (appended on every resume)
 
-Every file is replaced atomically (write to a temporary file in the same folder, fsync, rename), and the
+Every file is replaced atomically (write to a temporary file in the same folder, fsync, rename; never through
+a link, lvspc_core/safe_io.py), and the
 JSON-lines files are rewritten from the in-memory record on resume so each episode appears exactly once.
 With the same seed on the same machine (CPU), ``metrics.jsonl`` and ``evaluations.jsonl`` are identical
 byte for byte: every wall-clock figure lives in ``timings.jsonl`` and ``summary.json`` instead.
@@ -25,22 +27,16 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from lvspc_core.safe_io import ArtifactError, atomic_write_bytes, load_tree, save_tree
+from lvspc_core.safe_io import ArtifactError, LockHeld, atomic_write_bytes, exclusive_lock, load_tree, own_folder, save_tree
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from lvspc_core.config import RunConfig
-
-try:  # POSIX; elsewhere runs are not locked
-    import fcntl
-except ImportError:  # pragma: no cover - Windows
-    fcntl = None  # type: ignore[assignment]
 
 
 class RunBusyError(RuntimeError):
@@ -103,6 +99,11 @@ class RunDirectory:
     def exists(self) -> bool:
         return self.config.exists()
 
+    def claim(self) -> None:
+        """Make ``root`` a run folder, or refuse (:class:`~lvspc_core.safe_io.ForeignFolderError`) an existing
+        folder of someone else's files; a run of an older lvspc (no marker) is recognised by its state file."""
+        own_folder(self.root, "run", made_before_marker=(self.state.name, self.legacy_state.name))
+
     def recorded_env(self) -> str | None:
         """The versioned env id the run was made on (plugins.json), or None where it was not recorded."""
         try:
@@ -125,26 +126,16 @@ class RunDirectory:
     def lock(self) -> Iterator[None]:
         """Hold an exclusive lock on the run for the block; :class:`RunBusyError` if a live process has it.
 
-        The kernel drops the lock when its holder dies, so a SIGKILL never leaves a stale lock behind.
+        The kernel drops the lock when its holder dies, so a SIGKILL never leaves a stale lock behind; a link
+        as ``.lock`` is refused (:func:`~lvspc_core.safe_io.exclusive_lock`). The folder is claimed first.
         """
-        self.root.mkdir(parents=True, exist_ok=True)
-        with open(self.lock_file, "a+") as fh:
-            if fcntl is not None:
-                try:
-                    fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-                except BlockingIOError:
-                    fh.seek(0)
-                    holder = fh.read().strip() or "another process"
-                    raise RunBusyError(f"{self.root} is being run by {holder}; wait for it or stop it first") from None
-            fh.seek(0)
-            fh.truncate()
-            fh.write(f"pid {os.getpid()}")
-            fh.flush()
+        self.claim()
+        with contextlib.ExitStack() as held:
             try:
-                yield
-            finally:
-                if fcntl is not None:
-                    fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+                held.enter_context(exclusive_lock(self.lock_file, wait=False))
+            except LockHeld as busy:
+                raise RunBusyError(f"{self.root} is being run by {busy.holder or 'another process'}; wait for it or stop it first") from None
+            yield
 
     def save_episode(self, episode: int, frames: list[Mapping[str, Any]], meta: Mapping[str, Any]) -> Path:
         """Recorded frames of one episode as ``episodes/episode-NNNN.npz`` (stacked per key; missing plans NaN).

@@ -9,38 +9,41 @@ records, checkpoints and resume are lvspc_core/recorder.py's.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
-import os
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 import torch
-from filelock import FileLock, Timeout
 from tqdm.auto import tqdm
 
 from lvspc_core import __version__
 from lvspc_core.algorithm import Controller, beta_for_episode, episode_seed, evaluate, finite
 from lvspc_core.config import RESUME_FREE_FIELDS, ConfigError, RunConfig, config_to_dict, resolve_config
 from lvspc_core.devices import resolve_device, resolve_dtype
+from lvspc_core.perception.cache import (
+    ENTRY_FILE,
+    TRAINING_LOCK,
+    data_modules,
+    default_cache_dir,
+    entry_description,
+    source_digest,
+)
 from lvspc_core.perception.data import collect_dataset
 from lvspc_core.perception.ensemble import Ensemble, load_ensemble
 from lvspc_core.perception.training import train_ensemble
 from lvspc_core.plugins import Registry
 from lvspc_core.recorder import RunRecorder, seed_globals
 from lvspc_core.results import RunDirectory, atomic_write_json, read_jsonl
-from lvspc_core.safe_io import ArtifactError, contained, sha256_file
+from lvspc_core.safe_io import ArtifactError, LockHeld, contained, exclusive_lock, sha256_file
 from lvspc_core.specs import ComplexEnv, Pairing, parse_env_id
 
 
 class RunError(RuntimeError):
     """A run cannot start or continue; the message says why and what to do."""
-
-
-def default_cache_dir() -> Path:
-    return Path(os.environ.get("LVSPC_CACHE", Path.home() / ".cache" / "lvspc"))
 
 
 # ------------------------------------------------------------------------------------------- perception
@@ -51,12 +54,15 @@ def perception_key(pairing: Pairing, config: RunConfig) -> str:
 
     The versions in it are lvspc-core's and those of the plugins that provide the model and the renderer (the
     data and the network come from them only): releasing an unrelated plugin does not invalidate the cache.
+    So is a digest of those plugins' package files, so that an edited renderer or model retrains even where
+    its version stays the same (an editable install).
     """
     material = {
         "model": pairing.model.name,
         "renderer": pairing.renderer.name,
         "image": pairing.renderer.image_spec.to_dict(),
         "providers": {"lvspc-core": __version__, **{k: pairing.providers[k] for k in ("model", "renderer")}},
+        "code": source_digest(data_modules(pairing)),
         "perception": config.perception.model_dump(mode="json"),
         "seed": config.perception_seed,
     }
@@ -82,20 +88,21 @@ def ensure_perception(
             raise RunError(f"perception_checkpoint {str(path)!r} does not exist")
         return path
     cache = Path(config.cache_dir) if config.cache_dir else default_cache_dir()
-    folder = cache / "perception" / f"{pairing.model.name}-{pairing.renderer.name}-{perception_key(pairing, config)}"
+    key = perception_key(pairing, config)
+    folder = cache / "perception" / f"{pairing.model.name}-{pairing.renderer.name}-{key}"
     ready = folder / "ready.json"
     if ready.exists():  # written atomically after training: a trained entry needs no lock
         return _reuse(folder, log)
-    folder.mkdir(parents=True, exist_ok=True)
-    lock = FileLock(folder / "training.lock")
-    try:
-        lock.acquire(timeout=0)
-    except Timeout:
-        log(f"perception: another process is training the ensemble in {folder}; waiting for it")
-        lock.acquire()
-    try:
+    with contextlib.ExitStack() as held:
+        try:
+            held.enter_context(exclusive_lock(folder / TRAINING_LOCK, wait=False))
+        except LockHeld:
+            log(f"perception: another process is training the ensemble in {folder}; waiting for it")
+            held.enter_context(exclusive_lock(folder / TRAINING_LOCK))
         if ready.exists():
             return _reuse(folder, log)
+        if not (folder / ENTRY_FILE).exists():
+            atomic_write_json(folder / ENTRY_FILE, entry_description(pairing, key))
         log(f"perception: collecting simple-model data and training the ensemble in {folder}")
         data = collect_dataset(
             pairing.model, pairing.renderer, config.perception, folder / "data", config.perception_seed, progress=progress
@@ -114,8 +121,6 @@ def ensure_perception(
             ready, {"checkpoint": Path(checkpoint).relative_to(folder).as_posix(), "sha256": sha256_file(checkpoint)}
         )
         return Path(checkpoint)
-    finally:
-        lock.release()
 
 
 def _reuse(folder: Path, log: Callable[[str], None]) -> Path:

@@ -1,7 +1,12 @@
-"""Files lvspc writes and reads back, in formats whose loading can never run code.
+"""Files lvspc writes and reads back: written without following links, in formats whose loading can never run code.
 
 Caches and run directories travel between people and machines (a lab's shared disk, a downloaded run), so
-nothing read from them may be a pickle. :func:`save_tree` / :func:`load_tree` store a nested structure of
+nothing written into them may follow a link someone else left there (it would overwrite the file it points
+to), and nothing read from them may be a pickle. Every write goes through one of three helpers:
+:func:`atomic_write_bytes` (whole files: a fresh temporary file in the same folder, renamed onto the name),
+:func:`append_file` (JSON-lines logs) and :func:`exclusive_lock` (run and cache locks); each opens with
+``O_NOFOLLOW`` inside a folder opened the same way, and a link there is a :class:`LinkError` naming it.
+ :func:`save_tree` / :func:`load_tree` store a nested structure of
 dicts, lists, tuples, torch tensors, numpy arrays and plain scalars as ONE safetensors file: every tensor and
 array is a safetensors entry, and the structure around them is JSON in the file's metadata header.
 
@@ -24,14 +29,21 @@ import hashlib
 import json
 import math
 import os
-import tempfile
+import re
+import secrets
+import stat
 from collections import OrderedDict
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 import torch
+
+try:  # POSIX; elsewhere locks are not taken
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None  # type: ignore[assignment]
 
 FORMAT = "lvspc-tree"
 VERSION = 1
@@ -45,44 +57,171 @@ class ArtifactError(ValueError):
     its checksum. The message names the file and what to do about it."""
 
 
-# --------------------------------------------------------------------------------------------- atomic files
+# --------------------------------------------------------------------------------------------- writes
+
+_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
+_DIRECTORY = getattr(os, "O_DIRECTORY", 0)
+_CLOEXEC = getattr(os, "O_CLOEXEC", 0)
+#: What a lock file may hold: nothing, or the note of its last holder (anything else is not lvspc's).
+_HOLDER_NOTE = re.compile(rb"(pid \d+)?\s*")
 
 
-def _file_mode() -> int:
-    """The mode ``open()`` would give a new file (mkstemp's is 0600: results must be readable by others)."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
+class LinkError(ArtifactError):
+    """lvspc was about to write where a symbolic link (or a second hard link) stands: following it could
+    overwrite any file the user can write, so the write is refused and nothing is changed."""
 
 
-_MODE = _file_mode()
+def _link_error(path: Path) -> LinkError:
+    return LinkError(
+        f"{path} is a symbolic link; lvspc never writes through a link (it could overwrite the file it points to): "
+        "remove the link, or choose another folder"
+    )
 
 
 @contextlib.contextmanager
-def atomic_path(path: Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; when the block ends, fsync it and rename it onto ``path``.
-
-    A kill at any moment leaves either the old file or the new one, never a torn one (the temporary file,
-    ``.NAME.*.tmp``, is removed on error and swept by the run directory on resume).
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
+def _folder(path: Path) -> Iterator[int]:
+    """A descriptor of ``path``'s folder (created if missing), opened without following a link there, so that
+    every name used below it stays in that folder."""
+    folder = path.parent
+    folder.mkdir(parents=True, exist_ok=True)
     try:
-        yield Path(tmp)
-        with open(tmp, "rb+") as fh:
-            os.fchmod(fh.fileno(), _MODE)
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        fd = os.open(folder, os.O_RDONLY | _DIRECTORY | _NOFOLLOW | _CLOEXEC)
+    except OSError:
+        if folder.is_symlink():
+            raise _link_error(folder) from None
         raise
+    try:
+        yield fd
+    finally:
+        os.close(fd)
+
+
+def _open_in(folder: int, path: Path, flags: int) -> int:
+    """``os.open`` of ``path.name`` in ``folder`` that never follows a link and refuses a hard-linked file."""
+    try:
+        fd = os.open(path.name, flags | _NOFOLLOW | _CLOEXEC | os.O_NONBLOCK, 0o666, dir_fd=folder)  # a FIFO never blocks
+    except OSError:
+        if os.path.islink(path):
+            raise _link_error(path) from None
+        raise
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode) or info.st_nlink > 1:
+        os.close(fd)
+        what = "is not a regular file" if not stat.S_ISREG(info.st_mode) else "has another hard link"
+        raise LinkError(f"{path} {what}; lvspc writes only files of its own there: remove it, or choose another folder")
+    return fd
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(data)
+    """Write ``data`` to ``path`` through a fresh temporary file in the same folder, fsynced and renamed onto it.
+
+    A kill at any moment leaves either the old file or the new one, never a torn one (the temporary file,
+    ``.NAME.*.tmp``, is removed on error and swept by the run directory on resume). A link at ``path`` or as
+    its folder is a :class:`LinkError`: the rename would replace the link, but a link there means someone
+    else chose where lvspc writes.
+    """
+    path = Path(path)
+    with _folder(path) as folder:
+        try:
+            if stat.S_ISLNK(os.lstat(path.name, dir_fd=folder).st_mode):
+                raise _link_error(path)
+        except FileNotFoundError:
+            pass
+        tmp = f".{path.name}.{secrets.token_hex(6)}.tmp"
+        fd = _open_in(folder, path.with_name(tmp), os.O_WRONLY | os.O_CREAT | os.O_EXCL)
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, path.name, src_dir_fd=folder, dst_dir_fd=folder)
+        except BaseException:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp, dir_fd=folder)
+            raise
+
+
+def append_file(path: Path) -> TextIO:
+    """``path`` opened for appending text, line-buffered (created if missing); a link there is a :class:`LinkError`."""
+    path = Path(path)
+    with _folder(path) as folder:
+        fd = _open_in(folder, path, os.O_WRONLY | os.O_APPEND | os.O_CREAT)
+    return os.fdopen(fd, "a", buffering=1, encoding="utf-8")
+
+
+class LockHeld(RuntimeError):
+    """Another live process holds the lock; ``holder`` is its note (e.g. ``pid 123``), or empty."""
+
+    def __init__(self, path: Path, holder: str) -> None:
+        super().__init__(f"{path} is held by {holder or 'another process'}")
+        self.holder = holder
+
+
+@contextlib.contextmanager
+def exclusive_lock(path: Path, wait: bool = True) -> Iterator[None]:
+    """Hold an exclusive ``flock`` on ``path`` for the block, and note this process's pid in it.
+
+    The file is opened ``O_CREAT | O_NOFOLLOW`` and never truncated on open; its content is replaced only once
+    the lock is held and only when it is empty or a holder note, so a link, a hard link or a foreign file in
+    its place is refused (:class:`LinkError`) and left as it was. With ``wait=False`` a held lock raises
+    :class:`LockHeld` at once. The kernel drops the lock when its holder dies: a SIGKILL leaves no stale lock.
+    """
+    path = Path(path)
+    with _folder(path) as folder:
+        fd = _open_in(folder, path, os.O_RDWR | os.O_CREAT)
+    try:
+        if fcntl is not None:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+            except BlockingIOError:
+                raise LockHeld(path, os.pread(fd, 64, 0).decode(errors="replace").strip()) from None
+        if not _HOLDER_NOTE.fullmatch(os.pread(fd, 65, 0)):
+            raise LinkError(f"{path} is not an lvspc lock file (it holds other data); remove it, or choose another folder")
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()}".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the flock
+
+
+#: The file lvspc writes first into every folder it makes for an output (a run, a sweep, a trained ensemble).
+OWNER_MARKER = ".lvspc"
+
+
+class ForeignFolderError(ArtifactError):
+    """An output folder holds files lvspc did not make there; writing into it could replace them."""
+
+
+def own_folder(folder: Path, kind: str, made_before_marker: tuple[str, ...] = ()) -> None:
+    """Make ``folder`` an lvspc ``kind`` folder, or refuse one that holds someone else's files.
+
+    A missing or empty folder gets the marker (:data:`OWNER_MARKER`, naming ``kind``) before anything else;
+    an existing one must hold the marker of the same kind, or one of ``made_before_marker`` (what a ``kind``
+    folder of an older lvspc, which wrote no marker, always holds), which then gets the marker too. A link
+    in it is a :class:`LinkError` before anything is written: the work is refused up front, not halfway.
+    """
+    folder = Path(folder)
+    marker = folder / OWNER_MARKER
+    if folder.is_symlink():
+        raise _link_error(folder)
+    if folder.is_dir():
+        link = next((p for p in sorted(folder.iterdir()) if p.is_symlink()), None)
+        if link is not None:
+            raise _link_error(link)
+    if marker.is_file():
+        try:
+            found = json.loads(marker.read_text()).get("kind")
+        except (ValueError, AttributeError):
+            found = None
+        if found != kind:
+            raise ForeignFolderError(f"{folder} holds an lvspc {found or 'folder of unknown kind'}, not a {kind}; choose another --out")
+        return
+    if folder.is_dir() and any(folder.iterdir()) and not any((folder / name).is_file() for name in made_before_marker):
+        raise ForeignFolderError(
+            f"{folder} is not empty and was not made by lvspc (no {OWNER_MARKER} file): writing there could replace "
+            "its files; choose another --out, or empty it first"
+        )
+    atomic_write_bytes(marker, (json.dumps({"kind": kind}) + "\n").encode())
 
 
 def sha256_file(path: Path) -> str:
@@ -200,13 +339,12 @@ def _decode(node: Any, tensors: dict[str, torch.Tensor]) -> Any:
 
 def save_tree(path: Path, tree: Any) -> Path:
     """Write ``tree`` to ``path`` atomically as a safetensors file (see the module docstring)."""
-    from safetensors.torch import save_file
+    from safetensors.torch import save
 
     encoder = _Encoder()
     structure = encoder.encode(tree, "tree")
     metadata = {_FORMAT_KEY: f"{FORMAT}/{VERSION}", _TREE_KEY: json.dumps(structure, separators=(",", ":"))}
-    with atomic_path(path) as tmp:
-        save_file(encoder.tensors, tmp, metadata=metadata)
+    atomic_write_bytes(path, save(encoder.tensors, metadata=metadata))
     return Path(path)
 
 

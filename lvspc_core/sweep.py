@@ -51,6 +51,7 @@ from lvspc_core.config import (
     resolve_config,
 )
 from lvspc_core.results import RunBusyError, RunDirectory, atomic_write_json
+from lvspc_core.safe_io import append_file, own_folder
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from lvspc_core.baseline import BaselineRunConfig
@@ -358,9 +359,8 @@ def execute_run(
     if threads is not None:
         torch.set_num_threads(threads)
     registry = _load_registry(registry_factory)
-    log = Path(out) / "run.log"
-    log.parent.mkdir(parents=True, exist_ok=True)
-    with open(log, "a", buffering=1) as fh, contextlib.redirect_stdout(fh), contextlib.redirect_stderr(fh):
+    RunDirectory(Path(out)).claim()
+    with append_file(Path(out) / "run.log") as fh, contextlib.redirect_stdout(fh), contextlib.redirect_stderr(fh):
         print(f"--- {'resuming' if resume else 'starting'} (pid {os.getpid()}, {threads or torch.get_num_threads()} threads)")
         baseline = is_baseline_config(config)
         planned = (BaselineRunConfig if baseline else RunConfig).model_validate(dict(config))
@@ -455,7 +455,7 @@ def run_sweep(
     and raises ``KeyboardInterrupt`` after ``sweep.json`` records what finished. Run the same command to continue.
     """
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    own_folder(out, "sweep", made_before_marker=(SWEEP_FILE,))
     registry = _load_registry(registry_factory) if _baseline_variants(spec) else None
     runs = plan(spec, out, registry)
     statuses = {r.out: run_status(r) for r in runs}

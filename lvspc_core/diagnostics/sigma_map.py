@@ -14,10 +14,13 @@ band where an env applies a force the model lacks) and the median of each inside
 from __future__ import annotations
 
 import argparse
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from lvspc_core.safe_io import atomic_write_bytes
 
 DESCRIPTION = "the run's GP σᶻ over a plane of two state entries (observed vs unobserved entries), with a box drawn"
 
@@ -116,7 +119,9 @@ def run(args: argparse.Namespace) -> int:
             print(f"| {r.label} | {cells[0]} | {cells[1]} |")
     fig.tight_layout()
     out = args.out or finished[0].path / "sigma-map.png"
-    fig.savefig(out, dpi=110)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=110)
     plt.close(fig)
+    atomic_write_bytes(Path(out), buffer.getvalue())
     print(f"figure: {out}")
     return 0

@@ -16,7 +16,6 @@ import importlib.metadata as md
 import io
 import json
 import math
-import os
 import zipfile
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
@@ -27,7 +26,7 @@ import numpy as np
 import torch
 
 from lvspc_core.config import PerceptionConfig
-from lvspc_core.safe_io import contained
+from lvspc_core.safe_io import atomic_write_bytes, contained
 from lvspc_core.specs import ImageSpec, RendererSpec, SimpleModel
 from lvspc_core.symbolic import SymbolicDynamics
 
@@ -79,18 +78,11 @@ def write_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
             info.compress_type = zipfile.ZIP_DEFLATED
             with zf.open(info, "w", force_zip64=True) as fh:
                 np.lib.format.write_array(fh, np.ascontiguousarray(arr), allow_pickle=False)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(buf.getvalue())
-        fh.flush()
-        os.fsync(fh.fileno())
-    tmp.replace(path)
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def _write_json(path: Path, data: Mapping[str, Any]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-    tmp.replace(path)
+    atomic_write_bytes(path, (json.dumps(data, indent=2, sort_keys=True) + "\n").encode())
 
 
 def quantize(images: np.ndarray, spec: ImageSpec) -> np.ndarray:

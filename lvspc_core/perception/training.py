@@ -46,7 +46,7 @@ from lvspc_core.perception.ensemble import (
     stack_members,
     unstack_members,
 )
-from lvspc_core.safe_io import sha256_file
+from lvspc_core.safe_io import append_file, atomic_write_bytes, sha256_file
 from lvspc_core.specs import ImageSpec, SimpleModel
 
 CHECKPOINT = "ensemble.safetensors"
@@ -256,7 +256,7 @@ def _train(
     train_seconds, trained_images = 0.0, 0
     bar = _bar(progress, total=cfg.epochs * n_train, desc=f"train {arch.members} members ({backend})")
     epoch_log = out / EPOCH_LOG
-    epoch_log.write_text("")
+    atomic_write_bytes(epoch_log, b"")
     for epoch in range(1, cfg.epochs + 1):
         tick = time.perf_counter()
         losses = []
@@ -274,7 +274,7 @@ def _train(
         ev = evaluate(current, dataset, val_mask, normaliser, device)
         _check_loss(ev.member_nll, "validation NLL", epoch, cfg)
         history.append({"epoch": epoch, "train_nll": float(np.mean(losses)), "val_member_nll": ev.member_nll})
-        with epoch_log.open("a") as log:
+        with append_file(epoch_log) as log:
             log.write(json.dumps({**history[-1], "train_seconds": train_seconds}) + "\n")
         if ev.member_nll < best_nll:
             best_nll, best_epoch = ev.member_nll, epoch
@@ -327,9 +327,7 @@ def _train(
             "training": {k: report[k] for k in ("seed", "backend", "epochs", "best_epoch", "val_rmse", "val_nll")},
         },
     )
-    tmp = out / (METRICS + ".tmp")
-    tmp.write_text(json.dumps(report, indent=2) + "\n")
-    tmp.replace(out / METRICS)
+    atomic_write_bytes(out / METRICS, (json.dumps(report, indent=2) + "\n").encode())
     return checkpoint
 
 

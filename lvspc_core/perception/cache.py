@@ -1,0 +1,146 @@
+"""The trained-ensemble cache on disk: what the code behind an entry is, and listing and clearing entries.
+
+An entry is ``CACHE/perception/MODEL-RENDERER-KEY/`` (the key: :func:`lvspc_core.runner.perception_key`),
+holding ``entry.json`` (what it is for, written first), ``data/``, the checkpoint and ``ready.json`` once
+trained. The key covers the *source* of the packages that make the data (the simple model's and the
+renderer's), not only their versions: an edited renderer in an editable install keeps its version number,
+and must still get a new ensemble.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import importlib.util
+import json
+import os
+import shutil
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from lvspc_core.safe_io import exclusive_lock
+from lvspc_core.specs import LazyFactory, Pairing
+
+ENTRY_FILE = "entry.json"
+READY_FILE = "ready.json"
+TRAINING_LOCK = "training.lock"
+
+
+def default_cache_dir() -> Path:
+    """``$LVSPC_CACHE``, else ``~/.cache/lvspc`` (a run's ``cache_dir`` setting overrides both)."""
+    return Path(os.environ.get("LVSPC_CACHE", Path.home() / ".cache" / "lvspc"))
+
+
+# --------------------------------------------------------------------------------------------- source digest
+
+
+def _module_of(obj: Any) -> str | None:
+    """The module a factory or function comes from (a ``"module:attr"`` string names it without importing)."""
+    if isinstance(obj, LazyFactory):
+        return obj.target.partition(":")[0]
+    if isinstance(obj, str):
+        return obj.partition(":")[0]
+    found = getattr(obj, "__module__", None) or getattr(getattr(obj, "func", None), "__module__", None)
+    return found if isinstance(found, str) else None
+
+
+def _package_files(top: str) -> list[tuple[str, Path]]:
+    """Every file of the top-level package ``top`` (sources and data such as meshes; no bytecode), by its
+    name inside the package; a single-module ``top`` is its one file."""
+    spec = importlib.util.find_spec(top)
+    if spec is None:
+        return []
+    if not spec.submodule_search_locations:
+        return [(Path(spec.origin).name, Path(spec.origin))] if spec.origin else []
+    files = []
+    for root in map(Path, spec.submodule_search_locations):
+        files += [
+            (f"{top}/{p.relative_to(root).as_posix()}", p)
+            for p in root.rglob("*")
+            if p.is_file() and "__pycache__" not in p.parts and p.suffix != ".pyc"
+        ]
+    return sorted(files)
+
+
+def data_modules(pairing: Pairing) -> list[str]:
+    """The modules whose code makes the training data: the renderer's factory and the model's functions."""
+    model = pairing.model
+    sources: Iterable[Callable[..., Any] | str] = (
+        pairing.renderer.factory, model.dynamics, model.sample_states, model.sample_rollout_inputs,
+    )
+    return sorted({m for m in map(_module_of, sources) if m is not None})
+
+
+def source_digest(modules: Iterable[str]) -> str:
+    """sha256 over the files of the top-level packages of ``modules`` (their paths relative to the package
+    and their bytes), so that any edit to the code that makes the data changes it."""
+    digest = hashlib.sha256()
+    for top in sorted({m.partition(".")[0] for m in modules}):
+        for name, path in _package_files(top):
+            digest.update(f"{name}\0".encode())
+            digest.update(hashlib.sha256(path.read_bytes()).digest())
+    return digest.hexdigest()
+
+
+# --------------------------------------------------------------------------------------------- entries
+
+
+@dataclass(frozen=True)
+class CacheEntry:
+    """One folder of the cache, as ``lvspc cache list`` shows it."""
+
+    path: Path
+    key: str
+    model: str
+    env: str
+    size_bytes: int
+    ready: bool
+    created: str
+
+
+def entry_description(pairing: Pairing, key: str) -> dict[str, str]:
+    """What ``entry.json`` records about an entry when it is made."""
+    created = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+    return {"key": key, "model": pairing.model.name, "renderer": pairing.renderer.name, "env": pairing.env.id, "created": created}
+
+
+def _size(folder: Path) -> int:
+    return sum(p.lstat().st_size for p in folder.rglob("*") if p.is_file() and not p.is_symlink())
+
+
+def _describe(folder: Path) -> CacheEntry:
+    try:
+        recorded = json.loads((folder / ENTRY_FILE).read_text())
+    except (OSError, ValueError):
+        recorded = {}  # an entry of an older lvspc, or one whose entry.json is damaged: its name still says enough
+    recorded = recorded if isinstance(recorded, dict) else {}
+    name_parts = folder.name.split("-")
+    created = recorded.get("created") or _dt.datetime.fromtimestamp(folder.lstat().st_mtime, _dt.UTC).isoformat(timespec="seconds")
+    return CacheEntry(
+        path=folder,
+        key=str(recorded.get("key") or name_parts[-1]),
+        model=str(recorded.get("model") or name_parts[0]),
+        env=str(recorded.get("env") or "?"),
+        size_bytes=0 if folder.is_symlink() else _size(folder),
+        ready=(folder / READY_FILE).is_file() and not folder.is_symlink(),
+        created=str(created),
+    )
+
+
+def list_entries(cache: Path) -> list[CacheEntry]:
+    """Every entry under ``cache/perception``, oldest first."""
+    root = Path(cache) / "perception"
+    folders = sorted(p for p in root.iterdir() if p.is_dir() or p.is_symlink()) if root.is_dir() else []
+    return sorted((_describe(f) for f in folders), key=lambda e: (e.created, e.path.name))
+
+
+def remove_entry(entry: CacheEntry) -> None:
+    """Delete an entry's folder; :class:`~lvspc_core.safe_io.LockHeld` while a process is training it. A link
+    standing as an entry is removed itself, never what it points to."""
+    if entry.path.is_symlink():
+        entry.path.unlink()
+        return
+    with exclusive_lock(entry.path / TRAINING_LOCK, wait=False):
+        shutil.rmtree(entry.path)
