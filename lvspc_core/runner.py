@@ -101,8 +101,7 @@ def ensure_perception(
             held.enter_context(exclusive_lock(folder / TRAINING_LOCK))
         if ready.exists():
             return _reuse(folder, log)
-        if not (folder / ENTRY_FILE).exists():
-            atomic_write_json(folder / ENTRY_FILE, entry_description(pairing, key))
+        atomic_write_json(folder / ENTRY_FILE, entry_description(pairing, key))
         log(f"perception: collecting simple-model data and training the ensemble in {folder}")
         data = collect_dataset(
             pairing.model, pairing.renderer, config.perception, folder / "data", config.perception_seed, progress=progress

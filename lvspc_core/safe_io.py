@@ -195,8 +195,9 @@ class ForeignFolderError(ArtifactError):
 def own_folder(folder: Path, kind: str, made_before_marker: tuple[str, ...] = ()) -> None:
     """Make ``folder`` an lvspc ``kind`` folder, or refuse one that holds someone else's files.
 
-    A missing or empty folder gets the marker (:data:`OWNER_MARKER`, naming ``kind``) before anything else;
-    an existing one must hold the marker of the same kind, or one of ``made_before_marker`` (what a ``kind``
+    A missing folder, or one that holds only folders lvspc made (``--out runs/q`` after ``lvspc collect --out
+    runs/q/data``), gets the marker (:data:`OWNER_MARKER`, naming ``kind``) before anything else; any other
+    existing one must hold the marker of the same kind, or one of ``made_before_marker`` (what a ``kind``
     folder of an older lvspc, which wrote no marker, always holds), which then gets the marker too. A link
     in it is a :class:`LinkError` before anything is written: the work is refused up front, not halfway.
     """
@@ -216,7 +217,8 @@ def own_folder(folder: Path, kind: str, made_before_marker: tuple[str, ...] = ()
         if found != kind:
             raise ForeignFolderError(f"{folder} holds an lvspc {found or 'folder of unknown kind'}, not a {kind}; choose another --out")
         return
-    if folder.is_dir() and any(folder.iterdir()) and not any((folder / name).is_file() for name in made_before_marker):
+    foreign = [p for p in folder.iterdir() if not (p / OWNER_MARKER).is_file()] if folder.is_dir() else []
+    if foreign and not any((folder / name).is_file() for name in made_before_marker):
         raise ForeignFolderError(
             f"{folder} is not empty and was not made by lvspc (no {OWNER_MARKER} file): writing there could replace "
             "its files; choose another --out, or empty it first"

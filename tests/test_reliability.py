@@ -268,3 +268,148 @@ def test_out_of_range_record_episodes_and_string_numbers_are_errors(cache: Path,
     from lvspc_core.config import resolve_config
 
     assert resolve_config(file=toml).perception.conv_channels == (4, 4, 8, 8)
+
+
+# ------------------------------------------------------------------------------ 6. nothing shared can overwrite a file
+
+
+@pytest.fixture
+def victim(tmp_path: Path) -> Path:
+    """A file of the user's that a planted link points to: it must never change."""
+    path = tmp_path / "mine" / "precious.txt"
+    path.parent.mkdir()
+    path.write_text("precious\n")
+    return path
+
+
+def plant_link(path: Path, victim: Path) -> None:
+    """Replace ``path`` by a link to ``victim``, which gets ``path``'s content (so reading through it still works)."""
+    victim.write_bytes(path.read_bytes() if path.exists() else b"")
+    path.unlink(missing_ok=True)
+    path.symlink_to(victim)
+
+
+@pytest.mark.parametrize("name", [".lock", "metrics.jsonl", "config.json"])
+def test_a_link_in_a_run_is_refused_by_name_and_its_target_is_unchanged(
+    cache: Path, tmp_path: Path, victim: Path, name: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "runs" / "a"
+    assert cli.main(["run", *toy_args(cache, out)]) == 0
+    capsys.readouterr()
+    plant_link(out / name, victim)
+    before = victim.read_bytes()
+    fails(capsys, ["run", "--resume", str(out), "--episodes", "3", "--no-progress"], f"{out / name} is a symbolic link")
+    assert victim.read_bytes() == before
+    assert len(read_lines(out / "metrics.jsonl")) == 1  # nothing ran
+
+
+@pytest.mark.parametrize("name", ["training.jsonl", "perception.json", "entry.json"])
+def test_a_link_in_a_cache_entry_is_refused_by_name_and_its_target_is_unchanged(
+    own_cache: Path, tmp_path: Path, victim: Path, name: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = entry(own_cache)
+    (folder / "ready.json").unlink()  # an entry still to train (or retrain)
+    if name == "entry.json":
+        (folder / name).unlink()
+    plant_link(folder / name, victim)
+    before = victim.read_bytes()
+    fails(capsys, ["run", *toy_args(own_cache, tmp_path / "run")], f"{folder / name} is a symbolic link")
+    assert victim.read_bytes() == before and not (folder / "ready.json").exists()
+
+
+def test_a_link_where_a_temporary_file_used_to_go_is_never_touched(own_cache: Path, tmp_path: Path, victim: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    folder = entry(own_cache)
+    (folder / "ready.json").unlink()
+    (folder / "perception.json.tmp").symlink_to(victim)  # the fixed temporary name of an older lvspc
+    assert cli.main(["run", *toy_args(own_cache, tmp_path / "run")]) == 0
+    capsys.readouterr()
+    assert victim.read_text() == "precious\n" and (folder / "ready.json").is_file()
+
+
+def test_out_over_a_folder_lvspc_did_not_make_is_refused_and_its_files_kept(cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    proj = tmp_path / "proj"
+    proj.mkdir()
+    (proj / "config.json").write_text('{"mine": 1}\n')
+    (proj / "summary.json").write_text('{"mine": 2}\n')
+    fails(capsys, ["run", *toy_args(cache, proj)], f"{proj} is not empty and was not made by lvspc", "another --out")
+    fails(capsys, ["train", *toy_args(cache, proj)], f"{proj} is not empty and was not made by lvspc")
+    assert sorted(p.name for p in proj.iterdir()) == ["config.json", "summary.json"]
+    assert (proj / "config.json").read_text() == '{"mine": 1}\n' and (proj / "summary.json").read_text() == '{"mine": 2}\n'
+
+
+def test_a_run_made_before_the_marker_is_recognised_by_its_state_and_resumes(cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "run"
+    assert cli.main(["run", *toy_args(cache, out)]) == 0
+    (out / ".lvspc").unlink()
+    assert cli.main(["run", "--resume", str(out), "--episodes", "2", "--no-progress"]) == 0
+    capsys.readouterr()
+    assert [m["episode"] for m in read_lines(out / "metrics.jsonl")] == [1, 2] and (out / ".lvspc").is_file()
+
+
+def test_train_out_replaces_an_ensemble_only_with_force(cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "perception"
+    assert cli.main(["train", *toy_args(cache, out)]) == 0
+    checkpoint = out / training.CHECKPOINT
+    first = checkpoint.stat().st_ino
+    fails(capsys, ["train", *toy_args(cache, out)], f"{checkpoint} exists", "--force")
+    assert checkpoint.stat().st_ino == first
+    assert cli.main(["train", *toy_args(cache, out), "--force"]) == 0
+    assert checkpoint.stat().st_ino != first  # a new file, renamed onto the old one
+
+
+def test_an_edited_renderer_changes_the_cache_key(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from lvspc_core.runner import perception_key
+
+    package = tmp_path / "src" / "edited_renderer"
+    package.mkdir(parents=True)
+    (package / "__init__.py").write_text("")
+    draw = package / "draw.py"
+    draw.write_text("from lvspc_core.testing.toys import ToyDotRenderer\n\n\nclass Renderer(ToyDotRenderer):\n    pass\n")
+    monkeypatch.syspath_prepend(str(tmp_path / "src"))
+    config = toy_config(tmp_path / "cache")
+    pairing = toy_registry().pairing(config.model, config.env)
+    edited = dataclasses.replace(pairing, renderer=dataclasses.replace(pairing.renderer, factory="edited_renderer.draw:Renderer"))
+    key = perception_key(edited, config)
+    assert key != perception_key(pairing, config)
+    original = draw.read_text()
+    draw.write_text(original.replace("pass", "scale = 2.0"))  # same version, new code
+    assert perception_key(edited, config) != key
+    draw.write_text(original)
+    assert perception_key(edited, config) == key  # the content counts, not the time it was written
+    (package / "__pycache__").mkdir()
+    (package / "__pycache__" / "draw.cpython-311.pyc").write_bytes(b"bytecode")
+    assert perception_key(edited, config) == key
+    (package / "scene.xml").write_text("<mujoco/>")  # a data file the renderer may load
+    assert perception_key(edited, config) != key
+
+
+def test_cache_list_and_clear(own_cache: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    from lvspc_core.safe_io import exclusive_lock
+
+    ready = entry(own_cache)
+    key = ready.name.rsplit("-", 1)[1]
+    pending = ready.with_name(ready.name[: -len(key)] + "0123456789abcdef")
+    shutil.copytree(ready, pending)
+    (pending / "ready.json").unlink()
+    (pending / "entry.json").unlink()  # as an entry of an older lvspc: its name still gives key and model
+    monkeypatch.setenv("LVSPC_CACHE", str(own_cache))
+    assert cli.main(["cache", "list"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].split() == ["KEY", "MODEL", "ENV", "SIZE", "STATE", "CREATED"] and len(lines) == 3
+    rows = {line.split()[0]: line.split() for line in lines[1:]}
+    env = toy_registry().env(TOY_RUN["env"]).id
+    size = sum(p.stat().st_size for p in ready.rglob("*") if p.is_file())
+    assert rows[key][1:3] == [TOY_RUN["model"], env] and rows[key][5] == "ready"
+    assert " ".join(rows[key][3:5]) == cli._size(size)
+    assert rows["0123456789abcdef"][1:3] == [TOY_RUN["model"], "?"] and rows["0123456789abcdef"][5:7] == ["not", "ready"]
+
+    fails(capsys, ["cache", "clear", "feedface"], "no cache entry 'feedface'", "lvspc cache list")
+    assert cli.main(["cache", "clear", key]) == 0
+    assert capsys.readouterr().out.startswith(f"removed {ready} (") and not ready.exists() and pending.exists()
+    with exclusive_lock(pending / "training.lock"):  # another process training it
+        assert cli.main(["cache", "clear"]) == 1
+        assert "kept" in capsys.readouterr().err and pending.exists()
+    assert cli.main(["cache", "clear", "--cache-dir", str(own_cache)]) == 0
+    assert capsys.readouterr().out.startswith(f"removed {pending} (") and not pending.exists()
+    assert cli.main(["cache", "list"]) == 0
+    assert "(no entries" in capsys.readouterr().out

@@ -126,6 +126,16 @@ def test_an_output_folder_is_owned_only_when_lvspc_made_it(tmp_path: Path) -> No
     own_folder(empty, "run")
     assert (empty / OWNER_MARKER).is_file()
 
+    parent = tmp_path / "q"
+    own_folder(parent / "data", "dataset")
+    own_folder(parent, "ensemble")  # holding only a folder lvspc made
+    assert (parent / OWNER_MARKER).is_file()
+    mixed = tmp_path / "mixed"
+    own_folder(mixed / "data", "dataset")
+    (mixed / "notes").mkdir()  # one of the user's beside it
+    with pytest.raises(ForeignFolderError, match="not made by lvspc"):
+        own_folder(mixed, "ensemble")
+
     foreign = tmp_path / "proj"
     foreign.mkdir()
     (foreign / "config.json").write_text("mine")

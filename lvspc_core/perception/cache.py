@@ -101,7 +101,7 @@ class CacheEntry:
 
 
 def entry_description(pairing: Pairing, key: str) -> dict[str, str]:
-    """What ``entry.json`` records about an entry when it is made."""
+    """What ``entry.json`` records about an entry when its training starts."""
     created = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
     return {"key": key, "model": pairing.model.name, "renderer": pairing.renderer.name, "env": pairing.env.id, "created": created}
 
