@@ -17,8 +17,8 @@ Layout of ``OUT/``::
     run.log            progress lines of a run executed by ``lvspc sweep`` (appended on every resume)
 
 Every file is replaced atomically (write to a temporary file in the same folder, fsync, rename; never through
-a link, lvspc_core/safe_io.py), and the
-JSON-lines files are rewritten from the in-memory record on resume so each episode appears exactly once.
+a link, lvspc_core/safe_io.py), and the JSON-lines files are rewritten from the in-memory record on resume so
+each episode appears exactly once.
 With the same seed on the same machine (CPU), ``metrics.jsonl`` and ``evaluations.jsonl`` are identical
 byte for byte: every wall-clock figure lives in ``timings.jsonl`` and ``summary.json`` instead.
 """

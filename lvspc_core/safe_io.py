@@ -6,9 +6,11 @@ to), and nothing read from them may be a pickle. Every write goes through one of
 :func:`atomic_write_bytes` (whole files: a fresh temporary file in the same folder, renamed onto the name),
 :func:`append_file` (JSON-lines logs) and :func:`exclusive_lock` (run and cache locks); each opens with
 ``O_NOFOLLOW`` inside a folder opened the same way, and a link there is a :class:`LinkError` naming it.
- :func:`save_tree` / :func:`load_tree` store a nested structure of
-dicts, lists, tuples, torch tensors, numpy arrays and plain scalars as ONE safetensors file: every tensor and
-array is a safetensors entry, and the structure around them is JSON in the file's metadata header.
+:func:`own_folder` decides which existing folders an output may go into (those lvspc marked as its own).
+
+:func:`save_tree` / :func:`load_tree` store a nested structure of dicts, lists, tuples, torch tensors, numpy
+arrays and plain scalars as ONE safetensors file: every tensor and array is a safetensors entry, and the
+structure around them is JSON in the file's metadata header.
 
 Why safetensors rather than ``.npz`` + JSON: its loader only parses a size-checked JSON header and copies raw
 bytes (offsets are validated, nothing is evaluated), it keeps torch dtypes numpy lacks (bfloat16, float8), it
@@ -192,11 +194,18 @@ class ForeignFolderError(ArtifactError):
     """An output folder holds files lvspc did not make there; writing into it could replace them."""
 
 
+def _made_by_lvspc(path: Path) -> bool:
+    """A folder lvspc marked, or one holding nothing but such folders (a sweep's ``OUT/<variant>/``)."""
+    if not path.is_dir() or path.is_symlink():
+        return False
+    return (path / OWNER_MARKER).is_file() or all(_made_by_lvspc(p) for p in path.iterdir())
+
+
 def own_folder(folder: Path, kind: str, made_before_marker: tuple[str, ...] = ()) -> None:
     """Make ``folder`` an lvspc ``kind`` folder, or refuse one that holds someone else's files.
 
     A missing folder, or one that holds only folders lvspc made (``--out runs/q`` after ``lvspc collect --out
-    runs/q/data``), gets the marker (:data:`OWNER_MARKER`, naming ``kind``) before anything else; any other
+    runs/q/data``; a sweep over runs made at ``OUT/<variant>/seed-<s>``), gets the marker (:data:`OWNER_MARKER`, naming ``kind``) before anything else; any other
     existing one must hold the marker of the same kind, or one of ``made_before_marker`` (what a ``kind``
     folder of an older lvspc, which wrote no marker, always holds), which then gets the marker too. A link
     in it is a :class:`LinkError` before anything is written: the work is refused up front, not halfway.
@@ -217,7 +226,7 @@ def own_folder(folder: Path, kind: str, made_before_marker: tuple[str, ...] = ()
         if found != kind:
             raise ForeignFolderError(f"{folder} holds an lvspc {found or 'folder of unknown kind'}, not a {kind}; choose another --out")
         return
-    foreign = [p for p in folder.iterdir() if not (p / OWNER_MARKER).is_file()] if folder.is_dir() else []
+    foreign = [p for p in folder.iterdir() if not _made_by_lvspc(p)] if folder.is_dir() else []
     if foreign and not any((folder / name).is_file() for name in made_before_marker):
         raise ForeignFolderError(
             f"{folder} is not empty and was not made by lvspc (no {OWNER_MARKER} file): writing there could replace "

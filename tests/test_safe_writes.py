@@ -130,9 +130,14 @@ def test_an_output_folder_is_owned_only_when_lvspc_made_it(tmp_path: Path) -> No
     own_folder(parent / "data", "dataset")
     own_folder(parent, "ensemble")  # holding only a folder lvspc made
     assert (parent / OWNER_MARKER).is_file()
+    sweep = tmp_path / "sweep"
+    own_folder(sweep / "full" / "seed-0", "run")  # a run made where a sweep puts it, before the sweep
+    own_folder(sweep, "sweep")
+
     mixed = tmp_path / "mixed"
     own_folder(mixed / "data", "dataset")
-    (mixed / "notes").mkdir()  # one of the user's beside it
+    (mixed / "notes").mkdir()
+    (mixed / "notes" / "todo.txt").write_text("mine")  # one of the user's beside it
     with pytest.raises(ForeignFolderError, match="not made by lvspc"):
         own_folder(mixed, "ensemble")
 
