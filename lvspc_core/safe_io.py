@@ -64,6 +64,8 @@ class ArtifactError(ValueError):
 _NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
 _DIRECTORY = getattr(os, "O_DIRECTORY", 0)
 _CLOEXEC = getattr(os, "O_CLOEXEC", 0)
+#: The name of a temporary file of :func:`atomic_write_bytes`.
+_TEMPORARY = re.compile(r"\..+\.[0-9a-f]{12}\.tmp")
 #: What a lock file may hold: nothing, or the note of its last holder (anything else is not lvspc's).
 _HOLDER_NOTE = re.compile(rb"(pid \d+)?\s*")
 
@@ -129,7 +131,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
                 raise _link_error(path)
         except FileNotFoundError:
             pass
-        tmp = f".{path.name}.{secrets.token_hex(6)}.tmp"
+        tmp = f".{path.name}.{secrets.token_hex(6)}.tmp"  # as _TEMPORARY reads it
         fd = _open_in(folder, path.with_name(tmp), os.O_WRONLY | os.O_CREAT | os.O_EXCL)
         try:
             with os.fdopen(fd, "wb") as fh:
@@ -226,7 +228,8 @@ def own_folder(folder: Path, kind: str, made_before_marker: tuple[str, ...] = ()
         if found != kind:
             raise ForeignFolderError(f"{folder} holds an lvspc {found or 'folder of unknown kind'}, not a {kind}; choose another --out")
         return
-    foreign = [p for p in folder.iterdir() if not _made_by_lvspc(p)] if folder.is_dir() else []
+    # A temporary file is another lvspc process writing its marker into this folder at the same moment.
+    foreign = [p for p in folder.iterdir() if not (_made_by_lvspc(p) or _TEMPORARY.fullmatch(p.name))] if folder.is_dir() else []
     if foreign and not any((folder / name).is_file() for name in made_before_marker):
         raise ForeignFolderError(
             f"{folder} is not empty and was not made by lvspc (no {OWNER_MARKER} file): writing there could replace "

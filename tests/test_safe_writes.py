@@ -123,6 +123,7 @@ def test_an_output_folder_is_owned_only_when_lvspc_made_it(tmp_path: Path) -> No
 
     empty = tmp_path / "empty"
     empty.mkdir()
+    (empty / ".lvspc.0123456789ab.tmp").write_text("")  # another process writing the marker at this moment
     own_folder(empty, "run")
     assert (empty / OWNER_MARKER).is_file()
 
@@ -164,3 +165,13 @@ def test_an_owned_folder_with_a_link_in_it_is_refused_before_anything_is_written
     with pytest.raises(LinkError, match=f"{linked} is a symbolic link"):
         own_folder(linked, "run")
     assert sorted(p.name for p in victim.parent.iterdir()) == ["precious.txt"]
+
+
+def test_a_marker_being_written_by_another_process_is_not_a_foreign_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from lvspc_core import safe_io
+
+    renamed: list[str] = []
+    replace = os.replace
+    monkeypatch.setattr(os, "replace", lambda src, dst, **kw: (renamed.append(src), replace(src, dst, **kw))[1])
+    own_folder(tmp_path / "run", "run")
+    assert len(renamed) == 1 and safe_io._TEMPORARY.fullmatch(renamed[0]), renamed
