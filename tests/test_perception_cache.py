@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 import torch
-from filelock import FileLock
 
 from _toy_run import toy_config, toy_registry
 from lvspc_core import runner
+from lvspc_core.safe_io import exclusive_lock
 from lvspc_core.testing.toys import TOY_ENV, TOY_MODEL
 
 
@@ -71,15 +71,11 @@ def test_a_trained_entry_is_reused_while_another_process_holds_its_lock(tmp_path
     config = toy_config(tmp_path)
     first = runner.ensure_perception(pairing, config, torch.device("cpu"), False, lambda line: None)
     folder = next(p for p in first.parents if (p / "ready.json").exists())
-    lock = FileLock(folder / "training.lock")
-    lock.acquire()
-    try:
+    with exclusive_lock(folder / "training.lock"):
         logs: list[str] = []
         result: list[Path] = []
         worker = threading.Thread(target=lambda: result.append(runner.ensure_perception(pairing, config, torch.device("cpu"), False, logs.append)))
         worker.start()
         worker.join(timeout=60)
         assert not worker.is_alive(), "reuse waited for the training lock"
-    finally:
-        lock.release()
     assert result == [first] and logs == [f"perception: reusing {first}"]
