@@ -79,3 +79,15 @@ def test_a_trained_entry_is_reused_while_another_process_holds_its_lock(tmp_path
         worker.join(timeout=60)
         assert not worker.is_alive(), "reuse waited for the training lock"
     assert result == [first] and logs == [f"perception: reusing {first}"]
+
+
+def test_the_code_in_the_key_is_the_toy_plugins_module_through_partials_and_skips_modules_without_files() -> None:
+    import functools
+
+    from lvspc_core.perception.cache import data_modules, source_digest
+
+    pairing = toy_registry().pairing(TOY_MODEL, TOY_ENV)
+    wrapped = dataclasses.replace(pairing.model, sample_states=functools.partial(pairing.model.sample_states))
+    assert data_modules(pairing) == ["lvspc_core.testing.toys"]
+    assert data_modules(dataclasses.replace(pairing, model=wrapped)) == ["lvspc_core.testing.toys"]
+    assert source_digest(["builtins", "no_such_package"]) == source_digest([])  # no file to read

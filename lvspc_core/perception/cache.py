@@ -10,6 +10,7 @@ and must still get a new ensemble.
 from __future__ import annotations
 
 import datetime as _dt
+import functools
 import hashlib
 import importlib.util
 import json
@@ -37,23 +38,27 @@ def default_cache_dir() -> Path:
 
 
 def _module_of(obj: Any) -> str | None:
-    """The module a factory or function comes from (a ``"module:attr"`` string names it without importing)."""
+    """The module a factory or function comes from (a ``"module:attr"`` factory names it without importing)."""
     if isinstance(obj, LazyFactory):
         return obj.target.partition(":")[0]
-    if isinstance(obj, str):
-        return obj.partition(":")[0]
-    found = getattr(obj, "__module__", None) or getattr(getattr(obj, "func", None), "__module__", None)
+    while isinstance(obj, functools.partial):
+        obj = obj.func
+    found = getattr(obj, "__module__", None)
     return found if isinstance(found, str) else None
 
 
 def _package_files(top: str) -> list[tuple[str, Path]]:
     """Every file of the top-level package ``top`` (sources and data such as meshes; no bytecode), by its
     name inside the package; a single-module ``top`` is its one file."""
-    spec = importlib.util.find_spec(top)
+    try:
+        spec = importlib.util.find_spec(top)
+    except (ImportError, ValueError):  # e.g. __main__ of a script: no files to name
+        return []
     if spec is None:
         return []
-    if not spec.submodule_search_locations:
-        return [(Path(spec.origin).name, Path(spec.origin))] if spec.origin else []
+    if not spec.submodule_search_locations:  # a single module, or a built-in one (no file)
+        origin = Path(spec.origin) if spec.origin else None
+        return [(origin.name, origin)] if origin is not None and origin.is_file() else []
     files = []
     for root in map(Path, spec.submodule_search_locations):
         files += [
@@ -67,7 +72,7 @@ def _package_files(top: str) -> list[tuple[str, Path]]:
 def data_modules(pairing: Pairing) -> list[str]:
     """The modules whose code makes the training data: the renderer's factory and the model's functions."""
     model = pairing.model
-    sources: Iterable[Callable[..., Any] | str] = (
+    sources: Iterable[Callable[..., Any]] = (
         pairing.renderer.factory, model.dynamics, model.sample_states, model.sample_rollout_inputs,
     )
     return sorted({m for m in map(_module_of, sources) if m is not None})
