@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 import torch
-from filelock import FileLock
 
 from _toy_run import toy_config, toy_registry
 from lvspc_core import runner
+from lvspc_core.safe_io import exclusive_lock
 from lvspc_core.testing.toys import TOY_ENV, TOY_MODEL
 
 
@@ -71,15 +71,23 @@ def test_a_trained_entry_is_reused_while_another_process_holds_its_lock(tmp_path
     config = toy_config(tmp_path)
     first = runner.ensure_perception(pairing, config, torch.device("cpu"), False, lambda line: None)
     folder = next(p for p in first.parents if (p / "ready.json").exists())
-    lock = FileLock(folder / "training.lock")
-    lock.acquire()
-    try:
+    with exclusive_lock(folder / "training.lock"):
         logs: list[str] = []
         result: list[Path] = []
         worker = threading.Thread(target=lambda: result.append(runner.ensure_perception(pairing, config, torch.device("cpu"), False, logs.append)))
         worker.start()
         worker.join(timeout=60)
         assert not worker.is_alive(), "reuse waited for the training lock"
-    finally:
-        lock.release()
     assert result == [first] and logs == [f"perception: reusing {first}"]
+
+
+def test_the_code_in_the_key_is_the_toy_plugins_module_through_partials_and_skips_modules_without_files() -> None:
+    import functools
+
+    from lvspc_core.perception.cache import data_modules, source_digest
+
+    pairing = toy_registry().pairing(TOY_MODEL, TOY_ENV)
+    wrapped = dataclasses.replace(pairing.model, sample_states=functools.partial(pairing.model.sample_states))
+    assert data_modules(pairing) == ["lvspc_core.testing.toys"]
+    assert data_modules(dataclasses.replace(pairing, model=wrapped)) == ["lvspc_core.testing.toys"]
+    assert source_digest(["builtins", "no_such_package"]) == source_digest([])  # no file to read
