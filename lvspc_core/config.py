@@ -30,7 +30,10 @@ def _list_as_tuple(value: Any) -> Any:
 
 # Strict models (no "3" → 3 from a TOML file), but tuple fields still take the lists TOML, --set and config.json give.
 IntTuple = Annotated[tuple[int, ...], BeforeValidator(_list_as_tuple)]
-IntTuple4 = Annotated[tuple[int, int, int, int], BeforeValidator(_list_as_tuple)]
+Channels = Annotated[int, Field(ge=1)]
+IntTuple4 = Annotated[tuple[Channels, Channels, Channels, Channels], BeforeValidator(_list_as_tuple)]
+#: Every model refuses NaN and ±infinity for its floats (``kappa=NaN``, ``lr=Infinity`` are input errors).
+_STRICT = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
 
 class ConfigError(ValueError):
@@ -38,7 +41,7 @@ class ConfigError(ValueError):
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+    model_config = _STRICT
 
 
 class PerceptionConfig(_Section):
@@ -160,7 +163,7 @@ RESUME_FREE_FIELDS = frozenset({"cache_dir", "compile_dynamics", "device", "perc
 class RunConfig(BaseModel):
     """Everything one ``lvspc run`` needs; stored resolved in the run directory."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+    model_config = _STRICT
 
     model: str = "cartpole"
     env: str = "tether"
@@ -280,12 +283,19 @@ def _nest(dotted: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def _format_error(err: ValidationError) -> str:
+    """Each bad field as ``where = value: why``; a check across fields (no single field) gives its reason only,
+    never the whole configuration it was handed."""
     lines = []
     for e in err.errors():
-        where = ".".join(str(p) for p in e["loc"]) or "(config)"
-        value = e.get("input")
-        lines.append(f"  {where} = {value!r}: {e['msg']}")
+        where = ".".join(str(p) for p in e["loc"])
+        message = e["msg"].removeprefix("Value error, ")
+        lines.append(f"  {where} = {_short(e.get('input'))}: {message}" if where else f"  {message}")
     return "invalid configuration:\n" + "\n".join(lines)
+
+
+def _short(value: Any, limit: int = 40) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:
@@ -295,6 +305,8 @@ def load_toml(path: str | Path) -> dict[str, Any]:
             return tomllib.load(fh)
     except FileNotFoundError as exc:
         raise ConfigError(f"config file {str(path)!r} does not exist") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"config file {str(path)!r} is not UTF-8 text ({exc.reason} at byte {exc.start}); save it as UTF-8") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config file {str(path)!r} is not valid TOML: {exc}") from exc
 
