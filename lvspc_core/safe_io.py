@@ -75,6 +75,11 @@ def atomic_path(path: Path) -> Iterator[Path]:
             os.fchmod(fh.fileno(), _MODE)
             os.fsync(fh.fileno())
         os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        if exc.filename is None:  # a write error (e.g. a full disk) names no file: name the one being written
+            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
+        raise
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -239,5 +244,7 @@ def load_tree(path: Path, remedy: str) -> Any:
         raise
     except OSError as exc:
         raise ArtifactError(f"{path} cannot be read ({exc.strerror or exc}); {remedy}") from None
+    except RecursionError:  # the structure is parsed recursively: Python's recursion limit bounds its depth
+        raise ArtifactError(f"{path} nests its structure deeper than lvspc reads (corrupt or crafted); {remedy}") from None
     except (SafetensorError, ValueError, KeyError, TypeError):
         raise ArtifactError(f"{path} {_describe_foreign(path)}; {remedy}") from None

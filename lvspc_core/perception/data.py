@@ -167,9 +167,27 @@ def _first_non_finite(values: np.ndarray) -> int | None:
     return int(np.argmax(bad)) if bad.any() else None
 
 
-def read_chunk(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
-    """Arrays ``keys`` of one chunk file, validated where data enters training: images must be uint8 and
-    labels finite, so a damaged or poisoned chunk is refused by name instead of being trained on."""
+#: Samples of ``SimpleModel.sample_states`` that span the labels a model can produce, and the margin around
+#: their range, in widths of it (at least one unit of the label): a finite but absurd label (1e12 m) is poison.
+RANGE_SAMPLES = 4096
+RANGE_MARGIN = 1.0
+
+
+def observation_range(model: SimpleModel) -> tuple[np.ndarray, np.ndarray]:
+    """The box y = z[:m] of every label of ``model`` must lie in: the range of the states the model declares
+    it visits (``sample_states``), widened by :data:`RANGE_MARGIN` of its width on each side."""
+    y = np.asarray(model.sample_states(np.random.default_rng(0), RANGE_SAMPLES), dtype=np.float64)[:, : model.observation_dim]
+    lo, hi = y.min(0), y.max(0)
+    margin = RANGE_MARGIN * np.maximum(hi - lo, 1.0)
+    return lo - margin, hi + margin
+
+
+def read_chunk(
+    path: Path, keys: tuple[str, ...], label_range: tuple[np.ndarray, np.ndarray] | None = None, image_shape: tuple[int, ...] | None = None
+) -> dict[str, np.ndarray]:
+    """Arrays ``keys`` of one chunk file, validated where data enters training: images must be uint8 (of
+    ``image_shape``) and labels finite (and inside ``label_range``), so a damaged or poisoned chunk is refused
+    by name instead of being trained on."""
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in keys}
@@ -177,12 +195,22 @@ def read_chunk(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
         raise DatasetError(f"{path} is missing or corrupt ({exc}); delete it and re-run `lvspc collect`") from None
     if "images" in arrays and arrays["images"].dtype != np.uint8:
         raise DatasetError(f"{path}: images are {arrays['images'].dtype}, not uint8; delete it and re-run `lvspc collect`")
+    if "images" in arrays and image_shape is not None and arrays["images"].shape[1:] != tuple(image_shape):
+        raise DatasetError(f"{path}: images are {arrays['images'].shape[1:]}, not {tuple(image_shape)}; delete it and re-run `lvspc collect`")
     for key in ("labels", "states", "actions", "rho"):
         bad = _first_non_finite(arrays[key]) if key in arrays else None
         if bad is not None:
             raise DatasetError(
                 f"{path}: {key} of frame {bad} are not finite ({arrays[key][bad].tolist()}); the chunk is damaged "
                 "or poisoned: delete it and re-run `lvspc collect`"
+            )
+    if "labels" in arrays and label_range is not None and len(arrays["labels"]):
+        outside = ~((arrays["labels"] >= label_range[0]) & (arrays["labels"] <= label_range[1])).all(axis=1)
+        if outside.any():
+            bad = int(np.argmax(outside))
+            raise DatasetError(
+                f"{path}: labels of frame {bad} ({arrays['labels'][bad].tolist()}) lie outside the model's range "
+                f"{np.round(label_range[0], 3).tolist()}..{np.round(label_range[1], 3).tolist()}; the chunk is poisoned: delete it and re-run `lvspc collect`"
             )
     return arrays
 
@@ -358,11 +386,16 @@ class Dataset:
         return list(self.manifest["label_names"])
 
     def read(self, chunk: int, keys: tuple[str, ...] = ("images", "labels", "trajectory")) -> dict[str, np.ndarray]:
-        """Arrays ``keys`` of one chunk (npz members are decompressed only when asked for)."""
-        return read_chunk(self.chunk_files[chunk], keys)
+        """Arrays ``keys`` of one chunk (npz members are decompressed only when asked for), validated: once
+        :meth:`check_compatible` has named the model, its labels must lie in the model's range too."""
+        return read_chunk(self.chunk_files[chunk], keys, self.label_range, self.image_spec.shape)
+
+    #: The box labels must lie in (:func:`observation_range`), set by :meth:`check_compatible`.
+    label_range: tuple[np.ndarray, np.ndarray] | None = None
 
     def check_compatible(self, model: SimpleModel, image_spec: ImageSpec) -> None:
-        """Raise :class:`DatasetError` unless this data was made for ``model`` at ``image_spec``."""
+        """Raise :class:`DatasetError` unless this data was made for ``model`` at ``image_spec``; from then on
+        every chunk read is checked against the model's label range."""
         if self.manifest["model"]["name"] != model.name:
             raise DatasetError(
                 f"{self.path} holds data of model {self.manifest['model']['name']!r}, not {model.name!r}"
@@ -375,6 +408,7 @@ class Dataset:
                 f"{self.path} holds {self.image_spec.to_dict()} images, not {image_spec.to_dict()}: collect with the "
                 "renderer paired with this environment"
             )
+        self.label_range = observation_range(model)
 
 
 def validation_trajectories(trajectories: int, fraction: float, seed: int) -> np.ndarray:

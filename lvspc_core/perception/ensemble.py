@@ -471,6 +471,33 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
     return payload
 
 
+def _stored_architecture(path: Path, payload: Mapping[str, Any]) -> Architecture:
+    """The checkpoint's architecture, once its members' stored tensors are shown to be exactly what it builds.
+
+    The comparison builds one member on the ``meta`` device (shapes, no memory), so a header whose
+    architecture would allocate gigabytes, or weights of the wrong shape or with a key missing, is refused
+    before anything is allocated.
+    """
+    remedy = "train a new one (`lvspc train`, or delete its cache entry and run again)"
+    try:
+        arch = Architecture.from_dict(payload["architecture"])
+        with torch.device("meta"):
+            expected = {k: tuple(v.shape) for k, v in Member(arch).state_dict().items()}
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        raise ArtifactError(f"{path} holds an invalid architecture ({type(exc).__name__}: {exc}); {remedy}") from None
+    stored = payload.get("members")
+    if not isinstance(stored, list) or len(stored) != arch.members:
+        raise ArtifactError(f"{path} stores {len(stored) if isinstance(stored, list) else 'no'} members, its architecture {arch.members}; {remedy}")
+    for i, state in enumerate(stored):
+        if not isinstance(state, Mapping) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+            raise ArtifactError(f"{path}: member {i} is not a set of weights; {remedy}")
+        shapes = {k: tuple(v.shape) for k, v in state.items()}
+        if shapes != expected:
+            wrong = sorted(set(shapes) ^ set(expected)) or sorted(k for k in shapes if shapes[k] != expected[k])
+            raise ArtifactError(f"{path}: member {i}'s weights do not match its architecture (at {wrong[0]}); {remedy}")
+    return arch
+
+
 def load_ensemble(path: Path, model: SimpleModel, image_spec: ImageSpec, device: torch.device) -> Ensemble:
     """Load a checkpoint written by :func:`lvspc_core.perception.training.train_ensemble` for inference.
 
@@ -494,7 +521,7 @@ def load_ensemble(path: Path, model: SimpleModel, image_spec: ImageSpec, device:
             f"{path} was trained on images {payload['image_spec']} but the environment gives "
             f"{image_spec.to_dict()}: train with the renderer paired with this environment's camera"
         )
-    arch = Architecture.from_dict(payload["architecture"])
+    arch = _stored_architecture(path, payload)
     members = [Member(arch) for _ in range(arch.members)]
     for mem, state in zip(members, payload["members"], strict=True):
         mem.load_state_dict(state)

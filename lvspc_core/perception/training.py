@@ -81,14 +81,20 @@ def choose_threads(arch: Architecture, batch_size: int, requested: int | None) -
 
 
 class TrainingError(RuntimeError):
-    """Training diverged (a non-finite loss); nothing was saved."""
+    """Training diverged (a non-finite or exploding loss); nothing was saved."""
 
 
-def _check_loss(value: float, what: str, epoch: int, cfg: PerceptionConfig) -> None:
-    if not math.isfinite(value):
+#: A Gaussian NLL of labels normalised to unit variance beyond which training has exploded: a network that
+#: predicts the label mean with unit σ scores ≈ 1.4, and every working run is well below that.
+EXPLODED_NLL = 1e4
+
+
+def _check_loss(value: float, what: str, epoch: int, cfg: PerceptionConfig, limit: float = EXPLODED_NLL) -> None:
+    """Stop on a non-finite ``value``, or one above ``limit`` (one batch may spike: its limit is infinite)."""
+    if not math.isfinite(value) or value > limit:
         raise TrainingError(
-            f"training stopped: the {what} is {value} at epoch {epoch}; nothing was saved. Check the data "
-            f"(`lvspc collect` again) or lower perception.lr (now {cfg.lr})"
+            f"training stopped: the {what} is {value:.4g} at epoch {epoch}{' (diverged)' if math.isfinite(value) else ''}; nothing was saved. Check "
+            f"the data (`lvspc collect` again) or lower perception.lr (now {cfg.lr})"
         )
 
 
@@ -264,7 +270,7 @@ def _train(
             x = _to_unit(images, device)
             y = (targets.to(device) - offset) / scale
             losses.append(trainer.step(x, y))
-            _check_loss(losses[-1], f"training loss of batch {len(losses)}", epoch, cfg)
+            _check_loss(losses[-1], f"training loss of batch {len(losses)}", epoch, cfg, limit=math.inf)
             trained_images += x.shape[0] * x.shape[1]
             bar.update(x.shape[1])
             if len(losses) % 20 == 0:
@@ -287,7 +293,10 @@ def _train(
         mem.load_state_dict(state)
     final = evaluate(members, dataset, val_mask, normaliser, device)
     pixel_size = dataset.manifest.get("pixel_size")
+    _check_loss(final.member_nll, "validation NLL of the best weights", best_epoch, cfg)
     report = metrics(final, labels, pixel_size, image_spec.width)
+    if not math.isfinite(report["val_nll"]):  # in world units: labels too large for float32 overflow here
+        raise TrainingError(f"training stopped: the validation NLL in world units is {report['val_nll']}; nothing was saved. Check the data (`lvspc collect` again)")
     report.update(
         {
             "members": arch.members,
