@@ -379,11 +379,26 @@ class Controller:
         return {"rho": self.rho.copy(), "gp": self.gp.state_dict() if self.gp is not None else None, "generator": self.generator.get_state()}
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
-        self.rho = np.asarray(state["rho"], dtype=np.float64)
-        self.generator.set_state(state["generator"])
+        """Restore a checkpoint, refusing (ValueError) one a run could never have written: ρ of another shape,
+        not finite or outside the model's parameter bounds, or a GP that does not load or is not finite."""
+        rho = np.asarray(state["rho"], dtype=np.float64)
+        lo, hi = self.model.parameter_bounds
+        if rho.shape != lo.shape:
+            raise ValueError(f"ρ has shape {rho.shape}, model {self.model.name!r} has {lo.shape}")
+        slack = 1e-9 * np.maximum(1.0, np.abs(hi - lo))
+        if not (np.isfinite(rho).all() and (rho >= lo - slack).all() and (rho <= hi + slack).all()):
+            raise ValueError(f"ρ = {rho.tolist()} is not finite or outside the bounds {lo.tolist()}..{hi.tolist()}")
+        gp = None
         if state["gp"] is not None:
-            self.gp = self._new_gp()
-            self.gp.load_state_dict(state["gp"])
+            gp = self._new_gp()
+            try:
+                gp.load_state_dict(state["gp"])
+            except (RuntimeError, KeyError, TypeError) as exc:
+                raise ValueError(f"the GP's state does not load ({' '.join(str(exc).split())[:80]})") from None
+            if not all(finite(q) for q in gp.parameters()):
+                raise ValueError("the GP's parameters are not finite")
+        self.generator.set_state(state["generator"])
+        self.rho, self.gp = rho, gp
 
 
 def episode_seed(run_seed: int, episode: int) -> int:

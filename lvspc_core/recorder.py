@@ -24,6 +24,7 @@ import torch
 from lvspc_core.algorithm import Controller, EpisodeResult
 from lvspc_core.config import RunConfig
 from lvspc_core.results import RunDirectory, atomic_write_json, plot_success
+from lvspc_core.safe_io import ArtifactError
 from lvspc_core.trajectory import Trajectory
 
 
@@ -68,13 +69,19 @@ class RunRecorder:
         state = self.rundir.load_state()
         if state is None:
             return [], 1
-        controller.load_state_dict(state["controller"])
+        try:  # validated before the first episode: a poisoned state would fail every episode and still "finish"
+            controller.load_state_dict(state["controller"])
+        except (ValueError, KeyError, TypeError, RuntimeError) as exc:
+            raise ArtifactError(f"{self.rundir.state}: {exc}; {self.rundir.rerun_hint}") from None
         set_global_rng_state(state["rng"])
         self.metrics = list(state["metrics"])
         self.evaluations = list(state["evaluations"])
         self.timings = dict(state["timings"])
         self.episode_timings = list(state["episode_timings"])
         self.log(f"resuming {self.rundir.root} after episode {state['episode']}")
+        rebuilt = self._write_records()
+        if rebuilt:  # a damaged or edited copy: the state is the source of truth
+            self.log(f"rebuilt {', '.join(p.name for p in rebuilt)} from {self.rundir.state.name}")
         return [Trajectory.from_dict(t) for t in state["data"]], int(state["episode"]) + 1
 
     def evaluation(self, episode: int, result: Mapping[str, Any], seconds: float) -> None:
@@ -130,11 +137,15 @@ class RunRecorder:
                 "episode_timings": self.episode_timings,
             }
         )
-        rd.write_lines(rd.metrics, self.metrics)
-        rd.write_lines(rd.evaluations, self.evaluations)
-        rd.write_lines(rd.timings, self.episode_timings)
+        self._write_records()
         c = self.config
         plot_success(self.evaluations, rd.plot, f"{c.model}/{c.env} {c.variant} seed {c.seed}")
+
+    def _write_records(self) -> list[Path]:
+        """The JSON-lines copies of the in-memory records; returns those that had to be (re)written."""
+        rd = self.rundir
+        files = ((rd.metrics, self.metrics), (rd.evaluations, self.evaluations), (rd.timings, self.episode_timings))
+        return [path for path, rows in files if rd.write_lines(path, rows)]
 
     def summary(self, controller: Controller, checkpoint: Path) -> dict[str, Any]:
         c = self.config

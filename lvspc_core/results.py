@@ -68,17 +68,26 @@ def read_json(path: Path) -> Any:
 
 
 def read_jsonl(path: Path) -> list[dict[str, Any]]:
+    """The rows of a JSON-lines file lvspc wrote. Every such file is replaced atomically, so a line that does
+    not parse is damage, never a kill: an :class:`~lvspc_core.safe_io.ArtifactError` naming file and line."""
     if not path.exists():
         return []
     rows = []
-    for line in path.read_text().splitlines():
-        line = line.strip()
-        if not line:
+    remedy = "it was damaged: `lvspc run --resume` on its run rewrites it from the run's state"
+    try:
+        lines = path.read_text().splitlines()
+    except UnicodeDecodeError as exc:
+        raise ArtifactError(f"{path} is not UTF-8 text ({exc.reason}); {remedy}") from None
+    for number, line in enumerate(lines, 1):
+        if not line.strip():
             continue
         try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
-            break  # a line cut by a kill: everything after it is untrusted
+            row = json.loads(line)
+        except (json.JSONDecodeError, RecursionError) as exc:
+            raise ArtifactError(f"{path}, line {number}: not valid JSON ({getattr(exc, 'msg', exc)}); {remedy}") from None
+        if not isinstance(row, dict):
+            raise ArtifactError(f"{path}, line {number}: not a JSON object; {remedy}")
+        rows.append(row)
     return rows
 
 
@@ -175,9 +184,13 @@ class RunDirectory:
         atomic_write_bytes(path, buffer.getvalue())
         return path
 
-    def write_lines(self, path: Path, rows: Iterable[Mapping[str, Any]]) -> None:
-        text = "".join(json.dumps(r, sort_keys=True, default=_jsonable) + "\n" for r in rows)
-        atomic_write_bytes(path, text.encode())
+    def write_lines(self, path: Path, rows: Iterable[Mapping[str, Any]]) -> bool:
+        """Replace ``path`` with ``rows``, one JSON line each; False (and nothing written) when it holds them."""
+        data = "".join(json.dumps(r, sort_keys=True, default=_jsonable) + "\n" for r in rows).encode()
+        if path.exists() and path.read_bytes() == data:
+            return False
+        atomic_write_bytes(path, data)
+        return True
 
     def save_state(self, state: Mapping[str, Any]) -> None:
         save_tree(self.state, dict(state))
@@ -186,7 +199,7 @@ class RunDirectory:
         """``config.json`` as stored (an :class:`~lvspc_core.safe_io.ArtifactError` if it is not JSON)."""
         stored = read_json(self.config)
         if not isinstance(stored, dict):
-            raise ArtifactError(f"{self.config} does not hold a configuration; {self._rerun}")
+            raise ArtifactError(f"{self.config} does not hold a configuration; {self.rerun_hint}")
         return stored
 
     def load_config(self) -> RunConfig:
@@ -198,10 +211,11 @@ class RunDirectory:
         try:
             return RunConfig.model_validate(self.stored_config())
         except ValidationError as exc:
-            raise ArtifactError(f"{self.config} is not a valid run configuration ({exc.errors()[0]['msg']}); {self._rerun}") from None
+            raise ArtifactError(f"{self.config} is not a valid run configuration ({exc.errors()[0]['msg']}); {self.rerun_hint}") from None
 
     @property
-    def _rerun(self) -> str:
+    def rerun_hint(self) -> str:
+        """The remedy for a run directory whose files cannot be trusted."""
         return f"this run cannot be continued: start it again with another --out (or delete {self.root})"
 
     def load_state(self) -> dict[str, Any] | None:
@@ -211,12 +225,12 @@ class RunDirectory:
             if self.legacy_state.exists():
                 raise ArtifactError(
                     f"{self.legacy_state} is in the old pickle-based format, which lvspc no longer loads because "
-                    f"loading it could run code; {self._rerun}"
+                    f"loading it could run code; {self.rerun_hint}"
                 )
             return None
-        state = load_tree(self.state, self._rerun)
+        state = load_tree(self.state, self.rerun_hint)
         if not isinstance(state, dict) or not {"episode", "controller", "rng", "data", "metrics"} <= set(state):
-            raise ArtifactError(f"{self.state} is not an lvspc run state; {self._rerun}")
+            raise ArtifactError(f"{self.state} is not an lvspc run state; {self.rerun_hint}")
         return state
 
 

@@ -30,7 +30,7 @@ from lvspc_core.perception.ensemble import Ensemble, load_ensemble
 from lvspc_core.perception.training import train_ensemble
 from lvspc_core.plugins import Registry
 from lvspc_core.recorder import RunRecorder, seed_globals
-from lvspc_core.results import RunDirectory, atomic_write_json, read_jsonl
+from lvspc_core.results import RunDirectory, atomic_write_json
 from lvspc_core.safe_io import ArtifactError, contained, sha256_file
 from lvspc_core.specs import ComplexEnv, Pairing, parse_env_id
 
@@ -200,9 +200,16 @@ def _resumed_config(rundir: RunDirectory, overrides: Mapping[str, Any]) -> RunCo
             f"--resume {rundir.root}: the run was made with {what}; a resumed run keeps its configuration except "
             f"{sorted(RESUME_FREE_FIELDS | RESUME_EXTENDS)}: drop those options, or start a new run with another --out"
         )
-    done = len(read_jsonl(rundir.metrics))
+    state = rundir.load_state()  # the source of truth: metrics.jsonl is a copy of its records
+    done = int(state["episode"]) if state is not None else 0
     if config.episodes < done:
         raise RunError(f"--resume {rundir.root}: it has {done} episodes already; --episodes must be at least {done}")
+    run_already = lambda episodes: sorted(e for e in episodes if e <= done)  # noqa: E731
+    if run_already(config.record_episodes) != run_already(stored.record_episodes):
+        raise RunError(
+            f"--resume {rundir.root}: record_episodes may only add episodes after {done} (those run already are "
+            f"recorded or not: {run_already(stored.record_episodes)}); drop the option, or start a new run"
+        )
     return config
 
 
