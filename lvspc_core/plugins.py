@@ -41,6 +41,8 @@ from lvspc_core.specs import (
 
 ENTRY_POINT_GROUP = "lvspc"
 STRICT_ENV_VAR = "LVSPC_STRICT_PLUGINS"
+#: ``NAME=DISTRIBUTION[,NAME=DISTRIBUTION...]``: which distribution provides a component two of them register.
+PREFER_ENV_VAR = "LVSPC_PREFER"
 
 #: hook name → component kind it registers
 HOOK_KINDS: dict[str, str] = {
@@ -111,6 +113,10 @@ class Registry:
     manager: pluggy.PluginManager
     components: dict[str, dict[str, Component]] = field(default_factory=lambda: {k: {} for k in REGISTRY_KINDS})
     failures: list[LoadFailure] = field(default_factory=list)
+    #: (kind, key) → every component registered under it, when more than one distribution provides it
+    collisions: dict[tuple[str, str], list[Component]] = field(default_factory=dict)
+    #: key → the distribution chosen for it where two provide it (``$LVSPC_PREFER``)
+    prefer: dict[str, str] = field(default_factory=dict)
 
     # ----------------------------------------------------------------------------------- lookup
     def names(self, kind: str) -> list[str]:
@@ -118,12 +124,33 @@ class Registry:
         return sorted(self.components[kind])
 
     def find(self, kind: str, name: str) -> Component | None:
-        """The component ``name`` names, or None; a bare name of a versioned kind means its latest version."""
+        """The component ``name`` names, or None; a bare name of a versioned kind means its latest version.
+
+        A name two distributions provide is :class:`LookupFailed` naming both, unless ``prefer`` picks one.
+        """
         table = self.components.get(kind, {})
         if name in table:
-            return table[name]
+            return self._chosen(kind, name)
         versions = self._versions(kind, name)
-        return versions[-1] if versions else None
+        return self._chosen(kind, versions[-1].key) if versions else None
+
+    def _chosen(self, kind: str, key: str) -> Component:
+        rivals = self.collisions.get((kind, key))
+        if rivals is None:
+            return self.components[kind][key]
+        pinned = [c for c in rivals if c.provider.distribution == self.prefer.get(key)]
+        if pinned:
+            return pinned[0]
+        dists = [c.provider.distribution for c in rivals]
+        raise LookupFailed(
+            f"{kind} {key!r} is provided by both {' and '.join(f'{c.provider.distribution} {c.provider.version}' for c in rivals)}; "
+            f"choose one with {PREFER_ENV_VAR}={key}={dists[-1]} (or uninstall the other)"
+        )
+
+    def check_collisions(self) -> None:
+        """:class:`LookupFailed` for the first name two distributions provide that ``prefer`` leaves open."""
+        for kind, key in self.collisions:
+            self._chosen(kind, key)
 
     def _versions(self, kind: str, bare: str) -> list[Component]:
         """The versioned components whose spec is called ``bare``, oldest first (none for unversioned kinds)."""
@@ -148,14 +175,14 @@ class Registry:
             hint = difflib.get_close_matches(bare, candidates, n=1)
             if hint:
                 lines[0] += f" Did you mean {hint[0]}?"
+        if self.failures:  # before the list, so that a shortened one-line message still names them
+            broken = sorted({f"{f.provider.distribution} {f.provider.version}" for f in self.failures})
+            lines.append(f"Plugins that failed to load (`lvspc plugins` for details): {', '.join(broken)}")
         if installed:
             lines.append(f"Installed {kind}s:")
             lines += [f"  {n:<16} from {table[n].provider.describe()}" for n in installed]
         else:
             lines.append(f"No {kind} is installed: install a plugin package that provides one.")
-        if self.failures:
-            lines.append("Plugins that failed to load (run `lvspc plugins` for details):")
-            lines += [f"  {f.describe()}" for f in self.failures]
         raise LookupFailed("\n".join(lines))
 
     def model(self, name: str) -> SimpleModel:
@@ -227,11 +254,12 @@ class Registry:
         A plugin pluggy refuses (a misspelt or mis-signed hook) raises :class:`PluginLoadError` and leaves the
         registry as it was. A hook that raises, or returns something that is not a list of valid specs of its
         kind, or a name another component has, drops that hook's components only: the failure is appended to
-        ``failures`` naming the hook, and the plugin's other hooks still register.
+        ``failures`` naming the hook, and the plugin's other hooks still register. A name another plugin
+        already provides is kept as a collision (and a failure, unless ``prefer`` chooses): see :meth:`find`.
         """
         name = provider.plugin
-        try:
-            self.manager.register(plugin, name=name)
+        try:  # under its distribution too: two distributions may use one entry-point name (both then load)
+            self.manager.register(plugin, name=f"{provider.distribution}:{name}")
         except (ValueError, pluggy.PluginValidationError) as exc:
             raise PluginLoadError(f"plugin {name!r}: {exc}") from exc
         try:
@@ -245,11 +273,18 @@ class Registry:
             if impl is None:
                 continue
             try:
-                found += self._collect(impl, hook_name, kind, provider, found)
+                comps = self._collect(impl, hook_name, kind, provider, found)
             except Exception as exc:
                 self.failures.append(LoadFailure(provider, _one_line(exc), traceback.format_exc(), hook=hook_name))
+                continue
+            found += comps
+            clash = next((c for c in comps if c.key in self.components[kind] and c.key not in self.prefer), None)
+            if clash is not None:  # both are kept, and a lookup of the name refuses until one is chosen
+                first = self.components[kind][clash.key].provider.describe()
+                error = f"hook {hook_name}: {kind} {clash.key!r} is already provided by {first}; set {PREFER_ENV_VAR}={clash.key}=DISTRIBUTION to choose"
+                self.failures.append(LoadFailure(provider, error, "", hook=hook_name))
         for comp in found:
-            self.components[comp.kind][comp.key] = comp
+            self._file(comp)
 
     def _collect(
         self, impl: Any, hook_name: str, kind: str, provider: Provider, earlier: list[Component]
@@ -271,13 +306,21 @@ class Registry:
                     f"hook {hook_name} returned a {type(item).__name__}; expected lvspc_core.specs.{expected}"
                 )
             key = key_of(item)
-            clash = self.components[kind].get(key) or next(
-                (c for c in (*earlier, *found) if c.kind == kind and c.key == key), None
-            )
-            if clash is not None:
+            clash = next((c for c in (*earlier, *found) if c.kind == kind and c.key == key), None)
+            if clash is not None:  # one plugin registering a name twice is its own bug
                 raise PluginLoadError(f"hook {hook_name}: {kind} {key!r} is already provided by {clash.provider.describe()}")
             found.append(Component(kind, item.name, _labelled(item, provider), provider))
         return found
+
+    def _file(self, comp: Component) -> None:
+        """File ``comp`` under its key; a key another plugin already has becomes a collision, never a silent
+        replacement (nor a silent drop): looking it up then needs ``prefer`` to say which one is meant."""
+        table = self.components[comp.kind]
+        earlier = table.get(comp.key)
+        if earlier is None:
+            table[comp.key] = comp
+            return
+        self.collisions.setdefault((comp.kind, comp.key), [earlier]).append(comp)
 
 
 def key_of(spec: Any) -> str:
@@ -306,6 +349,12 @@ def strict_from_env() -> bool:
     return os.environ.get(STRICT_ENV_VAR, "").strip().lower() in {"1", "true", "yes", "on"}
 
 
+def prefer_from_env() -> dict[str, str]:
+    """``$LVSPC_PREFER`` (``cartpole=lvspc-cartpole,tether-v1=lvspc-tether``) as name → distribution."""
+    pairs = (item.partition("=") for item in os.environ.get(PREFER_ENV_VAR, "").split(",") if item.strip())
+    return {name.strip(): dist.strip() for name, _, dist in pairs}
+
+
 def _provider(ep: md.EntryPoint) -> Provider:
     dist = ep.dist
     return Provider(
@@ -327,7 +376,7 @@ def load_plugins(
     the first one raises :class:`PluginLoadError`.
     """
     strict = strict_from_env() if strict is None else strict
-    registry = Registry(new_manager())
+    registry = Registry(new_manager(), prefer=prefer_from_env())
     eps = md.entry_points(group=ENTRY_POINT_GROUP) if entry_points is None else entry_points
     for ep in sorted(eps, key=lambda e: e.name):
         provider = _provider(ep)

@@ -79,3 +79,4 @@ def fake_dist(site_dir: Path) -> FakeDist:
 def _no_ambient_strict_mode(monkeypatch: pytest.MonkeyPatch) -> None:
     """Tests load deliberately broken plugins; a strict mode set by the caller's shell must not leak in."""
     monkeypatch.delenv("LVSPC_STRICT_PLUGINS", raising=False)
+    monkeypatch.delenv("LVSPC_PREFER", raising=False)

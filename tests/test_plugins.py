@@ -121,7 +121,20 @@ def test_duplicate_component_names_are_refused_naming_the_first_provider(fake_di
     ]
     assert all(f.provider.plugin == "two" and "lvspc-one 1.0" in f.error for f in registry.failures)
     assert "'toy_track-v0' is already provided by lvspc-one 1.0" in registry.failures[2].error
-    assert registry.get("model", "toy_integrator").provider.distribution == "lvspc-one"
+    with pytest.raises(LookupFailed, match="'toy_integrator' is provided by both lvspc-one 1.0 and lvspc-two 2.0; choose one with LVSPC_PREFER"):
+        registry.get("model", "toy_integrator")  # never the first one found, silently
+
+
+@pytest.mark.parametrize("chosen", ["lvspc-one", "lvspc-two"])
+def test_a_name_two_distributions_provide_is_used_once_one_is_chosen(fake_dist, monkeypatch: pytest.MonkeyPatch, chosen: str) -> None:
+    one = fake_dist("lvspc-one", "1.0", {"same": "good_plugin:plugin"}, {"good_plugin": GOOD})
+    two = fake_dist("lvspc-two", "2.0", {"same": "second_plugin:plugin"}, {"second_plugin": GOOD})  # one entry-point name too
+    monkeypatch.setenv("LVSPC_PREFER", f"toy_integrator={chosen}")
+    registry = load_plugins(entry_points=[*one.entry_points, *two.entry_points], strict=False)
+    assert registry.get("model", "toy_integrator").provider.distribution == chosen
+    assert [f.hook for f in registry.failures] == ["lvspc_register_renderers", "lvspc_register_envs", "lvspc_register_costs"]
+    with pytest.raises(LookupFailed, match="'toy_track-v0' is provided by both lvspc-one 1.0 and lvspc-two 2.0"):
+        registry.pairing("toy_integrator", "toy_track")
 
 
 #: One good hook, one returning a wrong type, one building an invalid spec: only the good one registers.
