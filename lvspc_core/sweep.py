@@ -50,7 +50,7 @@ from lvspc_core.config import (
     load_toml,
     resolve_config,
 )
-from lvspc_core.results import RunBusyError, RunDirectory, atomic_write_json
+from lvspc_core.results import RunBusyError, RunDirectory, atomic_write_json, read_json
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from lvspc_core.baseline import BaselineRunConfig
@@ -69,8 +69,10 @@ class SweepError(RuntimeError):
 
 def parse_seeds(text: str | int | Iterable[int]) -> tuple[int, ...]:
     """``"0-4"`` → (0, 1, 2, 3, 4); ``"0,3,7-8"`` → (0, 3, 7, 8); a list or one int is taken as is."""
-    if isinstance(text, int):
+    if type(text) is int:
         return (text,)
+    if not isinstance(text, (str, list, tuple)):
+        raise ConfigError(f"  seeds = {text!r}: give whole numbers, e.g. [0, 1, 2] or \"0-2\"")
     if not isinstance(text, str):
         seeds = tuple(text)
         if not all(type(s) is int for s in seeds):
@@ -116,12 +118,16 @@ class SweepSpec(BaseModel):
     @field_validator("tasks", mode="before")
     @classmethod
     def _tasks(cls, value: Any) -> Any:
+        if not isinstance(value, (list, tuple)):
+            raise ValueError("tasks is a list of 'model/env' pairs, e.g. [\"cartpole/tether\"]")
         out = []
         for task in value:
             if isinstance(task, str):
                 if task.count("/") != 1:
                     raise ValueError(f"task {task!r}: write it as 'model/env'")
                 task = tuple(task.split("/"))
+            if not isinstance(task, (list, tuple)):
+                raise ValueError(f"task {task!r}: write it as 'model/env'")
             out.append(tuple(task))
         if len(set(out)) != len(out):
             raise ValueError("tasks must be distinct")
@@ -279,7 +285,7 @@ def run_status(run: PlannedRun) -> Literal["done", "partial", "new"]:
     rundir = RunDirectory(run.out)
     if not rundir.exists():
         return "new"
-    stored = json.loads(rundir.config.read_text())
+    stored = rundir.stored_config()
     planned = config_to_dict(run.config)
     differ = sorted(k for k in set(stored) | set(planned) if k not in RESUME_FREE_FIELDS and stored.get(k) != planned.get(k))
     if differ:
@@ -288,8 +294,8 @@ def run_status(run: PlannedRun) -> Literal["done", "partial", "new"]:
             f"{run.out} holds a run with another configuration ({details}); use another --out or remove that run"
         )
     if rundir.summary.exists():
-        summary = json.loads(rundir.summary.read_text())
-        if int(summary.get("episodes", 0)) >= run.config.episodes:
+        summary = read_json(rundir.summary)
+        if isinstance(summary, dict) and type(summary.get("episodes")) is int and summary["episodes"] >= run.config.episodes:
             return "done"
     return "partial"
 
