@@ -159,7 +159,7 @@ class SweepSpec(BaseModel):
 
 
 def _format_validation(err: ValidationError) -> str:
-    lines = [f"  {'.'.join(str(p) for p in e['loc']) or '(sweep)'} = {e.get('input')!r}: {e['msg']}" for e in err.errors()]
+    lines = [f"  {'.'.join(str(p) for p in e['loc']) or '(sweep)'} = {e.get('input')!r}: {e['msg'].removeprefix('Value error, ')}" for e in err.errors()]
     return "invalid sweep:\n" + "\n".join(lines)
 
 
