@@ -10,6 +10,7 @@ Every failure is one line on stderr naming the file or option and the remedy; ``
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import os
 import sys
@@ -20,7 +21,7 @@ from typing import Any
 from lvspc_core import __version__
 from lvspc_core.variants import VARIANT_NAMES
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
 class UsageError(Exception):
@@ -42,6 +43,8 @@ def _parse_value(text: str) -> Any:
         return json.loads(text)
     except json.JSONDecodeError:
         return text
+    except ValueError as exc:  # e.g. an int of more digits than Python converts (sys.get_int_max_str_digits)
+        raise UsageError(f"--set value {text[:20]!r}… ({len(text)} characters) is too long a number; give a shorter one") from None
 
 
 def parse_overrides(pairs: Sequence[str]) -> dict[str, Any]:
@@ -109,11 +112,18 @@ def cmd_plugins(args: argparse.Namespace) -> int:
         }
         for f in registry.failures
     ]
+    collisions = [
+        {"kind": kind, "name": key, "distributions": [c.provider.distribution for c in rivals], "chosen": registry.prefer.get(key)}
+        for (kind, key), rivals in registry.collisions.items()
+    ]
     if args.json:
-        print(json.dumps({"components": components, "failures": failures}, indent=2))
+        print(json.dumps({"components": components, "failures": failures, "collisions": collisions}, indent=2))
     else:
         _print_table(components, failures)
-    return EXIT_FAILED if strict and failures else EXIT_OK
+        for c in collisions:
+            chosen = f"; {c['chosen']} chosen" if c["chosen"] else f"; choose one with LVSPC_PREFER={c['name']}=DISTRIBUTION"
+            print(f"{c['kind']} {c['name']!r} is provided by {' and '.join(c['distributions'])}{chosen}")
+    return EXIT_FAILED if strict and (failures or collisions) else EXIT_OK
 
 
 def _print_table(components: list[dict[str, Any]], failures: list[dict[str, Any]]) -> None:
@@ -142,6 +152,8 @@ def cmd_check(args: argparse.Namespace) -> int:
     if bool(args.names) == args.all:
         raise UsageError("name the components to check, or pass --all (and no names)")
     names = None if args.all else args.names
+    if args.all:  # named components are refused on lookup; --all visits every one
+        _lookup(registry.check_collisions)
     results = _lookup(lambda: check_registry(registry, names, xfail=xfail, select=args.select))
     for result in results:
         print(result.line(), flush=True)
@@ -498,6 +510,8 @@ def _user_error(exc: BaseException) -> str | None:
     """The one line to print for an input error, or None for anything else (a bug: traceback territory)."""
     if isinstance(exc, UsageError):
         return str(exc)
+    if isinstance(exc, OSError) and exc.errno == errno.ENOSPC:
+        return f"no space left on the device writing {exc.filename or 'a file'}; free some space, or choose another --out or cache_dir"
     if isinstance(exc, OSError) and exc.filename is not None:
         return f"{exc.filename}: {exc.strerror or exc}; check that the path exists and is writable (e.g. another --out or cache_dir)"
     for module, names in _USER_ERRORS.items():
@@ -511,6 +525,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     # Before torch (and its OpenMP runtime) is imported: spin-waiting OpenMP threads slow small torch ops
     # 10-20x on a busy machine (docs/perception.md, "Training"); the user's own setting wins.
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    # Before any simulator is imported: MuJoCo renders offscreen only through EGL on a machine without a
+    # display (glfw and osmesa fail there, docs/reliability.md); the user's own setting wins.
+    os.environ.setdefault("MUJOCO_GL", "egl")
     from lvspc_core.plugins import PluginLoadError
 
     parser = build_parser()
@@ -518,6 +535,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     debug = args.debug or os.environ.get("LVSPC_DEBUG", "") not in ("", "0")
     try:
         return int(args.func(args))
+    except KeyboardInterrupt:  # every stage checkpoints or resumes what it finished, so a rerun continues
+        if debug:
+            raise
+        print(f"lvspc {args.command}: interrupted; rerun the same command to continue", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except BrokenPipeError:  # `lvspc plugins --json | head`: the reader has gone, so there is no one to tell
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at interpreter exit
         return 141
