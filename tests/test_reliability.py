@@ -10,6 +10,7 @@ import dataclasses
 import json
 import os
 import pickle
+import re
 import shutil
 import subprocess
 import sys
@@ -68,6 +69,10 @@ def toy_args(cache: Path, out: Path, **extra: Any) -> list[str]:
               "eval_tasks": 1, **extra}
     sets = [f"--set={k}={json.dumps(v)}" for k, v in values.items()]
     return ["--model", TOY_RUN["model"], "--env", TOY_RUN["env"], "--preset", "smoke", "--out", str(out), "--no-progress", *sets]
+
+
+#: The most characters of the one line the input errors of docs/reliability.md print (paths aside).
+SHORT = 200
 
 
 def fails(capsys: pytest.CaptureFixture[str], argv: list[str], *needles: str, status: int = 2) -> str:
@@ -268,3 +273,287 @@ def test_out_of_range_record_episodes_and_string_numbers_are_errors(cache: Path,
     from lvspc_core.config import resolve_config
 
     assert resolve_config(file=toml).perception.conv_channels == (4, 4, 8, 8)
+
+
+# ------------------------------------------------------------------------------ 6. values, not only finiteness
+
+
+def _poison_first_chunk(tmp_path: Path, value: float) -> tuple[Any, Any, Path, Path]:
+    """A cache entry's data with one label of the first chunk set to ``value``: (config, pairing, entry, chunk)."""
+    from lvspc_core.runner import perception_key
+
+    config = toy_config(tmp_path / "cache")
+    pairing = toy_registry().pairing(config.model, config.env)
+    folder = tmp_path / "cache" / "perception" / f"{pairing.model.name}-{pairing.renderer.name}-{perception_key(pairing, config)}"
+    data = collect_dataset(pairing.model, pairing.renderer, config.perception, folder / "data", config.perception_seed, progress=False)
+    chunk = sorted(data.glob("chunk-*.npz"))[0]
+    with np.load(chunk, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["labels"][5, 0] = value
+    np.savez(chunk, **arrays)
+    return config, pairing, folder, chunk
+
+
+@pytest.mark.parametrize("value", [1e12, -1e12, 1e38, 40.0])
+def test_a_finite_but_absurd_label_is_refused_and_nothing_is_marked_ready(tmp_path: Path, value: float) -> None:
+    config, pairing, folder, chunk = _poison_first_chunk(tmp_path, value)
+    stored = re.escape(str(float(np.float32(value))))  # labels are float32
+    with pytest.raises(DatasetError, match=rf"{chunk.name}: labels of frame 5 \(\[{stored}\]\) lie outside the model's range"):
+        ensure_perception(pairing, config, torch.device("cpu"), False, lambda _: None)
+    assert not (folder / "ready.json").exists() and not (folder / "ensemble.safetensors").exists()
+
+
+def test_the_label_range_holds_every_collected_label(tmp_path: Path) -> None:
+    """The range is the model's (its sample_states, widened), never tighter than what collection produces."""
+    from lvspc_core.perception.data import Dataset, observation_range
+
+    config = toy_config(tmp_path / "cache", **{"perception.trajectories": 200})
+    pairing = toy_registry().pairing(config.model, config.env)
+    data = Dataset(collect_dataset(pairing.model, pairing.renderer, config.perception, tmp_path / "data", 0, progress=False))
+    labels = np.concatenate([data.read(i, ("labels",))["labels"] for i in range(len(data.chunk_files))])
+    lo, hi = observation_range(pairing.model)
+    np.testing.assert_allclose([lo[0], hi[0]], [-4.8, 4.8], atol=0.01)  # toy x in ±1.6, one width (3.2) each side
+    assert lo[0] < labels.min() and labels.max() < hi[0]
+
+
+def test_an_exploding_validation_nll_stops_training_and_saves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    config = toy_config(tmp_path / "cache")
+    pairing = toy_registry().pairing(config.model, config.env)
+    data = collect_dataset(pairing.model, pairing.renderer, config.perception, tmp_path / "data", 0, progress=False)
+    real = training.evaluate
+    monkeypatch.setattr(training, "evaluate", lambda *a: dataclasses.replace(real(*a), member_nll=2e4))
+    with pytest.raises(training.TrainingError, match=r"validation NLL is 2e\+04 at epoch 1 \(diverged\); nothing was saved"):
+        training.train_ensemble(data, pairing.model, pairing.renderer.image_spec, config.perception, tmp_path / "t", 0, torch.device("cpu"), progress=False)
+    assert not (tmp_path / "t" / training.CHECKPOINT).exists()
+
+
+@pytest.mark.parametrize("key,value", [("filter.kappa", "NaN"), ("gp.lr", "Infinity"), ("mppi.noise_std", "-Infinity"), ("beta_max", "NaN")])
+def test_non_finite_config_floats_are_refused(cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], key: str, value: str) -> None:
+    fails(capsys, ["run", *toy_args(cache, tmp_path / "run"), "--set", f"{key}={value}"], f"{key} = ", "finite number")
+    assert not (tmp_path / "run").exists()
+
+
+def _tamper_state(out: Path, **controller: Any) -> None:
+    from lvspc_core.safe_io import load_tree, save_tree
+
+    state = load_tree(out / "state.safetensors", "")
+    state["controller"].update(controller)
+    save_tree(out / "state.safetensors", state)
+
+
+@pytest.mark.parametrize(
+    "rho,needle",
+    [([float("nan"), 0.1], "is not finite or outside the bounds"), ([100.0, 0.1], "is not finite or outside the bounds"),
+     ([1.0], "has shape (1,)")],
+)
+def test_a_poisoned_resumed_state_is_refused_before_the_first_episode(
+    cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, rho: list[float], needle: str
+) -> None:
+    out = tmp_path / "run"
+    assert cli.main(["run", *toy_args(cache, out)]) == 0
+    capsys.readouterr()
+    _tamper_state(out, rho=np.array(rho))
+    before = (out / "metrics.jsonl").read_bytes()
+    from lvspc_core import algorithm
+
+    def no_episode(*args: Any, **kwargs: Any) -> Any:
+        raise AssertionError("an episode ran on a poisoned state")
+
+    monkeypatch.setattr(algorithm.Controller, "episode", no_episode)
+    fails(capsys, ["run", "--resume", str(out), "--episodes", "2", "--no-progress"], "state.safetensors", needle, "another --out")
+    assert (out / "metrics.jsonl").read_bytes() == before
+
+
+# ------------------------------------------------------------------------------ 7. plugin collisions are loud
+
+
+def _two_toys(monkeypatch: pytest.MonkeyPatch, prefer: str | None = None) -> None:
+    """The toy components from two distributions (an impostor installed beside the real one)."""
+    from lvspc_core.plugins import Provider, load_plugins
+    from lvspc_core.testing.toys import ToyPlugin
+
+    if prefer is not None:
+        monkeypatch.setenv("LVSPC_PREFER", prefer)
+    plugins = [(ToyPlugin(), Provider("toy", "lvspc-toy", "0.0", "toy")), (ToyPlugin(), Provider("toy", "impostor", "9.9", "toy"))]
+    registry = load_plugins(strict=False, entry_points=[], extra=plugins)
+    monkeypatch.setattr(cli, "_registry", lambda strict=False: registry)
+
+
+@pytest.mark.parametrize("command", [["check", "toy_integrator"], ["check", "--all"], ["collect"], ["run"]])
+def test_a_name_two_distributions_provide_is_refused_naming_both(
+    cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, command: list[str]
+) -> None:
+    _two_toys(monkeypatch)
+    argv = command if command[0] == "check" else [*command, *toy_args(cache, tmp_path / "out")]
+    fails(capsys, argv, "is provided by both lvspc-toy 0.0 and impostor 9.9", "LVSPC_PREFER=")
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_chosen_distribution_is_used_and_recorded(cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    names = ["toy_integrator", "toy_dot", "toy_track-v0", "toy_track/toy_integrator"]
+    _two_toys(monkeypatch, prefer=",".join(f"{n}=lvspc-toy" for n in names))
+    out = tmp_path / "run"
+    assert cli.main(["run", *toy_args(cache, out)]) == 0, capsys.readouterr().err
+    providers = json.loads((out / "plugins.json").read_text())["providers"]
+    assert all(p.startswith("lvspc-toy 0.0") for p in providers.values()), providers
+
+
+# ------------------------------------------------------------------------------ 8. records are checked
+
+
+def test_a_damaged_record_line_is_named_and_the_state_rebuilds_it(cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "run"
+    assert cli.main(["run", *toy_args(cache, out, episodes=3, eval_every=3)]) == 0
+    capsys.readouterr()
+    metrics = out / "metrics.jsonl"
+    clean = metrics.read_bytes()
+    lines = clean.decode().splitlines(keepends=True)
+    metrics.write_text(lines[0] + '{"episode": 2, "succ\n' + lines[2])
+    fails(capsys, ["report", str(out), "--no-video"], f"{metrics}, line 2: not valid JSON", "--resume")
+    # The episode count comes from the state, not from the damaged copy (which holds 1 readable line).
+    fails(capsys, ["run", "--resume", str(out), "--episodes", "2", "--no-progress"], "has 3 episodes already")
+    assert json.loads((out / "config.json").read_text())["episodes"] == 3
+    assert cli.main(["run", "--resume", str(out), "--no-progress"]) == 0
+    capsys.readouterr()
+    assert metrics.read_bytes() == clean  # rebuilt from the state, byte for byte
+    assert cli.main(["report", str(out), "--no-video"]) == 0
+
+
+@pytest.mark.parametrize("record", [[1], [1, 2]])
+def test_resume_refuses_a_record_episodes_change_for_episodes_already_run(
+    cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], record: list[int]
+) -> None:
+    out = tmp_path / "run"
+    assert cli.main(["run", *toy_args(cache, out, episodes=1)]) == 0
+    capsys.readouterr()
+    config = (out / "config.json").read_bytes()
+    argv = ["run", "--resume", str(out), "--episodes", "2", "--set", f"record_episodes={json.dumps(record)}", "--no-progress"]
+    fails(capsys, argv, "record_episodes may only add episodes after 1")
+    assert (out / "config.json").read_bytes() == config and not (out / "episodes").exists()
+    assert cli.main([*argv[:-3], "--set", "record_episodes=[2]", "--no-progress"]) == 0  # one not yet run may be added
+    assert (out / "episodes" / "episode-0002.npz").exists()
+
+
+# ------------------------------------------------------------------------------ 9. every input error is one line
+
+
+@pytest.mark.parametrize(
+    "command,target",
+    [("collect", "lvspc_core.perception.data.make_chunk"), ("train", "lvspc_core.perception.training.Trainer.step"),
+     ("run", "lvspc_core.algorithm.Controller.episode")],
+)
+def test_ctrl_c_is_one_line_and_exit_130(
+    cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, command: str, target: str
+) -> None:
+    def interrupt(*args: Any, **kwargs: Any) -> Any:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(target, interrupt)
+    own = tmp_path / "cache" if command != "run" else cache  # collect and train must not share the trained cache
+    fails(capsys, [command, *toy_args(own, tmp_path / "out")], f"lvspc {command}: interrupted; rerun the same command to continue", status=130)
+
+
+def test_a_full_disk_names_the_file(cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    import errno
+
+    def full(fd: int) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full)
+    fails(capsys, ["run", *toy_args(cache, tmp_path / "run")], "no space left on the device writing", str(tmp_path / "run" / "config.json"))
+
+
+def _checkpoint_with(path: Path, change: Any) -> Path:
+    from lvspc_core.safe_io import load_tree, save_tree
+
+    payload = load_tree(path, "")
+    change(payload)
+    return save_tree(path.parent / "changed.safetensors", payload)
+
+
+def _set_hidden(payload: dict[str, Any]) -> None:
+    payload["architecture"]["hidden"] = 4096  # the weights stored are for 16 units
+
+
+def _drop_key(payload: dict[str, Any]) -> None:
+    payload["members"][1].pop(next(iter(payload["members"][1])))
+
+
+def _reshape(payload: dict[str, Any]) -> None:
+    key = next(iter(payload["members"][0]))
+    payload["members"][0][key] = payload["members"][0][key].reshape(-1)
+
+
+def _negative_channels(payload: dict[str, Any]) -> None:
+    payload["architecture"]["conv_channels"] = [-8, 8, 8, 8]
+
+
+@pytest.mark.parametrize(
+    "change,needle",
+    [(_set_hidden, "do not match its architecture"), (_drop_key, "member 1's weights do not match"),
+     (_reshape, "member 0's weights do not match"), (_negative_channels, "invalid architecture")],
+)
+def test_a_checkpoint_whose_weights_do_not_fit_its_architecture_is_refused(
+    cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], change: Any, needle: str
+) -> None:
+    given = _checkpoint_with(shutil.copy(entry(cache) / "ensemble.safetensors", tmp_path / "e.safetensors"), change)
+    fails(capsys, ["run", *toy_args(cache, tmp_path / "run", perception_checkpoint=str(given))], str(given), needle)
+
+
+def test_a_deeply_nested_header_is_refused(cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from safetensors.torch import save_file
+
+    given = tmp_path / "deep.safetensors"
+    save_file({"t0": torch.zeros(1)}, given, metadata={"lvspc.format": "lvspc-tree/1", "lvspc.tree": "[" * 200_000 + "]" * 200_000})
+    fails(capsys, ["run", *toy_args(cache, tmp_path / "run", perception_checkpoint=str(given))], str(given), "nests its structure deeper")
+
+
+def _write(path: Path, data: bytes) -> Path:
+    path.write_bytes(data)
+    return path
+
+
+@pytest.mark.parametrize(
+    "argv,needles",
+    [
+        (["--set", "seed=" + "7" * 5000], ["--set value '77", "(5000 characters) is too long a number"]),
+        (["--set", "perception.conv_channels=[-8, 8, 8, 8]"], ["perception.conv_channels.0 = -8", "greater than or equal to 1"]),
+        (["--set", "record_episodes=[99]"], ["invalid configuration: record_episodes [99] lie outside the run's episodes 1..1"]),
+        (["--config", "LATIN1"], ["is not UTF-8 text", "save it as UTF-8"]),
+    ],
+)
+def test_bad_options_are_one_short_line(cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], needles: list[str]) -> None:
+    argv = [str(_write(tmp_path / "c.toml", "name = 'caf\xe9'\n".encode("latin-1"))) if a == "LATIN1" else a for a in argv]
+    line = fails(capsys, ["run", *toy_args(cache, tmp_path / "run"), *argv], *needles)
+    assert len(line.replace(str(tmp_path), "DIR")) <= SHORT and "perception" not in line.replace("perception.conv_channels", ""), line
+
+
+@pytest.mark.parametrize("sweep,needle", [("tasks = 5", "tasks is a list of 'model/env' pairs"), ("seeds = 1.5", "seeds = 1.5: give whole numbers")])
+def test_bad_sweep_specs_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str], sweep: str, needle: str) -> None:
+    spec = _write(tmp_path / "s.toml", f"[sweep]\n{sweep}\n".encode())
+    fails(capsys, ["sweep", str(spec), "--out", str(tmp_path / "out")], needle)
+
+
+@pytest.mark.parametrize("damaged", ["summary.json", "config.json"])
+def test_a_sweep_over_a_damaged_run_names_the_file(cache: Path, tmp_path: Path, damaged: str) -> None:
+    from _toy_run import toy_sweep_spec
+    from lvspc_core.sweep import plan, run_status
+
+    spec = toy_sweep_spec(cache, variants=["no-gp"], seeds="0", run={"episodes": 1})
+    [planned] = plan(spec, tmp_path / "sweep", toy_registry())
+    run(planned.config, planned.out, toy_registry(), progress=False)
+    assert run_status(planned) == "done"
+    (planned.out / damaged).write_text('{"episodes": ')
+    with pytest.raises(ArtifactError, match=f"{planned.out / damaged} is not valid JSON"):
+        run_status(planned)
+
+
+@pytest.mark.parametrize("given,expected", [(None, "egl"), ("osmesa", "osmesa")])
+def test_mujoco_gl_defaults_to_egl_before_any_simulator_import(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], given: str | None, expected: str) -> None:
+    if given is None:
+        monkeypatch.setenv("MUJOCO_GL", "recorded")  # so that the test's end restores the caller's value
+        monkeypatch.delenv("MUJOCO_GL")
+    else:
+        monkeypatch.setenv("MUJOCO_GL", given)
+    assert cli.main(["plugins", "--json"]) == 0
+    assert os.environ["MUJOCO_GL"] == expected
