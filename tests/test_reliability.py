@@ -297,8 +297,8 @@ def _poison_first_chunk(tmp_path: Path, value: float) -> tuple[Any, Any, Path, P
 @pytest.mark.parametrize("value", [1e12, -1e12, 1e38, 40.0])
 def test_a_finite_but_absurd_label_is_refused_and_nothing_is_marked_ready(tmp_path: Path, value: float) -> None:
     config, pairing, folder, chunk = _poison_first_chunk(tmp_path, value)
-    stored = re.escape(str(float(np.float32(value))))  # labels are float32
-    with pytest.raises(DatasetError, match=rf"{chunk.name}: labels of frame 5 \(\[{stored}\]\) lie outside the model's range"):
+    stored = re.escape(f"{np.float32(value):.4g}")  # labels are float32
+    with pytest.raises(DatasetError, match=rf"{chunk.name}: label 0 of frame 5 is {stored}, outside the model's range -4.797..4.797"):
         ensure_perception(pairing, config, torch.device("cpu"), False, lambda _: None)
     assert not (folder / "ready.json").exists() and not (folder / "ensemble.safetensors").exists()
 

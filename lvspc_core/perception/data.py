@@ -205,12 +205,12 @@ def read_chunk(
                 "or poisoned: delete it and re-run `lvspc collect`"
             )
     if "labels" in arrays and label_range is not None and len(arrays["labels"]):
-        outside = ~((arrays["labels"] >= label_range[0]) & (arrays["labels"] <= label_range[1])).all(axis=1)
+        outside = ~((arrays["labels"] >= label_range[0]) & (arrays["labels"] <= label_range[1]))
         if outside.any():
-            bad = int(np.argmax(outside))
+            frame, dim = (int(i) for i in np.argwhere(outside)[0])
             raise DatasetError(
-                f"{path}: labels of frame {bad} ({arrays['labels'][bad].tolist()}) lie outside the model's range "
-                f"{np.round(label_range[0], 3).tolist()}..{np.round(label_range[1], 3).tolist()}; the chunk is poisoned: delete it and re-run `lvspc collect`"
+                f"{path}: label {dim} of frame {frame} is {arrays['labels'][frame, dim]:.4g}, outside the model's range "
+                f"{label_range[0][dim]:.4g}..{label_range[1][dim]:.4g}; the chunk is poisoned: delete it and re-run `lvspc collect`"
             )
     return arrays
 
