@@ -175,7 +175,7 @@ class Registry:
             hint = difflib.get_close_matches(bare, candidates, n=1)
             if hint:
                 lines[0] += f" Did you mean {hint[0]}?"
-        if self.failures:  # before the list, so that a shortened one-line message still names them
+        if self.failures:  # before the list, so that the one line the command prints names them early
             broken = sorted({f"{f.provider.distribution} {f.provider.version}" for f in self.failures})
             lines.append(f"Plugins that failed to load (`lvspc plugins` for details): {', '.join(broken)}")
         if installed:
@@ -205,7 +205,7 @@ class Registry:
         """The renderer of ``model`` whose camera and image spec match those of ``env``."""
         env_spec = self.env(env)
         self.model(model)
-        candidates = [c.spec for c in self.components["renderer"].values() if c.spec.model == model]
+        candidates = [self._chosen("renderer", key).spec for key, c in self.components["renderer"].items() if c.spec.model == model]
         matches = [
             r for r in candidates if r.camera == env_spec.camera and r.image_spec == env_spec.image_spec
         ]
@@ -253,7 +253,7 @@ class Registry:
 
         A plugin pluggy refuses (a misspelt or mis-signed hook) raises :class:`PluginLoadError` and leaves the
         registry as it was. A hook that raises, or returns something that is not a list of valid specs of its
-        kind, or a name another component has, drops that hook's components only: the failure is appended to
+        kind, or a name twice, drops that hook's components only: the failure is appended to
         ``failures`` naming the hook, and the plugin's other hooks still register. A name another plugin
         already provides is kept as a collision (and a failure, unless ``prefer`` chooses): see :meth:`find`.
         """

@@ -135,6 +135,13 @@ def test_a_name_two_distributions_provide_is_used_once_one_is_chosen(fake_dist, 
     assert [f.hook for f in registry.failures] == ["lvspc_register_renderers", "lvspc_register_envs", "lvspc_register_costs"]
     with pytest.raises(LookupFailed, match="'toy_track-v0' is provided by both lvspc-one 1.0 and lvspc-two 2.0"):
         registry.pairing("toy_integrator", "toy_track")
+    names = ["toy_integrator", "toy_dot", "toy_track-v0", "toy_track/toy_integrator"]
+    monkeypatch.setenv("LVSPC_PREFER", ",".join(f"{n}={chosen}" for n in names))
+    registry = load_plugins(entry_points=[*one.entry_points, *two.entry_points], strict=False)
+    pairing = registry.pairing("toy_integrator", "toy_track")  # every part from the chosen distribution
+    assert pairing.renderer is registry.renderer("toy_dot") and pairing.model is registry.model("toy_integrator")
+    assert pairing.env is registry.env("toy_track") and pairing.cost is registry.cost("toy_track", "toy_integrator")
+    assert all(p.startswith(f"{chosen} ") for p in pairing.providers.values()) and registry.failures == []
 
 
 #: One good hook, one returning a wrong type, one building an invalid spec: only the good one registers.
