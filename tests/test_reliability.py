@@ -75,14 +75,16 @@ def toy_args(cache: Path, out: Path, **extra: Any) -> list[str]:
 SHORT = 200
 
 
-def fails(capsys: pytest.CaptureFixture[str], argv: list[str], *needles: str, status: int = 2) -> str:
-    """``lvspc argv`` exits ``status`` with ONE stderr line containing every needle, and no traceback."""
+def fails(capsys: pytest.CaptureFixture[str], argv: list[str], *needles: str, status: int = 2, short: bool = False) -> str:
+    """``lvspc argv`` exits ``status`` with ONE stderr line containing every needle, and no traceback (with
+    ``short``: at most :data:`SHORT` characters once each absolute path counts as one word)."""
     assert cli.main(argv) == status
     err = capsys.readouterr().err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in err, err
     for needle in needles:
         assert needle in lines[0], lines[0]
+    assert not short or len(re.sub(r"/[^\s;,)]+", "PATH", lines[0])) <= SHORT, lines[0]
     return lines[0]
 
 
@@ -329,7 +331,7 @@ def test_an_exploding_validation_nll_stops_training_and_saves_nothing(tmp_path: 
 
 @pytest.mark.parametrize("key,value", [("filter.kappa", "NaN"), ("gp.lr", "Infinity"), ("mppi.noise_std", "-Infinity"), ("beta_max", "NaN")])
 def test_non_finite_config_floats_are_refused(cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], key: str, value: str) -> None:
-    fails(capsys, ["run", *toy_args(cache, tmp_path / "run"), "--set", f"{key}={value}"], f"{key} = ", "finite number")
+    fails(capsys, ["run", *toy_args(cache, tmp_path / "run"), "--set", f"{key}={value}"], f"{key} = ", "finite number", short=True)
     assert not (tmp_path / "run").exists()
 
 
@@ -360,7 +362,7 @@ def test_a_poisoned_resumed_state_is_refused_before_the_first_episode(
         raise AssertionError("an episode ran on a poisoned state")
 
     monkeypatch.setattr(algorithm.Controller, "episode", no_episode)
-    fails(capsys, ["run", "--resume", str(out), "--episodes", "2", "--no-progress"], "state.safetensors", needle, "another --out")
+    fails(capsys, ["run", "--resume", str(out), "--episodes", "2", "--no-progress"], "state.safetensors", needle, "another --out", short=True)
     assert (out / "metrics.jsonl").read_bytes() == before
 
 
@@ -385,7 +387,7 @@ def test_a_name_two_distributions_provide_is_refused_naming_both(
 ) -> None:
     _two_toys(monkeypatch)
     argv = command if command[0] == "check" else [*command, *toy_args(cache, tmp_path / "out")]
-    fails(capsys, argv, "is provided by both lvspc-toy 0.0 and impostor 9.9", "LVSPC_PREFER=")
+    fails(capsys, argv, "is provided by both lvspc-toy 0.0 and impostor 9.9", "LVSPC_PREFER=", short=True)
     assert not (tmp_path / "out").exists()
 
 
@@ -409,7 +411,7 @@ def test_a_damaged_record_line_is_named_and_the_state_rebuilds_it(cache: Path, t
     clean = metrics.read_bytes()
     lines = clean.decode().splitlines(keepends=True)
     metrics.write_text(lines[0] + '{"episode": 2, "succ\n' + lines[2])
-    fails(capsys, ["report", str(out), "--no-video"], f"{metrics}, line 2: not valid JSON", "--resume")
+    fails(capsys, ["report", str(out), "--no-video"], f"{metrics}, line 2: not valid JSON", "--resume", short=True)
     # The episode count comes from the state, not from the damaged copy (which holds 1 readable line).
     fails(capsys, ["run", "--resume", str(out), "--episodes", "2", "--no-progress"], "has 3 episodes already")
     assert json.loads((out / "config.json").read_text())["episodes"] == 3
@@ -428,7 +430,7 @@ def test_resume_refuses_a_record_episodes_change_for_episodes_already_run(
     capsys.readouterr()
     config = (out / "config.json").read_bytes()
     argv = ["run", "--resume", str(out), "--episodes", "2", "--set", f"record_episodes={json.dumps(record)}", "--no-progress"]
-    fails(capsys, argv, "record_episodes may only add episodes after 1")
+    fails(capsys, argv, "record_episodes may only add episodes after 1", short=True)
     assert (out / "config.json").read_bytes() == config and not (out / "episodes").exists()
     assert cli.main([*argv[:-3], "--set", "record_episodes=[2]", "--no-progress"]) == 0  # one not yet run may be added
     assert (out / "episodes" / "episode-0002.npz").exists()
@@ -450,7 +452,7 @@ def test_ctrl_c_is_one_line_and_exit_130(
 
     monkeypatch.setattr(target, interrupt)
     own = tmp_path / "cache" if command != "run" else cache  # collect and train must not share the trained cache
-    fails(capsys, [command, *toy_args(own, tmp_path / "out")], f"lvspc {command}: interrupted; rerun the same command to continue", status=130)
+    fails(capsys, [command, *toy_args(own, tmp_path / "out")], f"lvspc {command}: interrupted; rerun the same command to continue", status=130, short=True)
 
 
 def test_a_full_disk_names_the_file(cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
@@ -460,7 +462,7 @@ def test_a_full_disk_names_the_file(cache: Path, tmp_path: Path, capsys: pytest.
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(os, "fsync", full)
-    fails(capsys, ["run", *toy_args(cache, tmp_path / "run")], "no space left on the device writing", str(tmp_path / "run" / "config.json"))
+    fails(capsys, ["run", *toy_args(cache, tmp_path / "run")], "no space left on the device writing", str(tmp_path / "run" / "config.json"), short=True)
 
 
 def _checkpoint_with(path: Path, change: Any) -> Path:
@@ -497,7 +499,7 @@ def test_a_checkpoint_whose_weights_do_not_fit_its_architecture_is_refused(
     cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], change: Any, needle: str
 ) -> None:
     given = _checkpoint_with(shutil.copy(entry(cache) / "ensemble.safetensors", tmp_path / "e.safetensors"), change)
-    fails(capsys, ["run", *toy_args(cache, tmp_path / "run", perception_checkpoint=str(given))], str(given), needle)
+    fails(capsys, ["run", *toy_args(cache, tmp_path / "run", perception_checkpoint=str(given))], str(given), needle, short=True)
 
 
 def test_a_deeply_nested_header_is_refused(cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -505,7 +507,7 @@ def test_a_deeply_nested_header_is_refused(cache: Path, tmp_path: Path, capsys: 
 
     given = tmp_path / "deep.safetensors"
     save_file({"t0": torch.zeros(1)}, given, metadata={"lvspc.format": "lvspc-tree/1", "lvspc.tree": "[" * 200_000 + "]" * 200_000})
-    fails(capsys, ["run", *toy_args(cache, tmp_path / "run", perception_checkpoint=str(given))], str(given), "nests its structure deeper")
+    fails(capsys, ["run", *toy_args(cache, tmp_path / "run", perception_checkpoint=str(given))], str(given), "nests its structure deeper", short=True)
 
 
 def _write(path: Path, data: bytes) -> Path:
@@ -524,14 +526,14 @@ def _write(path: Path, data: bytes) -> Path:
 )
 def test_bad_options_are_one_short_line(cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], needles: list[str]) -> None:
     argv = [str(_write(tmp_path / "c.toml", "name = 'caf\xe9'\n".encode("latin-1"))) if a == "LATIN1" else a for a in argv]
-    line = fails(capsys, ["run", *toy_args(cache, tmp_path / "run"), *argv], *needles)
-    assert len(line.replace(str(tmp_path), "DIR")) <= SHORT and "perception" not in line.replace("perception.conv_channels", ""), line
+    line = fails(capsys, ["run", *toy_args(cache, tmp_path / "run"), *argv], *needles, short=True)
+    assert "perception" not in line.replace("perception.conv_channels", ""), line  # no configuration dump
 
 
 @pytest.mark.parametrize("sweep,needle", [("tasks = 5", "tasks is a list of 'model/env' pairs"), ("seeds = 1.5", "seeds = 1.5: give whole numbers")])
 def test_bad_sweep_specs_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str], sweep: str, needle: str) -> None:
     spec = _write(tmp_path / "s.toml", f"[sweep]\n{sweep}\n".encode())
-    fails(capsys, ["sweep", str(spec), "--out", str(tmp_path / "out")], needle)
+    fails(capsys, ["sweep", str(spec), "--out", str(tmp_path / "out")], needle, short=True)
 
 
 @pytest.mark.parametrize("damaged", ["summary.json", "config.json"])

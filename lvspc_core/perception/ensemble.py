@@ -484,7 +484,7 @@ def _stored_architecture(path: Path, payload: Mapping[str, Any]) -> Architecture
         with torch.device("meta"):
             expected = {k: tuple(v.shape) for k, v in Member(arch).state_dict().items()}
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
-        raise ArtifactError(f"{path} holds an invalid architecture ({type(exc).__name__}: {exc}); {remedy}") from None
+        raise ArtifactError(f"{path} holds an invalid architecture ({' '.join(str(exc).split())[:60]}); {remedy}") from None
     stored = payload.get("members")
     if not isinstance(stored, list) or len(stored) != arch.members:
         raise ArtifactError(f"{path} stores {len(stored) if isinstance(stored, list) else 'no'} members, its architecture {arch.members}; {remedy}")
