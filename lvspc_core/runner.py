@@ -247,7 +247,8 @@ def _run(
     dtype = resolve_dtype(config.dtype)
     pairing = registry.pairing(config.model, run_env_id(rundir, config.env, registry, resume))
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(rundir.config, config_to_dict(config))
+    if not resume:  # a resumed run's new configuration is stored once its state has been shown sound
+        atomic_write_json(rundir.config, config_to_dict(config))
     # The env id as resolved (a bare --env means the latest installed version): which task this run measured.
     atomic_write_json(rundir.plugins, {"env": pairing.env.id, "providers": dict(pairing.providers), "versions": registry.versions()})
     record = RunRecorder(rundir, config, log)
@@ -269,6 +270,8 @@ def _run(
         record.evaluation(after, result, time.perf_counter() - tick)
 
     data, first = record.resume(controller) if resume else ([], 1)
+    if resume:
+        atomic_write_json(rundir.config, config_to_dict(config))
     try:
         if not record.evaluations:
             evaluation(0)

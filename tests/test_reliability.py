@@ -355,7 +355,7 @@ def test_a_poisoned_resumed_state_is_refused_before_the_first_episode(
     assert cli.main(["run", *toy_args(cache, out)]) == 0
     capsys.readouterr()
     _tamper_state(out, rho=np.array(rho))
-    before = (out / "metrics.jsonl").read_bytes()
+    before = [(out / name).read_bytes() for name in ("metrics.jsonl", "config.json")]
     from lvspc_core import algorithm
 
     def no_episode(*args: Any, **kwargs: Any) -> Any:
@@ -363,7 +363,7 @@ def test_a_poisoned_resumed_state_is_refused_before_the_first_episode(
 
     monkeypatch.setattr(algorithm.Controller, "episode", no_episode)
     fails(capsys, ["run", "--resume", str(out), "--episodes", "2", "--no-progress"], "state.safetensors", needle, "another --out", short=True)
-    assert (out / "metrics.jsonl").read_bytes() == before
+    assert [(out / name).read_bytes() for name in ("metrics.jsonl", "config.json")] == before  # still a 1-episode run
 
 
 # ------------------------------------------------------------------------------ 7. plugin collisions are loud
