@@ -37,7 +37,7 @@ from lvspc_core.perception.ensemble import Ensemble, load_ensemble
 from lvspc_core.perception.training import train_ensemble
 from lvspc_core.plugins import Registry
 from lvspc_core.recorder import RunRecorder, seed_globals
-from lvspc_core.results import RunDirectory, atomic_write_json, read_jsonl
+from lvspc_core.results import RunDirectory, atomic_write_json
 from lvspc_core.safe_io import ArtifactError, LockHeld, contained, exclusive_lock, sha256_file
 from lvspc_core.specs import ComplexEnv, Pairing, parse_env_id
 
@@ -204,9 +204,16 @@ def _resumed_config(rundir: RunDirectory, overrides: Mapping[str, Any]) -> RunCo
             f"--resume {rundir.root}: the run was made with {what}; a resumed run keeps its configuration except "
             f"{sorted(RESUME_FREE_FIELDS | RESUME_EXTENDS)}: drop those options, or start a new run with another --out"
         )
-    done = len(read_jsonl(rundir.metrics))
+    state = rundir.load_state()  # the source of truth: metrics.jsonl is a copy of its records
+    done = int(state["episode"]) if state is not None else 0
     if config.episodes < done:
         raise RunError(f"--resume {rundir.root}: it has {done} episodes already; --episodes must be at least {done}")
+    run_already = lambda episodes: sorted(e for e in episodes if e <= done)  # noqa: E731
+    if run_already(config.record_episodes) != run_already(stored.record_episodes):
+        raise RunError(
+            f"--resume {rundir.root}: record_episodes may only add episodes after {done} (those run already are "
+            f"recorded or not: {run_already(stored.record_episodes)}); drop the option, or start a new run"
+        )
     return config
 
 
@@ -250,7 +257,8 @@ def _run(
             f"to {pairing.cost.id}; install the plugin release that has {recorded_cost}, or start a new run"
         )
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(rundir.config, config_to_dict(config))
+    if not resume:  # a resumed run's new configuration is stored once its state has been shown sound
+        atomic_write_json(rundir.config, config_to_dict(config))
     # The env and cost ids as resolved (a bare --env means the latest installed version; no --cost, the model's
     # own cost): which task this run measured, and with which cost it planned.
     atomic_write_json(
@@ -276,6 +284,8 @@ def _run(
         record.evaluation(after, result, time.perf_counter() - tick)
 
     data, first = record.resume(controller) if resume else ([], 1)
+    if resume:
+        atomic_write_json(rundir.config, config_to_dict(config))
     try:
         if not record.evaluations:
             evaluation(0)

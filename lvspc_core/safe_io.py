@@ -139,9 +139,11 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
                 fh.flush()
                 os.fsync(fh.fileno())
             os.replace(tmp, path.name, src_dir_fd=folder, dst_dir_fd=folder)
-        except BaseException:
+        except BaseException as exc:
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(tmp, dir_fd=folder)
+            if isinstance(exc, OSError) and exc.filename is None:  # a write error (e.g. a full disk) names no file
+                raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
             raise
 
 
@@ -391,5 +393,7 @@ def load_tree(path: Path, remedy: str) -> Any:
         raise
     except OSError as exc:
         raise ArtifactError(f"{path} cannot be read ({exc.strerror or exc}); {remedy}") from None
+    except RecursionError:  # the structure is parsed recursively: Python's recursion limit bounds its depth
+        raise ArtifactError(f"{path} nests its structure deeper than lvspc reads (corrupt or crafted); {remedy}") from None
     except (SafetensorError, ValueError, KeyError, TypeError):
         raise ArtifactError(f"{path} {_describe_foreign(path)}; {remedy}") from None
