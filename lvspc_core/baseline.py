@@ -10,7 +10,7 @@ The baseline is trained on the complex env through the Gymnasium bridge (:mod:`l
   it, with the same reasons as :meth:`lvspc_core.algorithm.Controller.episode` records;
 * the run directory is the one ``lvspc run`` writes (:class:`~lvspc_core.results.RunDirectory`): config.json
   (a :class:`BaselineRunConfig`), plugins.json, metrics.jsonl, evaluations.jsonl, timings.jsonl,
-  summary.json with ``evaluations`` [{episode, success_rate}], success.png; plus pretrain.jsonl when the agent
+  summary.json with ``evaluations`` [{episode, env_steps, success_rate, mean_return}], success.png; plus pretrain.jsonl when the agent
   was first trained on the simple system (``--pretrain-on MODEL``: :class:`~lvspc_core.gym.SimpleSystemEnv`).
 
 Each agent decision repeats its action ``agent.action_repeat`` env steps and passes the summed reward to
@@ -223,6 +223,7 @@ class EpisodeOutcome:
     steps: int
     decisions: int
     env_cost: float
+    episode_return: float
     events: dict[str, int]
     failure_reason: str | None
     losses: dict[str, float] = field(default_factory=dict)
@@ -257,7 +258,7 @@ def play_episode(
     events: dict[str, int] = {}
     reports: list[Mapping[str, float]] = []
     steps = decisions = 0
-    env_cost = 0.0
+    env_cost = episode_return = 0.0
     failure: str | None = None
     success = terminated = truncated = False
     low, high = env.action_space.low, env.action_space.high
@@ -282,6 +283,7 @@ def play_episode(
             if terminated or truncated:
                 break
         env_s += time.perf_counter() - tick
+        episode_return += reward
         if learn:
             tick = time.perf_counter()
             reports.append(agent.observe(action, reward, obs, bool(terminated), bool(truncated)))
@@ -292,19 +294,31 @@ def play_episode(
         tick = time.perf_counter()
         reports.append(agent.end_episode())
         agent_s += time.perf_counter() - tick
-    return EpisodeOutcome(success, steps, decisions, env_cost, events, failure, _mean_losses(reports), env_s, agent_s)
+    return EpisodeOutcome(
+        success, steps, decisions, env_cost, episode_return, events, failure, _mean_losses(reports), env_s, agent_s
+    )
 
 
 def evaluate_agent(agent: BaselineAgent, env: gymnasium.Env, tasks: list[dict[str, Any]]) -> dict[str, Any]:
-    """Success rate on the fixed test tasks, as :func:`lvspc_core.algorithm.evaluate` reports it."""
+    """Success rate on the fixed test tasks, as :func:`lvspc_core.algorithm.evaluate` reports it, and the mean
+    episode return (the sum of the bridge's rewards: what RL papers report, and the only score of an env
+    without a goal, such as a DeepMind Control task)."""
     outcomes = []
     for i, task in enumerate(tasks):
         result = play_episode(agent, env, evaluation_seed(i), task, learn=False)
         outcomes.append(
-            {"task": i, "success": result.success, "steps": result.steps, "failure_reason": result.failure_reason, "events": result.events}
+            {
+                "task": i,
+                "success": result.success,
+                "steps": result.steps,
+                "return": result.episode_return,
+                "failure_reason": result.failure_reason,
+                "events": result.events,
+            }
         )
     rate = sum(o["success"] for o in outcomes) / max(1, len(outcomes))
-    return {"success_rate": rate, "tasks": outcomes}
+    mean_return = float(np.mean([o["return"] for o in outcomes])) if outcomes else math.nan
+    return {"success_rate": rate, "mean_return": mean_return, "tasks": outcomes}
 
 
 def _row(episode: int, result: EpisodeOutcome) -> dict[str, Any]:
@@ -314,6 +328,7 @@ def _row(episode: int, result: EpisodeOutcome) -> dict[str, Any]:
         "steps": result.steps,
         "decisions": result.decisions,
         "env_cost": result.env_cost,
+        "return": result.episode_return,
         "events": result.events,
         "failure_reason": result.failure_reason,
         "losses": result.losses,
@@ -457,8 +472,8 @@ def _run(
             tick = time.perf_counter()
             ev = evaluate_agent(agent, env, tasks)
             timings["evaluation_s"] += time.perf_counter() - tick
-            progress_state["evaluations"].append({"episode": 0, **ev})
-            log(f"evaluation before training: success {ev['success_rate']:.0%} on {len(tasks)} test tasks")
+            progress_state["evaluations"].append({"episode": 0, "env_steps": 0, **ev})
+            log(f"evaluation before training: success {ev['success_rate']:.0%}, mean return {ev['mean_return']:.1f} on {len(tasks)} test tasks")
         start = progress_state["episode"] + 1
         bar = tqdm(range(start, config.episodes + 1), desc=f"{config.variant}/{config.env}", disable=not progress, initial=start - 1, total=config.episodes)
         for episode in bar:
@@ -473,8 +488,9 @@ def _run(
                 ev = evaluate_agent(agent, env, tasks)
                 row_timing["evaluation_s"] = time.perf_counter() - tick
                 timings["evaluation_s"] += row_timing["evaluation_s"]
-                progress_state["evaluations"].append({"episode": episode, **ev})
-                log(f"evaluation after {episode} episodes: success {ev['success_rate']:.0%}")
+                env_steps = sum(m["steps"] for m in progress_state["metrics"])
+                progress_state["evaluations"].append({"episode": episode, "env_steps": env_steps, **ev})
+                log(f"evaluation after {episode} episodes ({env_steps} env steps): success {ev['success_rate']:.0%}, mean return {ev['mean_return']:.1f}")
             progress_state["episode_timings"].append(row_timing)
             progress_state["episode"] = episode
             save()
@@ -492,7 +508,9 @@ def _write_summary(rundir: RunDirectory, config: BaselineRunConfig, state: Mappi
         "variant": config.variant,
         "seed": config.seed,
         "episodes": len(metrics),
-        "evaluations": [{"episode": e["episode"], "success_rate": e["success_rate"]} for e in state["evaluations"]],
+        "evaluations": [
+            {k: e[k] for k in ("episode", "env_steps", "success_rate", "mean_return") if k in e} for e in state["evaluations"]
+        ],
         "training_success_rate": (sum(m["success"] for m in metrics) / len(metrics)) if metrics else math.nan,
         "env_steps": sum(m["steps"] for m in metrics),
         "pretrain_on": config.pretrain_on,

@@ -411,6 +411,40 @@ def _test_task_table(runs: Sequence[RunRecord]) -> str:
     return "\n".join(out)
 
 
+def returns_table(runs: Sequence[RunRecord]) -> str | None:
+    """Per (model, env), each variant's mean test-episode return at each evaluation, as mean ± std over the seeds
+    that reached it, with the training env steps before it; None when no evaluation recorded a return.
+
+    Why: an env without a goal (a DeepMind Control task) is scored by its return alone, and RL papers report
+    their baselines' returns against env steps, so this is the number to hold against theirs.
+    """
+    groups: dict[tuple[str, str], dict[str, dict[int, list[tuple[int, float]]]]] = {}
+    for r in runs:
+        for e in r.evaluations:
+            if "mean_return" in e:
+                per_variant = groups.setdefault(r.task, {}).setdefault(r.variant, {})
+                per_variant.setdefault(int(e["episode"]), []).append((int(e["env_steps"]), float(e["mean_return"])))
+    if not groups:
+        return None
+    out = []
+    for (model, env), variants in sorted(groups.items()):
+        names = _variant_order(variants)
+        out.append(f"**{model} / {env}** — mean return over the test tasks: mean ± std over seeds (seeds)\n")
+        out.append("| episode | env steps | " + " | ".join(names) + " |")
+        out.append("|---:|---:|" + "---:|" * len(names))
+        for episode in sorted({k for v in variants.values() for k in v}):
+            points = [p for v in variants.values() for p in v.get(episode, [])]
+            low, high = min(s for s, _ in points), max(s for s, _ in points)
+            steps = f"{low}" if low == high else f"{low}–{high}"
+            cells = []
+            for name in names:
+                values = [ret for _, ret in variants[name].get(episode, [])]
+                cells.append(f"{np.mean(values):.1f} ± {np.std(values):.1f} ({len(values)})" if values else "—")
+            out.append(f"| {episode} | {steps} | " + " | ".join(cells) + " |")
+        out.append("")
+    return "\n".join(out)
+
+
 def _versions(runs: Sequence[RunRecord]) -> str:
     seen: dict[str, set[str]] = {}
     providers: dict[str, str] = {}
@@ -623,12 +657,14 @@ def report(path: str | Path, video: bool = True, episodes: Sequence[int] | None 
                 rel = r.root.relative_to(root) if r.root != root else Path()
                 videos.append(render_episode_video(npz, root / VIDEO_DIR / rel / f"{npz.stem}.gif", fps=fps, stride=stride))
     common, varying = _common_config(runs)
+    returns = returns_table(runs)
     single = len(runs) == 1
     title = f"Run {runs[0].task[0]}/{runs[0].task[1]} {runs[0].variant} seed {runs[0].seed}" if single else f"Sweep of {len(runs)} runs"
     parts = [
         f"# {title}\n",
         f"![success rate versus episodes]({PLOT_FILE})\n",
         curves_table(curves),
+        *(["## Returns\n", returns] if returns else []),
         "## Runs\n",
         _runs_table(runs, root),
         "## Why episodes failed\n",

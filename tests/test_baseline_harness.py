@@ -218,6 +218,7 @@ def test_an_evaluation_episode_replays_the_env_by_hand(registry: Registry) -> No
     assert info["goal_reached"] and outcome.success and outcome.failure_reason is None
     assert (steps, outcome.steps, outcome.decisions) == (25, 25, 13)  # the goal ends the 13th repeat early
     assert outcome.env_cost == pytest.approx(cost, rel=1e-12)
+    assert outcome.episode_return == pytest.approx(-cost, rel=1e-12)  # no failure: the return is -sum c_env
     assert outcome.losses == {}  # evaluation: no observe(), no end_episode()
 
     pushed_away = play_episode(TinyAgent(context), env, evaluation_seed(0), {"goal": [-1.9], "start": [-1.0, 0.0]}, learn=False)
@@ -237,7 +238,13 @@ def test_run_directory_holds_every_episode_and_evaluation(registry: Registry, tm
     assert [m["losses"]["buffer"] for m in metrics] == list(np.cumsum([m["decisions"] for m in metrics]).astype(float))
     evaluations = read_lines(tmp_path / "evaluations.jsonl")
     assert [e["episode"] for e in evaluations] == [0, 2, 4] and all(len(e["tasks"]) == 2 for e in evaluations)
-    assert summary["evaluations"] == [{"episode": e["episode"], "success_rate": e["success_rate"]} for e in evaluations]
+    assert summary["evaluations"] == [
+        {k: e[k] for k in ("episode", "env_steps", "success_rate", "mean_return")} for e in evaluations
+    ]
+    # each evaluation says how many training env steps preceded it, and its tasks' mean return
+    assert [e["env_steps"] for e in evaluations] == [0, metrics[0]["steps"] + metrics[1]["steps"], sum(m["steps"] for m in metrics)]
+    assert all(e["mean_return"] == pytest.approx(np.mean([t["return"] for t in e["tasks"]])) for e in evaluations)
+    assert all(m["return"] == pytest.approx(-m["env_cost"]) or m["failure_reason"] not in (None, "time limit") for m in metrics)
     assert summary["episodes"] == 4 and summary["env_steps"] == sum(m["steps"] for m in metrics)
     assert json.loads((tmp_path / "config.json").read_text())["algo"] == TINY
     assert json.loads((tmp_path / "plugins.json").read_text())["versions"]["lvspc-tiny"] == "0.1"

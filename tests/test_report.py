@@ -129,6 +129,21 @@ def test_report_of_a_single_run_and_of_nothing(tmp_path: Path) -> None:
         report(tmp_path / "empty")
 
 
+def test_returns_table_is_each_variants_mean_and_std_over_seeds_by_episode_and_env_steps(tmp_path: Path) -> None:
+    returns = {0: [8.0, 10.0, 5.0], 10: [300.0, 420.0, 100.0]}  # seed -> return at evaluations 0, 1, 2
+    for seed, values in returns.items():
+        rd = RunDirectory(_fake_run(tmp_path / "curl" / f"seed-{seed}", "curl", seed, [0.0, 0.0, 0.0], env="dmc_cartpole_swingup"))
+        rd.write_lines(rd.evaluations, [
+            {"episode": k, "env_steps": 1000 * k, "success_rate": 0.0, "mean_return": v, "tasks": []} for k, v in zip(EPISODES, values)
+        ])  # fmt: skip
+    text = report(tmp_path).markdown.read_text()
+    table = np.asarray(list(returns.values()))
+    for k, episode in enumerate(EPISODES):
+        cell = f"{table[:, k].mean():.1f} ± {table[:, k].std():.1f} (2)"
+        assert f"| {episode} | {1000 * episode} | {cell} |" in text
+    assert "## Returns" not in report(_fake_run(tmp_path / "lvspc", "full", 0, [0.5, 0.5, 0.5])).markdown.read_text()
+
+
 def test_position_pairs_match_x_y_tokens() -> None:
     assert position_pairs(["p_x_cart", "p_x_mass", "p_y_mass", "v_x_cart"]) == [(1, 2)]
     assert position_pairs(["p_L_x", "p_L_y", "p_L_z", "p_R_x", "p_R_y", "p_R_z"]) == [(0, 1), (3, 4)]
