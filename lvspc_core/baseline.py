@@ -29,14 +29,14 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 from tqdm.auto import tqdm
 
-from lvspc_core.config import ConfigError, Device, PresetName, config_to_dict
+from lvspc_core.config import ConfigError, Device, config_to_dict
 from lvspc_core.devices import resolve_device
 from lvspc_core.gym import LvspcEnv, SimpleSystemEnv
 from lvspc_core.plugins import Registry
@@ -59,7 +59,12 @@ HARNESS_PRESETS: dict[str, dict[str, Any]] = {
     "smoke": {"episodes": 2, "eval_every": 2, "eval_tasks": 2, "max_steps": 25, "pretrain_episodes": 1, "finetune_lr": 1e-4},
     "quick": {"episodes": 100, "eval_every": 10, "eval_tasks": None, "max_steps": None, "pretrain_episodes": 50, "finetune_lr": 1e-4},
     "paper": {"episodes": 500, "eval_every": 10, "eval_tasks": None, "max_steps": None, "pretrain_episodes": 200, "finetune_lr": 1e-4},
+    # DeepMind Control as CURL reports it: 100 episodes of 1,000 env steps = 100k env steps, an evaluation
+    # on the env's 10 test tasks every 10k env steps. A baseline that provides a "dmc" preset supports it.
+    "dmc": {"episodes": 100, "eval_every": 10, "eval_tasks": None, "max_steps": None, "pretrain_episodes": 50, "finetune_lr": 1e-4},
 }
+#: The harness presets: every baseline's three (:data:`lvspc_core.specs.BASELINE_PRESETS`), and ``dmc``.
+BaselinePresetName = Literal["paper", "quick", "smoke", "dmc"]
 #: ``--set`` keys that configure the harness rather than the agent.
 HARNESS_KEYS: tuple[str, ...] = ("episodes", "eval_every", "eval_tasks", "max_steps", "pretrain_episodes", "finetune_lr")
 #: Harness keys that mean something only for a pre-trained run.
@@ -86,7 +91,7 @@ class BaselineRunConfig(BaseModel):
     env: str
     model: str | None = None
     variant: str
-    preset: PresetName = "quick"
+    preset: BaselinePresetName = "quick"
     seed: int = Field(0, ge=0)
     episodes: int = Field(ge=1)
     eval_every: int = Field(ge=1, description="evaluate on the env's test tasks every N episodes")
@@ -163,6 +168,8 @@ def resolve_baseline_config(
     registry.env(env)
     if preset not in HARNESS_PRESETS:
         raise ConfigError(f"  preset = {preset!r}: unknown preset; choose one of {sorted(HARNESS_PRESETS)}")
+    if preset not in spec.presets:
+        raise ConfigError(f"  preset = {preset!r}: baseline {algo!r} has no such preset; choose one of {sorted(spec.presets)}")
     if pretrain_on is not None:
         if model is not None and model != pretrain_on:
             raise ConfigError(f"  model = {model!r}: a pre-trained baseline's model is the one it pre-trains on ({pretrain_on!r})")

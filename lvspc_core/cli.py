@@ -435,7 +435,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pretrain-episodes", type=int, help="episodes on the simple system (default: the preset's)")
     p.add_argument("--seed", type=int, help="random seed (default 0)")
     p.add_argument("--episodes", type=int, help="training episodes on --env (default: the preset's)")
-    p.add_argument("--preset", choices=("paper", "quick", "smoke"), help="the harness's and the baseline's values (default: quick)")
+    p.add_argument(
+        "--preset", choices=("paper", "quick", "smoke", "dmc"), help="the harness's and the baseline's values (default: quick; dmc: CURL's DeepMind Control setting)"
+    )
     p.add_argument("--set", metavar="KEY=VALUE", action="append", help="override a baseline hyperparameter or eval_every, eval_tasks, max_steps (repeatable; JSON values)")
     p.add_argument("--device", choices=("cpu", "cuda", "auto"), help="torch device (auto: CUDA if available)")
     p.add_argument("--out", metavar="DIR", help="run directory")

@@ -36,7 +36,8 @@ member does (linear layers are orthogonal, as in CURL).
 Presets: ``paper`` is CURL's DMC table (batch 512, lr 1e-3, critic τ 0.01, encoder τ 0.05, actor and target
 updates every 2, initial temperature 0.1, replay 100k, latent 50, discount 0.99, 1000 initial random steps,
 frame stack 3) with action repeat 8, CURL's value for cartpole, the DMC task closest to the tethered mass.
-``quick`` is sized for a 2-core CPU: batch 128, 20k replay, 250 initial steps, and action repeat 4 (CURL's
+``dmc`` is CURL's released code on DMC cartpole: batch 128, CURL's own encoder (32 filters, strides 2-1-1-1)
+and random 84×84 crops of 100×100 frames (the ``dmc_*_100`` envs of ``lvspc-dmc``). ``quick`` is sized for a 2-core CPU: batch 128, 20k replay, 250 initial steps, and action repeat 4 (CURL's
 value for most DMC tasks: a 100-step tether episode is 25 decisions of 0.2 s). ``smoke`` checks the
 plumbing in seconds.
 """
@@ -45,7 +46,7 @@ from __future__ import annotations
 
 import copy
 import math
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -56,7 +57,7 @@ from torch import Tensor, nn
 from lvspc_core.specs import BaselineContext
 
 from lvspc_baselines.agent import Hyperparameters, PixelAgent, soft_update, validated
-from lvspc_baselines.encoder import CONV_CHANNELS, ConvTrunk
+from lvspc_baselines.encoder import ENCODERS, ConvTrunk
 
 
 class CurlConfig(Hyperparameters):
@@ -64,7 +65,11 @@ class CurlConfig(Hyperparameters):
 
     action_repeat: int = Field(8, ge=1, description="env steps per decision (CURL: 8 for cartpole)")
     frame_stack: int = Field(3, ge=1, description="frames stacked as the encoder's input channels")
-    crop_pad: int = Field(4, ge=0, description="random shift of up to this many pixels (pad, then crop)")
+    crop_pad: int = Field(4, ge=0, description="random shift of up to this many pixels (pad, then crop); with crop_size 0")
+    crop_size: int = Field(
+        0, ge=0, description="0: pad-and-shift frames at their size; N: CURL's random NxN crops of larger frames, centre crop when acting"
+    )
+    encoder: Literal["lvspc", "curl"] = Field("lvspc", description="conv trunk: the LVSPC member's, or CURL's released one")
     latent_dim: int = Field(50, ge=1, description="encoder output (after linear + LayerNorm)")
     hidden_dim: int = Field(1024, ge=1, description="units of the actor's and Q-functions' two hidden layers")
     batch_size: int = Field(512, ge=2, description="transitions per update (also the contrastive batch)")
@@ -87,7 +92,12 @@ class CurlConfig(Hyperparameters):
     alpha_beta: float = Field(0.5, ge=0, lt=1, description="Adam β₁ of the temperature")
 
 
+#: CURL at its published setting on DMC cartpole (the released code, ``scripts/run.sh`` and ``train.py``'s
+#: defaults; docs/baselines.md, "The dmc preset", lists each value beside the released one): 100×100 frames
+#: cropped to 84×84, CURL's encoder, batch 128, action repeat 8, 1,000 random decisions before updates.
+DMC = CurlConfig(batch_size=128, crop_size=84, encoder="curl")
 PRESETS: dict[str, dict[str, Any]] = {
+    "dmc": DMC.model_dump(),
     "paper": CurlConfig().model_dump(),
     "quick": CurlConfig(action_repeat=4, batch_size=128, replay_capacity=20_000, init_steps=250).model_dump(),
     "smoke": CurlConfig(
@@ -114,9 +124,10 @@ def _mlp(inputs: int, hidden: int, outputs: int) -> nn.Sequential:
 class Encoder(nn.Module):
     """Stacked frames in [0, 1] → latent ``z`` (conv trunk, linear, LayerNorm)."""
 
-    def __init__(self, in_channels: int, height: int, width: int, latent_dim: int) -> None:
+    def __init__(self, in_channels: int, height: int, width: int, latent_dim: int, encoder: str = "lvspc") -> None:
         super().__init__()
-        self.trunk = ConvTrunk(in_channels, height, width, CONV_CHANNELS)
+        stack, channels = ENCODERS[encoder]
+        self.trunk = ConvTrunk(in_channels, height, width, channels, stack)
         self.fc = nn.Linear(self.trunk.out_features, latent_dim)
         self.ln = nn.LayerNorm(latent_dim)
 
@@ -203,6 +214,18 @@ def pad_and_crop(images: Tensor, pad: int, generator: torch.Generator) -> Tensor
     return shifted.gather(3, cols[:, None, None, :].expand(b, c, h, w)).float() / 255.0
 
 
+def random_crop(images: Tensor, size: int, generator: torch.Generator) -> Tensor:
+    """uint8 ``[B, C, H, W]`` → float ``[B, C, size, size]`` in [0, 1]: each stack's own random window (CURL's
+    ``random_crop``: 84×84 windows of 100×100 renders, the same window for every frame of a stack)."""
+    b, c, h, w = images.shape
+    dy = torch.randint(h - size + 1, (b,), generator=generator, device=generator.device).to(images.device)
+    dx = torch.randint(w - size + 1, (b,), generator=generator, device=generator.device).to(images.device)
+    window = torch.arange(size, device=images.device)
+    rows, cols = dy[:, None] + window, dx[:, None] + window
+    cropped = images.gather(2, rows[:, None, :, None].expand(b, c, size, w))
+    return cropped.gather(3, cols[:, None, None, :].expand(b, c, size, size)).float() / 255.0
+
+
 # --------------------------------------------------------------------------------------------- the agent
 
 
@@ -210,17 +233,21 @@ class CurlAgent(PixelAgent):
     """CURL as a :class:`~lvspc_core.specs.BaselineAgent` (see the module docstring)."""
 
     algorithm = "curl"
-    architecture_fields = ("frame_stack", "latent_dim", "hidden_dim")
+    architecture_fields = ("frame_stack", "latent_dim", "hidden_dim", "encoder", "crop_size")
 
     def __init__(self, ctx: BaselineContext) -> None:
         cfg = validated(CurlConfig, ctx.hyperparameters, self.algorithm)
         super().__init__(ctx, cfg.action_repeat, cfg.replay_capacity)
         self.cfg = cfg
         c, h, w = self.frame_shape
+        if cfg.crop_size > min(h, w):
+            raise ValueError(f"curl: crop_size {cfg.crop_size} exceeds the frames ({h}x{w}); use an env rendered larger, or crop_size 0")
+        side_h, side_w = (cfg.crop_size, cfg.crop_size) if cfg.crop_size else (h, w)  # what the encoder sees
         k = self.action_dim
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(ctx.seed)
-            self.critic = Critic(Encoder(cfg.frame_stack * c, h, w, cfg.latent_dim), cfg.latent_dim, k, cfg.hidden_dim)
+            encoder = Encoder(cfg.frame_stack * c, side_h, side_w, cfg.latent_dim, cfg.encoder)
+            self.critic = Critic(encoder, cfg.latent_dim, k, cfg.hidden_dim)
             self.actor = Actor(self.critic.encoder.trunk.out_features, cfg, k)
             for module in (self.critic.encoder.fc, self.critic.q1, self.critic.q2, self.actor):
                 module.apply(_orthogonal)
@@ -265,12 +292,27 @@ class CurlAgent(PixelAgent):
         if explore and self.steps < self.cfg.init_steps:
             return self._random_action()
         with torch.no_grad():
-            obs = torch.as_tensor(self._stack, device=self.device)[None].float() / 255.0
+            obs = torch.as_tensor(self._centre_crop(self._stack), device=self.device)[None].float() / 255.0
             mu, log_std = self.actor(self.critic.encoder.trunk(obs))
             if not explore:
                 return torch.tanh(mu)[0].cpu().numpy()
             action, _ = squashed_sample(mu, log_std, self._noise(mu.shape))
             return action[0].cpu().numpy()
+
+    def _centre_crop(self, stack: np.ndarray) -> np.ndarray:
+        """The stack as the encoder sees it when acting: whole, or its centre window (CURL's
+        ``center_crop_image``)."""
+        size = self.cfg.crop_size
+        if not size:
+            return stack
+        top, left = (stack.shape[1] - size) // 2, (stack.shape[2] - size) // 2
+        return stack[:, top : top + size, left : left + size]
+
+    def augment(self, images: Tensor) -> Tensor:
+        """A training batch's augmentation: CURL's random crop (``crop_size``) or a random shift (``crop_pad``)."""
+        if self.cfg.crop_size:
+            return random_crop(images, self.cfg.crop_size, self.generator)
+        return pad_and_crop(images, self.cfg.crop_pad, self.generator)
 
     def _noise(self, shape: torch.Size) -> Tensor:
         return torch.randn(shape, generator=self.generator, device=self.device)
@@ -290,9 +332,7 @@ class CurlAgent(PixelAgent):
         batch = self.replay.sample_transitions(cfg.batch_size, cfg.frame_stack, self.cpu_generator)
         obs_u8 = torch.as_tensor(batch.observations, device=self.device)
         next_u8 = torch.as_tensor(batch.next_observations, device=self.device)
-        obs = pad_and_crop(obs_u8, cfg.crop_pad, self.generator)
-        positives = pad_and_crop(obs_u8, cfg.crop_pad, self.generator)
-        next_obs = pad_and_crop(next_u8, cfg.crop_pad, self.generator)
+        obs, positives, next_obs = self.augment(obs_u8), self.augment(obs_u8), self.augment(next_u8)
         actions, rewards, not_done = (
             torch.as_tensor(x, device=self.device) for x in (batch.actions, batch.rewards, batch.not_done)
         )

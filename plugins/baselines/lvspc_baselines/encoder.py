@@ -4,12 +4,13 @@ The paper gives CURL and PlaNet "encoders with the same architecture as our CNN"
 the ensemble's own conv-stack builder (4 layers, 3×3, stride 2, ReLU, the member's channel widths), not a
 copy of it. The frames an agent stacks are its input channels. The member's separate RGB and depth trunks
 are not split out here: an agent is given only the channel count of a frame, so all channels (and all
-stacked frames) enter one trunk.
+stacked frames) enter one trunk. CURL's own encoder (:func:`curl_conv_stack`) is here too, for checking CURL
+at its published setting (the ``dmc`` preset).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import torch
 from torch import Tensor, nn
@@ -21,12 +22,41 @@ from lvspc_core.perception.ensemble import conv_stack
 CONV_CHANNELS: tuple[int, ...] = tuple(PerceptionConfig().conv_channels)
 
 
-class ConvTrunk(nn.Module):
-    """Images ``float [B, C, H, W]`` → flat conv features ``[B, out_features]``."""
+#: CURL's released encoder (``encoder.py``, ``PixelEncoder``): 4 layers of 32 filters.
+CURL_CONV_CHANNELS: tuple[int, ...] = (32, 32, 32, 32)
 
-    def __init__(self, in_channels: int, height: int, width: int, channels: Sequence[int] = CONV_CHANNELS) -> None:
+
+def curl_conv_stack(in_channels: int, channels: Sequence[int]) -> nn.Sequential:
+    """CURL's released conv stack: 3×3 convolutions without padding, the first of stride 2, the others of
+    stride 1, ReLU after each (84×84 → 41 → 39 → 37 → 35)."""
+    layers: list[nn.Module] = []
+    for i, c in enumerate(channels):
+        layers += [nn.Conv2d(in_channels, c, 3, stride=2 if i == 0 else 1), nn.ReLU()]
+        in_channels = c
+    return nn.Sequential(*layers)
+
+
+#: The encoders an agent may choose by name: the LVSPC member's (the paper's comparison) or CURL's own.
+ENCODERS: dict[str, tuple[Callable[[int, Sequence[int]], nn.Sequential], tuple[int, ...]]] = {
+    "lvspc": (conv_stack, CONV_CHANNELS),
+    "curl": (curl_conv_stack, CURL_CONV_CHANNELS),
+}
+
+
+class ConvTrunk(nn.Module):
+    """Images ``float [B, C, H, W]`` → flat conv features ``[B, out_features]``; ``stack`` builds the
+    convolutions (the LVSPC member's by default)."""
+
+    def __init__(
+        self,
+        in_channels: int,
+        height: int,
+        width: int,
+        channels: Sequence[int] = CONV_CHANNELS,
+        stack: Callable[[int, Sequence[int]], nn.Sequential] = conv_stack,
+    ) -> None:
         super().__init__()
-        self.convs = conv_stack(in_channels, channels)
+        self.convs = stack(in_channels, channels)
         with torch.no_grad():
             sizes = [(height, width)]
             x = torch.zeros(1, in_channels, height, width)

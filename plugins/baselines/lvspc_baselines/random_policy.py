@@ -25,6 +25,7 @@ class RandomConfig(Hyperparameters):
 
 
 PRESETS: dict[str, dict[str, Any]] = {
+    "dmc": RandomConfig(action_repeat=8).model_dump(),  # CURL's released cartpole setting, as CURL's dmc preset
     "paper": RandomConfig(action_repeat=8).model_dump(),  # CURL's and PlaNet's cartpole value
     "quick": RandomConfig().model_dump(),
     "smoke": RandomConfig(action_repeat=2).model_dump(),

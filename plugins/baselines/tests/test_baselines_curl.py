@@ -5,6 +5,7 @@ to near its optimal return (a check that the whole of SAC works, not only its pa
 from __future__ import annotations
 
 import copy
+import dataclasses
 
 import numpy as np
 import pytest
@@ -15,7 +16,7 @@ from torch.distributions import Normal
 from lvspc_core.safe_io import load_tree, save_tree
 from lvspc_core.specs import BaselineAgent
 
-from lvspc_baselines.curl import PRESETS, CurlAgent, pad_and_crop
+from lvspc_baselines.curl import PRESETS, CurlAgent, pad_and_crop, random_crop
 from lvspc_baselines.random_policy import PRESETS as RANDOM_PRESETS
 from lvspc_baselines.random_policy import RandomAgent
 
@@ -45,6 +46,37 @@ def test_pad_and_crop_is_a_random_shift_of_each_image() -> None:
     for b in range(6):  # each output is its own 8x8 window of its edge-padded image, the same for both channels
         assert torch.equal(out[b], padded[b, :, dy[b] : dy[b] + 8, dx[b] : dx[b] + 8]), f"image {b}"
     assert len({(int(y), int(x)) for y, x in zip(dy, dx, strict=True)}) > 1  # not one shift for the batch
+
+
+def test_random_crop_takes_each_stacks_own_window() -> None:
+    images = torch.randint(0, 256, (6, 2, 10, 10), dtype=torch.uint8, generator=torch.Generator().manual_seed(1))
+    out = random_crop(images, 7, torch.Generator().manual_seed(3))
+    gen = torch.Generator().manual_seed(3)
+    dy, dx = torch.randint(4, (6,), generator=gen), torch.randint(4, (6,), generator=gen)  # the offsets it drew
+    for b in range(6):  # a 7x7 window of the image itself, the same for both channels
+        assert torch.equal(out[b], images[b, :, dy[b] : dy[b] + 7, dx[b] : dx[b] + 7].float() / 255), f"image {b}"
+    assert len({(int(y), int(x)) for y, x in zip(dy, dx, strict=True)}) > 1
+
+
+def test_curls_encoder_and_crop_see_84x84_windows_and_act_on_the_centre_one() -> None:
+    """CURL's released setting: 100x100 frames, its 4-layer stride 2-1-1-1 encoder on 84x84 crops (35x35 maps of
+    32 filters), and when acting the centre 84x84 window, so pixels outside it never change the action."""
+    cfg = {**PRESETS["smoke"], "crop_size": 84, "encoder": "curl"}
+    agent = CurlAgent(dataclasses.replace(context(cfg), observation_shape=(3, 100, 100)))
+    assert agent.critic.encoder.trunk.out_features == 32 * 35 * 35
+    frame = np.random.default_rng(0).integers(0, 256, size=(3, 100, 100), dtype=np.uint8)
+    agent.reset(frame)
+    action = agent.act(frame, explore=False)
+    border = frame.copy()
+    border[:, :8], border[:, 92:], border[:, :, :8], border[:, :, 92:] = 0, 255, 0, 255
+    agent.reset(border)
+    assert np.array_equal(agent.act(border, explore=False), action)
+    centre = frame.copy()
+    centre[:, 40:60, 40:60] = 255 - centre[:, 40:60, 40:60]
+    agent.reset(centre)
+    assert not np.array_equal(agent.act(centre, explore=False), action)
+    with pytest.raises(ValueError, match="crop_size 101 exceeds the frames"):
+        CurlAgent(dataclasses.replace(context({**cfg, "crop_size": 101}), observation_shape=(3, 100, 100)))
 
 
 def test_bellman_target_matches_a_hand_computed_backup() -> None:

@@ -45,9 +45,28 @@ def test_planet_paper_preset_is_planets_values() -> None:
     assert {k: paper[k] for k in expected} == expected
 
 
-@pytest.mark.parametrize("presets", [curl.PRESETS, planet.PRESETS, random_policy.PRESETS], ids=["curl", "planet", "random"])
-def test_presets_share_their_keys_and_hold_json_scalars(presets) -> None:
-    assert set(presets) == {"smoke", "quick", "paper"}
+def test_curl_dmc_preset_is_the_released_codes_cartpole_run() -> None:
+    """The values of CURL's released ``scripts/run.sh`` (cartpole swingup) and, where it sets none, ``train.py``'s
+    defaults; 100x100 renders cropped to 84x84 (``--pre_transform_image_size 100 --image_size 84``)."""
+    dmc = curl.PRESETS["dmc"]
+    expected = {
+        "action_repeat": 8, "frame_stack": 3, "crop_size": 84, "encoder": "curl", "batch_size": 128,
+        "critic_lr": 1e-3, "actor_lr": 1e-3, "encoder_lr": 1e-3, "alpha_lr": 1e-4, "critic_beta": 0.9,
+        "actor_beta": 0.9, "alpha_beta": 0.5, "critic_tau": 0.01, "encoder_tau": 0.05, "actor_update_every": 2,
+        "critic_target_update_every": 2, "init_temperature": 0.1, "replay_capacity": 100_000, "latent_dim": 50,
+        "hidden_dim": 1024, "discount": 0.99, "init_steps": 1000, "actor_log_std_min": -10.0, "actor_log_std_max": 2.0,
+    }  # fmt: skip
+    assert {k: dmc[k] for k in expected} == expected
+    assert random_policy.PRESETS["dmc"]["action_repeat"] == dmc["action_repeat"]
+
+
+@pytest.mark.parametrize(
+    ("presets", "names"),
+    [(curl.PRESETS, {"dmc"}), (planet.PRESETS, set()), (random_policy.PRESETS, {"dmc"})],
+    ids=["curl", "planet", "random"],
+)
+def test_presets_share_their_keys_and_hold_json_scalars(presets, names) -> None:
+    assert set(presets) == {"smoke", "quick", "paper"} | names
     keys = {frozenset(p) for p in presets.values()}
     assert len(keys) == 1
     assert all(isinstance(v, bool | int | float | str) for p in presets.values() for v in p.values())

@@ -15,8 +15,9 @@ from lvspc_core.specs import ImageSpec
 #: DMC's episode: 1,000 control steps (10 s of cartpole at its 0.01 s control timestep); its return is the
 #: sum of the per-step rewards in [0, 1] over them, so at most 1,000.
 EPISODE_STEPS = 1000
-#: The sizes lvspc registers: 64 (lvspc's CNN size, the bare env name) and 84 (CURL's, name suffix ``_84``).
-IMAGE_SIZES: tuple[int, ...] = (64, 84)
+#: The sizes lvspc registers: 64 (lvspc's CNN size, the bare env name), 84 (the literature's, name suffix
+#: ``_84``) and 100 (``_100``: what CURL renders, to crop 84×84 windows from).
+IMAGE_SIZES: tuple[int, ...] = (64, 84, 100)
 #: CURL's action repeat per DMC domain (CURL paper, Table 5).
 CURL_ACTION_REPEAT: dict[str, int] = {
     "cartpole": 8,
@@ -62,5 +63,5 @@ def image_spec(size: int) -> ImageSpec:
 
 
 def env_name(task: DmcTask, size: int) -> str:
-    """``dmc_cartpole_swingup`` at 64×64, ``dmc_cartpole_swingup_84`` at 84×84."""
+    """``dmc_cartpole_swingup`` at 64×64, ``dmc_cartpole_swingup_84`` at 84×84, and so on."""
     return task.name if size == IMAGE_SIZES[0] else f"{task.name}_{size}"

@@ -21,5 +21,7 @@ def test_both_cartpole_tasks_are_registered_at_lvspcs_and_curls_size() -> None:
         "dmc_cartpole_swingup_84": (84, 84, 3),
         "dmc_cartpole_balance": (64, 64, 3),
         "dmc_cartpole_balance_84": (84, 84, 3),
+        "dmc_cartpole_swingup_100": (100, 100, 3),
+        "dmc_cartpole_balance_100": (100, 100, 3),
     }
     assert {spec.max_steps for spec in ENVS} == {1000}
