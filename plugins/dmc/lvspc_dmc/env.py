@@ -1,7 +1,9 @@
 """A DeepMind Control Suite task as an lvspc complex env: dm_control's physics, reward, time limit and renderer.
 
-One lvspc step is one DMC control step, so an agent's action repeat (CURL's 8 on cartpole) is applied by the
-agent, as CURL's ``dmc2gym`` wrapper does, and 1,000 steps make DMC's episode. The reward is the task's own,
+One lvspc step is ``control_steps`` DMC control steps under one action, their rewards summed: 1 for the
+literature's envs, where the agent applies its action repeat (CURL's 8 on cartpole) as CURL's ``dmc2gym``
+wrapper does, and 5 for lvspc's, whose simple model plans in 0.05 s periods. Either way an episode is DMC's
+1,000 control steps. The reward is the task's own,
 ``env_cost = -reward``, so the return an lvspc baseline collects is the return DMC reports. The DMC task has
 no goal and no failure: every episode runs to the time limit, and success rates mean nothing here (judge
 returns). A task is the seed of the DMC task's random state, which draws the episode's initial state.
@@ -24,12 +26,14 @@ UPRIGHT_COSINE = 0.95
 
 
 class DmcEnv:
-    """``suite.load(domain, task)`` rendered at ``size``×``size`` RGB by dm_control's own (EGL) renderer."""
+    """``suite.load(domain, task)`` rendered at ``size``×``size`` RGB by dm_control's own (EGL) renderer,
+    ``control_steps`` DMC steps per step."""
 
-    max_steps = EPISODE_STEPS
-
-    def __init__(self, domain: str, task: str, size: int) -> None:
-        self.domain, self.task_name, self.size = domain, task, size
+    def __init__(self, domain: str, task: str, size: int, control_steps: int = 1) -> None:
+        if control_steps < 1 or EPISODE_STEPS % control_steps:
+            raise ValueError(f"control_steps {control_steps} must divide DMC's {EPISODE_STEPS}-step episode")
+        self.domain, self.task_name, self.size, self.control_steps = domain, task, size, control_steps
+        self.max_steps = EPISODE_STEPS // control_steps
         self.image_spec = image_spec(size)
         self._env = suite.load(domain, task, task_kwargs={"random": 0})
         bounds = self._env.action_spec()
@@ -40,11 +44,6 @@ class DmcEnv:
 
     def test_tasks(self) -> list[dict[str, Any]]:
         return [{"seed": s} for s in TEST_SEEDS]
-
-    @property
-    def physics(self) -> Any:
-        """dm_control's physics of the running episode (for tests and diagnostics)."""
-        return self._env.physics
 
     def _observe(self) -> np.ndarray:
         frame = self._env.physics.render(height=self.size, width=self.size, camera_id=CAMERA_ID)
@@ -81,9 +80,13 @@ class DmcEnv:
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         u = np.clip(np.asarray(action, dtype=np.float64).reshape(self.action_low.shape), self.action_low, self.action_high)
-        step = self._env.step(u)
+        reward = 0.0
+        for _ in range(self.control_steps):
+            step = self._env.step(u)
+            reward += float(step.reward)
+            if step.last():
+                break
         self._steps += 1
-        reward = float(step.reward)
         terminated = bool(step.last() and step.discount == 0.0)  # a DMC termination (cartpole has none)
         truncated = not terminated and (step.last() or self._steps >= self.max_steps)
         return self._observe(), reward, terminated, truncated, self._info(reward)

@@ -1,9 +1,10 @@
 """Which DeepMind Control Suite tasks lvspc registers, at which image sizes, with CURL's action repeat.
 
 The values the literature fixed live here once: DMC's 1,000-step episodes, the 84×84 frames CURL (and
-SAC+AE, DrQ, ...) train on beside lvspc's own 64×64, and the action repeat of CURL's per-task table (its
-Table 5: cartpole 8; finger 2, walker 2; cheetah, reacher, ball_in_cup 4), which the baselines' ``dmc``
-preset takes for cartpole.
+SAC+AE, DrQ, ...) train on, the 100×100 CURL renders to crop them from, and the action repeat of CURL's
+per-task table (its Table 5: cartpole 8; finger 2, walker 2; cheetah, reacher, ball_in_cup 4), which the
+baselines' ``dmc`` preset takes for cartpole. Beside them, lvspc's own variant: 64×64 frames and steps of the
+cart-pole simple model's 0.05 s period.
 """
 
 from __future__ import annotations
@@ -15,9 +16,25 @@ from lvspc_core.specs import ImageSpec
 #: DMC's episode: 1,000 control steps (10 s of cartpole at its 0.01 s control timestep); its return is the
 #: sum of the per-step rewards in [0, 1] over them, so at most 1,000.
 EPISODE_STEPS = 1000
-#: The sizes lvspc registers: 64 (lvspc's CNN size, the bare env name), 84 (the literature's, name suffix
-#: ``_84``) and 100 (``_100``: what CURL renders, to crop 84×84 windows from).
-IMAGE_SIZES: tuple[int, ...] = (64, 84, 100)
+
+
+@dataclass(frozen=True)
+class Variant:
+    """How one registered env shows a task: the env name's suffix, its frame size and DMC steps per step."""
+
+    suffix: str
+    size: int
+    control_steps: int
+    description: str
+
+
+#: lvspc's variant (the bare name: 64×64, 5 DMC steps = 0.05 s per step, the cart-pole model's period) and
+#: the literature's (one DMC step per step, the agent repeats actions): 84×84, and 100×100 for CURL's crops.
+VARIANTS: tuple[Variant, ...] = (
+    Variant("", 64, 5, "64x64 RGB, 5 DMC steps (0.05 s) per step, 200 steps"),
+    Variant("_84", 84, 1, "84x84 RGB, one DMC step per step, 1,000 steps"),
+    Variant("_100", 100, 1, "100x100 RGB (CURL's render, cropped to 84x84), one DMC step per step, 1,000 steps"),
+)
 #: CURL's action repeat per DMC domain (CURL paper, Table 5).
 CURL_ACTION_REPEAT: dict[str, int] = {
     "cartpole": 8,
@@ -62,6 +79,3 @@ def image_spec(size: int) -> ImageSpec:
     return ImageSpec(height=size, width=size, streams=(3,), stream_names=("rgb",))
 
 
-def env_name(task: DmcTask, size: int) -> str:
-    """``dmc_cartpole_swingup`` at 64×64, ``dmc_cartpole_swingup_84`` at 84×84, and so on."""
-    return task.name if size == IMAGE_SIZES[0] else f"{task.name}_{size}"

@@ -41,6 +41,24 @@ def test_a_whole_episode_returns_dm_controls_own_rewards_and_ends_at_its_time_li
         env.close()
 
 
+def test_lvspcs_variant_sums_five_dmc_rewards_per_step_over_the_same_1000_step_episode() -> None:
+    seed, actions = TEST_SEEDS[1], _actions(EPISODE_STEPS // 5)
+    reference = suite.load("cartpole", "swingup", task_kwargs={"random": seed})
+    reference.reset()
+    expected = [sum(reference.step(a).reward for _ in range(5)) for a in actions]
+    env = DmcEnv("cartpole", "swingup", 64, control_steps=5)
+    try:
+        env.reset(seed=0, options={"task": {"seed": seed}})
+        steps = [env.step(a) for a in actions]
+        assert [s[1] for s in steps] == pytest.approx(expected, abs=1e-12)
+        assert [s[3] for s in steps] == [False] * (len(actions) - 1) + [True]  # truncated at DMC's step 1,000
+        np.testing.assert_array_equal(steps[-1][4]["true_state"], reference.physics.get_state())
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="must divide"):
+        DmcEnv("cartpole", "swingup", 64, control_steps=3)
+
+
 @pytest.mark.parametrize("task", ["swingup", "balance"])
 def test_reset_and_frames_are_dm_controls_for_the_tasks_seed(task: str) -> None:
     seed, actions = TEST_SEEDS[2], _actions(20)
@@ -99,7 +117,7 @@ def test_the_gymnasium_bridge_shows_uint8_frames_and_dmcs_reward(name: str) -> N
             check_env(env.unwrapped)
         obs, _ = env.reset(seed=0, options={"task": {"seed": 1}})
         assert obs.dtype == np.uint8 and obs.shape == spec.image_spec.shape
-        assert env.spec.max_episode_steps == EPISODE_STEPS
+        assert env.spec.max_episode_steps == spec.max_steps
         _, reward, *_, info = env.step(np.array([0.5], dtype=np.float32))
         assert reward == -info["env_cost"] >= 0.0
     finally:
