@@ -194,6 +194,8 @@ def test_config_takes_the_preset_then_set_values_and_names_allowed_keys(registry
     assert (pretrained.variant, pretrained.pretrain_episodes, pretrained.finetune_lr) == ("tiny-pretrained", 2, 1e-4)
     with pytest.raises(LookupFailed, match="Installed baselines:\n  tiny"):
         resolve_baseline_config(registry, algo="curly", env=TOY_ENV)
+    with pytest.raises(ConfigError, match=r"baseline 'tiny' has no such preset; choose one of \['paper', 'quick', 'smoke'\]"):
+        resolve_baseline_config(registry, algo=TINY, env=TOY_ENV, preset="dmc")
 
 
 # ----------------------------------------------------------------------------------------------- episodes
