@@ -3,10 +3,10 @@
 One lvspc step is ``control_steps`` DMC control steps under one action, their rewards summed: 1 for the
 literature's envs, where the agent applies its action repeat (CURL's 8 on cartpole) as CURL's ``dmc2gym``
 wrapper does, and 5 for lvspc's, whose simple model plans in 0.05 s periods. Either way an episode is DMC's
-1,000 control steps. The reward is the task's own,
-``env_cost = -reward``, so the return an lvspc baseline collects is the return DMC reports. The DMC task has
-no goal and no failure: every episode runs to the time limit, and success rates mean nothing here (judge
-returns). A task is the seed of the DMC task's random state, which draws the episode's initial state.
+1,000 control steps. The reward is the task's own, ``env_cost = -reward``, so the return an lvspc baseline
+collects is the return DMC reports. The DMC task has no goal and no failure: every episode runs to the time
+limit, and success rates mean nothing here (judge returns). A task is the seed of the DMC task's random
+state, which draws the episode's initial state.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 The values the literature fixed live here once: DMC's 1,000-step episodes, the 84×84 frames CURL (and
 SAC+AE, DrQ, ...) train on, the 100×100 CURL renders to crop them from, and the action repeat of CURL's
-per-task table (its Table 5: cartpole 8; finger 2, walker 2; cheetah, reacher, ball_in_cup 4), which the
+per-task table (cartpole 8; finger 2, walker 2; cheetah, reacher, ball_in_cup 4), which the
 baselines' ``dmc`` preset takes for cartpole. Beside them, lvspc's own variant: 64×64 frames and steps of the
 cart-pole simple model's 0.05 s period.
 """
@@ -35,7 +35,7 @@ VARIANTS: tuple[Variant, ...] = (
     Variant("_84", 84, 1, "84x84 RGB, one DMC step per step, 1,000 steps"),
     Variant("_100", 100, 1, "100x100 RGB (CURL's render, cropped to 84x84), one DMC step per step, 1,000 steps"),
 )
-#: CURL's action repeat per DMC domain (CURL paper, Table 5).
+#: CURL's action repeat per DMC domain (the CURL paper's action-repeat table; its released run.sh uses 8 on cartpole).
 CURL_ACTION_REPEAT: dict[str, int] = {
     "cartpole": 8,
     "finger": 2,
