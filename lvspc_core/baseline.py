@@ -352,7 +352,11 @@ def _plain(tree: Any) -> Any:
 
 
 def build_agent(spec: BaselineSpec, context: BaselineContext) -> BaselineAgent:
-    agent = spec.factory(context)
+    """The agent of ``spec``; a ValueError of its factory (a setting that does not fit the env) is a RunError."""
+    try:
+        agent = spec.factory(context)
+    except ValueError as exc:
+        raise RunError(f"baseline {spec.name!r} on this env: {exc}") from None
     if not isinstance(agent, BaselineAgent):
         raise RunError(f"baseline {spec.name!r}: its factory returned a {type(agent).__name__}, not a BaselineAgent")
     repeat = getattr(agent, "action_repeat", None)

@@ -240,8 +240,11 @@ class CurlAgent(PixelAgent):
         super().__init__(ctx, cfg.action_repeat, cfg.replay_capacity)
         self.cfg = cfg
         c, h, w = self.frame_shape
-        if cfg.crop_size > min(h, w):
-            raise ValueError(f"curl: crop_size {cfg.crop_size} exceeds the frames ({h}x{w}); use an env rendered larger, or crop_size 0")
+        if cfg.crop_size >= min(h, w):
+            raise ValueError(
+                f"curl: crop_size {cfg.crop_size} leaves no room to crop {h}x{w} frames; use an env rendered larger "
+                "(CURL crops 84 from 100: the dmc_*_100 envs) or --set crop_size=0"
+            )
         side_h, side_w = (cfg.crop_size, cfg.crop_size) if cfg.crop_size else (h, w)  # what the encoder sees
         k = self.action_dim
         with torch.random.fork_rng(devices=[]):

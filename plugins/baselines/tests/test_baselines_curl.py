@@ -75,8 +75,8 @@ def test_curls_encoder_and_crop_see_84x84_windows_and_act_on_the_centre_one() ->
     centre[:, 40:60, 40:60] = 255 - centre[:, 40:60, 40:60]
     agent.reset(centre)
     assert not np.array_equal(agent.act(centre, explore=False), action)
-    with pytest.raises(ValueError, match="crop_size 101 exceeds the frames"):
-        CurlAgent(dataclasses.replace(context({**cfg, "crop_size": 101}), observation_shape=(3, 100, 100)))
+    with pytest.raises(ValueError, match="crop_size 100 leaves no room to crop 100x100 frames"):  # no augmentation
+        CurlAgent(dataclasses.replace(context({**cfg, "crop_size": 100}), observation_shape=(3, 100, 100)))
 
 
 def test_bellman_target_matches_a_hand_computed_backup() -> None:

@@ -11,6 +11,7 @@ import pytest
 from lvspc_core.baseline import resolve_baseline_config, run_baseline
 from lvspc_core.plugins import load_plugins
 from lvspc_core.results import read_jsonl
+from lvspc_core.runner import RunError
 
 from lvspc_dmc.suite import CURL_ACTION_REPEAT
 
@@ -41,3 +42,9 @@ def test_a_shortened_dmc_run_reports_the_return_at_each_evaluation_in_episodes_a
         returns = [t["return"] for t in evaluation["tasks"]]
         assert all(0.0 <= r <= 48 for r in returns) and evaluation["mean_return"] == pytest.approx(np.mean(returns))
     assert summary["evaluations"][-1]["mean_return"] == pytest.approx(evaluation["mean_return"])
+
+
+def test_the_dmc_preset_on_frames_it_cannot_crop_is_refused_in_one_line(registry, tmp_path: Path) -> None:
+    config = resolve_baseline_config(registry, algo="curl", env="dmc_cartpole_swingup_84", preset="dmc", device="cpu")
+    with pytest.raises(RunError, match=r"crop_size 84 leaves no room to crop 84x84 frames.*dmc_\*_100"):
+        run_baseline(config, tmp_path, registry, progress=False)
