@@ -195,6 +195,8 @@ def test_config_takes_the_preset_then_set_values_and_names_allowed_keys(registry
     assert (pretrained.variant, pretrained.pretrain_episodes, pretrained.finetune_lr) == ("tiny-pretrained", 2, 1e-4)
     with pytest.raises(LookupFailed, match="Installed baselines:\n  tiny"):
         resolve_baseline_config(registry, algo="curly", env=TOY_ENV)
+    with pytest.raises(ConfigError, match=r"baseline 'tiny' has no such preset; choose one of \['paper', 'quick', 'smoke'\]"):
+        resolve_baseline_config(registry, algo=TINY, env=TOY_ENV, preset="dmc")
 
 
 def test_the_reward_mode_is_bounded_by_default_selectable_and_recorded(registry: Registry, tmp_path: Path) -> None:
@@ -267,16 +269,18 @@ def test_an_evaluation_episode_replays_the_env_by_hand(registry: Registry) -> No
     outcome = play_episode(TinyAgent(context), env, evaluation_seed(0), task, learn=False)
     direct = ToyTrackEnv()
     direct.reset(seed=evaluation_seed(0), options={"task": task})
-    cost, steps = 0.0, 0
+    cost, steps, bounded = 0.0, 0, 0.0
     while True:
         _, _, terminated, truncated, info = direct.step(np.array([1.0]))
         steps += 1
         cost += info["env_cost"]
+        bounded -= info["env_cost"] / (1.0 + abs(info["env_cost"]))  # bounded-v1's step reward, by hand
         if info["goal_reached"] or terminated or truncated:
             break
     assert info["goal_reached"] and outcome.success and outcome.failure_reason is None
     assert (steps, outcome.steps, outcome.decisions) == (25, 25, 13)  # the goal ends the 13th repeat early
     assert outcome.env_cost == pytest.approx(cost, rel=1e-12)
+    assert outcome.episode_return == pytest.approx(bounded, rel=1e-12)  # no failure: the sum of -c/(1+|c|)
     assert outcome.losses == {}  # evaluation: no observe(), no end_episode()
 
     pushed_away = play_episode(TinyAgent(context), env, evaluation_seed(0), {"goal": [-1.9], "start": [-1.0, 0.0]}, learn=False)
@@ -284,7 +288,7 @@ def test_an_evaluation_episode_replays_the_env_by_hand(registry: Registry) -> No
 
 
 def test_run_directory_holds_every_episode_and_evaluation(registry: Registry, tmp_path: Path) -> None:
-    summary = run_baseline(_config(registry), tmp_path, registry, progress=False)
+    summary = run_baseline(_config(registry, reward_mode="env-v1"), tmp_path, registry, progress=False)  # return = -Σc
     for name in ("config.json", "plugins.json", "metrics.jsonl", "evaluations.jsonl", "timings.jsonl", "summary.json", "success.png", "state.safetensors"):
         assert (tmp_path / name).exists(), name
     metrics = read_lines(tmp_path / "metrics.jsonl")
@@ -296,7 +300,13 @@ def test_run_directory_holds_every_episode_and_evaluation(registry: Registry, tm
     assert [m["losses"]["buffer"] for m in metrics] == list(np.cumsum([m["decisions"] for m in metrics]).astype(float))
     evaluations = read_lines(tmp_path / "evaluations.jsonl")
     assert [e["episode"] for e in evaluations] == [0, 2, 4] and all(len(e["tasks"]) == 2 for e in evaluations)
-    assert summary["evaluations"] == [{"episode": e["episode"], "success_rate": e["success_rate"]} for e in evaluations]
+    assert summary["evaluations"] == [
+        {k: e[k] for k in ("episode", "env_steps", "success_rate", "mean_return")} for e in evaluations
+    ]
+    # each evaluation says how many training env steps preceded it, and its tasks' mean return
+    assert [e["env_steps"] for e in evaluations] == [0, metrics[0]["steps"] + metrics[1]["steps"], sum(m["steps"] for m in metrics)]
+    assert all(e["mean_return"] == pytest.approx(np.mean([t["return"] for t in e["tasks"]])) for e in evaluations)
+    assert all(m["return"] == pytest.approx(-m["env_cost"]) or m["failure_reason"] not in (None, "time limit") for m in metrics)
     assert summary["episodes"] == 4 and summary["env_steps"] == sum(m["steps"] for m in metrics)
     assert json.loads((tmp_path / "config.json").read_text())["algo"] == TINY
     assert json.loads((tmp_path / "plugins.json").read_text())["versions"]["lvspc-tiny"] == "0.1"

@@ -50,6 +50,13 @@ def test_absorbing_charges_the_failing_steps_cost_for_every_step_left() -> None:
 
 
 def test_an_unknown_mode_is_refused() -> None:
-    assert REWARD_MODES == ("absorbing-v0", "bounded-v1")
+    assert REWARD_MODES == ("absorbing-v0", "bounded-v1", "env-v1")
     with pytest.raises(ValueError, match="reward_mode must be one of"):
         reward(_info(1.0), 1, LIMIT, "bounded-v2")  # type: ignore[arg-type]
+
+
+def test_env_v1_is_the_envs_own_reward_with_nothing_added() -> None:
+    """DeepMind Control's scores are returns of its own reward: env-v1 passes -c through, failure or not."""
+    for cost in (-1.0, -0.25, 0.0, 3.0):
+        assert reward(_info(cost), 1, LIMIT, "env-v1") == -cost
+    assert reward({**_info(2.0), "failed": True}, 5, LIMIT, "env-v1") == -2.0  # charged once, not absorbing
