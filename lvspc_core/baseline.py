@@ -15,8 +15,9 @@ The baseline is trained on the complex env through the Gymnasium bridge (:mod:`l
 
 Each agent decision repeats its action ``agent.action_repeat`` env steps and passes the summed reward to
 ``agent.observe``. After every episode the agent's ``state_dict()``, the harness's counters and the global
-RNG states are saved with :func:`lvspc_core.safe_io.save_tree` (atomic, never a pickle), so ``resume=True``
-continues after the last saved episode and every episode appears once; with the same seed on the same
+RNG states are saved with :func:`lvspc_core.safe_io.save_tree` (atomic, never a pickle) after the records
+they cover (:func:`lvspc_core.recorder.commit_episode`), so ``resume=True`` continues after the last saved
+episode and every episode appears once; with the same seed on the same
 machine, a resumed run's metrics equal an uninterrupted one's.
 """
 
@@ -40,11 +41,12 @@ from lvspc_core.config import ConfigError, Device, PresetName, config_to_dict
 from lvspc_core.devices import resolve_device
 from lvspc_core.gym import LvspcEnv, SimpleSystemEnv
 from lvspc_core.plugins import Registry
-from lvspc_core.results import RunDirectory, atomic_write_json, plot_success, read_jsonl
+from lvspc_core.faults import armed, write_point
+from lvspc_core.results import RunDirectory, atomic_write_json
 from lvspc_core.algorithm import episode_seed, evaluation_seed, outcome
-from lvspc_core.recorder import global_rng_state, set_global_rng_state, seed_globals
+from lvspc_core.recorder import commit_episode, global_rng_state, seed_globals, set_global_rng_state, write_records
 from lvspc_core.runner import RunError, run_env_id
-from lvspc_core.safe_io import load_tree, save_tree
+from lvspc_core.safe_io import load_tree
 from lvspc_core.specs import BaselineAgent, BaselineContext, BaselineSpec
 
 PRETRAINED = "-pretrained"
@@ -357,6 +359,7 @@ def run_baseline(
     """
     out = Path(out)
     rundir = RunDirectory(out)
+    armed()  # a malformed LVSPC_FAULT is refused before anything is written
     if resume and not rundir.exists():
         raise RunError(f"--resume: {out} holds no run (no config.json); start one without --resume")
     if config is None and not resume:
@@ -379,7 +382,7 @@ def _run(
         except (ValidationError, json.JSONDecodeError) as exc:
             why = exc.errors()[0]["msg"] if isinstance(exc, ValidationError) else str(exc)
             raise RunError(f"{rundir.config} is not a baseline run's configuration ({why}); {remedy}") from None
-        done = len(read_jsonl(rundir.metrics))
+        done = rundir.completed_episodes()
         if config.episodes < done:
             raise RunError(f"--resume {rundir.root}: it has {done} episodes already; --episodes must be at least {done}")
     elif rundir.exists() and (rundir.metrics.exists() or rundir.state.exists()):
@@ -393,6 +396,7 @@ def _run(
     atomic_write_json(rundir.config, config_to_dict(config))
     providers = {"baseline": registry.get("baseline", config.algo).provider.describe(), "env": registry.get("env", env_spec.id).provider.describe()}
     atomic_write_json(rundir.plugins, {"env": env_spec.id, "providers": providers, "versions": registry.versions()})
+    write_point("config")
 
     env = LvspcEnv(env_spec, max_steps=config.max_steps)
     context = BaselineContext(
@@ -425,18 +429,21 @@ def _run(
         progress_state = {k: stored[k] for k in progress_state}
         log(f"resuming {rundir.root} after pre-training episode {stored['pretrained']} and episode {stored['episode']}")
 
+    title = f"{config.variant} on {config.env} seed {config.seed}"
+
+    def records() -> dict[str, list[dict[str, Any]]]:
+        rows = {"metrics": progress_state["metrics"], "evaluations": progress_state["evaluations"], "timings": progress_state["episode_timings"]}
+        return rows | ({PRETRAIN_FILE.removesuffix(".jsonl"): progress_state["pretrain"]} if config.pretrain_on is not None else {})
+
     def save() -> None:
+        state = {**progress_state, "agent": _plain(agent.state_dict()), "rng": global_rng_state()}
         try:
-            save_tree(rundir.state, {**progress_state, "agent": _plain(agent.state_dict()), "rng": global_rng_state()})
+            commit_episode(rundir, records(), title, state)
         except TypeError as exc:
             raise RunError(f"baseline {config.algo!r}: its state_dict() cannot be saved: {exc}") from None
-        rundir.write_lines(rundir.metrics, progress_state["metrics"])
-        rundir.write_lines(rundir.evaluations, progress_state["evaluations"])
-        rundir.write_lines(rundir.timings, progress_state["episode_timings"])
-        if config.pretrain_on is not None:
-            rundir.write_lines(rundir.root / PRETRAIN_FILE, progress_state["pretrain"])
-        plot_success(progress_state["evaluations"], rundir.plot, f"{config.variant} on {config.env} seed {config.seed}")
 
+    if resume:  # the records of an episode killed before its state are dropped: the state is the truth
+        write_records(rundir, records(), title)
     timings = progress_state["timings"]
     try:
         if config.pretrain_on is not None and progress_state["pretrained"] < config.pretrain_episodes:
@@ -501,5 +508,6 @@ def _write_summary(rundir: RunDirectory, config: BaselineRunConfig, state: Mappi
         "timings": dict(state["timings"]),
     }
     atomic_write_json(rundir.summary, summary)
+    write_point("summary")
     return summary
 

@@ -4,6 +4,11 @@ Kept apart from lvspc_core/algorithm.py so that Algorithm 1 reads in the paper's
 loggers to the algorithm. Every file goes through :class:`~lvspc_core.results.RunDirectory` (atomic writes,
 safe formats). After each training episode the whole learned state (ρ, the GP, D, RNG states, records) is
 checkpointed, so a resumed run continues after the last completed episode and every episode appears once.
+
+The saved state is the single source of truth for which episodes are done (:func:`commit_episode`): it is
+written *after* the record files it covers, so a kill can never leave a state whose episode is missing from
+``metrics.jsonl``; and a resume rewrites the record files from the state, dropping the lines of an episode
+the state does not cover (one whose records were written when the kill came before its state).
 Wall-clock figures go to ``timings.jsonl`` and the summary only, so ``metrics.jsonl`` is reproducible for a seed.
 """
 
@@ -14,7 +19,7 @@ import dataclasses
 import math
 import random
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +28,7 @@ import torch
 
 from lvspc_core.algorithm import Controller, EpisodeResult
 from lvspc_core.config import RunConfig
+from lvspc_core.faults import write_point
 from lvspc_core.results import RunDirectory, atomic_write_json, plot_success
 from lvspc_core.trajectory import Trajectory
 
@@ -42,6 +48,30 @@ def set_global_rng_state(state: Mapping[str, Any]) -> None:
     torch.set_rng_state(state["torch"])
     np.random.set_state(state["numpy"])
     random.setstate(state["python"])
+
+
+def write_records(rundir: RunDirectory, records: Mapping[str, Sequence[Mapping[str, Any]]], title: str) -> None:
+    """Rewrite each ``NAME.jsonl`` of ``records`` (name → rows) whole, then the success plot of ``evaluations``."""
+    for name, rows in records.items():
+        rundir.write_lines(rundir.root / f"{name}.jsonl", rows)
+        write_point(name)
+    plot_success(list(records["evaluations"]), rundir.plot, title)
+    write_point("plot")
+
+
+def commit_episode(
+    rundir: RunDirectory, records: Mapping[str, Sequence[Mapping[str, Any]]], title: str, state: Mapping[str, Any]
+) -> None:
+    """Save an episode: its records first, then the state that covers them (the commit).
+
+    A kill before the state leaves the previous state and records of an episode it does not cover (resume drops
+    them); a kill after it leaves a state whose every episode is on disk. The other order lost an episode: a kill
+    between the two left the state one episode ahead of ``metrics.jsonl``, and a resume with no episode left to
+    run wrote the summary without ever rewriting the records.
+    """
+    write_records(rundir, records, title)
+    rundir.save_state(state)
+    write_point("state")
 
 
 class RunRecorder:
@@ -67,6 +97,7 @@ class RunRecorder:
         """Restore the controller, the RNGs and the records from the last checkpoint: (D, the next episode)."""
         state = self.rundir.load_state()
         if state is None:
+            self._write_records()  # drops the lines of a first episode killed before its state
             return [], 1
         controller.load_state_dict(state["controller"])
         set_global_rng_state(state["rng"])
@@ -74,6 +105,7 @@ class RunRecorder:
         self.evaluations = list(state["evaluations"])
         self.timings = dict(state["timings"])
         self.episode_timings = list(state["episode_timings"])
+        self._write_records()
         self.log(f"resuming {self.rundir.root} after episode {state['episode']}")
         return [Trajectory.from_dict(t) for t in state["data"]], int(state["episode"]) + 1
 
@@ -90,6 +122,7 @@ class RunRecorder:
         sysid_s, gp_s = stats.pop("sysid_time_s"), stats.pop("gp_time_s")
         if episode in self.config.record_episodes:
             self.rundir.save_episode(episode, result.frames, self._episode_meta(controller, result, episode, beta))
+            write_point("frames")
         self.timings["rollout_s"] += result.wall_time_s
         self.timings["sysid_s"] += sysid_s
         self.timings["gp_s"] += gp_s
@@ -116,25 +149,28 @@ class RunRecorder:
         )
 
     def checkpoint(self, episode: int, controller: Controller, data: list[Trajectory]) -> None:
-        """The learned state first, then the human-readable files (all atomic; the state is the source of truth)."""
-        rd = self.rundir
-        rd.save_state(
-            {
-                "episode": episode,
-                "controller": controller.state_dict(),
-                "rng": global_rng_state(),
-                "data": [dataclasses.asdict(t) for t in data],  # arrays, stored as tensors (Trajectory.from_dict reads both)
-                "metrics": self.metrics,
-                "evaluations": self.evaluations,
-                "timings": self.timings,
-                "episode_timings": self.episode_timings,
-            }
-        )
-        rd.write_lines(rd.metrics, self.metrics)
-        rd.write_lines(rd.evaluations, self.evaluations)
-        rd.write_lines(rd.timings, self.episode_timings)
+        """Commit ``episode``: the human-readable records, then the learned state covering them (all atomic)."""
+        state = {
+            "episode": episode,
+            "controller": controller.state_dict(),
+            "rng": global_rng_state(),
+            "data": [dataclasses.asdict(t) for t in data],  # arrays, stored as tensors (Trajectory.from_dict reads both)
+            "metrics": self.metrics,
+            "evaluations": self.evaluations,
+            "timings": self.timings,
+            "episode_timings": self.episode_timings,
+        }
+        commit_episode(self.rundir, self._records(), self._title(), state)
+
+    def _records(self) -> dict[str, list[dict[str, Any]]]:
+        return {"metrics": self.metrics, "evaluations": self.evaluations, "timings": self.episode_timings}
+
+    def _write_records(self) -> None:
+        write_records(self.rundir, self._records(), self._title())
+
+    def _title(self) -> str:
         c = self.config
-        plot_success(self.evaluations, rd.plot, f"{c.model}/{c.env} {c.variant} seed {c.seed}")
+        return f"{c.model}/{c.env} {c.variant} seed {c.seed}"
 
     def summary(self, controller: Controller, checkpoint: Path) -> dict[str, Any]:
         c = self.config
@@ -154,6 +190,7 @@ class RunRecorder:
             "perception_checkpoint": str(checkpoint),
         }
         atomic_write_json(self.rundir.summary, summary)
+        write_point("summary")
         return summary
 
     def _episode_meta(self, controller: Controller, result: EpisodeResult, episode: int, beta: float) -> dict[str, Any]:

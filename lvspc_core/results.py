@@ -15,8 +15,9 @@ Layout of ``OUT/``::
     .lock              held (flock) by the process running the run, so two never write it at once
     run.log            progress lines of a run executed by ``lvspc sweep`` (appended on every resume)
 
-Every file is replaced atomically (write to a temporary file in the same folder, fsync, rename), and the
-JSON-lines files are rewritten from the in-memory record on resume so each episode appears exactly once.
+Every file is replaced atomically (write to a temporary file in the same folder, fsync, rename). The state
+is written after the JSON-lines files it covers and is the one record of how far a run got: a resume
+rewrites the JSON-lines files from it, so each episode appears exactly once.
 With the same seed on the same machine (CPU), ``metrics.jsonl`` and ``evaluations.jsonl`` are identical
 byte for byte: every wall-clock figure lives in ``timings.jsonl`` and ``summary.json`` instead.
 """
@@ -181,6 +182,16 @@ class RunDirectory:
 
     def save_state(self, state: Mapping[str, Any]) -> None:
         save_tree(self.state, dict(state))
+
+    def completed_episodes(self) -> int:
+        """How many training episodes the saved state covers (0 before the first): the one answer to "how far
+        is this run", since the state is written after the records it covers (lvspc_core/recorder.py)."""
+        if not self.state.exists():
+            return 0
+        state = load_tree(self.state, self._rerun)
+        if not isinstance(state, dict) or type(state.get("episode")) is not int:
+            raise ArtifactError(f"{self.state} is not an lvspc run state; {self._rerun}")
+        return state["episode"]
 
     def stored_config(self) -> dict[str, Any]:
         """``config.json`` as stored (an :class:`~lvspc_core.safe_io.ArtifactError` if it is not JSON)."""

@@ -25,12 +25,13 @@ from lvspc_core import __version__
 from lvspc_core.algorithm import Controller, beta_for_episode, episode_seed, evaluate, finite
 from lvspc_core.config import RESUME_FREE_FIELDS, ConfigError, RunConfig, config_to_dict, resolve_config
 from lvspc_core.devices import resolve_device, resolve_dtype
+from lvspc_core.faults import armed, write_point
 from lvspc_core.perception.data import collect_dataset
 from lvspc_core.perception.ensemble import Ensemble, load_ensemble
 from lvspc_core.perception.training import train_ensemble
 from lvspc_core.plugins import Registry
 from lvspc_core.recorder import RunRecorder, seed_globals
-from lvspc_core.results import RunDirectory, atomic_write_json, read_jsonl
+from lvspc_core.results import RunDirectory, atomic_write_json
 from lvspc_core.safe_io import ArtifactError, contained, sha256_file
 from lvspc_core.specs import ComplexEnv, Pairing, parse_env_id
 
@@ -164,6 +165,7 @@ def run(
     running it) makes this raise :class:`~lvspc_core.results.RunBusyError` instead of interleaving writes.
     """
     out = Path(out)
+    armed()  # a malformed LVSPC_FAULT is refused before anything is written
     if resume and not RunDirectory(out).exists():
         raise RunError(f"--resume: {out} holds no run (no config.json); start one with --out {out}")
     with RunDirectory(out).lock():
@@ -200,7 +202,7 @@ def _resumed_config(rundir: RunDirectory, overrides: Mapping[str, Any]) -> RunCo
             f"--resume {rundir.root}: the run was made with {what}; a resumed run keeps its configuration except "
             f"{sorted(RESUME_FREE_FIELDS | RESUME_EXTENDS)}: drop those options, or start a new run with another --out"
         )
-    done = len(read_jsonl(rundir.metrics))
+    done = rundir.completed_episodes()
     if config.episodes < done:
         raise RunError(f"--resume {rundir.root}: it has {done} episodes already; --episodes must be at least {done}")
     return config
@@ -243,6 +245,7 @@ def _run(
     atomic_write_json(rundir.config, config_to_dict(config))
     # The env id as resolved (a bare --env means the latest installed version): which task this run measured.
     atomic_write_json(rundir.plugins, {"env": pairing.env.id, "providers": dict(pairing.providers), "versions": registry.versions()})
+    write_point("config")
     record = RunRecorder(rundir, config, log)
 
     with record.timed("perception"):

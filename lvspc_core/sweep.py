@@ -50,6 +50,7 @@ from lvspc_core.config import (
     load_toml,
     resolve_config,
 )
+from lvspc_core.faults import armed, write_point
 from lvspc_core.results import RunBusyError, RunDirectory, atomic_write_json
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
@@ -271,7 +272,8 @@ def _baseline_config(spec: SweepSpec, registry: Any, variant: str, model: str, e
 
 
 def run_status(run: PlannedRun) -> Literal["done", "partial", "new"]:
-    """``done``: summary with every episode; ``partial``: a run directory to resume; ``new``: nothing yet.
+    """``done``: a saved state covering every episode, and the summary; ``partial``: a run directory to resume
+    (a resume with no episode left rewrites the records from the state and writes the summary); ``new``: nothing yet.
 
     A directory whose stored config computes something else than the plan is an error: mixing the two would
     silently average different experiments.
@@ -287,10 +289,9 @@ def run_status(run: PlannedRun) -> Literal["done", "partial", "new"]:
         raise SweepError(
             f"{run.out} holds a run with another configuration ({details}); use another --out or remove that run"
         )
-    if rundir.summary.exists():
-        summary = json.loads(rundir.summary.read_text())
-        if int(summary.get("episodes", 0)) >= run.config.episodes:
-            return "done"
+    # The state says how far the run got; the summary, written after the last state, says it was wrapped up.
+    if rundir.summary.exists() and rundir.completed_episodes() >= run.config.episodes:
+        return "done"
     return "partial"
 
 
@@ -431,6 +432,7 @@ def _write_sweep_file(out: Path, spec: SweepSpec, runs: Sequence[PlannedRun], ou
             }
         )
     atomic_write_json(out / SWEEP_FILE, {"spec": spec.model_dump(mode="json"), "runs": rows})
+    write_point("sweep")
 
 
 def _describe(o: RunOutcome) -> str:
@@ -455,6 +457,7 @@ def run_sweep(
     and raises ``KeyboardInterrupt`` after ``sweep.json`` records what finished. Run the same command to continue.
     """
     out = Path(out)
+    armed()  # a malformed LVSPC_FAULT is refused before anything is written
     out.mkdir(parents=True, exist_ok=True)
     registry = _load_registry(registry_factory) if _baseline_variants(spec) else None
     runs = plan(spec, out, registry)

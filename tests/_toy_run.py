@@ -67,7 +67,7 @@ def toy_sweep_spec(cache: Path, **kwargs: Any) -> Any:
 
 
 def main(argv: list[str]) -> int:
-    """``python _toy_run.py OUT CACHE [--resume] [--episodes=N]``: one toy run (the SIGKILL test's driver);
+    """``python _toy_run.py OUT CACHE [--resume] [--episodes=N] [--record=K]``: one toy run (the SIGKILL test's driver);
     ``python _toy_run.py --sweep OUT CACHE``: a 2-run toy sweep on the local pool (the sweep-kill driver)."""
     from lvspc_core.runner import run
 
@@ -83,6 +83,8 @@ def main(argv: list[str]) -> int:
     for arg in argv[2:]:
         if arg.startswith("--episodes="):
             extra["episodes"] = int(arg.split("=", 1)[1])
+        if arg.startswith("--record="):
+            extra["record_episodes"] = [int(arg.split("=", 1)[1])]
     run(toy_config(cache, **extra), out, toy_registry(), resume=resume, progress=True)
     return 0
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections import Counter
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -17,6 +18,7 @@ import numpy as np
 import pytest
 import torch
 
+from _kill import KilledHere, kill_here
 from _toy_run import TOY_RUN, read_lines
 from lvspc_core.baseline import (
     PRETRAIN_FILE,
@@ -25,10 +27,12 @@ from lvspc_core.baseline import (
     resolve_baseline_config,
     run_baseline,
 )
+from lvspc_core import faults
 from lvspc_core.config import ConfigError
 from lvspc_core.gym import LvspcEnv
 from lvspc_core.hookspecs import hookimpl
 from lvspc_core.plugins import LookupFailed, Provider, Registry, load_plugins
+from lvspc_core.results import RunDirectory
 from lvspc_core.algorithm import episode_seed, evaluation_seed
 from lvspc_core.specs import BaselineContext, BaselineSpec
 from lvspc_core.runner import RunError
@@ -278,6 +282,36 @@ def test_resume_after_a_kill_gives_the_uninterrupted_run(registry: Registry, tmp
     if pretrain:
         assert rates(PRETRAIN_FILE) == {_PRESET["lr"]}
     assert not list(cut.glob(".*.tmp"))
+
+
+#: (write point, pass) with 2 pre-training and 4 agent episodes: pre-training episodes commit first.
+BASELINE_KILLS = [("config", 1), ("pretrain", 2), ("metrics", 2), ("evaluations", 2), ("timings", 4), ("plot", 4), ("state", 3), ("state", 6), ("summary", 1)]
+
+
+@pytest.mark.parametrize(("point", "n"), BASELINE_KILLS, ids=[f"{p}-{n}" for p, n in BASELINE_KILLS])
+def test_a_baseline_killed_at_a_write_point_resumes_with_every_episode_once(
+    registry: Registry, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, point: str, n: int
+) -> None:
+    extra = {"pretrain_on": TOY_MODEL, "pretrain_episodes": 2}
+    names = ("metrics.jsonl", "evaluations.jsonl", PRETRAIN_FILE)
+    whole = tmp_path / "whole"
+    run_baseline(_config(registry, **extra), whole, registry, progress=False)
+
+    cut = tmp_path / "cut"
+    monkeypatch.setattr(faults, "act", kill_here)
+    monkeypatch.setattr(faults, "_passes", Counter())
+    monkeypatch.setenv(faults.ENV, f"kill:{point}:{n}")
+    with pytest.raises(KilledHere):
+        run_baseline(_config(registry, **extra), cut, registry, progress=False)
+    monkeypatch.delenv(faults.ENV)
+    done = RunDirectory(cut).completed_episodes()
+    on_disk = [m["episode"] for m in read_lines(cut / "metrics.jsonl")] if (cut / "metrics.jsonl").exists() else []
+    assert on_disk in (list(range(1, done + 1)), list(range(1, done + 2)))  # the state's episodes, at most one more
+
+    summary = run_baseline(_config(registry, **extra), cut, registry, resume=True, progress=False)
+    assert summary["episodes"] == 4 and summary["pretrain_episodes"] == 2
+    assert [row["episode"] for row in read_lines(cut / "timings.jsonl")] == [1, 2, 3, 4]
+    assert _files(cut, names) == _files(whole, names)
 
 
 def _never_built(**_: Any) -> Any:
