@@ -2,15 +2,9 @@
 
 from __future__ import annotations
 
-import contextlib
-import copy
 import json
 import os
 import signal
-import subprocess
-import sys
-import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +13,8 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from _toy_run import REGISTRY_FACTORY, SWEEP_DRIVER_SPEC, TESTS_DIR, read_lines, toy_registry, toy_sweep_spec
+from _kill import PATIENCE_S, gone, rerun_sweep_completes_every_episode_once, sweep_runs, sweep_stopped_after_its_first_records, wait_for
+from _toy_run import REGISTRY_FACTORY, TESTS_DIR, read_lines, toy_registry, toy_sweep_spec
 from lvspc_core import algorithm, runner
 from lvspc_core.config import ConfigError, config_to_dict
 from lvspc_core.report import report
@@ -245,87 +240,43 @@ def test_ctrl_c_marks_unfinished_runs_interrupted(tmp_path: Path, cache: Path, m
     assert statuses == ["done", "interrupted", "interrupted"]
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
-
-
-@contextlib.contextmanager
-def _sweep_after_its_first_episode(out: Path, cache: Path) -> Iterator[tuple[subprocess.Popen[bytes], Any]]:
-    """A 2-run toy sweep in its own process group, yielded once its first run finished an episode; the whole
-    group is SIGKILLed on exit."""
-    spec = toy_sweep_spec(cache, **copy.deepcopy(SWEEP_DRIVER_SPEC))
-    first = plan(spec, out)[0]
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": os.pathsep.join([str(TESTS_DIR), os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.Popen([sys.executable, str(TESTS_DIR / "_toy_run.py"), "--sweep", str(out), str(cache)], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
-    metrics = first.out / "metrics.jsonl"
-    deadline = time.monotonic() + 240
-    try:
-        while not (metrics.exists() and read_lines(metrics)):
-            assert proc.poll() is None, proc.stderr.read().decode()[-2000:] if proc.stderr else ""
-            assert time.monotonic() < deadline, "no episode finished in time"
-            time.sleep(0.05)
-        yield proc, first
-    finally:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=30)
-
-
-def _rerun_completes_every_episode_once(out: Path, cache: Path) -> None:
-    spec = toy_sweep_spec(cache, **copy.deepcopy(SWEEP_DRIVER_SPEC))
-    result = run_sweep(spec, out, registry_factory=REGISTRY_FACTORY, log=lambda _: None)
-    assert result.ok and {o.status for o in result.outcomes} <= {"done", "skipped"}
-    for r in plan(spec, out):
-        assert [m["episode"] for m in read_lines(r.out / "metrics.jsonl")] == [1, 2, 3]
-
-
 def test_sigterm_to_the_sweep_stops_its_workers_and_records_the_interruption(tmp_path: Path, cache: Path) -> None:
     """``kill PID`` of the sweep (the parent only, as a scheduler or a user would) used to leave its pool
     workers running their runs unseen; now they stop with it and the rerun continues."""
     out = tmp_path / "sweep"
-    with _sweep_after_its_first_episode(out, cache) as (proc, first):
-        worker = int((first.out / ".lock").read_text().split()[1])
-        assert worker != proc.pid and _alive(worker)
+    with sweep_stopped_after_its_first_records(out, cache) as (proc, worker):
         proc.send_signal(signal.SIGTERM)
-        proc.wait(timeout=60)
-        stopped = time.monotonic() + 30
-        while _alive(worker) and time.monotonic() < stopped:
-            time.sleep(0.1)
-        assert not _alive(worker), "the pool worker outlived the stopped sweep"
+        os.kill(worker, signal.SIGCONT)
+        proc.wait(timeout=PATIENCE_S)
+        wait_for(lambda: gone(worker), "the pool worker ends with the stopped sweep")
     statuses = [r["status"] for r in json.loads((out / "sweep.json").read_text())["runs"]]
     assert "interrupted" in statuses and set(statuses) <= {"interrupted", "done"}
-    _rerun_completes_every_episode_once(out, cache)
+    rerun_sweep_completes_every_episode_once(out, cache)
 
 
 def test_sigkill_of_the_parent_only_leaves_no_worker_and_starts_no_queued_run(tmp_path: Path, cache: Path) -> None:
-    """A parent killed without cleanup (kill -9 of the sweep alone): its pool worker notices within a second
-    and exits, and the second run, already queued to that worker, never starts."""
+    """A parent killed without cleanup (kill -9 of the sweep alone) while its worker sits between an episode's
+    records and its state: the worker notices and exits, the second run, already queued to that worker, never
+    starts, and the rerun records every episode once."""
     out = tmp_path / "sweep"
-    with _sweep_after_its_first_episode(out, cache) as (proc, first):
-        worker = int((first.out / ".lock").read_text().split()[1])
-        assert worker != proc.pid and _alive(worker)
+    with sweep_stopped_after_its_first_records(out, cache) as (proc, worker):
         proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=30)
-        deadline = time.monotonic() + 10
-        while _alive(worker) and time.monotonic() < deadline:
-            time.sleep(0.1)
-        assert not _alive(worker), "the pool worker outlived its killed parent by 10 s"
-        second = plan(toy_sweep_spec(cache, **copy.deepcopy(SWEEP_DRIVER_SPEC)), out)[1]
+        proc.wait(timeout=PATIENCE_S)
+        os.kill(worker, signal.SIGCONT)
+        wait_for(lambda: gone(worker), "the pool worker exits after its parent was killed")
+        second = sweep_runs(out, cache)[1]
         assert not (second.out / "run.log").exists(), "a queued run started after its parent was gone"
-    _rerun_completes_every_episode_once(out, cache)
+    rerun_sweep_completes_every_episode_once(out, cache)
 
 
 def test_a_sweep_killed_with_sigkill_continues_when_rerun(tmp_path: Path, cache: Path) -> None:
     """The whole process group (parent and pool worker) is killed mid-run, as a lost machine would be."""
     out = tmp_path / "sweep"
-    with _sweep_after_its_first_episode(out, cache) as (_, first):
-        pass
+    with sweep_stopped_after_its_first_records(out, cache) as (proc, _):
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=PATIENCE_S)
+    first = sweep_runs(out, cache)[0]
     assert run_status(first) == "partial"
     statuses = {r["dir"]: r["status"] for r in json.loads((out / "sweep.json").read_text())["runs"]}
     assert set(statuses.values()) == {"pending"}  # the killed parent never wrote an outcome
-    _rerun_completes_every_episode_once(out, cache)
+    rerun_sweep_completes_every_episode_once(out, cache)
