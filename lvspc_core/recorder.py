@@ -4,12 +4,12 @@ Kept apart from lvspc_core/algorithm.py so that Algorithm 1 reads in the paper's
 loggers to the algorithm. Every file goes through :class:`~lvspc_core.results.RunDirectory` (atomic writes,
 safe formats). After each training episode the whole learned state (ρ, the GP, D, RNG states, records) is
 checkpointed, so a resumed run continues after the last completed episode and every episode appears once.
+Wall-clock figures go to ``timings.jsonl`` and the summary only, so ``metrics.jsonl`` is reproducible for a seed.
 
 The saved state is the single source of truth for which episodes are done (:func:`commit_episode`): it is
 written *after* the record files it covers, so a kill can never leave a state whose episode is missing from
 ``metrics.jsonl``; and a resume rewrites the record files from the state, dropping the lines of an episode
 the state does not cover (one whose records were written when the kill came before its state).
-Wall-clock figures go to ``timings.jsonl`` and the summary only, so ``metrics.jsonl`` is reproducible for a seed.
 """
 
 from __future__ import annotations
@@ -96,17 +96,17 @@ class RunRecorder:
     def resume(self, controller: Controller) -> tuple[list[Trajectory], int]:
         """Restore the controller, the RNGs and the records from the last checkpoint: (D, the next episode)."""
         state = self.rundir.load_state()
+        if state is not None:
+            controller.load_state_dict(state["controller"])
+            set_global_rng_state(state["rng"])
+            self.metrics = list(state["metrics"])
+            self.evaluations = list(state["evaluations"])
+            self.timings = dict(state["timings"])
+            self.episode_timings = list(state["episode_timings"])
+            self.log(f"resuming {self.rundir.root} after episode {state['episode']}")
+        self._write_records()  # the state's records only: those of an episode killed before its state go
         if state is None:
-            self._write_records()  # drops the lines of a first episode killed before its state
             return [], 1
-        controller.load_state_dict(state["controller"])
-        set_global_rng_state(state["rng"])
-        self.metrics = list(state["metrics"])
-        self.evaluations = list(state["evaluations"])
-        self.timings = dict(state["timings"])
-        self.episode_timings = list(state["episode_timings"])
-        self._write_records()
-        self.log(f"resuming {self.rundir.root} after episode {state['episode']}")
         return [Trajectory.from_dict(t) for t in state["data"]], int(state["episode"]) + 1
 
     def evaluation(self, episode: int, result: Mapping[str, Any], seconds: float) -> None:
