@@ -9,8 +9,9 @@ seed-<s>/`` when the grid has several tasks), trains each distinct perception en
 * ``backend="ray"``: each run is a ``ray.remote`` task; ``address`` goes to ``ray.init`` so the same command
   scales out to a cluster (optional extra ``lvspc-core[ray]``).
 
-Re-running the same command is how a stopped sweep continues: a run whose ``summary.json`` shows all its
-episodes is skipped, a run with a ``config.json`` is resumed from its last checkpoint, and a new one starts.
+Re-running the same command is how a stopped sweep continues: a run whose saved state covers all its
+episodes and whose ``summary.json`` is written is skipped, a run with a ``config.json`` is resumed from its
+last checkpoint (its records rewritten from it), and a new one starts.
 Each run holds a lock on its directory while it executes, so a worker orphaned by a killed parent and the
 restarted sweep never write the same run at once. Several sweeps may share one ``OUT`` (say, a second one for
 a slower variant): each run's status is checked again when it starts, so a run another sweep finished since
