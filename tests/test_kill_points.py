@@ -27,11 +27,12 @@ from _kill import (
     sweep_driver,
     sweep_runs,
 )
-from _toy_run import toy_config, toy_registry
+from _toy_run import toy_config, toy_registry, toy_sweep_spec
 from lvspc_core import cli, faults
 from lvspc_core.faults import WRITE_POINTS, FaultSpecError, parse_fault
 from lvspc_core.results import RunDirectory
 from lvspc_core.runner import run
+from lvspc_core.sweep import plan, run_status
 
 EPISODES = 3
 #: episode 2 is recorded (frames) and evaluated (eval_every 2), so every write point is passed in it
@@ -100,6 +101,17 @@ def test_a_resume_first_drops_the_records_its_state_does_not_cover(cache: Path, 
     monkeypatch.delenv(faults.ENV)
     run(toy_config(cache, **RUN), out, toy_registry(), resume=True, progress=False)
     assert (out / "metrics.jsonl").read_bytes() == (reference / "metrics.jsonl").read_bytes()
+
+
+def test_a_sweep_reads_done_from_the_state_not_the_summary(cache: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    (planned,) = plan(toy_sweep_spec(cache, variants=["no-gp"], seeds="0", run={"episodes": 2}), tmp_path / "sweep")
+    monkeypatch.setattr(faults, "act", kill_here)
+    monkeypatch.setattr(faults, "_passes", Counter())
+    monkeypatch.setenv(faults.ENV, "kill:state:1")
+    with pytest.raises(KilledHere):
+        run(planned.config, planned.out, toy_registry(), progress=False)
+    (planned.out / "summary.json").write_text(json.dumps({"episodes": 2}))  # claims more than the state covers
+    assert run_status(planned) == "partial"
 
 
 #: (write point, pass) in the sweep driver: 2 runs of 3 episodes on one pool worker, so the worker passes each
