@@ -171,7 +171,7 @@ def test_bad_bridge_arguments_are_one_clear_error(toy_registry: Registry) -> Non
             LvspcEnv(toy_env_spec(), max_steps=bad)  # type: ignore[arg-type]
         with pytest.raises(ValueError, match="max_steps must be an int >= 1"):
             SimpleSystemEnv(toy_registry.pairing(TOY_MODEL, TOY_ENV), max_steps=bad)  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match=r"reward_mode must be one of \['absorbing-v0', 'bounded-v1'\], got 'v2'"):
+    with pytest.raises(ValueError, match=r"reward_mode must be one of \['absorbing-v0', 'bounded-v1', 'env-v1'\], got 'v2'"):
         LvspcEnv(toy_env_spec(), reward_mode="v2")  # type: ignore[arg-type]
     for env in (LvspcEnv(toy_env_spec()), SimpleSystemEnv(toy_registry.pairing(TOY_MODEL, TOY_ENV))):
         with pytest.raises(ValueError, match=r"options\['task'\] must be a task dict such as .*test_tasks\(\)\[i\], got 999"):
