@@ -391,6 +391,39 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
 
 
+# --------------------------------------------------------------------------------------------- select
+
+
+def cmd_select(args: argparse.Namespace) -> int:
+    """Rank the installed simple models for --env (lvspc_core/model_ranking.py says how)."""
+    from lvspc_core.model_ranking import SelectionError, select, table, write
+
+    config = config_from_args(args)
+    models = [m.strip() for m in args.models.split(",") if m.strip()] if args.models else None
+    checkpoints = dict(_split_pair(item, "--checkpoint", "MODEL=PATH") for item in args.checkpoint or [])
+    if config.perception_checkpoint and (models is None or len(models) != 1):
+        raise UsageError("--set perception_checkpoint names one ensemble: with several models give --checkpoint MODEL=PATH per model")
+    try:
+        selection = select(
+            _registry(), config, args.env, models, steps=args.steps, seed=config.seed, checkpoints=checkpoints,
+            progress=not args.no_progress, say=(lambda _: None) if args.no_progress else (lambda msg: print(msg, file=sys.stderr)),
+        )
+    except SelectionError as exc:
+        raise UsageError(str(exc)) from None
+    out = Path(args.out or f"runs/select_{selection.env}")
+    print(table(selection))
+    paths = write(selection, out)
+    print(f"ranking: {paths[0]}, figure: {paths[1]}")
+    return EXIT_OK
+
+
+def _split_pair(item: str, option: str, shape: str) -> tuple[str, str]:
+    key, sep, value = item.partition("=")
+    if not (sep and key.strip() and value.strip()):
+        raise UsageError(f"{option} expects {shape}, got {item!r}")
+    return key.strip(), value.strip()
+
+
 # --------------------------------------------------------------------------------------------- parser
 
 
@@ -494,6 +527,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", metavar="FILE", help="TOML file with configuration values")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", help="override, e.g. mppi.noise_std=0.3 (repeatable; JSON values)")
     p.set_defaults(func=cmd_config)
+
+    p = sub.add_parser("select", help="rank the installed simple models for an env by how well each explains it", description="Score every installed simple model that has a renderer and a cost for --env on one log of random actions: σʸ of its ensemble on the env's frames, the one-step likelihood of its identified dynamics, and the share of test starts in regime; print the ranking and write OUT/selection.json and OUT/selection.png (docs/select.md).")
+    p.add_argument("--env", required=True, help="complex environment name (`lvspc plugins` lists them)")
+    p.add_argument("--models", help="comma-separated simple models to rank (default: every one paired with --env)")
+    p.add_argument("--steps", type=int, default=200, help="env steps of random actions in the log (default 200)")
+    p.add_argument("--seed", type=int, help="seed of the log's actions and resets (default 0)")
+    p.add_argument("--preset", choices=("paper", "quick", "smoke"), help="perception, sysid and filter settings (default: quick)")
+    p.add_argument("--config", metavar="FILE", help="TOML file with configuration values")
+    p.add_argument("--set", metavar="KEY=VALUE", action="append", help="override, e.g. sysid.uncertainty_threshold=0.1 (repeatable; JSON values)")
+    p.add_argument("--checkpoint", metavar="MODEL=PATH", action="append", help="this ensemble checkpoint for MODEL instead of the cache (repeatable)")
+    p.add_argument("--device", choices=("cpu", "cuda", "auto"), help="torch device of the ensembles")
+    p.add_argument("--out", metavar="DIR", help="where selection.json and selection.png go (default: runs/select_ENV)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars or messages")
+    p.set_defaults(func=cmd_select)
 
     p = sub.add_parser("diagnose", help="study finished run folders (what the learned parts do, why episodes fail, ...)", description="Run the diagnostic NAME on finished run folders; `lvspc diagnose NAME --help` lists its options, `--list` the diagnostics.")
     p.add_argument("--list", action="store_true", help="list the installed diagnostics")

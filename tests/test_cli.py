@@ -15,7 +15,7 @@ import pytest
 
 from lvspc_core.cli import build_parser, main, parse_overrides
 
-COMMANDS = ("plugins", "check", "collect", "train", "run", "baseline", "sweep", "report", "diagnose", "config")
+COMMANDS = ("plugins", "check", "collect", "train", "run", "baseline", "sweep", "report", "diagnose", "config", "select")
 
 GOOD = """
 from lvspc_core.testing.toys import ToyPlugin

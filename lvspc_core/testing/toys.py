@@ -273,5 +273,55 @@ class ToyPlugin:
         return [toy_cost_spec()]
 
 
+# --------------------------------------------------------------------------------------------- a wrong model
+
+TOY_SPRING_MODEL = "toy_spring"
+TOY_SPRING_RENDERER = "toy_spring_dot"
+
+
+def toy_spring_dynamics(z: casadi.SX, u: casadi.SX, rho: casadi.SX) -> casadi.SX:
+    """The integrator with a spring to x = 0 that the toy env does not have: v' = v + dt (u/m − k x)."""
+    mass, stiffness = rho[0], rho[1]
+    v_next = z[1] + TOY_DT * (u[0] / mass - stiffness * z[0])
+    return casadi.vertcat(z[0] + TOY_DT * v_next, v_next)
+
+
+def toy_spring_model() -> SimpleModel:
+    """A wrong simple model of the toy env (a spring of at least 3 N/m), seen through the same dot renderer:
+    what ``lvspc select`` must rank below :func:`toy_model`."""
+    return SimpleModel(
+        name=TOY_SPRING_MODEL,
+        state_names=("x", "v"),
+        observation_dim=1,
+        control_names=("force",),
+        control_lower=(-1.0,),
+        control_upper=(1.0,),
+        parameters=(Parameter("mass", 1.0, 0.5, 2.0, "kg"), Parameter("stiffness", 5.0, 3.0, 10.0, "N/m")),
+        dt=TOY_DT,
+        dynamics=toy_spring_dynamics,
+        sample_states=toy_sample_states,
+        sample_rollout_inputs=toy_sample_rollout_inputs,
+        description="1-D mass on a spring (toy; wrong for toy_track)",
+    )
+
+
+class ToySpringPlugin:
+    """The wrong toy model with a renderer and a cost for the toy env; register it beside :class:`ToyPlugin`."""
+
+    @hookimpl
+    def lvspc_register_models(self) -> list[SimpleModel]:
+        return [toy_spring_model()]
+
+    @hookimpl
+    def lvspc_register_renderers(self) -> list[RendererSpec]:
+        return [
+            RendererSpec(TOY_SPRING_RENDERER, TOY_SPRING_MODEL, TOY_CAMERA, TOY_IMAGE, ToyDotRenderer, "the toy dot, for the spring model")
+        ]
+
+    @hookimpl
+    def lvspc_register_costs(self) -> list[TaskCostSpec]:
+        return [TaskCostSpec(env=TOY_ENV, model=TOY_SPRING_MODEL, factory=ToyTrackCost, beta_max=1.0, description="the toy cost, for the spring model")]
+
+
 #: An instance, for entry points (``toy = "lvspc_core.testing.toys:TOY_PLUGIN"``) and ``check_plugin``.
 TOY_PLUGIN = ToyPlugin()
