@@ -39,6 +39,7 @@ from tqdm.auto import tqdm
 from lvspc_core.config import ConfigError, Device, PresetName, config_to_dict
 from lvspc_core.devices import resolve_device
 from lvspc_core.gym import LvspcEnv, SimpleSystemEnv
+from lvspc_core.live_view import LiveView
 from lvspc_core.plugins import Registry
 from lvspc_core.results import RunDirectory, atomic_write_json, plot_success, read_jsonl
 from lvspc_core.algorithm import episode_seed, evaluation_seed, outcome
@@ -61,11 +62,11 @@ HARNESS_PRESETS: dict[str, dict[str, Any]] = {
     "paper": {"episodes": 500, "eval_every": 10, "eval_tasks": None, "max_steps": None, "pretrain_episodes": 200, "finetune_lr": 1e-4},
 }
 #: ``--set`` keys that configure the harness rather than the agent.
-HARNESS_KEYS: tuple[str, ...] = ("episodes", "eval_every", "eval_tasks", "max_steps", "pretrain_episodes", "finetune_lr")
+HARNESS_KEYS: tuple[str, ...] = ("episodes", "eval_every", "eval_tasks", "max_steps", "pretrain_episodes", "finetune_lr", "tensorboard")
 #: Harness keys that mean something only for a pre-trained run.
 PRETRAIN_KEYS: tuple[str, ...] = ("pretrain_episodes", "finetune_lr")
 #: BaselineRunConfig fields a resumed run may change (they do not change what it computes).
-BASELINE_RESUME_FREE_FIELDS = frozenset({"device"})
+BASELINE_RESUME_FREE_FIELDS = frozenset({"device", "tensorboard"})
 #: ... and what it may raise: more episodes extend a run (each episode still exactly once).
 BASELINE_RESUME_EXTENDS = frozenset({"episodes"})
 
@@ -96,6 +97,7 @@ class BaselineRunConfig(BaseModel):
     pretrain_episodes: int = Field(0, ge=0)
     finetune_lr: float | None = Field(None, gt=0, description="every optimiser's learning rate after pre-training (the paper: 1e-4)")
     device: Device = "auto"
+    tensorboard: bool = Field(True, description="TensorBoard scalars in OUT/tb/ when tensorboard is installed (lvspc_core/live_view.py)")
     hyperparameters: dict[str, Hyperparameter]
 
     @model_validator(mode="after")
@@ -425,6 +427,8 @@ def _run(
         progress_state = {k: stored[k] for k in progress_state}
         log(f"resuming {rundir.root} after pre-training episode {stored['pretrained']} and episode {stored['episode']}")
 
+    live = LiveView(rundir.root, config.tensorboard)
+
     def save() -> None:
         try:
             save_tree(rundir.state, {**progress_state, "agent": _plain(agent.state_dict()), "rng": global_rng_state()})
@@ -436,6 +440,7 @@ def _run(
         if config.pretrain_on is not None:
             rundir.write_lines(rundir.root / PRETRAIN_FILE, progress_state["pretrain"])
         plot_success(progress_state["evaluations"], rundir.plot, f"{config.variant} on {config.env} seed {config.seed}")
+        live.write(progress_state["metrics"], progress_state["evaluations"])
 
     timings = progress_state["timings"]
     try:

@@ -162,7 +162,7 @@ class GPConfig(_Section):
 #: RunConfig fields that do not change what a run computes (where files live, which device, what is recorded, how
 #: the dynamics are executed):
 #: a resumed run may take new values for them (``runner.run(..., resume_overrides=...)``, sweeps).
-RESUME_FREE_FIELDS = frozenset({"cache_dir", "compile_dynamics", "device", "perception_checkpoint", "record_episodes"})
+RESUME_FREE_FIELDS = frozenset({"cache_dir", "compile_dynamics", "device", "perception_checkpoint", "record_episodes", "tensorboard"})
 
 
 class RunConfig(BaseModel):
@@ -196,6 +196,9 @@ class RunConfig(BaseModel):
     cache_dir: str | None = Field(None, description="where trained ensembles are cached (None: $LVSPC_CACHE or ~/.cache/lvspc)")
     record_episodes: IntTuple = Field(
         (), description="training episodes (1..episodes) whose frames (image, μʸ, σʸ, belief, MPPI plan) are saved for videos"
+    )
+    tensorboard: bool = Field(
+        True, description="write TensorBoard scalars of the records to OUT/tb/ when tensorboard is installed (a live view; the jsonl files stay the record)"
     )
     perception: PerceptionConfig = PerceptionConfig()
     filter: FilterConfig = FilterConfig()

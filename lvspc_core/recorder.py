@@ -23,6 +23,7 @@ import torch
 
 from lvspc_core.algorithm import Controller, EpisodeResult
 from lvspc_core.config import RunConfig
+from lvspc_core.live_view import LiveView
 from lvspc_core.results import RunDirectory, atomic_write_json, plot_success
 from lvspc_core.trajectory import Trajectory
 
@@ -53,6 +54,7 @@ class RunRecorder:
         self.evaluations: list[dict[str, Any]] = []
         self.timings: dict[str, float] = {"perception_s": 0.0, "rollout_s": 0.0, "sysid_s": 0.0, "gp_s": 0.0, "evaluation_s": 0.0}
         self.episode_timings: list[dict[str, Any]] = []
+        self.live = LiveView(rundir.root, config.tensorboard)
 
     @contextlib.contextmanager
     def timed(self, stage: str) -> Iterator[None]:
@@ -135,6 +137,7 @@ class RunRecorder:
         rd.write_lines(rd.timings, self.episode_timings)
         c = self.config
         plot_success(self.evaluations, rd.plot, f"{c.model}/{c.env} {c.variant} seed {c.seed}")
+        self.live.write(self.metrics, self.evaluations)
 
     def summary(self, controller: Controller, checkpoint: Path) -> dict[str, Any]:
         c = self.config

@@ -12,6 +12,7 @@ Layout of ``OUT/``::
                        lvspc_core.safe_io: a non-executable format (an old pickle-based state.pt is refused)
     success.png        success rate on the test tasks versus training episodes
     episodes/          episode-NNNN.npz: recorded frames of the episodes in ``record_episodes`` (for videos)
+    tb/                TensorBoard event files of the same records, when tensorboard is installed (live_view.py)
     .lock              held (flock) by the process running the run, so two never write it at once
     run.log            progress lines of a run executed by ``lvspc sweep`` (appended on every resume)
 
