@@ -1,4 +1,4 @@
-"""The live TensorBoard view: ``lvspc run`` and ``lvspc baseline`` write OUT/tb/ event files whose scalars are the
+"""The live TensorBoard view: ``lvspc run``, ``lvspc baseline`` and sweeps write OUT/tb/ event files whose scalars are the
 rows of metrics.jsonl and evaluations.jsonl, read back with TensorBoard's own EventAccumulator; a resumed view
 shows each episode once; switched off or without tensorboard, nothing is written and the run is unchanged."""
 
@@ -79,3 +79,16 @@ def test_a_baseline_run_writes_its_records_as_scalars(tmp_path: Path) -> None:
     assert off.tensorboard is False
     run_baseline(off, tmp_path / "off", registry, progress=False)
     assert not (tmp_path / "off" / TB_FOLDER).exists()
+
+
+def test_every_run_of_a_sweep_has_its_view(tmp_path: Path) -> None:
+    from _toy_run import REGISTRY_FACTORY, toy_sweep_spec
+
+    from lvspc_core.sweep import run_sweep
+
+    spec = toy_sweep_spec(tmp_path / "cache", variants=["no-gp"], seeds="0-1")
+    run_sweep(spec, tmp_path / "sweep", registry_factory=REGISTRY_FACTORY, log=lambda _: None)
+    for seed in (0, 1):
+        folder = tmp_path / "sweep" / "no-gp" / f"seed-{seed}"
+        metrics = read_lines(folder / "metrics.jsonl")
+        assert read_scalars(folder / TB_FOLDER)["train/success"] == [(m["episode"], float(m["success"])) for m in metrics]
