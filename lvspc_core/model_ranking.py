@@ -25,8 +25,8 @@ Three measures per model, each computed on the same frames:
     below the model's ``sysid.uncertainty_threshold`` α: the starts where LVSPC would trust the model.
 
 Ranking rule (fixed before any validation; docs/select.md): models in regime on at least half of the test
-starts come first; within each group the higher ``log_likelihood`` ranks higher; equal likelihoods (within
-1e-9 nats) go to the lower ``sigma_ratio``. The gate comes first because a model whose perception does not
+starts come first; within each group the higher ``log_likelihood`` ranks higher; likelihoods equal when
+rounded to 1e-9 nats go to the lower ``sigma_ratio``. The gate comes first because a model whose perception does not
 recognise the task's starts cannot be identified or trusted there, however well it predicts the rest of the
 log; the likelihood comes next because it already weighs visual similarity (σʸ is its observation noise)
 and the dynamics together.
