@@ -379,9 +379,9 @@ def plot(selection: Selection, path: Path) -> None:
 
     names = [s.model for s in selection.ranking][::-1]
     panels = (
-        ("in regime (share of test starts)", [s.in_regime_fraction for s in selection.ranking][::-1]),
-        ("one-step log-likelihood (nats/dim)", [s.log_likelihood for s in selection.ranking][::-1]),
-        ("σ ratio (σʸ / label std)", [s.sigma_ratio for s in selection.ranking][::-1]),
+        ("in regime (share of test starts; higher)", [s.in_regime_fraction for s in selection.ranking][::-1]),
+        ("one-step log-likelihood (nats/dim; higher)", [s.log_likelihood for s in selection.ranking][::-1]),
+        ("σ ratio (σʸ / label std; lower)", [s.sigma_ratio for s in selection.ranking][::-1]),
     )
     fig, axes = plt.subplots(1, 3, figsize=(11, 0.6 * len(names) + 1.6), sharey=True)
     for ax, (title, values) in zip(axes, panels):
