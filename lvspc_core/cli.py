@@ -10,6 +10,7 @@ Every failure is one line on stderr naming the file or option and the remedy; ``
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import os
 import sys
@@ -20,7 +21,7 @@ from typing import Any
 from lvspc_core import __version__
 from lvspc_core.variants import VARIANT_NAMES
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
 class UsageError(Exception):
@@ -42,6 +43,8 @@ def _parse_value(text: str) -> Any:
         return json.loads(text)
     except json.JSONDecodeError:
         return text
+    except ValueError as exc:  # e.g. an int of more digits than Python converts (sys.get_int_max_str_digits)
+        raise UsageError(f"--set value {text[:20]!r}… ({len(text)} characters) is too long a number; give a shorter one") from None
 
 
 def parse_overrides(pairs: Sequence[str]) -> dict[str, Any]:
@@ -61,7 +64,7 @@ def config_from_args(args: argparse.Namespace) -> Any:
 
     overrides: dict[str, Any] = {
         key: getattr(args, key, None)
-        for key in ("model", "env", "variant", "preset", "episodes", "seed", "device", "dtype")
+        for key in ("model", "env", "cost", "variant", "preset", "episodes", "seed", "device", "dtype")
     }
     overrides.update(parse_overrides(args.set or []))
     try:
@@ -89,7 +92,7 @@ def cmd_plugins(args: argparse.Namespace) -> int:
     registry = load_plugins(strict=False)
     components = [
         {
-            "name": comp.name,
+            "name": comp.key if comp.kind == "cost" else comp.name,
             "id": comp.key,  # an env's versioned id (tether-v2): one entry per installed version
             "env_version": comp.spec.version if comp.kind == "env" else None,
             "kind": comp.kind,
@@ -111,11 +114,18 @@ def cmd_plugins(args: argparse.Namespace) -> int:
         }
         for f in registry.failures
     ]
+    collisions = [
+        {"kind": kind, "name": key, "distributions": [c.provider.distribution for c in rivals], "chosen": registry.prefer.get(key)}
+        for (kind, key), rivals in registry.collisions.items()
+    ]
     if args.json:
-        print(json.dumps({"components": components, "failures": failures}, indent=2))
+        print(json.dumps({"components": components, "failures": failures, "collisions": collisions}, indent=2))
     else:
         _print_table(components, failures)
-    return EXIT_FAILED if strict and failures else EXIT_OK
+        for c in collisions:
+            chosen = f"; {c['chosen']} chosen" if c["chosen"] else f"; choose one with LVSPC_PREFER={c['name']}=DISTRIBUTION"
+            print(f"{c['kind']} {c['name']!r} is provided by {' and '.join(c['distributions'])}{chosen}")
+    return EXIT_FAILED if strict and (failures or collisions) else EXIT_OK
 
 
 def _print_table(components: list[dict[str, Any]], failures: list[dict[str, Any]]) -> None:
@@ -144,6 +154,8 @@ def cmd_check(args: argparse.Namespace) -> int:
     if bool(args.names) == args.all:
         raise UsageError("name the components to check, or pass --all (and no names)")
     names = None if args.all else args.names
+    if args.all:  # named components are refused on lookup; --all visits every one
+        _lookup(registry.check_collisions)
     results = _lookup(lambda: check_registry(registry, names, xfail=xfail, select=args.select))
     for result in results:
         print(result.line(), flush=True)
@@ -181,8 +193,10 @@ def _model_and_renderer(args: argparse.Namespace) -> tuple[Any, Any, Any]:
 
 
 def _collect(args: argparse.Namespace, config: Any, model: Any, renderer: Any, out: Path) -> Path:
-    from lvspc_core.perception.data import collect_dataset
+    from lvspc_core.perception.data import MANIFEST, collect_dataset
+    from lvspc_core.safe_io import own_folder
 
+    own_folder(out, "dataset", made_before_marker=(MANIFEST,))
     return collect_dataset(model, renderer, config.perception, out, config.seed, progress=not args.no_progress)
 
 
@@ -197,9 +211,13 @@ def cmd_collect(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     config, model, renderer = _model_and_renderer(args)
     from lvspc_core.devices import resolve_device
-    from lvspc_core.perception.training import train_ensemble
+    from lvspc_core.perception.training import CHECKPOINT, train_ensemble
+    from lvspc_core.safe_io import own_folder
 
     out = _out(args, config, "perception_{c.model}_{c.env}_{c.preset}_seed{c.seed}")
+    own_folder(out, "ensemble", made_before_marker=(CHECKPOINT,))
+    if (out / CHECKPOINT).exists() and not args.force:
+        raise UsageError(f"{out / CHECKPOINT} exists: pass --force to replace it, or choose another --out")
     data = Path(args.data) if args.data else _collect(args, config, model, renderer, out / "data")
     try:
         device = resolve_device(config.device)
@@ -219,7 +237,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         out, config = Path(args.resume), resolve_config()  # the runner reloads the stored configuration
         # Options given with --resume are checked against the stored run (never silently dropped).
-        given = {k: getattr(args, k) for k in ("model", "env", "variant", "preset", "episodes", "seed", "device", "dtype")}
+        given = {k: getattr(args, k) for k in ("model", "env", "cost", "variant", "preset", "episodes", "seed", "device", "dtype")}
         try:
             from_file = load_toml(args.config) if args.config else {}
         except ConfigError as exc:
@@ -229,7 +247,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     else:
         config = config_from_args(args)
         registry = _registry()
-        _lookup(lambda: registry.pairing(config.model, config.env))
+        _lookup(lambda: registry.pairing(config.model, config.env, config.cost))
         from lvspc_core.preflight import PreflightError, preflight
 
         try:  # the contract checks of everything the run wires, before any data or training
@@ -251,7 +269,13 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_baseline(args: argparse.Namespace) -> int:
-    from lvspc_core.baseline import BASELINE_RESUME_EXTENDS, BASELINE_RESUME_FREE_FIELDS, resolve_baseline_config, run_baseline
+    from lvspc_core.baseline import (
+        BASELINE_RESUME_EXTENDS,
+        BASELINE_RESUME_FREE_FIELDS,
+        resolve_baseline_config,
+        run_baseline,
+        with_recorded_reward_mode,
+    )
     from lvspc_core.config import config_to_dict
 
     registry = _registry()
@@ -277,7 +301,8 @@ def cmd_baseline(args: argparse.Namespace) -> int:
             raise UsageError("--resume continues the run in --out DIR: give --out")
         kept = BASELINE_RESUME_FREE_FIELDS | BASELINE_RESUME_EXTENDS
         if planned is not None and (out / "config.json").exists():  # the options given must be the stored run's
-            stored, wanted = json.loads((out / "config.json").read_text()), config_to_dict(planned)
+            stored = with_recorded_reward_mode(json.loads((out / "config.json").read_text()))
+            wanted = config_to_dict(planned)
             differ = sorted(k for k in set(stored) | set(wanted) if k not in kept and stored.get(k) != wanted.get(k))
             if differ:
                 details = ", ".join(f"{k}: {stored.get(k)!r} (stored) vs {wanted.get(k)!r} (given)" for k in differ)
@@ -300,6 +325,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     run_values = parse_overrides(args.set or [])
     if args.episodes is not None:
         run_values["episodes"] = args.episodes
+    if args.cost is not None:
+        run_values["cost"] = args.cost
     try:
         spec = make_spec(
             args.file,
@@ -368,6 +395,48 @@ def cmd_config(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+# --------------------------------------------------------------------------------------------- cache
+
+
+def _size(n: int) -> str:
+    return f"{n / 1e6:.1f} MB" if n >= 100_000 else f"{n / 1e3:.1f} kB"
+
+
+def cmd_cache(args: argparse.Namespace) -> int:
+    from lvspc_core.perception.cache import default_cache_dir, list_entries, remove_entry
+    from lvspc_core.safe_io import LockHeld
+
+    cache = Path(args.cache_dir) if args.cache_dir else default_cache_dir()
+    entries = list_entries(cache)
+    if args.action == "list":
+        if args.key is not None:
+            raise UsageError("`lvspc cache list` takes no KEY (`lvspc cache clear KEY` removes one entry)")
+        rows = [[e.key, e.model, e.env, _size(e.size_bytes), "ready" if e.ready else "not ready", e.created] for e in entries]
+        header = ["KEY", "MODEL", "ENV", "SIZE", "STATE", "CREATED"]
+        widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+        for row in [header, *rows]:
+            print("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip())
+        if not rows:
+            print(f"(no entries in {cache / 'perception'})")
+        return EXIT_OK
+    if args.key is not None:
+        entries = [e for e in entries if args.key in (e.key, e.path.name)]
+        if not entries:
+            raise UsageError(f"no cache entry {args.key!r} in {cache / 'perception'}; `lvspc cache list` shows the keys")
+    busy = 0
+    for e in entries:
+        try:
+            remove_entry(e)
+        except LockHeld as held:
+            busy += 1
+            print(f"lvspc cache: kept {e.path}: it is being trained by {held.holder or 'another process'}", file=sys.stderr)
+            continue
+        print(f"removed {e.path} ({_size(e.size_bytes)})")
+    if not entries:
+        print(f"(no entries in {cache / 'perception'})")
+    return EXIT_FAILED if busy else EXIT_OK
+
+
 # --------------------------------------------------------------------------------------------- diagnose
 
 
@@ -431,6 +500,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("configuration (preset → --config → options → --set)")
     g.add_argument("--model", help="simple model name (see `lvspc plugins`)")
     g.add_argument("--env", help="complex environment name")
+    g.add_argument("--cost", metavar="NAME", help="task cost of the env and model, e.g. cartpole_paper (default: the model's own; see `lvspc plugins`)")
     g.add_argument("--variant", choices=VARIANT_NAMES, help="LVSPC variant (docs/experiments.md: what each learns)")
     g.add_argument("--preset", choices=("paper", "quick", "smoke"), help="base configuration (default: quick)")
     g.add_argument("--episodes", type=int, help="training episodes")
@@ -472,6 +542,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="train the perception ensemble (collects data first unless --data)", description="Train the probabilistic CNN ensemble image → (μʸ, σʸ) on a collected dataset.")
     _add_run_options(p)
     p.add_argument("--data", metavar="DIR", help="an existing dataset directory (default: collect into OUT/data)")
+    p.add_argument("--force", action="store_true", help="replace the ensemble already in --out")
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("run", help="run LVSPC episodes (Algorithm 1) and write a run directory", description="Run LVSPC on --env with --model: perception, GP-UKF, MPPI, system identification and the GP after each episode.")
@@ -499,6 +570,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file", nargs="?", metavar="SWEEP.toml", help="sweep file with [sweep] (grid, backend) and [run] (RunConfig values) tables")
     p.add_argument("--model", help="simple model name")
     p.add_argument("--env", help="complex environment name")
+    p.add_argument("--cost", metavar="NAME", help="task cost of every LVSPC run, e.g. cartpole_paper (default: the model's own)")
     p.add_argument("--variants", help="comma-separated LVSPC variants and installed baselines, e.g. full,no-gp,curl,planet,curl-pretrained (default: full,no-gp,gp-mean)")
     p.add_argument("--seeds", help="e.g. 0-4 or 0,2,5-7 (default: 0-4)")
     p.add_argument("--preset", choices=("paper", "quick", "smoke"), help="base configuration of every run (default: quick)")
@@ -527,6 +599,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", metavar="FILE", help="TOML file with configuration values")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", help="override, e.g. mppi.noise_std=0.3 (repeatable; JSON values)")
     p.set_defaults(func=cmd_config)
+
+    p = sub.add_parser("cache", help="list or clear the trained-ensemble cache", description="List the perception cache's entries (key, model, env, size, ready or not, created), or remove one entry (by key) or all of them; the cache is $LVSPC_CACHE, else ~/.cache/lvspc.")
+    p.add_argument("action", choices=("list", "clear"), help="list the entries, or remove them")
+    p.add_argument("key", nargs="?", metavar="KEY", help="with clear: the one entry to remove (default: all)")
+    p.add_argument("--cache-dir", metavar="DIR", help="the cache folder (default: $LVSPC_CACHE, else ~/.cache/lvspc)")
+    p.set_defaults(func=cmd_cache)
 
     p = sub.add_parser("select", help="rank the installed simple models for an env by how well each explains it", description="Score every installed simple model that has a renderer and a cost for --env on one log of random actions: σʸ of its ensemble on the env's frames, the one-step likelihood of its identified dynamics, and the share of test starts in regime; print the ranking and write OUT/selection.json and OUT/selection.png (docs/select.md).")
     p.add_argument("--env", required=True, help="complex environment name (`lvspc plugins` lists them)")
@@ -574,6 +652,8 @@ def _user_error(exc: BaseException) -> str | None:
     """The one line to print for an input error, or None for anything else (a bug: traceback territory)."""
     if isinstance(exc, UsageError):
         return str(exc)
+    if isinstance(exc, OSError) and exc.errno == errno.ENOSPC:
+        return f"no space left on the device writing {exc.filename or 'a file'}; free some space, or choose another --out or cache_dir"
     if isinstance(exc, OSError) and exc.filename is not None:
         return f"{exc.filename}: {exc.strerror or exc}; check that the path exists and is writable (e.g. another --out or cache_dir)"
     for module, names in _USER_ERRORS.items():
@@ -587,6 +667,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     # Before torch (and its OpenMP runtime) is imported: spin-waiting OpenMP threads slow small torch ops
     # 10-20x on a busy machine (docs/perception.md, "Training"); the user's own setting wins.
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    # Before any simulator is imported: MuJoCo renders offscreen only through EGL on a machine without a
+    # display (glfw and osmesa fail there, docs/reliability.md); the user's own setting wins.
+    os.environ.setdefault("MUJOCO_GL", "egl")
     from lvspc_core.plugins import PluginLoadError
 
     parser = build_parser()
@@ -594,6 +677,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     debug = args.debug or os.environ.get("LVSPC_DEBUG", "") not in ("", "0")
     try:
         return int(args.func(args))
+    except KeyboardInterrupt:  # every stage checkpoints or resumes what it finished, so a rerun continues
+        if debug:
+            raise
+        print(f"lvspc {args.command}: interrupted; rerun the same command to continue", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except BrokenPipeError:  # `lvspc plugins --json | head`: the reader has gone, so there is no one to tell
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at interpreter exit
         return 141

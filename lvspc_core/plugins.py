@@ -7,7 +7,8 @@ loads: a plugin that cannot be imported or has a misspelt or mis-signed hook is 
 raises or returns something that is not a valid spec drops that hook's components only, and the failure
 names the hook. In strict mode (``strict=True`` or ``LVSPC_STRICT_PLUGINS=1``) the first failure is raised.
 
-Envs are registered under their versioned id (``tether-v1``); a bare name means the latest installed version.
+Envs are registered under their versioned id (``tether-v1``), costs under their env's (``tether-v2/cartpole``); a
+bare env name means the latest installed version.
 Factories named as ``"module:attr"`` strings are labelled with their plugin here and imported on first use.
 """
 
@@ -36,11 +37,14 @@ from lvspc_core.specs import (
     SimpleModel,
     SpecError,
     TaskCostSpec,
+    cost_id,
     parse_env_id,
 )
 
 ENTRY_POINT_GROUP = "lvspc"
 STRICT_ENV_VAR = "LVSPC_STRICT_PLUGINS"
+#: ``NAME=DISTRIBUTION[,NAME=DISTRIBUTION...]``: which distribution provides a component two of them register.
+PREFER_ENV_VAR = "LVSPC_PREFER"
 
 #: hook name → component kind it registers
 HOOK_KINDS: dict[str, str] = {
@@ -111,6 +115,10 @@ class Registry:
     manager: pluggy.PluginManager
     components: dict[str, dict[str, Component]] = field(default_factory=lambda: {k: {} for k in REGISTRY_KINDS})
     failures: list[LoadFailure] = field(default_factory=list)
+    #: (kind, key) → every component registered under it, when more than one distribution provides it
+    collisions: dict[tuple[str, str], list[Component]] = field(default_factory=dict)
+    #: key → the distribution chosen for it where two provide it (``$LVSPC_PREFER``)
+    prefer: dict[str, str] = field(default_factory=dict)
 
     # ----------------------------------------------------------------------------------- lookup
     def names(self, kind: str) -> list[str]:
@@ -118,17 +126,46 @@ class Registry:
         return sorted(self.components[kind])
 
     def find(self, kind: str, name: str) -> Component | None:
-        """The component ``name`` names, or None; a bare name of a versioned kind means its latest version."""
+        """The component ``name`` names, or None; a bare name of a versioned kind means its latest version (an env's
+        ``tether``, a cost's ``tether/cartpole``).
+
+        A name two distributions provide is :class:`LookupFailed` naming both, unless ``prefer`` picks one.
+        """
         table = self.components.get(kind, {})
         if name in table:
-            return table[name]
+            return self._chosen(kind, name)
         versions = self._versions(kind, name)
-        return versions[-1] if versions else None
+        return self._chosen(kind, versions[-1].key) if versions else None
+
+    def _chosen(self, kind: str, key: str) -> Component:
+        rivals = self.collisions.get((kind, key))
+        if rivals is None:
+            return self.components[kind][key]
+        pinned = [c for c in rivals if c.provider.distribution == self.prefer.get(key)]
+        if pinned:
+            return pinned[0]
+        dists = [c.provider.distribution for c in rivals]
+        raise LookupFailed(
+            f"{kind} {key!r} is provided by both {' and '.join(f'{c.provider.distribution} {c.provider.version}' for c in rivals)}; "
+            f"choose one with {PREFER_ENV_VAR}={key}={dists[-1]} (or uninstall the other)"
+        )
+
+    def check_collisions(self) -> None:
+        """:class:`LookupFailed` for the first name two distributions provide that ``prefer`` leaves open."""
+        for kind, key in self.collisions:
+            self._chosen(kind, key)
 
     def _versions(self, kind: str, bare: str) -> list[Component]:
-        """The versioned components whose spec is called ``bare``, oldest first (none for unversioned kinds)."""
-        found = [c for c in self.components.get(kind, {}).values() if c.spec.name == bare and c.key != bare]
-        return sorted(found, key=lambda c: c.spec.version)
+        """The versioned components ``bare`` names without a version, oldest first: an env's versions for
+        ``tether``, a cost's for ``tether/cartpole`` (none for unversioned kinds)."""
+        table = self.components.get(kind, {}).values()
+        if kind == "env":
+            return sorted((c for c in table if c.spec.name == bare and c.key != bare), key=lambda c: c.spec.version)
+        if kind == "cost":
+            env, _, name = bare.partition("/")
+            found = [c for c in table if (c.spec.env, c.spec.name) == (env, name) and c.key != bare]
+            return sorted(found, key=lambda c: c.spec.env_version)
+        return []
 
     def get(self, kind: str, name: str) -> Component:
         if kind not in self.components:
@@ -148,14 +185,14 @@ class Registry:
             hint = difflib.get_close_matches(bare, candidates, n=1)
             if hint:
                 lines[0] += f" Did you mean {hint[0]}?"
+        if self.failures:  # before the list, so that the one line the command prints names them early
+            broken = sorted({f"{f.provider.distribution} {f.provider.version}" for f in self.failures})
+            lines.append(f"Plugins that failed to load (`lvspc plugins` for details): {', '.join(broken)}")
         if installed:
             lines.append(f"Installed {kind}s:")
             lines += [f"  {n:<16} from {table[n].provider.describe()}" for n in installed]
         else:
             lines.append(f"No {kind} is installed: install a plugin package that provides one.")
-        if self.failures:
-            lines.append("Plugins that failed to load (run `lvspc plugins` for details):")
-            lines += [f"  {f.describe()}" for f in self.failures]
         raise LookupFailed("\n".join(lines))
 
     def model(self, name: str) -> SimpleModel:
@@ -167,9 +204,21 @@ class Registry:
     def renderer(self, name: str) -> RendererSpec:
         return self.get("renderer", name).spec
 
-    def cost(self, env: str, model: str) -> TaskCostSpec:
-        """The cost of ``env`` (a name, or a versioned id: a cost serves every version of its env) for ``model``."""
-        return self.get("cost", f"{parse_env_id(env)[0]}/{model}").spec
+    def cost(self, env: str, model: str, name: str | None = None) -> TaskCostSpec:
+        """The cost ``name`` (None: the model's own, its default cost) of ``env`` (a versioned id, or a bare name:
+        the latest version) for ``model``; LookupFailed, in one line naming the costs there are, if none."""
+        env_spec = self.env(env)
+        wanted = name or model
+        found = self.components["cost"].get(cost_id(env_spec.name, env_spec.version, wanted))
+        if found is not None and found.spec.model == model:
+            return found.spec
+        there = sorted(
+            c.spec.name for c in self.components["cost"].values() if c.spec.env_id == env_spec.id and c.spec.model == model
+        )
+        raise LookupFailed(
+            f"no cost named '{env_spec.name}/{wanted}' is installed for env {env_spec.id} and model {model!r}; "
+            f"its costs: {', '.join(there) or 'none'} (choose one with --cost NAME)"
+        )
 
     def baseline(self, name: str) -> BaselineSpec:
         return self.get("baseline", name).spec
@@ -178,7 +227,7 @@ class Registry:
         """The renderer of ``model`` whose camera and image spec match those of ``env``."""
         env_spec = self.env(env)
         self.model(model)
-        candidates = [c.spec for c in self.components["renderer"].values() if c.spec.model == model]
+        candidates = [self._chosen("renderer", key).spec for key, c in self.components["renderer"].items() if c.spec.model == model]
         matches = [
             r for r in candidates if r.camera == env_spec.camera and r.image_spec == env_spec.image_spec
         ]
@@ -190,27 +239,34 @@ class Registry:
             f"{env_spec.image_spec.shape}). Renderers of {model!r}: {seen}."
         )
 
-    def pairing(self, model: str, env: str) -> Pairing:
-        """Everything ``--model M --env E`` needs, or a LookupFailed that says what is missing.
+    def pairing(self, model: str, env: str, cost: str | None = None) -> Pairing:
+        """Everything ``--model M --env E [--cost C]`` needs, or a LookupFailed that says what is missing.
 
-        ``env`` is a versioned id or a bare name (the latest version); ``Pairing.env.id`` says which it was.
+        ``env`` is a versioned id or a bare name (the latest version); ``Pairing.env.id`` says which it was and
+        ``Pairing.cost.id`` which cost of that version (``cost``: its name; None: the model's own).
         """
         model_spec = self.model(model)
         env_spec = self.env(env)
         renderer = self.renderer_for(model, env_spec.id)
-        cost = self.cost(env_spec.name, model)
+        cost_spec = self.cost(env_spec.id, model, cost)
         if env_spec.control_dim != model_spec.control_dim:
             raise LookupFailed(
                 f"env {env!r} takes {env_spec.control_dim} controls but model {model!r} has "
                 f"{model_spec.control_dim}: they cannot be paired"
             )
+        outside = [i for i in cost_spec.sigma_entries or () if i >= model_spec.state_dim]
+        if outside:
+            raise LookupFailed(
+                f"cost {cost_spec.id} reads sigma entries {outside}, but model {model!r} has {model_spec.state_dim} "
+                "state entries: fix the cost's sigma_entries"
+            )
         providers = {
             "model": self.get("model", model).provider.describe(),
             "env": self.get("env", env_spec.id).provider.describe(),
             "renderer": self.get("renderer", renderer.name).provider.describe(),
-            "cost": self.get("cost", cost.name).provider.describe(),
+            "cost": self.get("cost", cost_spec.id).provider.describe(),
         }
-        return Pairing(model_spec, renderer, env_spec, cost, providers)
+        return Pairing(model_spec, renderer, env_spec, cost_spec, providers)
 
     def versions(self) -> dict[str, str]:
         """distribution → version of every plugin that contributed a component."""
@@ -226,12 +282,13 @@ class Registry:
 
         A plugin pluggy refuses (a misspelt or mis-signed hook) raises :class:`PluginLoadError` and leaves the
         registry as it was. A hook that raises, or returns something that is not a list of valid specs of its
-        kind, or a name another component has, drops that hook's components only: the failure is appended to
-        ``failures`` naming the hook, and the plugin's other hooks still register.
+        kind, or a name twice, drops that hook's components only: the failure is appended to
+        ``failures`` naming the hook, and the plugin's other hooks still register. A name another plugin
+        already provides is kept as a collision (and a failure, unless ``prefer`` chooses): see :meth:`find`.
         """
         name = provider.plugin
-        try:
-            self.manager.register(plugin, name=name)
+        try:  # under its distribution too: two distributions may use one entry-point name (both then load)
+            self.manager.register(plugin, name=f"{provider.distribution}:{name}")
         except (ValueError, pluggy.PluginValidationError) as exc:
             raise PluginLoadError(f"plugin {name!r}: {exc}") from exc
         try:
@@ -245,11 +302,18 @@ class Registry:
             if impl is None:
                 continue
             try:
-                found += self._collect(impl, hook_name, kind, provider, found)
+                comps = self._collect(impl, hook_name, kind, provider, found)
             except Exception as exc:
                 self.failures.append(LoadFailure(provider, _one_line(exc), traceback.format_exc(), hook=hook_name))
+                continue
+            found += comps
+            clash = next((c for c in comps if c.key in self.components[kind] and c.key not in self.prefer), None)
+            if clash is not None:  # both are kept, and a lookup of the name refuses until one is chosen
+                first = self.components[kind][clash.key].provider.describe()
+                error = f"hook {hook_name}: {kind} {clash.key!r} is already provided by {first}; set {PREFER_ENV_VAR}={clash.key}=DISTRIBUTION to choose"
+                self.failures.append(LoadFailure(provider, error, "", hook=hook_name))
         for comp in found:
-            self.components[comp.kind][comp.key] = comp
+            self._file(comp)
 
     def _collect(
         self, impl: Any, hook_name: str, kind: str, provider: Provider, earlier: list[Component]
@@ -271,17 +335,26 @@ class Registry:
                     f"hook {hook_name} returned a {type(item).__name__}; expected lvspc_core.specs.{expected}"
                 )
             key = key_of(item)
-            clash = self.components[kind].get(key) or next(
-                (c for c in (*earlier, *found) if c.kind == kind and c.key == key), None
-            )
-            if clash is not None:
+            clash = next((c for c in (*earlier, *found) if c.kind == kind and c.key == key), None)
+            if clash is not None:  # one plugin registering a name twice is its own bug
                 raise PluginLoadError(f"hook {hook_name}: {kind} {key!r} is already provided by {clash.provider.describe()}")
             found.append(Component(kind, item.name, _labelled(item, provider), provider))
         return found
 
+    def _file(self, comp: Component) -> None:
+        """File ``comp`` under its key; a key another plugin already has becomes a collision, never a silent
+        replacement (nor a silent drop): looking it up then needs ``prefer`` to say which one is meant."""
+        table = self.components[comp.kind]
+        earlier = table.get(comp.key)
+        if earlier is None:
+            table[comp.key] = comp
+            return
+        self.collisions.setdefault((comp.kind, comp.key), [earlier]).append(comp)
+
 
 def key_of(spec: Any) -> str:
-    """What the registry files a spec under: an env's versioned id (``tether-v1``), else its name."""
+    """What the registry files a spec under: an env's or a cost's versioned id (``tether-v1``,
+    ``tether-v1/cartpole``), else its name."""
     return getattr(spec, "id", spec.name)
 
 
@@ -306,6 +379,12 @@ def strict_from_env() -> bool:
     return os.environ.get(STRICT_ENV_VAR, "").strip().lower() in {"1", "true", "yes", "on"}
 
 
+def prefer_from_env() -> dict[str, str]:
+    """``$LVSPC_PREFER`` (``cartpole=lvspc-cartpole,tether-v1=lvspc-tether``) as name → distribution."""
+    pairs = (item.partition("=") for item in os.environ.get(PREFER_ENV_VAR, "").split(",") if item.strip())
+    return {name.strip(): dist.strip() for name, _, dist in pairs}
+
+
 def _provider(ep: md.EntryPoint) -> Provider:
     dist = ep.dist
     return Provider(
@@ -327,7 +406,7 @@ def load_plugins(
     the first one raises :class:`PluginLoadError`.
     """
     strict = strict_from_env() if strict is None else strict
-    registry = Registry(new_manager())
+    registry = Registry(new_manager(), prefer=prefer_from_env())
     eps = md.entry_points(group=ENTRY_POINT_GROUP) if entry_points is None else entry_points
     for ep in sorted(eps, key=lambda e: e.name):
         provider = _provider(ep)

@@ -12,12 +12,14 @@ Layout of ``OUT/``::
                        lvspc_core.safe_io: a non-executable format (an old pickle-based state.pt is refused)
     success.png        success rate on the test tasks versus training episodes
     episodes/          episode-NNNN.npz: recorded frames of the episodes in ``record_episodes`` (for videos)
+    .lvspc             written first: marks the folder as a run lvspc made (any other non-empty --out is refused)
     tb/                TensorBoard event files of the same records, when tensorboard is installed (live_view.py)
     .lock              held (flock) by the process running the run, so two never write it at once
     run.log            progress lines of a run executed by ``lvspc sweep`` (appended on every resume)
 
-Every file is replaced atomically (write to a temporary file in the same folder, fsync, rename), and the
-JSON-lines files are rewritten from the in-memory record on resume so each episode appears exactly once.
+Every file is replaced atomically (write to a temporary file in the same folder, fsync, rename; never through
+a link, lvspc_core/safe_io.py), and the JSON-lines files are rewritten from the in-memory record on resume so
+each episode appears exactly once.
 With the same seed on the same machine (CPU), ``metrics.jsonl`` and ``evaluations.jsonl`` are identical
 byte for byte: every wall-clock figure lives in ``timings.jsonl`` and ``summary.json`` instead.
 """
@@ -26,22 +28,16 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from lvspc_core.safe_io import ArtifactError, atomic_write_bytes, load_tree, save_tree
+from lvspc_core.safe_io import ArtifactError, LockHeld, atomic_write_bytes, exclusive_lock, load_tree, own_folder, save_tree
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from lvspc_core.config import RunConfig
-
-try:  # POSIX; elsewhere runs are not locked
-    import fcntl
-except ImportError:  # pragma: no cover - Windows
-    fcntl = None  # type: ignore[assignment]
 
 
 class RunBusyError(RuntimeError):
@@ -69,17 +65,26 @@ def read_json(path: Path) -> Any:
 
 
 def read_jsonl(path: Path) -> list[dict[str, Any]]:
+    """The rows of a JSON-lines file lvspc wrote. Every such file is replaced atomically, so a line that does
+    not parse is damage, never a kill: an :class:`~lvspc_core.safe_io.ArtifactError` naming file and line."""
     if not path.exists():
         return []
     rows = []
-    for line in path.read_text().splitlines():
-        line = line.strip()
-        if not line:
+    remedy = "it was damaged: `lvspc run --resume` on its run rewrites it from the run's state"
+    try:
+        lines = path.read_text().splitlines()
+    except UnicodeDecodeError as exc:
+        raise ArtifactError(f"{path} is not UTF-8 text ({exc.reason}); {remedy}") from None
+    for number, line in enumerate(lines, 1):
+        if not line.strip():
             continue
         try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
-            break  # a line cut by a kill: everything after it is untrusted
+            row = json.loads(line)
+        except (json.JSONDecodeError, RecursionError) as exc:
+            raise ArtifactError(f"{path}, line {number}: not valid JSON ({getattr(exc, 'msg', exc)}); {remedy}") from None
+        if not isinstance(row, dict):
+            raise ArtifactError(f"{path}, line {number}: not a JSON object; {remedy}")
+        rows.append(row)
     return rows
 
 
@@ -104,10 +109,22 @@ class RunDirectory:
     def exists(self) -> bool:
         return self.config.exists()
 
+    def claim(self) -> None:
+        """Make ``root`` a run folder, or refuse (:class:`~lvspc_core.safe_io.ForeignFolderError`) an existing
+        folder of someone else's files; a run of an older lvspc (no marker) is recognised by its state file."""
+        own_folder(self.root, "run", made_before_marker=(self.state.name, self.legacy_state.name))
+
     def recorded_env(self) -> str | None:
         """The versioned env id the run was made on (plugins.json), or None where it was not recorded."""
+        return self._recorded("env")
+
+    def recorded_cost(self) -> str | None:
+        """The versioned cost id the run planned with (plugins.json), or None where it was not recorded."""
+        return self._recorded("cost")
+
+    def _recorded(self, key: str) -> str | None:
         try:
-            found = json.loads(self.plugins.read_text()).get("env")
+            found = json.loads(self.plugins.read_text()).get(key)
         except (OSError, ValueError, AttributeError):
             return None
         return found if isinstance(found, str) else None
@@ -126,26 +143,16 @@ class RunDirectory:
     def lock(self) -> Iterator[None]:
         """Hold an exclusive lock on the run for the block; :class:`RunBusyError` if a live process has it.
 
-        The kernel drops the lock when its holder dies, so a SIGKILL never leaves a stale lock behind.
+        The kernel drops the lock when its holder dies, so a SIGKILL never leaves a stale lock behind; a link
+        as ``.lock`` is refused (:func:`~lvspc_core.safe_io.exclusive_lock`). The folder is claimed first.
         """
-        self.root.mkdir(parents=True, exist_ok=True)
-        with open(self.lock_file, "a+") as fh:
-            if fcntl is not None:
-                try:
-                    fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-                except BlockingIOError:
-                    fh.seek(0)
-                    holder = fh.read().strip() or "another process"
-                    raise RunBusyError(f"{self.root} is being run by {holder}; wait for it or stop it first") from None
-            fh.seek(0)
-            fh.truncate()
-            fh.write(f"pid {os.getpid()}")
-            fh.flush()
+        self.claim()
+        with contextlib.ExitStack() as held:
             try:
-                yield
-            finally:
-                if fcntl is not None:
-                    fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+                held.enter_context(exclusive_lock(self.lock_file, wait=False))
+            except LockHeld as busy:
+                raise RunBusyError(f"{self.root} is being run by {busy.holder or 'another process'}; wait for it or stop it first") from None
+            yield
 
     def save_episode(self, episode: int, frames: list[Mapping[str, Any]], meta: Mapping[str, Any]) -> Path:
         """Recorded frames of one episode as ``episodes/episode-NNNN.npz`` (stacked per key; missing plans NaN).
@@ -176,9 +183,13 @@ class RunDirectory:
         atomic_write_bytes(path, buffer.getvalue())
         return path
 
-    def write_lines(self, path: Path, rows: Iterable[Mapping[str, Any]]) -> None:
-        text = "".join(json.dumps(r, sort_keys=True, default=_jsonable) + "\n" for r in rows)
-        atomic_write_bytes(path, text.encode())
+    def write_lines(self, path: Path, rows: Iterable[Mapping[str, Any]]) -> bool:
+        """Replace ``path`` with ``rows``, one JSON line each; False (and nothing written) when it holds them."""
+        data = "".join(json.dumps(r, sort_keys=True, default=_jsonable) + "\n" for r in rows).encode()
+        if path.exists() and path.read_bytes() == data:
+            return False
+        atomic_write_bytes(path, data)
+        return True
 
     def save_state(self, state: Mapping[str, Any]) -> None:
         save_tree(self.state, dict(state))
@@ -187,7 +198,7 @@ class RunDirectory:
         """``config.json`` as stored (an :class:`~lvspc_core.safe_io.ArtifactError` if it is not JSON)."""
         stored = read_json(self.config)
         if not isinstance(stored, dict):
-            raise ArtifactError(f"{self.config} does not hold a configuration; {self._rerun}")
+            raise ArtifactError(f"{self.config} does not hold a configuration; {self.rerun_hint}")
         return stored
 
     def load_config(self) -> RunConfig:
@@ -199,10 +210,11 @@ class RunDirectory:
         try:
             return RunConfig.model_validate(self.stored_config())
         except ValidationError as exc:
-            raise ArtifactError(f"{self.config} is not a valid run configuration ({exc.errors()[0]['msg']}); {self._rerun}") from None
+            raise ArtifactError(f"{self.config} is not a valid run configuration ({exc.errors()[0]['msg']}); {self.rerun_hint}") from None
 
     @property
-    def _rerun(self) -> str:
+    def rerun_hint(self) -> str:
+        """The remedy for a run directory whose files cannot be trusted."""
         return f"this run cannot be continued: start it again with another --out (or delete {self.root})"
 
     def load_state(self) -> dict[str, Any] | None:
@@ -212,12 +224,12 @@ class RunDirectory:
             if self.legacy_state.exists():
                 raise ArtifactError(
                     f"{self.legacy_state} is in the old pickle-based format, which lvspc no longer loads because "
-                    f"loading it could run code; {self._rerun}"
+                    f"loading it could run code; {self.rerun_hint}"
                 )
             return None
-        state = load_tree(self.state, self._rerun)
+        state = load_tree(self.state, self.rerun_hint)
         if not isinstance(state, dict) or not {"episode", "controller", "rng", "data", "metrics"} <= set(state):
-            raise ArtifactError(f"{self.state} is not an lvspc run state; {self._rerun}")
+            raise ArtifactError(f"{self.state} is not an lvspc run state; {self.rerun_hint}")
         return state
 
 

@@ -50,7 +50,8 @@ from lvspc_core.config import (
     load_toml,
     resolve_config,
 )
-from lvspc_core.results import RunBusyError, RunDirectory, atomic_write_json
+from lvspc_core.results import RunBusyError, RunDirectory, atomic_write_json, read_json
+from lvspc_core.safe_io import append_file, own_folder
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from lvspc_core.baseline import BaselineRunConfig
@@ -69,8 +70,10 @@ class SweepError(RuntimeError):
 
 def parse_seeds(text: str | int | Iterable[int]) -> tuple[int, ...]:
     """``"0-4"`` → (0, 1, 2, 3, 4); ``"0,3,7-8"`` → (0, 3, 7, 8); a list or one int is taken as is."""
-    if isinstance(text, int):
+    if type(text) is int:
         return (text,)
+    if not isinstance(text, (str, list, tuple)):
+        raise ConfigError(f"  seeds = {text!r}: give whole numbers, e.g. [0, 1, 2] or \"0-2\"")
     if not isinstance(text, str):
         seeds = tuple(text)
         if not all(type(s) is int for s in seeds):
@@ -116,12 +119,16 @@ class SweepSpec(BaseModel):
     @field_validator("tasks", mode="before")
     @classmethod
     def _tasks(cls, value: Any) -> Any:
+        if not isinstance(value, (list, tuple)):
+            raise ValueError("tasks is a list of 'model/env' pairs, e.g. [\"cartpole/tether\"]")
         out = []
         for task in value:
             if isinstance(task, str):
                 if task.count("/") != 1:
                     raise ValueError(f"task {task!r}: write it as 'model/env'")
                 task = tuple(task.split("/"))
+            if not isinstance(task, (list, tuple)):
+                raise ValueError(f"task {task!r}: write it as 'model/env'")
             out.append(tuple(task))
         if len(set(out)) != len(out):
             raise ValueError("tasks must be distinct")
@@ -153,7 +160,7 @@ class SweepSpec(BaseModel):
 
 
 def _format_validation(err: ValidationError) -> str:
-    lines = [f"  {'.'.join(str(p) for p in e['loc']) or '(sweep)'} = {e.get('input')!r}: {e['msg']}" for e in err.errors()]
+    lines = [f"  {'.'.join(str(p) for p in e['loc']) or '(sweep)'} = {e.get('input')!r}: {e['msg'].removeprefix('Value error, ')}" for e in err.errors()]
     return "invalid sweep:\n" + "\n".join(lines)
 
 
@@ -279,7 +286,10 @@ def run_status(run: PlannedRun) -> Literal["done", "partial", "new"]:
     rundir = RunDirectory(run.out)
     if not rundir.exists():
         return "new"
-    stored = json.loads(rundir.config.read_text())
+    from lvspc_core.baseline import is_baseline_config, with_recorded_reward_mode
+
+    stored = rundir.stored_config()
+    stored = with_recorded_reward_mode(stored) if is_baseline_config(stored) else stored
     planned = config_to_dict(run.config)
     differ = sorted(k for k in set(stored) | set(planned) if k not in RESUME_FREE_FIELDS and stored.get(k) != planned.get(k))
     if differ:
@@ -288,8 +298,8 @@ def run_status(run: PlannedRun) -> Literal["done", "partial", "new"]:
             f"{run.out} holds a run with another configuration ({details}); use another --out or remove that run"
         )
     if rundir.summary.exists():
-        summary = json.loads(rundir.summary.read_text())
-        if int(summary.get("episodes", 0)) >= run.config.episodes:
+        summary = read_json(rundir.summary)
+        if isinstance(summary, dict) and type(summary.get("episodes")) is int and summary["episodes"] >= run.config.episodes:
             return "done"
     return "partial"
 
@@ -358,9 +368,8 @@ def execute_run(
     if threads is not None:
         torch.set_num_threads(threads)
     registry = _load_registry(registry_factory)
-    log = Path(out) / "run.log"
-    log.parent.mkdir(parents=True, exist_ok=True)
-    with open(log, "a", buffering=1) as fh, contextlib.redirect_stdout(fh), contextlib.redirect_stderr(fh):
+    RunDirectory(Path(out)).claim()
+    with append_file(Path(out) / "run.log") as fh, contextlib.redirect_stdout(fh), contextlib.redirect_stderr(fh):
         print(f"--- {'resuming' if resume else 'starting'} (pid {os.getpid()}, {threads or torch.get_num_threads()} threads)")
         baseline = is_baseline_config(config)
         planned = (BaselineRunConfig if baseline else RunConfig).model_validate(dict(config))
@@ -455,7 +464,7 @@ def run_sweep(
     and raises ``KeyboardInterrupt`` after ``sweep.json`` records what finished. Run the same command to continue.
     """
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    own_folder(out, "sweep", made_before_marker=(SWEEP_FILE,))
     registry = _load_registry(registry_factory) if _baseline_variants(spec) else None
     runs = plan(spec, out, registry)
     statuses = {r.out: run_status(r) for r in runs}

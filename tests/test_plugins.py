@@ -62,7 +62,7 @@ def test_good_plugin_is_discovered_with_its_distribution(fake_dist) -> None:
         "model": ["toy_integrator"],
         "renderer": ["toy_dot"],
         "env": ["toy_track-v0"],
-        "cost": ["toy_track/toy_integrator"],
+        "cost": ["toy_track-v0/toy_integrator"],
         "baseline": [],
     }
     provider = registry.get("model", "toy_integrator").provider
@@ -121,7 +121,27 @@ def test_duplicate_component_names_are_refused_naming_the_first_provider(fake_di
     ]
     assert all(f.provider.plugin == "two" and "lvspc-one 1.0" in f.error for f in registry.failures)
     assert "'toy_track-v0' is already provided by lvspc-one 1.0" in registry.failures[2].error
-    assert registry.get("model", "toy_integrator").provider.distribution == "lvspc-one"
+    with pytest.raises(LookupFailed, match="'toy_integrator' is provided by both lvspc-one 1.0 and lvspc-two 2.0; choose one with LVSPC_PREFER"):
+        registry.get("model", "toy_integrator")  # never the first one found, silently
+
+
+@pytest.mark.parametrize("chosen", ["lvspc-one", "lvspc-two"])
+def test_a_name_two_distributions_provide_is_used_once_one_is_chosen(fake_dist, monkeypatch: pytest.MonkeyPatch, chosen: str) -> None:
+    one = fake_dist("lvspc-one", "1.0", {"same": "good_plugin:plugin"}, {"good_plugin": GOOD})
+    two = fake_dist("lvspc-two", "2.0", {"same": "second_plugin:plugin"}, {"second_plugin": GOOD})  # one entry-point name too
+    monkeypatch.setenv("LVSPC_PREFER", f"toy_integrator={chosen}")
+    registry = load_plugins(entry_points=[*one.entry_points, *two.entry_points], strict=False)
+    assert registry.get("model", "toy_integrator").provider.distribution == chosen
+    assert [f.hook for f in registry.failures] == ["lvspc_register_renderers", "lvspc_register_envs", "lvspc_register_costs"]
+    with pytest.raises(LookupFailed, match="'toy_track-v0' is provided by both lvspc-one 1.0 and lvspc-two 2.0"):
+        registry.pairing("toy_integrator", "toy_track")
+    names = ["toy_integrator", "toy_dot", "toy_track-v0", "toy_track-v0/toy_integrator"]
+    monkeypatch.setenv("LVSPC_PREFER", ",".join(f"{n}={chosen}" for n in names))
+    registry = load_plugins(entry_points=[*one.entry_points, *two.entry_points], strict=False)
+    pairing = registry.pairing("toy_integrator", "toy_track")  # every part from the chosen distribution
+    assert pairing.renderer is registry.renderer("toy_dot") and pairing.model is registry.model("toy_integrator")
+    assert pairing.env is registry.env("toy_track") and pairing.cost is registry.cost("toy_track", "toy_integrator")
+    assert all(p.startswith(f"{chosen} ") for p in pairing.providers.values()) and registry.failures == []
 
 
 #: One good hook, one returning a wrong type, one building an invalid spec: only the good one registers.
@@ -192,7 +212,8 @@ def test_lookup_failures_suggest_the_closest_name_and_list_what_is_installed(toy
 
 
 class _Versions:
-    """toy_track in versions 0 and 2 (a task that changed twice), with its cost."""
+    """toy_track in versions 0 and 2 (a task that changed twice), with a cost for each (β_max 0 and 2), and a
+    second cost, ``other``, for version 0 only."""
 
     @hookimpl
     def lvspc_register_envs(self):
@@ -202,7 +223,8 @@ class _Versions:
     def lvspc_register_costs(self):
         from lvspc_core.testing.toys import toy_cost_spec
 
-        return [toy_cost_spec()]
+        each = [dataclasses.replace(toy_cost_spec(), env_version=v, beta_max=float(v)) for v in (2, 0)]
+        return [*each, dataclasses.replace(toy_cost_spec(), name="other")]
 
 
 def _versions_registry():
@@ -219,7 +241,29 @@ def test_a_bare_env_name_means_the_latest_version_and_an_id_names_one_exactly() 
     assert (registry.env("toy_track-v0").version, registry.env("toy_track-v0").description) == (0, "task 0")
     assert registry.pairing("toy_integrator", "toy_track-v0").env.id == "toy_track-v0"
     assert registry.pairing("toy_integrator", "toy_track").env.id == "toy_track-v2"
-    assert registry.cost("toy_track-v0", "toy_integrator").name == "toy_track/toy_integrator"
+    assert registry.cost("toy_track-v0", "toy_integrator").id == "toy_track-v0/toy_integrator"
+
+
+def test_costs_are_filed_under_their_env_version_and_a_bare_env_means_the_latest() -> None:
+    registry = _versions_registry()
+    assert registry.names("cost") == ["toy_track-v0/other", "toy_track-v0/toy_integrator", "toy_track-v2/toy_integrator"]
+    assert registry.cost("toy_track", "toy_integrator").beta_max == 2.0
+    assert registry.cost("toy_track-v0", "toy_integrator").beta_max == 0.0
+    assert registry.get("cost", "toy_track/toy_integrator").key == "toy_track-v2/toy_integrator"
+    assert registry.get("cost", "toy_track-v0/toy_integrator").key == "toy_track-v0/toy_integrator"
+    assert registry.pairing("toy_integrator", "toy_track-v0", cost="other").cost.id == "toy_track-v0/other"
+
+
+def test_an_unknown_cost_is_refused_in_one_line_that_lists_the_env_versions_costs() -> None:
+    registry = _versions_registry()
+    with pytest.raises(LookupFailed) as err:
+        registry.pairing("toy_integrator", "toy_track-v0", cost="paper")
+    assert str(err.value) == (
+        "no cost named 'toy_track/paper' is installed for env toy_track-v0 and model 'toy_integrator'; "
+        "its costs: other, toy_integrator (choose one with --cost NAME)"
+    )
+    with pytest.raises(LookupFailed, match="for env toy_track-v2 .*its costs: toy_integrator "):
+        registry.pairing("toy_integrator", "toy_track", cost="other")  # "other" serves version 0 only
 
 
 def test_a_run_records_the_env_id_it_resolved(tmp_path) -> None:
@@ -232,6 +276,7 @@ def test_a_run_records_the_env_id_it_resolved(tmp_path) -> None:
 
     run(toy_config(tmp_path / "cache", episodes=1, env="toy_track"), tmp_path / "run", _versions_registry(), progress=False)
     assert json.loads((tmp_path / "run" / "plugins.json").read_text())["env"] == "toy_track-v2"
+    assert json.loads((tmp_path / "run" / "plugins.json").read_text())["cost"] == "toy_track-v2/toy_integrator"
     assert json.loads((tmp_path / "run" / "config.json").read_text())["env"] == "toy_track"
 
 

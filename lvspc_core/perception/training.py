@@ -46,7 +46,7 @@ from lvspc_core.perception.ensemble import (
     stack_members,
     unstack_members,
 )
-from lvspc_core.safe_io import sha256_file
+from lvspc_core.safe_io import append_file, atomic_write_bytes, sha256_file
 from lvspc_core.specs import ImageSpec, SimpleModel
 
 CHECKPOINT = "ensemble.safetensors"
@@ -81,14 +81,20 @@ def choose_threads(arch: Architecture, batch_size: int, requested: int | None) -
 
 
 class TrainingError(RuntimeError):
-    """Training diverged (a non-finite loss); nothing was saved."""
+    """Training diverged (a non-finite or exploding loss); nothing was saved."""
 
 
-def _check_loss(value: float, what: str, epoch: int, cfg: PerceptionConfig) -> None:
-    if not math.isfinite(value):
+#: A Gaussian NLL of labels normalised to unit variance beyond which training has exploded: a network that
+#: predicts the label mean with unit σ scores ≈ 1.4, and every working run is well below that.
+EXPLODED_NLL = 1e4
+
+
+def _check_loss(value: float, what: str, epoch: int, cfg: PerceptionConfig, limit: float = EXPLODED_NLL) -> None:
+    """Stop on a non-finite ``value``, or one above ``limit`` (one batch may spike: its limit is infinite)."""
+    if not math.isfinite(value) or value > limit:
         raise TrainingError(
-            f"training stopped: the {what} is {value} at epoch {epoch}; nothing was saved. Check the data "
-            f"(`lvspc collect` again) or lower perception.lr (now {cfg.lr})"
+            f"training stopped: the {what} is {value:.4g} at epoch {epoch}{' (diverged)' if math.isfinite(value) else ''}; nothing was saved. Check "
+            f"the data (`lvspc collect` again) or lower perception.lr (now {cfg.lr})"
         )
 
 
@@ -256,7 +262,7 @@ def _train(
     train_seconds, trained_images = 0.0, 0
     bar = _bar(progress, total=cfg.epochs * n_train, desc=f"train {arch.members} members ({backend})")
     epoch_log = out / EPOCH_LOG
-    epoch_log.write_text("")
+    atomic_write_bytes(epoch_log, b"")
     for epoch in range(1, cfg.epochs + 1):
         tick = time.perf_counter()
         losses = []
@@ -264,7 +270,7 @@ def _train(
             x = _to_unit(images, device)
             y = (targets.to(device) - offset) / scale
             losses.append(trainer.step(x, y))
-            _check_loss(losses[-1], f"training loss of batch {len(losses)}", epoch, cfg)
+            _check_loss(losses[-1], f"training loss of batch {len(losses)}", epoch, cfg, limit=math.inf)
             trained_images += x.shape[0] * x.shape[1]
             bar.update(x.shape[1])
             if len(losses) % 20 == 0:
@@ -274,7 +280,7 @@ def _train(
         ev = evaluate(current, dataset, val_mask, normaliser, device)
         _check_loss(ev.member_nll, "validation NLL", epoch, cfg)
         history.append({"epoch": epoch, "train_nll": float(np.mean(losses)), "val_member_nll": ev.member_nll})
-        with epoch_log.open("a") as log:
+        with append_file(epoch_log) as log:
             log.write(json.dumps({**history[-1], "train_seconds": train_seconds}) + "\n")
         if ev.member_nll < best_nll:
             best_nll, best_epoch = ev.member_nll, epoch
@@ -287,7 +293,10 @@ def _train(
         mem.load_state_dict(state)
     final = evaluate(members, dataset, val_mask, normaliser, device)
     pixel_size = dataset.manifest.get("pixel_size")
+    _check_loss(final.member_nll, "validation NLL of the best weights", best_epoch, cfg)
     report = metrics(final, labels, pixel_size, image_spec.width)
+    if not math.isfinite(report["val_nll"]):  # in world units: labels too large for float32 overflow here
+        raise TrainingError(f"training stopped: the validation NLL in world units is {report['val_nll']}; nothing was saved. Check the data (`lvspc collect` again)")
     report.update(
         {
             "members": arch.members,
@@ -327,9 +336,7 @@ def _train(
             "training": {k: report[k] for k in ("seed", "backend", "epochs", "best_epoch", "val_rmse", "val_nll")},
         },
     )
-    tmp = out / (METRICS + ".tmp")
-    tmp.write_text(json.dumps(report, indent=2) + "\n")
-    tmp.replace(out / METRICS)
+    atomic_write_bytes(out / METRICS, (json.dumps(report, indent=2) + "\n").encode())
     return checkpoint
 
 

@@ -47,9 +47,9 @@ def _lookup_message(registry: Registry, kind: str, name: str) -> str:
 
 def subject_from_registry(registry: Registry, spec: Spec, task: Mapping | None = None) -> Subject:
     """The spec with the companions its checks need, taken from the registry (missing ones stay None; a
-    cost's env is the latest installed version)."""
+    cost's env is the version it serves)."""
     model = registry.find("model", spec.model) if isinstance(spec, (RendererSpec, TaskCostSpec)) else None
-    env = registry.find("env", spec.env) if isinstance(spec, TaskCostSpec) else None
+    env = registry.find("env", spec.env_id) if isinstance(spec, TaskCostSpec) else None
     return Subject(spec, model=model and model.spec, env=env and env.spec, task=task)
 
 
@@ -96,7 +96,7 @@ def check_pairing(registry: Registry, model: str, env: str) -> CheckResult:
 
     def body() -> str:
         pairing = registry.pairing(model, env)
-        return f"renderer {pairing.renderer.name}, cost {pairing.cost.name}"
+        return f"renderer {pairing.renderer.name}, cost {pairing.cost.id}"
 
     return _registry_check(f"{parse_env_id(env)[0]}/{model}", "pairing", "check_pairing", body)
 
@@ -125,7 +125,7 @@ def check_registry(
     models = [spec.name for kind, spec in chosen if kind == "model"]
     envs = [spec for kind, spec in chosen if kind == "env"]
     for env_spec in envs:
-        costed = [m for m in models if f"{env_spec.name}/{m}" in registry.components["cost"]]
+        costed = [m for m in models if f"{key_of(env_spec)}/{m}" in registry.components["cost"]]
         # Only pairs a cost was written for; named components with no cost among them are still paired, so
         # `lvspc check MODEL ENV` says which part is missing (checking everything: only the costed pairs).
         for model in costed if costed or names is None else models:
