@@ -472,14 +472,14 @@ def cmd_select(args: argparse.Namespace) -> int:
     checkpoints = dict(_split_pair(item, "--checkpoint", "MODEL=PATH") for item in args.checkpoint or [])
     if config.perception_checkpoint and (models is None or len(models) != 1):
         raise UsageError("--set perception_checkpoint names one ensemble: with several models give --checkpoint MODEL=PATH per model")
+    out = Path(args.out or f"runs/select_{args.env}")
     try:
         selection = select(
-            _registry(), config, args.env, models, steps=args.steps, seed=config.seed, checkpoints=checkpoints,
+            _registry(), config, args.env, models, steps=args.steps, seed=config.seed, checkpoints=checkpoints, out=out,
             progress=not args.no_progress, say=(lambda _: None) if args.no_progress else (lambda msg: print(msg, file=sys.stderr)),
         )
     except SelectionError as exc:
         raise UsageError(str(exc)) from None
-    out = Path(args.out or f"runs/select_{selection.env}")
     print(table(selection))
     paths = write(selection, out)
     print(f"ranking: {paths[0]}, figure: {paths[1]}")
@@ -616,7 +616,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", metavar="KEY=VALUE", action="append", help="override, e.g. sysid.uncertainty_threshold=0.1 (repeatable; JSON values)")
     p.add_argument("--checkpoint", metavar="MODEL=PATH", action="append", help="this ensemble checkpoint for MODEL instead of the cache (repeatable)")
     p.add_argument("--device", choices=("cpu", "cuda", "auto"), help="torch device of the ensembles")
-    p.add_argument("--out", metavar="DIR", help="where selection.json and selection.png go (default: runs/select_ENV)")
+    p.add_argument("--out", metavar="DIR", help="where selection.json and selection.png go (default: runs/select_ENV); a folder of other files is refused")
     p.add_argument("--no-progress", action="store_true", help="no progress bars or messages")
     p.set_defaults(func=cmd_select)
 

@@ -53,7 +53,7 @@ from lvspc_core.perception.ensemble import Ensemble, load_ensemble
 from lvspc_core.plugins import LookupFailed, Registry
 from lvspc_core.results import atomic_write_json
 from lvspc_core.runner import ensure_perception
-from lvspc_core.safe_io import atomic_write_bytes
+from lvspc_core.safe_io import atomic_write_bytes, own_folder
 from lvspc_core.specs import ComplexEnv, EnvSpec, Pairing
 from lvspc_core.symbolic import SymbolicDynamics
 from lvspc_core.trajectory import Trajectory
@@ -188,8 +188,6 @@ def candidates(registry: Registry, env: str, models: Sequence[str] | None) -> tu
 
 def collect_log(env_spec: EnvSpec, steps: int, seed: int) -> EnvLog:
     """``steps`` env steps of uniformly random actions, episode i reset with :func:`episode_seed` (seed, i)."""
-    if steps < 2:
-        raise SelectionError(f"--steps must be at least 2 (one transition), got {steps}")
     rng = np.random.default_rng(seed)
     env: ComplexEnv = env_spec.factory()
     images: list[np.ndarray] = []
@@ -321,19 +319,26 @@ def select(
     steps: int = 200,
     seed: int = 0,
     checkpoints: Mapping[str, str] | None = None,
+    out: Path | None = None,
     progress: bool = False,
     say: Callable[[str], None] = lambda _: None,
 ) -> Selection:
     """Score every candidate model on one log of ``env`` and rank them (module docstring).
 
     ``config`` supplies the perception, sysid and filter settings of every model (``model``/``env`` are
-    replaced per candidate); ``checkpoints`` gives a model's ensemble checkpoint instead of the cache.
+    replaced per candidate); ``checkpoints`` gives a model's ensemble checkpoint instead of the cache. The
+    output folder ``out``, if given, is claimed (:func:`~lvspc_core.safe_io.own_folder`) once the input is
+    known to be valid and before anything is collected or trained, so a foreign folder is refused up front.
     """
     pairings, skipped = candidates(registry, env, models)
     checkpoints = dict(checkpoints or {})
     unknown = sorted(set(checkpoints) - {p.model.name for p in pairings})
     if unknown:
         raise SelectionError(f"--checkpoint names {', '.join(unknown)}, which is not among the ranked models; drop it or add it to --models")
+    if steps < 2:
+        raise SelectionError(f"--steps must be at least 2 (one transition), got {steps}")
+    if out is not None:
+        claim(out)
     env_spec = pairings[0].env
     log = collect_log(env_spec, steps, seed)
     starts = task_start_images(env_spec)
@@ -396,9 +401,15 @@ def plot(selection: Selection, path: Path) -> None:
     atomic_write_bytes(path, buffer.getvalue())
 
 
+def claim(out: Path) -> None:
+    """Make ``out`` a selection folder, or refuse one that holds someone else's files (never overwrite them);
+    ``lvspc select`` always marked its folders, so no unmarked folder counts as its own."""
+    own_folder(out, "selection")
+
+
 def write(selection: Selection, out: Path) -> tuple[Path, Path]:
-    """``selection.json`` and ``selection.png`` in ``out`` (atomic writes)."""
-    out.mkdir(parents=True, exist_ok=True)
+    """``selection.json`` and ``selection.png`` in ``out`` (claimed first; atomic writes)."""
+    claim(out)
     atomic_write_json(out / SELECTION_JSON, selection.to_dict())
     plot(selection, out / SELECTION_PNG)
     return out / SELECTION_JSON, out / SELECTION_PNG

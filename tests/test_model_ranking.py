@@ -149,3 +149,15 @@ def test_the_command_writes_its_outputs(fake_dist, capsys, tmp_path: Path) -> No
     assert printed.splitlines()[1].split()[:2] == ["1", TOY_MODEL]
     assert json.loads((out / "selection.json").read_text())["ranking"][0]["model"] == TOY_MODEL
     assert (out / "selection.png").exists()
+
+
+def test_a_folder_of_other_files_is_refused_before_any_work(fake_dist, capsys, tmp_path: Path) -> None:
+    fake_dist("lvspc-toy", "1.0.0", {"toy": "sel_toy_plugin3:plugin"}, {"sel_toy_plugin3": "from lvspc_core.testing.toys import ToyPlugin\nplugin = ToyPlugin()\n"})
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "selection.json").write_text("my own notes")
+    code = main(["select", "--env", TOY_ENV, "--preset", "smoke", "--no-progress", "--out", str(out), "--set", f"cache_dir={tmp_path / 'cache'}"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "choose another --out" in err, err
+    assert (out / "selection.json").read_text() == "my own notes"
+    assert not (tmp_path / "cache").exists()  # refused before any ensemble was trained
