@@ -10,7 +10,7 @@ The baseline is trained on the complex env through the Gymnasium bridge (:mod:`l
   it, with the same reasons as :meth:`lvspc_core.algorithm.Controller.episode` records;
 * the run directory is the one ``lvspc run`` writes (:class:`~lvspc_core.results.RunDirectory`): config.json
   (a :class:`BaselineRunConfig`), plugins.json, metrics.jsonl, evaluations.jsonl, timings.jsonl,
-  summary.json with ``evaluations`` [{episode, success_rate}], success.png; plus pretrain.jsonl when the agent
+  summary.json with ``evaluations`` [{episode, env_steps, success_rate, mean_return}], success.png; plus pretrain.jsonl when the agent
   was first trained on the simple system (``--pretrain-on MODEL``: :class:`~lvspc_core.gym.SimpleSystemEnv`).
 
 The reward is the run's ``reward_mode`` (:mod:`lvspc_core.rewards`, recorded in config.json and
@@ -20,8 +20,9 @@ measures the warm-up, not the algorithm.
 
 Each agent decision repeats its action ``agent.action_repeat`` env steps and passes the summed reward to
 ``agent.observe``. After every episode the agent's ``state_dict()``, the harness's counters and the global
-RNG states are saved with :func:`lvspc_core.safe_io.save_tree` (atomic, never a pickle), so ``resume=True``
-continues after the last saved episode and every episode appears once; with the same seed on the same
+RNG states are saved with :func:`lvspc_core.safe_io.save_tree` (atomic, never a pickle) after the records
+they cover (:func:`lvspc_core.recorder.commit_episode`), so ``resume=True`` continues after the last saved
+episode and every episode appears once; with the same seed on the same
 machine, a resumed run's metrics equal an uninterrupted one's.
 """
 
@@ -34,24 +35,25 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 from tqdm.auto import tqdm
 
-from lvspc_core.config import ConfigError, Device, PresetName, config_to_dict
+from lvspc_core.config import ConfigError, Device, config_to_dict
 from lvspc_core.devices import resolve_device
 from lvspc_core.gym import LvspcEnv, SimpleSystemEnv
 from lvspc_core.live_view import LiveView
 from lvspc_core.plugins import Registry
-from lvspc_core.results import RunDirectory, atomic_write_json, plot_success, read_jsonl
+from lvspc_core.faults import armed, write_point
+from lvspc_core.results import RunDirectory, atomic_write_json
 from lvspc_core.algorithm import episode_seed, evaluation_seed, outcome
-from lvspc_core.recorder import global_rng_state, set_global_rng_state, seed_globals
+from lvspc_core.recorder import commit_episode, global_rng_state, seed_globals, set_global_rng_state, write_records
 from lvspc_core.rewards import DEFAULT_REWARD_MODE, LEGACY_REWARD_MODE, RewardMode
 from lvspc_core.runner import RunError, run_env_id
-from lvspc_core.safe_io import load_tree, save_tree
+from lvspc_core.safe_io import load_tree
 from lvspc_core.specs import BaselineAgent, BaselineContext, BaselineSpec
 
 PRETRAINED = "-pretrained"
@@ -63,13 +65,19 @@ PRETRAIN_FILE = "pretrain.jsonl"
 #: The harness's part of each preset (the agent's part is the BaselineSpec's presets). smoke matches
 #: LVSPC's smoke preset; quick and paper run to the episode counts of the paper's Fig. 3b/3d.
 HARNESS_PRESETS: dict[str, dict[str, Any]] = {
-    name: {**values, "reward_mode": DEFAULT_REWARD_MODE}
+    name: {"reward_mode": DEFAULT_REWARD_MODE, **values}
     for name, values in {
         "smoke": {"episodes": 2, "eval_every": 2, "eval_tasks": 2, "max_steps": 25, "pretrain_episodes": 1, "finetune_lr": 1e-4},
         "quick": {"episodes": 100, "eval_every": 10, "eval_tasks": None, "max_steps": None, "pretrain_episodes": 50, "finetune_lr": 1e-4},
         "paper": {"episodes": 500, "eval_every": 10, "eval_tasks": None, "max_steps": None, "pretrain_episodes": 200, "finetune_lr": 1e-4},
+        # DeepMind Control as CURL reports it: 100 episodes of 1,000 env steps = 100k env steps, an evaluation
+        # on the env's 10 test tasks every 10k env steps, on DMC's own reward (env-v1). A baseline that provides
+        # a "dmc" preset supports it.
+        "dmc": {"episodes": 100, "eval_every": 10, "eval_tasks": None, "max_steps": None, "pretrain_episodes": 50, "finetune_lr": 1e-4, "reward_mode": "env-v1"},
     }.items()
 }
+#: The harness presets: every baseline's three (:data:`lvspc_core.specs.BASELINE_PRESETS`), and ``dmc``.
+BaselinePresetName = Literal["paper", "quick", "smoke", "dmc"]
 #: ``--set`` keys that configure the harness rather than the agent.
 HARNESS_KEYS: tuple[str, ...] = ("episodes", "eval_every", "eval_tasks", "max_steps", "pretrain_episodes", "finetune_lr", "reward_mode", "tensorboard")
 #: The most of a run's env-step budget (episodes × time limit) its random warm-up may take. CURL's own
@@ -100,7 +108,7 @@ class BaselineRunConfig(BaseModel):
     env: str
     model: str | None = None
     variant: str
-    preset: PresetName = "quick"
+    preset: BaselinePresetName = "quick"
     seed: int = Field(0, ge=0)
     episodes: int = Field(ge=1)
     eval_every: int = Field(ge=1, description="evaluate on the env's test tasks every N episodes")
@@ -203,6 +211,8 @@ def resolve_baseline_config(
     env_limit = registry.env(env).max_steps
     if preset not in HARNESS_PRESETS:
         raise ConfigError(f"  preset = {preset!r}: unknown preset; choose one of {sorted(HARNESS_PRESETS)}")
+    if preset not in spec.presets:
+        raise ConfigError(f"  preset = {preset!r}: baseline {algo!r} has no such preset; choose one of {sorted(spec.presets)}")
     if pretrain_on is not None:
         if model is not None and model != pretrain_on:
             raise ConfigError(f"  model = {model!r}: a pre-trained baseline's model is the one it pre-trains on ({pretrain_on!r})")
@@ -265,6 +275,7 @@ class EpisodeOutcome:
     steps: int
     decisions: int
     env_cost: float
+    episode_return: float
     events: dict[str, int]
     failure_reason: str | None
     losses: dict[str, float] = field(default_factory=dict)
@@ -299,7 +310,7 @@ def play_episode(
     events: dict[str, int] = {}
     reports: list[Mapping[str, float]] = []
     steps = decisions = 0
-    env_cost = 0.0
+    env_cost = episode_return = 0.0
     failure: str | None = None
     success = terminated = truncated = False
     low, high = env.action_space.low, env.action_space.high
@@ -324,6 +335,7 @@ def play_episode(
             if terminated or truncated:
                 break
         env_s += time.perf_counter() - tick
+        episode_return += reward
         if learn:
             tick = time.perf_counter()
             reports.append(agent.observe(action, reward, obs, bool(terminated), bool(truncated)))
@@ -334,19 +346,31 @@ def play_episode(
         tick = time.perf_counter()
         reports.append(agent.end_episode())
         agent_s += time.perf_counter() - tick
-    return EpisodeOutcome(success, steps, decisions, env_cost, events, failure, _mean_losses(reports), env_s, agent_s)
+    return EpisodeOutcome(
+        success, steps, decisions, env_cost, episode_return, events, failure, _mean_losses(reports), env_s, agent_s
+    )
 
 
 def evaluate_agent(agent: BaselineAgent, env: gymnasium.Env, tasks: list[dict[str, Any]]) -> dict[str, Any]:
-    """Success rate on the fixed test tasks, as :func:`lvspc_core.algorithm.evaluate` reports it."""
+    """Success rate on the fixed test tasks, as :func:`lvspc_core.algorithm.evaluate` reports it, and the mean
+    episode return (the sum of the bridge's rewards: what RL papers report, and the only score of an env
+    without a goal, such as a DeepMind Control task)."""
     outcomes = []
     for i, task in enumerate(tasks):
         result = play_episode(agent, env, evaluation_seed(i), task, learn=False)
         outcomes.append(
-            {"task": i, "success": result.success, "steps": result.steps, "failure_reason": result.failure_reason, "events": result.events}
+            {
+                "task": i,
+                "success": result.success,
+                "steps": result.steps,
+                "return": result.episode_return,
+                "failure_reason": result.failure_reason,
+                "events": result.events,
+            }
         )
     rate = sum(o["success"] for o in outcomes) / max(1, len(outcomes))
-    return {"success_rate": rate, "tasks": outcomes}
+    mean_return = float(np.mean([o["return"] for o in outcomes])) if outcomes else math.nan
+    return {"success_rate": rate, "mean_return": mean_return, "tasks": outcomes}
 
 
 def _row(episode: int, result: EpisodeOutcome) -> dict[str, Any]:
@@ -356,6 +380,7 @@ def _row(episode: int, result: EpisodeOutcome) -> dict[str, Any]:
         "steps": result.steps,
         "decisions": result.decisions,
         "env_cost": result.env_cost,
+        "return": result.episode_return,
         "events": result.events,
         "failure_reason": result.failure_reason,
         "losses": result.losses,
@@ -372,7 +397,11 @@ def _plain(tree: Any) -> Any:
 
 
 def build_agent(spec: BaselineSpec, context: BaselineContext) -> BaselineAgent:
-    agent = spec.factory(context)
+    """The agent of ``spec``; a ValueError of its factory (a setting that does not fit the env) is a RunError."""
+    try:
+        agent = spec.factory(context)
+    except ValueError as exc:
+        raise RunError(f"baseline {spec.name!r} on this env: {exc}") from None
     if not isinstance(agent, BaselineAgent):
         raise RunError(f"baseline {spec.name!r}: its factory returned a {type(agent).__name__}, not a BaselineAgent")
     repeat = getattr(agent, "action_repeat", None)
@@ -399,6 +428,7 @@ def run_baseline(
     """
     out = Path(out)
     rundir = RunDirectory(out)
+    armed()  # a malformed LVSPC_FAULT is refused before anything is written
     if resume and not rundir.exists():
         raise RunError(f"--resume: {out} holds no run (no config.json); start one without --resume")
     if config is None and not resume:
@@ -421,7 +451,7 @@ def _run(
         except (ValidationError, json.JSONDecodeError) as exc:
             why = exc.errors()[0]["msg"] if isinstance(exc, ValidationError) else str(exc)
             raise RunError(f"{rundir.config} is not a baseline run's configuration ({why}); {remedy}") from None
-        done = len(read_jsonl(rundir.metrics))
+        done = rundir.completed_episodes()
         if config.episodes < done:
             raise RunError(f"--resume {rundir.root}: it has {done} episodes already; --episodes must be at least {done}")
     elif rundir.exists() and (rundir.metrics.exists() or rundir.state.exists()):
@@ -438,6 +468,7 @@ def _run(
     atomic_write_json(
         rundir.plugins, {"env": env_spec.id, "providers": providers, "versions": registry.versions(), "torch_threads": threads}
     )
+    write_point("config")
 
     env = LvspcEnv(env_spec, max_steps=config.max_steps, reward_mode=config.reward_mode)
     context = BaselineContext(
@@ -471,20 +502,21 @@ def _run(
         log(f"resuming {rundir.root} after pre-training episode {stored['pretrained']} and episode {stored['episode']}")
 
     live = LiveView(rundir.root, config.tensorboard)
+    title = f"{config.variant} on {config.env} seed {config.seed}"
+
+    def records() -> dict[str, list[dict[str, Any]]]:
+        rows = {"metrics": progress_state["metrics"], "evaluations": progress_state["evaluations"], "timings": progress_state["episode_timings"]}
+        return rows | ({PRETRAIN_FILE.removesuffix(".jsonl"): progress_state["pretrain"]} if config.pretrain_on is not None else {})
 
     def save() -> None:
+        state = {**progress_state, "agent": _plain(agent.state_dict()), "rng": global_rng_state()}
         try:
-            save_tree(rundir.state, {**progress_state, "agent": _plain(agent.state_dict()), "rng": global_rng_state()})
+            commit_episode(rundir, records(), title, state, live)
         except TypeError as exc:
             raise RunError(f"baseline {config.algo!r}: its state_dict() cannot be saved: {exc}") from None
-        rundir.write_lines(rundir.metrics, progress_state["metrics"])
-        rundir.write_lines(rundir.evaluations, progress_state["evaluations"])
-        rundir.write_lines(rundir.timings, progress_state["episode_timings"])
-        if config.pretrain_on is not None:
-            rundir.write_lines(rundir.root / PRETRAIN_FILE, progress_state["pretrain"])
-        plot_success(progress_state["evaluations"], rundir.plot, f"{config.variant} on {config.env} seed {config.seed}")
-        live.write(progress_state["metrics"], progress_state["evaluations"])
 
+    if resume:  # the records of an episode killed before its state are dropped: the state is the truth
+        write_records(rundir, records(), title)
     timings = progress_state["timings"]
     try:
         if config.pretrain_on is not None and progress_state["pretrained"] < config.pretrain_episodes:
@@ -507,8 +539,8 @@ def _run(
             tick = time.perf_counter()
             ev = evaluate_agent(agent, env, tasks)
             timings["evaluation_s"] += time.perf_counter() - tick
-            progress_state["evaluations"].append({"episode": 0, **ev})
-            log(f"evaluation before training: success {ev['success_rate']:.0%} on {len(tasks)} test tasks")
+            progress_state["evaluations"].append({"episode": 0, "env_steps": 0, **ev})
+            log(f"evaluation before training: success {ev['success_rate']:.0%}, mean return {ev['mean_return']:.1f} on {len(tasks)} test tasks")
         start = progress_state["episode"] + 1
         bar = tqdm(range(start, config.episodes + 1), desc=f"{config.variant}/{config.env}", disable=not progress, initial=start - 1, total=config.episodes)
         for episode in bar:
@@ -523,8 +555,9 @@ def _run(
                 ev = evaluate_agent(agent, env, tasks)
                 row_timing["evaluation_s"] = time.perf_counter() - tick
                 timings["evaluation_s"] += row_timing["evaluation_s"]
-                progress_state["evaluations"].append({"episode": episode, **ev})
-                log(f"evaluation after {episode} episodes: success {ev['success_rate']:.0%}")
+                env_steps = sum(m["steps"] for m in progress_state["metrics"])
+                progress_state["evaluations"].append({"episode": episode, "env_steps": env_steps, **ev})
+                log(f"evaluation after {episode} episodes ({env_steps} env steps): success {ev['success_rate']:.0%}, mean return {ev['mean_return']:.1f}")
             progress_state["episode_timings"].append(row_timing)
             progress_state["episode"] = episode
             save()
@@ -558,7 +591,9 @@ def _write_summary(rundir: RunDirectory, config: BaselineRunConfig, state: Mappi
         "seed": config.seed,
         "reward_mode": config.reward_mode,
         "episodes": len(metrics),
-        "evaluations": [{"episode": e["episode"], "success_rate": e["success_rate"]} for e in state["evaluations"]],
+        "evaluations": [
+            {k: e[k] for k in ("episode", "env_steps", "success_rate", "mean_return") if k in e} for e in state["evaluations"]
+        ],
         "training_success_rate": (sum(m["success"] for m in metrics) / len(metrics)) if metrics else math.nan,
         "env_steps": sum(m["steps"] for m in metrics),
         "pretrain_on": config.pretrain_on,
@@ -567,5 +602,6 @@ def _write_summary(rundir: RunDirectory, config: BaselineRunConfig, state: Mappi
         "timings": dict(state["timings"]),
     }
     atomic_write_json(rundir.summary, summary)
+    write_point("summary")
     return summary
 

@@ -18,8 +18,8 @@ Layout of ``OUT/``::
     run.log            progress lines of a run executed by ``lvspc sweep`` (appended on every resume)
 
 Every file is replaced atomically (write to a temporary file in the same folder, fsync, rename; never through
-a link, lvspc_core/safe_io.py), and the JSON-lines files are rewritten from the in-memory record on resume so
-each episode appears exactly once.
+a link, lvspc_core/safe_io.py). The state is written after the JSON-lines files it covers and is the one record
+of how far a run got: a resume rewrites the JSON-lines files from it, so each episode appears exactly once.
 With the same seed on the same machine (CPU), ``metrics.jsonl`` and ``evaluations.jsonl`` are identical
 byte for byte: every wall-clock figure lives in ``timings.jsonl`` and ``summary.json`` instead.
 """
@@ -193,6 +193,16 @@ class RunDirectory:
 
     def save_state(self, state: Mapping[str, Any]) -> None:
         save_tree(self.state, dict(state))
+
+    def completed_episodes(self) -> int:
+        """How many training episodes the saved state covers (0 before the first): the one answer to "how far
+        is this run", since the state is written after the records it covers (lvspc_core/recorder.py)."""
+        if not self.state.exists():
+            return 0
+        state = load_tree(self.state, self.rerun_hint)
+        if not isinstance(state, dict) or type(state.get("episode")) is not int:
+            raise ArtifactError(f"{self.state} is not an lvspc run state; {self.rerun_hint}")
+        return state["episode"]
 
     def stored_config(self) -> dict[str, Any]:
         """``config.json`` as stored (an :class:`~lvspc_core.safe_io.ArtifactError` if it is not JSON)."""

@@ -11,6 +11,10 @@ happens: more than any episode without a failure can lose (each of its steps los
 never scores, and a late crash costs what an early one does, so waiting does not pay either. Its scale is
 that of the pixel-RL benchmarks CURL and PlaNet were tuned on (DeepMind Control: ``[0, 1]`` per step).
 
+``env-v1``: ``-c``, the env's own reward with nothing added (a failure's step too, once). For envs whose cost is
+already a benchmark's reward and that have no failures: DeepMind Control's (``-c`` in ``[0, 1]`` per step), where
+the published scores are returns of exactly that reward.
+
 ``absorbing-v0``: ``-c``; at a failure, the step's cost for it and for each step left to ``max_steps``, as if
 the system stayed where it failed. On the tethered mass that is ≈ -1,000 in one transition against ≈ -2 for
 an ordinary step, and it shrinks with the steps left, so it rewards delaying a crash
@@ -22,7 +26,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any, Literal, get_args
 
-RewardMode = Literal["absorbing-v0", "bounded-v1"]
+RewardMode = Literal["absorbing-v0", "bounded-v1", "env-v1"]
 REWARD_MODES: tuple[str, ...] = get_args(RewardMode)
 #: What new runs, and ``gymnasium.make`` without ``reward_mode``, use.
 DEFAULT_REWARD_MODE: RewardMode = "bounded-v1"
@@ -40,7 +44,10 @@ def checked_reward_mode(mode: str) -> RewardMode:
 def reward(info: Mapping[str, Any], steps: int, max_steps: int, mode: RewardMode) -> float:
     """The reward of the step that produced ``info``, the ``steps``-th of an episode limited to ``max_steps``."""
     cost = float(info["env_cost"])
-    bounded = checked_reward_mode(mode) == "bounded-v1"
+    mode = checked_reward_mode(mode)
+    if mode == "env-v1":
+        return -cost
+    bounded = mode == "bounded-v1"
     if info["failed"]:
         return -float(max_steps) if bounded else -cost * (1 + max(max_steps - steps, 0))
     return -cost / (1.0 + abs(cost)) if bounded else -cost

@@ -24,6 +24,7 @@ from lvspc_core import __version__
 from lvspc_core.algorithm import Controller, beta_for_episode, episode_seed, evaluate, finite
 from lvspc_core.config import RESUME_FREE_FIELDS, ConfigError, RunConfig, config_to_dict, resolve_config
 from lvspc_core.devices import resolve_device, resolve_dtype
+from lvspc_core.faults import armed, write_point
 from lvspc_core.perception.cache import (
     ENTRY_FILE,
     TRAINING_LOCK,
@@ -168,6 +169,7 @@ def run(
     running it) makes this raise :class:`~lvspc_core.results.RunBusyError` instead of interleaving writes.
     """
     out = Path(out)
+    armed()  # a malformed LVSPC_FAULT is refused before anything is written
     if resume and not RunDirectory(out).exists():
         raise RunError(f"--resume: {out} holds no run (no config.json); start one with --out {out}")
     with RunDirectory(out).lock():
@@ -204,8 +206,7 @@ def _resumed_config(rundir: RunDirectory, overrides: Mapping[str, Any]) -> RunCo
             f"--resume {rundir.root}: the run was made with {what}; a resumed run keeps its configuration except "
             f"{sorted(RESUME_FREE_FIELDS | RESUME_EXTENDS)}: drop those options, or start a new run with another --out"
         )
-    state = rundir.load_state()  # the source of truth: metrics.jsonl is a copy of its records
-    done = int(state["episode"]) if state is not None else 0
+    done = rundir.completed_episodes()  # the state is the source of truth: metrics.jsonl is a copy of its records
     if config.episodes < done:
         raise RunError(f"--resume {rundir.root}: it has {done} episodes already; --episodes must be at least {done}")
     run_already = lambda episodes: sorted(e for e in episodes if e <= done)  # noqa: E731
@@ -265,6 +266,7 @@ def _run(
         rundir.plugins,
         {"env": pairing.env.id, "cost": pairing.cost.id, "providers": dict(pairing.providers), "versions": registry.versions()},
     )
+    write_point("config")
     record = RunRecorder(rundir, config, log)
 
     with record.timed("perception"):

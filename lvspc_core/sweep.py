@@ -9,8 +9,9 @@ seed-<s>/`` when the grid has several tasks), trains each distinct perception en
 * ``backend="ray"``: each run is a ``ray.remote`` task; ``address`` goes to ``ray.init`` so the same command
   scales out to a cluster (optional extra ``lvspc-core[ray]``).
 
-Re-running the same command is how a stopped sweep continues: a run whose ``summary.json`` shows all its
-episodes is skipped, a run with a ``config.json`` is resumed from its last checkpoint, and a new one starts.
+Re-running the same command is how a stopped sweep continues: a run whose saved state covers all its
+episodes and whose ``summary.json`` is written is skipped, a run with a ``config.json`` is resumed from its
+last checkpoint (its records rewritten from it), and a new one starts.
 Each run holds a lock on its directory while it executes, so a worker orphaned by a killed parent and the
 restarted sweep never write the same run at once. Several sweeps may share one ``OUT`` (say, a second one for
 a slower variant): each run's status is checked again when it starts, so a run another sweep finished since
@@ -50,6 +51,7 @@ from lvspc_core.config import (
     load_toml,
     resolve_config,
 )
+from lvspc_core.faults import armed, write_point
 from lvspc_core.results import RunBusyError, RunDirectory, atomic_write_json, read_json
 from lvspc_core.safe_io import append_file, own_folder
 
@@ -278,7 +280,8 @@ def _baseline_config(spec: SweepSpec, registry: Any, variant: str, model: str, e
 
 
 def run_status(run: PlannedRun) -> Literal["done", "partial", "new"]:
-    """``done``: summary with every episode; ``partial``: a run directory to resume; ``new``: nothing yet.
+    """``done``: a saved state covering every episode, and the summary; ``partial``: a run directory to resume
+    (a resume with no episode left rewrites the records from the state and writes the summary); ``new``: nothing yet.
 
     A directory whose stored config computes something else than the plan is an error: mixing the two would
     silently average different experiments.
@@ -297,10 +300,10 @@ def run_status(run: PlannedRun) -> Literal["done", "partial", "new"]:
         raise SweepError(
             f"{run.out} holds a run with another configuration ({details}); use another --out or remove that run"
         )
-    if rundir.summary.exists():
-        summary = read_json(rundir.summary)
-        if isinstance(summary, dict) and type(summary.get("episodes")) is int and summary["episodes"] >= run.config.episodes:
-            return "done"
+    # The state says how far the run got; the summary, written after the last state, says it was wrapped up.
+    if rundir.summary.exists() and rundir.completed_episodes() >= run.config.episodes:
+        read_json(rundir.summary)  # a damaged summary is an input error naming the file, not a finished run
+        return "done"
     return "partial"
 
 
@@ -440,6 +443,7 @@ def _write_sweep_file(out: Path, spec: SweepSpec, runs: Sequence[PlannedRun], ou
             }
         )
     atomic_write_json(out / SWEEP_FILE, {"spec": spec.model_dump(mode="json"), "runs": rows})
+    write_point("sweep")
 
 
 def _describe(o: RunOutcome) -> str:
@@ -464,6 +468,7 @@ def run_sweep(
     and raises ``KeyboardInterrupt`` after ``sweep.json`` records what finished. Run the same command to continue.
     """
     out = Path(out)
+    armed()  # a malformed LVSPC_FAULT is refused before anything is written
     own_folder(out, "sweep", made_before_marker=(SWEEP_FILE,))
     registry = _load_registry(registry_factory) if _baseline_variants(spec) else None
     runs = plan(spec, out, registry)

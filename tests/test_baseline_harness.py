@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections import Counter
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -17,6 +18,7 @@ import numpy as np
 import pytest
 import torch
 
+from _kill import KilledHere, kill_here
 from _toy_run import TOY_RUN, read_lines
 from lvspc_core.baseline import (
     PRETRAIN_FILE,
@@ -26,10 +28,12 @@ from lvspc_core.baseline import (
     run_baseline,
     with_recorded_reward_mode,
 )
+from lvspc_core import faults
 from lvspc_core.config import ConfigError, config_to_dict
 from lvspc_core.gym import LvspcEnv
 from lvspc_core.hookspecs import hookimpl
 from lvspc_core.plugins import LookupFailed, Provider, Registry, load_plugins
+from lvspc_core.results import RunDirectory
 from lvspc_core.algorithm import episode_seed, evaluation_seed
 from lvspc_core.specs import BaselineContext, BaselineSpec
 from lvspc_core.runner import RunError
@@ -195,6 +199,8 @@ def test_config_takes_the_preset_then_set_values_and_names_allowed_keys(registry
     assert (pretrained.variant, pretrained.pretrain_episodes, pretrained.finetune_lr) == ("tiny-pretrained", 2, 1e-4)
     with pytest.raises(LookupFailed, match="Installed baselines:\n  tiny"):
         resolve_baseline_config(registry, algo="curly", env=TOY_ENV)
+    with pytest.raises(ConfigError, match=r"baseline 'tiny' has no such preset; choose one of \['paper', 'quick', 'smoke'\]"):
+        resolve_baseline_config(registry, algo=TINY, env=TOY_ENV, preset="dmc")
 
 
 def test_the_reward_mode_is_bounded_by_default_selectable_and_recorded(registry: Registry, tmp_path: Path) -> None:
@@ -267,16 +273,18 @@ def test_an_evaluation_episode_replays_the_env_by_hand(registry: Registry) -> No
     outcome = play_episode(TinyAgent(context), env, evaluation_seed(0), task, learn=False)
     direct = ToyTrackEnv()
     direct.reset(seed=evaluation_seed(0), options={"task": task})
-    cost, steps = 0.0, 0
+    cost, steps, bounded = 0.0, 0, 0.0
     while True:
         _, _, terminated, truncated, info = direct.step(np.array([1.0]))
         steps += 1
         cost += info["env_cost"]
+        bounded -= info["env_cost"] / (1.0 + abs(info["env_cost"]))  # bounded-v1's step reward, by hand
         if info["goal_reached"] or terminated or truncated:
             break
     assert info["goal_reached"] and outcome.success and outcome.failure_reason is None
     assert (steps, outcome.steps, outcome.decisions) == (25, 25, 13)  # the goal ends the 13th repeat early
     assert outcome.env_cost == pytest.approx(cost, rel=1e-12)
+    assert outcome.episode_return == pytest.approx(bounded, rel=1e-12)  # no failure: the sum of -c/(1+|c|)
     assert outcome.losses == {}  # evaluation: no observe(), no end_episode()
 
     pushed_away = play_episode(TinyAgent(context), env, evaluation_seed(0), {"goal": [-1.9], "start": [-1.0, 0.0]}, learn=False)
@@ -284,7 +292,7 @@ def test_an_evaluation_episode_replays_the_env_by_hand(registry: Registry) -> No
 
 
 def test_run_directory_holds_every_episode_and_evaluation(registry: Registry, tmp_path: Path) -> None:
-    summary = run_baseline(_config(registry), tmp_path, registry, progress=False)
+    summary = run_baseline(_config(registry, reward_mode="env-v1"), tmp_path, registry, progress=False)  # return = -Σc
     for name in ("config.json", "plugins.json", "metrics.jsonl", "evaluations.jsonl", "timings.jsonl", "summary.json", "success.png", "state.safetensors"):
         assert (tmp_path / name).exists(), name
     metrics = read_lines(tmp_path / "metrics.jsonl")
@@ -296,7 +304,13 @@ def test_run_directory_holds_every_episode_and_evaluation(registry: Registry, tm
     assert [m["losses"]["buffer"] for m in metrics] == list(np.cumsum([m["decisions"] for m in metrics]).astype(float))
     evaluations = read_lines(tmp_path / "evaluations.jsonl")
     assert [e["episode"] for e in evaluations] == [0, 2, 4] and all(len(e["tasks"]) == 2 for e in evaluations)
-    assert summary["evaluations"] == [{"episode": e["episode"], "success_rate": e["success_rate"]} for e in evaluations]
+    assert summary["evaluations"] == [
+        {k: e[k] for k in ("episode", "env_steps", "success_rate", "mean_return")} for e in evaluations
+    ]
+    # each evaluation says how many training env steps preceded it, and its tasks' mean return
+    assert [e["env_steps"] for e in evaluations] == [0, metrics[0]["steps"] + metrics[1]["steps"], sum(m["steps"] for m in metrics)]
+    assert all(e["mean_return"] == pytest.approx(np.mean([t["return"] for t in e["tasks"]])) for e in evaluations)
+    assert all(m["return"] == pytest.approx(-m["env_cost"]) or m["failure_reason"] not in (None, "time limit") for m in metrics)
     assert summary["episodes"] == 4 and summary["env_steps"] == sum(m["steps"] for m in metrics)
     assert json.loads((tmp_path / "config.json").read_text())["algo"] == TINY
     assert json.loads((tmp_path / "plugins.json").read_text())["versions"]["lvspc-tiny"] == "0.1"
@@ -337,6 +351,36 @@ def test_resume_after_a_kill_gives_the_uninterrupted_run(registry: Registry, tmp
     if pretrain:
         assert rates(PRETRAIN_FILE) == {_PRESET["lr"]}
     assert not list(cut.glob(".*.tmp"))
+
+
+#: (write point, pass) with 2 pre-training and 4 agent episodes: pre-training episodes commit first.
+BASELINE_KILLS = [("config", 1), ("pretrain", 2), ("metrics", 2), ("evaluations", 2), ("timings", 4), ("plot", 4), ("state", 3), ("state", 6), ("summary", 1)]
+
+
+@pytest.mark.parametrize(("point", "n"), BASELINE_KILLS, ids=[f"{p}-{n}" for p, n in BASELINE_KILLS])
+def test_a_baseline_killed_at_a_write_point_resumes_with_every_episode_once(
+    registry: Registry, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, point: str, n: int
+) -> None:
+    extra = {"pretrain_on": TOY_MODEL, "pretrain_episodes": 2}
+    names = ("metrics.jsonl", "evaluations.jsonl", PRETRAIN_FILE)
+    whole = tmp_path / "whole"
+    run_baseline(_config(registry, **extra), whole, registry, progress=False)
+
+    cut = tmp_path / "cut"
+    monkeypatch.setattr(faults, "act", kill_here)
+    monkeypatch.setattr(faults, "_passes", Counter())
+    monkeypatch.setenv(faults.ENV, f"kill:{point}:{n}")
+    with pytest.raises(KilledHere):
+        run_baseline(_config(registry, **extra), cut, registry, progress=False)
+    monkeypatch.delenv(faults.ENV)
+    done = RunDirectory(cut).completed_episodes()
+    on_disk = [m["episode"] for m in read_lines(cut / "metrics.jsonl")] if (cut / "metrics.jsonl").exists() else []
+    assert on_disk in (list(range(1, done + 1)), list(range(1, done + 2)))  # the state's episodes, at most one more
+
+    summary = run_baseline(_config(registry, **extra), cut, registry, resume=True, progress=False)
+    assert summary["episodes"] == 4 and summary["pretrain_episodes"] == 2
+    assert [row["episode"] for row in read_lines(cut / "timings.jsonl")] == [1, 2, 3, 4]
+    assert _files(cut, names) == _files(whole, names)
 
 
 def _never_built(**_: Any) -> Any:

@@ -49,9 +49,28 @@ def test_planet_paper_preset_is_planets_values() -> None:
     assert {k: paper[k] for k in expected} == expected
 
 
-@pytest.mark.parametrize("presets", [curl.PRESETS, planet.PRESETS, random_policy.PRESETS], ids=["curl", "planet", "random"])
-def test_presets_share_their_keys_and_hold_json_scalars(presets) -> None:
-    assert set(presets) == {"smoke", "quick", "paper"}
+def test_curl_dmc_preset_is_the_released_codes_cartpole_run() -> None:
+    """The values of CURL's released ``scripts/run.sh`` (cartpole swingup) and, where it sets none, ``train.py``'s
+    defaults; 100x100 renders cropped to 84x84 (``--pre_transform_image_size 100 --image_size 84``)."""
+    dmc = curl.PRESETS["dmc"]
+    expected = {
+        "action_repeat": 8, "frame_stack": 3, "crop_size": 84, "encoder": "curl", "batch_size": 128,
+        "critic_lr": 1e-3, "actor_lr": 1e-3, "encoder_lr": 1e-3, "alpha_lr": 1e-4, "critic_beta": 0.9,
+        "actor_beta": 0.9, "alpha_beta": 0.5, "critic_tau": 0.01, "encoder_tau": 0.05, "actor_update_every": 2,
+        "critic_target_update_every": 2, "init_temperature": 0.1, "replay_capacity": 100_000, "latent_dim": 50,
+        "hidden_dim": 1024, "discount": 0.99, "init_steps": 1000, "actor_log_std_min": -10.0, "actor_log_std_max": 2.0,
+    }  # fmt: skip
+    assert {k: dmc[k] for k in expected} == expected
+    assert random_policy.PRESETS["dmc"]["action_repeat"] == dmc["action_repeat"]
+
+
+@pytest.mark.parametrize(
+    ("presets", "names"),
+    [(curl.PRESETS, {"dmc"}), (planet.PRESETS, set()), (random_policy.PRESETS, {"dmc"})],
+    ids=["curl", "planet", "random"],
+)
+def test_presets_share_their_keys_and_hold_json_scalars(presets, names) -> None:
+    assert set(presets) == {"smoke", "quick", "paper"} | names
     keys = {frozenset(p) for p in presets.values()}
     assert len(keys) == 1
     assert all(isinstance(v, bool | int | float | str) for p in presets.values() for v in p.values())
@@ -75,13 +94,13 @@ def test_fine_tune_sets_every_optimiser_and_a_reload_keeps_the_agents_rates(modu
 def test_no_preset_spends_more_than_a_tenth_of_its_budget_on_the_warmup(registry, algo: str, preset: str) -> None:
     """Every installed env at the preset's episode count: the random warm-up is at most 10 % of the env steps
     (episodes × time limit); CURL ``paper`` keeps CURL's 1,000 decisions and is refused below 800 episodes
-    of 100 steps, in one line naming the episodes it needs."""
+    of 100 steps (not on DeepMind Control's 1,000-step episodes), in one line naming the episodes it needs."""
     spec = registry.baseline(algo)
     for env in registry.names("env"):
         limit = min(registry.env(env).max_steps, HARNESS_PRESETS[preset]["max_steps"] or 10**9)
         warmup = spec.warmup_steps(spec.presets[preset], limit)
-        if algo == "curl" and preset == "paper":
-            episodes = math.ceil(warmup / (0.1 * limit))
+        episodes = math.ceil(warmup / (0.1 * limit))
+        if algo == "curl" and preset == "paper" and episodes > HARNESS_PRESETS[preset]["episodes"]:
             with pytest.raises(ConfigError, match=rf"^  curl warm-up: 8000 env steps .* run --episodes {episodes} or more"):
                 resolve_baseline_config(registry, algo=algo, env=env, preset=preset)
             resolve_baseline_config(registry, algo=algo, env=env, preset=preset, overrides={"episodes": episodes})
