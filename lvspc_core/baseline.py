@@ -45,6 +45,7 @@ from tqdm.auto import tqdm
 from lvspc_core.config import ConfigError, Device, config_to_dict
 from lvspc_core.devices import resolve_device
 from lvspc_core.gym import LvspcEnv, SimpleSystemEnv
+from lvspc_core.live_view import LiveView
 from lvspc_core.plugins import Registry
 from lvspc_core.faults import armed, write_point
 from lvspc_core.results import RunDirectory, atomic_write_json
@@ -78,7 +79,7 @@ HARNESS_PRESETS: dict[str, dict[str, Any]] = {
 #: The harness presets: every baseline's three (:data:`lvspc_core.specs.BASELINE_PRESETS`), and ``dmc``.
 BaselinePresetName = Literal["paper", "quick", "smoke", "dmc"]
 #: ``--set`` keys that configure the harness rather than the agent.
-HARNESS_KEYS: tuple[str, ...] = ("episodes", "eval_every", "eval_tasks", "max_steps", "pretrain_episodes", "finetune_lr", "reward_mode")
+HARNESS_KEYS: tuple[str, ...] = ("episodes", "eval_every", "eval_tasks", "max_steps", "pretrain_episodes", "finetune_lr", "reward_mode", "tensorboard")
 #: The most of a run's env-step budget (episodes × time limit) its random warm-up may take. CURL's own
 #: warm-up, 1,000 decisions at action repeat 8, is 8 % of its 100k-step benchmark; PlaNet's 5 seed episodes
 #: are 1 % of its 500.
@@ -86,7 +87,7 @@ WARMUP_SHARE = 0.1
 #: Harness keys that mean something only for a pre-trained run.
 PRETRAIN_KEYS: tuple[str, ...] = ("pretrain_episodes", "finetune_lr")
 #: BaselineRunConfig fields a resumed run may change (they do not change what it computes).
-BASELINE_RESUME_FREE_FIELDS = frozenset({"device"})
+BASELINE_RESUME_FREE_FIELDS = frozenset({"device", "tensorboard"})
 #: ... and what it may raise: more episodes extend a run (each episode still exactly once).
 BASELINE_RESUME_EXTENDS = frozenset({"episodes"})
 
@@ -121,6 +122,7 @@ class BaselineRunConfig(BaseModel):
         LEGACY_REWARD_MODE,
         description="how c_env becomes the reward (lvspc_core.rewards); a config.json without it predates the modes",
     )
+    tensorboard: bool = Field(True, description="TensorBoard scalars in OUT/tb/ when tensorboard is installed (lvspc_core/live_view.py)")
     hyperparameters: dict[str, Hyperparameter]
 
     @model_validator(mode="after")
@@ -499,6 +501,7 @@ def _run(
         progress_state = {k: stored[k] for k in progress_state}
         log(f"resuming {rundir.root} after pre-training episode {stored['pretrained']} and episode {stored['episode']}")
 
+    live = LiveView(rundir.root, config.tensorboard)
     title = f"{config.variant} on {config.env} seed {config.seed}"
 
     def records() -> dict[str, list[dict[str, Any]]]:
@@ -508,7 +511,7 @@ def _run(
     def save() -> None:
         state = {**progress_state, "agent": _plain(agent.state_dict()), "rng": global_rng_state()}
         try:
-            commit_episode(rundir, records(), title, state)
+            commit_episode(rundir, records(), title, state, live)
         except TypeError as exc:
             raise RunError(f"baseline {config.algo!r}: its state_dict() cannot be saved: {exc}") from None
 

@@ -29,6 +29,7 @@ import torch
 from lvspc_core.algorithm import Controller, EpisodeResult
 from lvspc_core.config import RunConfig
 from lvspc_core.faults import write_point
+from lvspc_core.live_view import LiveView
 from lvspc_core.results import RunDirectory, atomic_write_json, plot_success
 from lvspc_core.safe_io import ArtifactError
 from lvspc_core.trajectory import Trajectory
@@ -66,7 +67,11 @@ def write_records(rundir: RunDirectory, records: Mapping[str, Sequence[Mapping[s
 
 
 def commit_episode(
-    rundir: RunDirectory, records: Mapping[str, Sequence[Mapping[str, Any]]], title: str, state: Mapping[str, Any]
+    rundir: RunDirectory,
+    records: Mapping[str, Sequence[Mapping[str, Any]]],
+    title: str,
+    state: Mapping[str, Any],
+    live: LiveView | None = None,
 ) -> None:
     """Save an episode: its records first, then the state that covers them (the commit).
 
@@ -78,6 +83,8 @@ def commit_episode(
     write_records(rundir, records, title)
     rundir.save_state(state)
     write_point("state")
+    if live is not None:  # a view of what is now committed (lvspc_core/live_view.py)
+        live.write(records["metrics"], records["evaluations"])
 
 
 class RunRecorder:
@@ -89,6 +96,7 @@ class RunRecorder:
         self.evaluations: list[dict[str, Any]] = []
         self.timings: dict[str, float] = {"perception_s": 0.0, "rollout_s": 0.0, "sysid_s": 0.0, "gp_s": 0.0, "evaluation_s": 0.0}
         self.episode_timings: list[dict[str, Any]] = []
+        self.live = LiveView(rundir.root, config.tensorboard)
 
     @contextlib.contextmanager
     def timed(self, stage: str) -> Iterator[None]:
@@ -174,7 +182,7 @@ class RunRecorder:
             "timings": self.timings,
             "episode_timings": self.episode_timings,
         }
-        commit_episode(self.rundir, self._records(), self._title(), state)
+        commit_episode(self.rundir, self._records(), self._title(), state, self.live)
 
     def _records(self) -> dict[str, list[dict[str, Any]]]:
         return {"metrics": self.metrics, "evaluations": self.evaluations, "timings": self.episode_timings}
