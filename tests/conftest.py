@@ -28,6 +28,15 @@ def one_torch_thread() -> Iterator[None]:
 
 
 @pytest.fixture
+def victim(tmp_path: Path) -> Path:
+    """A file of the user's that a planted link points to: it must never change."""
+    path = tmp_path / "elsewhere" / "precious.txt"
+    path.parent.mkdir()
+    path.write_text("precious\n")
+    return path
+
+
+@pytest.fixture
 def toy_registry() -> Registry:
     """The four toys, registered through the hooks in a registry that sees no installed plugin."""
     return load_plugins(strict=True, entry_points=[], extra=[(ToyPlugin(), Provider("toy", "toy-dist", "0.0", "toy"))])

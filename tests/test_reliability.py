@@ -565,15 +565,6 @@ def test_mujoco_gl_defaults_to_egl_before_any_simulator_import(monkeypatch: pyte
 # ------------------------------------------------------------------------------ 10. nothing shared can overwrite a file
 
 
-@pytest.fixture
-def victim(tmp_path: Path) -> Path:
-    """A file of the user's that a planted link points to: it must never change."""
-    path = tmp_path / "mine" / "precious.txt"
-    path.parent.mkdir()
-    path.write_text("precious\n")
-    return path
-
-
 def plant_link(path: Path, victim: Path) -> None:
     """Replace ``path`` by a link to ``victim``, which gets ``path``'s content (so reading through it still works)."""
     victim.write_bytes(path.read_bytes() if path.exists() else b"")

@@ -23,15 +23,6 @@ from lvspc_core.safe_io import (
 )
 
 
-@pytest.fixture
-def victim(tmp_path: Path) -> Path:
-    """A file of the user's that a planted link points to: it must never change."""
-    path = tmp_path / "elsewhere" / "precious.txt"
-    path.parent.mkdir()
-    path.write_text("precious\n")
-    return path
-
-
 def test_atomic_write_replaces_a_file_and_leaves_no_temporary(tmp_path: Path) -> None:
     path = tmp_path / "sub" / "f.json"
     atomic_write_bytes(path, b"one")
