@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from benchmarks._report import parse_args, publish
-from lvspc_core.algorithm import episode_seed
+from lvspc_core.protocol import episode_seed
 from lvspc_core.baseline import HARNESS_PRESETS, build_agent, play_episode, resolve_baseline_config
 from lvspc_core.devices import resolve_device
 from lvspc_core.gym import LvspcEnv

@@ -1,4 +1,4 @@
-"""Algorithms 1 and 2 of the paper, in its words: act on an image, run an episode, learn after it.
+"""Algorithms 1 and 2 of the paper, in its words: act on an image, run an episode, learn after it, repeat.
 
 ``act(o_t)``: the ensemble turns the image into (μʸ, Σʸ); a sample y_t ~ N(μʸ, Σʸ) updates the GP-UKF belief
 over z; MPPI plans over the transition distribution p_z = N(f̂_ρ(z, u) [+ μ_f], Q(z, u)) with the task cost and
@@ -9,7 +9,11 @@ that says where the simple model is wrong — each only if the variant learns it
 Numerical trouble is local: a NaN/inf or a failed factorisation in perception, filtering or MPPI ends the
 episode as a failure naming the stage and step (one guard, :func:`_stage`); one in system identification or the
 GP fit skips that learning step (``sysid_failure`` / ``gp_failure``) and keeps the previous ρ or GP.
-Where the run's records, checkpoints and evaluations live: lvspc_core/runner.py and lvspc_core/recorder.py.
+
+Algorithm 1's outer loop, :func:`train`, runs K training episodes of any :class:`Learner` — LVSPC's
+(:class:`LvspcLearner`: the controller and D) or an RL baseline's (lvspc_core/baseline.py) — under the one
+protocol (lvspc_core/protocol.py), and hands what happened to the recorder (lvspc_core/recorder.py) as values.
+Building a run (perception, plugins, resume checks) is lvspc_core/runner.py's.
 """
 
 from __future__ import annotations
@@ -18,12 +22,13 @@ import contextlib
 import copy
 import math
 import time
-from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, field
-from typing import Any
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 import torch
+from tqdm.auto import tqdm
 
 from lvspc_core.config import FilterConfig, GPConfig, MPPIConfig, RunConfig, SysIdConfig
 from lvspc_core.control.cost import PlanningCost, build_cost
@@ -32,6 +37,8 @@ from lvspc_core.filtering.gpukf import GPUKF, Belief
 from lvspc_core.learning.gp import TransitionGP
 from lvspc_core.learning.sysid import identify
 from lvspc_core.perception.ensemble import Ensemble
+from lvspc_core.protocol import beta_for_episode, episode_seed, evaluates_after, evaluation_seed, outcome
+from lvspc_core.recorder import EpisodeRecord, RunRecorder
 from lvspc_core.specs import ComplexEnv, Pairing
 from lvspc_core.symbolic import SymbolicDynamics
 from lvspc_core.trajectory import Trajectory
@@ -89,26 +96,6 @@ def _stage(stage: str, step: int) -> Iterator[None]:
 def _require_finite(what: str, step: int, *values: Any) -> None:
     if not all(finite(v) for v in values):
         raise EpisodeFailure(f"non-finite {what} at step {step}")
-
-
-def outcome(info: Mapping[str, Any], terminated: bool, truncated: bool) -> tuple[bool, str | None] | None:
-    """The episode rule every controller is judged by (LVSPC and the baselines alike): None while the episode
-    goes on, else (success, failure reason). The goal first, then a failure event, then the env's own end."""
-    if info["goal_reached"]:
-        return True, None
-    if info["failed"]:
-        return False, info.get("failure_reason") or "failed"
-    if terminated or truncated:
-        # Gymnasium: truncated = the env's own time limit; terminated without goal or failure = another end
-        return False, "time limit" if truncated and not terminated else "terminated by the environment"
-    return None
-
-
-def beta_for_episode(episode: int, beta_max: float, ramp_episodes: int) -> float:
-    """β for training episode ``episode`` (1-based): 0 at the first, β_max from episode ``ramp_episodes`` on."""
-    if ramp_episodes <= 1:
-        return beta_max
-    return beta_max * min(1.0, max(0, episode - 1) / (ramp_episodes - 1))
 
 
 @dataclass(frozen=True)
@@ -402,16 +389,6 @@ class Controller:
         self.rho, self.gp = rho, gp
 
 
-def episode_seed(run_seed: int, episode: int) -> int:
-    """The env's reset seed of training episode ``episode`` of a run."""
-    return run_seed * 100_003 + episode
-
-
-def evaluation_seed(task_index: int) -> int:
-    """Evaluations use the same reset seed per test task in every run, so runs compare like for like."""
-    return 1_000_000 + task_index
-
-
 def evaluate(controller: Controller, env: ComplexEnv, tasks: list[dict[str, Any]], beta: float, max_steps: int) -> dict[str, Any]:
     """Success rate of the current controller on the fixed test tasks (nothing is learned from them), and each
     task's outcome with its env events (steps on which each happened, e.g. the rope's snags)."""
@@ -420,3 +397,147 @@ def evaluate(controller: Controller, env: ComplexEnv, tasks: list[dict[str, Any]
         r = controller.episode(env, task, evaluation_seed(i), beta, max_steps)
         outcomes.append({"task": i, "success": r.success, "steps": r.steps, "failure_reason": r.failure_reason, "events": r.events})
     return {"success_rate": sum(o["success"] for o in outcomes) / max(1, len(outcomes)), "tasks": outcomes}
+
+
+# Algorithm 1 ------------------------------------------------------------------------------------------
+
+R = TypeVar("R")
+
+
+class Learner(Protocol[R]):
+    """What Algorithm 1's loop needs of a learner: LVSPC (:class:`LvspcLearner`) and the RL baselines alike."""
+
+    #: The keys :meth:`state` returns (a saved state without them is not this learner's).
+    state_keys: tuple[str, ...]
+
+    def episode(self, episode: int) -> R:
+        """Training episode ``episode`` (1-based), reset with the protocol's seed for it."""
+        ...
+
+    def learn(self, episode: int, result: R) -> EpisodeRecord:
+        """Learn from the episode just run; what the recorder keeps of both."""
+        ...
+
+    def evaluate(self, after: int) -> dict[str, Any]:
+        """Evaluate on the fixed test tasks, learning nothing: ``success_rate`` and the per-task ``tasks``."""
+        ...
+
+    def state(self) -> dict[str, Any]: ...
+
+    def load_state(self, state: Mapping[str, Any]) -> None:
+        """Restore :meth:`state` (given the whole saved state); ValueError for one a run could not have written."""
+        ...
+
+
+def train(learner: Learner[Any], recorder: RunRecorder, first: int, episodes: int, eval_every: int, desc: str, progress: bool) -> None:
+    """Algorithm 1 from episode ``first`` to ``episodes``: an episode, learning from it, an evaluation where
+    the protocol says so (and one before the first episode), then the commit of its records and state."""
+    if not recorder.evaluations:
+        _evaluate(learner, recorder, 0)
+    for k in tqdm(range(first, episodes + 1), desc=desc, disable=not progress, initial=first - 1, total=episodes):
+        result = learner.episode(k)
+        recorder.record_episode(k, learner.learn(k, result))
+        if evaluates_after(k, eval_every, episodes):
+            _evaluate(learner, recorder, k)
+        recorder.commit(k, learner.state())
+
+
+def _evaluate(learner: Learner[Any], recorder: RunRecorder, after: int) -> None:
+    tick = time.perf_counter()
+    result = learner.evaluate(after)
+    recorder.record_evaluation(after, result, time.perf_counter() - tick)
+
+
+class LvspcLearner:
+    """LVSPC as Algorithm 1's learner: the controller, the data D, and the run's β schedule and seeds.
+
+    ``names`` (model, env, variant, seed) label a recorded episode's video.
+    """
+
+    state_keys = ("controller", "data")
+
+    def __init__(
+        self,
+        controller: Controller,
+        env: ComplexEnv,
+        tasks: list[dict[str, Any]],
+        seed: int,
+        beta_ramp_episodes: int,
+        max_steps: int,
+        record_episodes: Sequence[int],
+        names: Mapping[str, Any],
+    ) -> None:
+        self.controller, self.env, self.tasks, self.seed = controller, env, tasks, seed
+        self.beta_ramp_episodes, self.max_steps, self.record_episodes = beta_ramp_episodes, max_steps, record_episodes
+        self.names = dict(names)
+        self.data: list[Trajectory] = []
+
+    def beta(self, episode: int) -> float:
+        return beta_for_episode(episode, self.controller.beta_max, self.beta_ramp_episodes)
+
+    def episode(self, episode: int) -> EpisodeResult:
+        record = episode in self.record_episodes
+        return self.controller.episode(self.env, None, episode_seed(self.seed, episode), self.beta(episode), self.max_steps, record=record)
+
+    def learn(self, episode: int, result: EpisodeResult) -> EpisodeRecord:
+        """D += the episode; ρ and the GP from D (:meth:`Controller.learn`)."""
+        if len(result.trajectory) > 0:
+            self.data.append(result.trajectory)
+        stats = self.controller.learn(self.data)
+        sysid_s, gp_s = stats.pop("sysid_time_s"), stats.pop("gp_time_s")
+        beta, rho = self.beta(episode), self.controller.rho
+        metrics = {
+            "success": result.success,
+            "steps": result.steps,
+            "env_cost": result.env_cost,
+            "events": result.events,
+            "failure_reason": result.failure_reason,
+            "beta": beta,
+            "rho": rho.tolist(),
+            **stats,
+        }
+        message = (
+            f"episode {episode:3d}: {'success' if result.success else 'fail   '} in {result.steps:3d} steps"
+            f" ({result.failure_reason or 'goal'}), β={beta:.2f}, ρ={np.array2string(rho, precision=3)}"
+            f", {1000 * result.step_time_s:.0f} ms/step"
+        )
+        return EpisodeRecord(
+            metrics,
+            {"rollout_s": result.wall_time_s, "control_step_s": result.step_time_s, "sysid_s": sysid_s, "gp_s": gp_s},
+            {"rollout_s": result.wall_time_s, "sysid_s": sysid_s, "gp_s": gp_s},
+            message,
+            (result.frames, self._video_meta(result, episode, beta)) if episode in self.record_episodes else None,
+        )
+
+    def evaluate(self, after: int) -> dict[str, Any]:
+        """With the β of the next training episode."""
+        return evaluate(self.controller, self.env, self.tasks, self.beta(after + 1), self.max_steps)
+
+    def state(self) -> dict[str, Any]:
+        # D's arrays are stored as tensors (Trajectory.from_dict reads both)
+        return {"controller": self.controller.state_dict(), "data": [asdict(t) for t in self.data]}
+
+    def load_state(self, state: Mapping[str, Any]) -> None:
+        self.controller.load_state_dict(state["controller"])
+        self.data = [Trajectory.from_dict(t) for t in state["data"]]
+
+    def _video_meta(self, result: EpisodeResult, episode: int, beta: float) -> dict[str, Any]:
+        """What a video needs besides the frames: names, the task, the outcome."""
+        model = self.controller.model
+        return {
+            **self.names,
+            "episode": episode,
+            "beta": beta,
+            "state_names": list(model.state_names),
+            "observation_dim": model.observation_dim,
+            "control_names": list(model.control_names),
+            "dt": model.dt,
+            "task": result.task,
+            "success": result.success,
+            "steps": result.steps,
+            "failure_reason": result.failure_reason,
+        }
+
+
+#: The keys of an LVSPC run's saved state (the recorder's and the learner's).
+STATE_KEYS = frozenset({"episode", "rng", "metrics", *LvspcLearner.state_keys})

@@ -1,13 +1,14 @@
-"""``lvspc baseline``: an RL baseline (a :class:`~lvspc_core.specs.BaselineSpec` plugin) in LVSPC's harness.
+"""``lvspc baseline``: an RL baseline (a :class:`~lvspc_core.specs.BaselineSpec` plugin) as Algorithm 1's learner.
 
-The baseline is trained on the complex env through the Gymnasium bridge (:mod:`lvspc_core.gym`) and judged as
-``lvspc run`` judges LVSPC, so the two compare like for like:
+The baseline is trained on the complex env through the Gymnasium bridge (:mod:`lvspc_core.gym`) by the loop
+that trains LVSPC (:func:`lvspc_core.algorithm.train`), under the same protocol (:mod:`lvspc_core.protocol`)
+and recorder (:mod:`lvspc_core.recorder`), so the two compare like for like:
 
 * training episode k resets the env with the seed LVSPC's episode k uses, so both see the same tasks;
 * every ``eval_every`` episodes (and before the first, and after the last) the agent acts without exploring
-  on the env's fixed test tasks, reset with :func:`lvspc_core.algorithm.evaluation_seed`, and learns nothing;
+  on the env's fixed test tasks, reset with :func:`lvspc_core.protocol.evaluation_seed`, and learns nothing;
 * an episode succeeds when the goal is first reached; a failure, the env's own end or the time limit fails
-  it, with the same reasons as :meth:`lvspc_core.algorithm.Controller.episode` records;
+  it, with the same reasons (:func:`lvspc_core.protocol.outcome`);
 * the run directory is the one ``lvspc run`` writes (:class:`~lvspc_core.results.RunDirectory`): config.json
   (a :class:`BaselineRunConfig`), plugins.json, metrics.jsonl, evaluations.jsonl, timings.jsonl,
   summary.json with ``evaluations`` [{episode, env_steps, success_rate, mean_return}], success.png; plus pretrain.jsonl when the agent
@@ -19,13 +20,12 @@ summary.json). A run whose random warm-up (the agent's ``BaselineSpec.warmup_ste
 measures the warm-up, not the algorithm.
 
 Each agent decision repeats its action ``agent.action_repeat`` env steps and passes the summed reward to
-``agent.observe``. After every episode the agent's ``state_dict()``, the harness's counters and the global
-RNG states are saved with :func:`lvspc_core.safe_io.save_tree` (atomic, never a pickle) after the records
-they cover (:func:`lvspc_core.recorder.commit_episode`), so ``resume=True`` continues after the last saved
-episode and every episode appears once; with the same seed on the same
-machine, a resumed run's metrics equal an uninterrupted one's.
+``agent.observe``. After every episode (pre-training ones too) the agent's ``state_dict()``, the count of
+pre-training episodes and the global RNG states are committed after the records they cover
+(:meth:`lvspc_core.recorder.RunRecorder.commit`: atomic, never a pickle), so ``resume=True`` continues after
+the last saved episode and every episode appears once; with the same seed on the same machine, a resumed
+run's metrics equal an uninterrupted one's.
 """
-
 from __future__ import annotations
 
 import json
@@ -47,19 +47,21 @@ from lvspc_core.devices import resolve_device
 from lvspc_core.gym import LvspcEnv, SimpleSystemEnv
 from lvspc_core.plugins import Registry
 from lvspc_core.faults import armed, write_point
-from lvspc_core.results import RunDirectory, atomic_write_json
-from lvspc_core.algorithm import episode_seed, evaluation_seed, outcome
-from lvspc_core.recorder import commit_episode, global_rng_state, seed_globals, set_global_rng_state, write_records
+from lvspc_core.results import RunDirectory, RunError, atomic_write_json
+from lvspc_core.algorithm import train
+from lvspc_core.protocol import episode_seed, evaluation_seed, evaluation_tasks, outcome
+from lvspc_core.recorder import EpisodeRecord, RunRecorder, seed_globals
 from lvspc_core.rewards import DEFAULT_REWARD_MODE, LEGACY_REWARD_MODE, RewardMode
-from lvspc_core.runner import RunError, run_env_id
-from lvspc_core.safe_io import load_tree
-from lvspc_core.specs import BaselineAgent, BaselineContext, BaselineSpec
+from lvspc_core.specs import BaselineAgent, BaselineContext, BaselineSpec, Pairing
 
 PRETRAINED = "-pretrained"
 #: Pre-training episode p resets the simple system with ``episode_seed(seed, p) + PRETRAIN_SEED_OFFSET``:
 #: seeds no training episode of a run uses.
 PRETRAIN_SEED_OFFSET = 50_000
-PRETRAIN_FILE = "pretrain.jsonl"
+PRETRAIN_STREAM = "pretrain"
+PRETRAIN_FILE = f"{PRETRAIN_STREAM}.jsonl"
+#: The run's timing totals (``timings["pretrain_s"]``, ...).
+STAGES = ("pretrain", "train_env", "train_agent", "evaluation")
 
 #: The harness's part of each preset (the agent's part is the BaselineSpec's presets). smoke matches
 #: LVSPC's smoke preset; quick and paper run to the episode counts of the paper's Fig. 3b/3d.
@@ -371,9 +373,9 @@ def evaluate_agent(agent: BaselineAgent, env: gymnasium.Env, tasks: list[dict[st
     return {"success_rate": rate, "mean_return": mean_return, "tasks": outcomes}
 
 
-def _row(episode: int, result: EpisodeOutcome) -> dict[str, Any]:
+def _row(result: EpisodeOutcome) -> dict[str, Any]:
+    """An episode's metrics row, after its "episode"."""
     return {
-        "episode": episode,
         "success": result.success,
         "steps": result.steps,
         "decisions": result.decisions,
@@ -406,6 +408,41 @@ def build_agent(spec: BaselineSpec, context: BaselineContext) -> BaselineAgent:
     if type(repeat) is not int or repeat < 1:
         raise RunError(f"baseline {spec.name!r}: action_repeat must be an int >= 1, got {repeat!r}")
     return agent
+
+
+class BaselineLearner:
+    """An RL baseline as Algorithm 1's learner (lvspc_core/algorithm.py ``train``): the agent learns online,
+    during its training episodes, so :meth:`learn` only reports what the episode did."""
+
+    state_keys = ("agent", "pretrained")
+
+    def __init__(self, agent: BaselineAgent, env: LvspcEnv, tasks: list[dict[str, Any]], seed: int) -> None:
+        self.agent, self.env, self.tasks, self.seed = agent, env, tasks, seed
+        self.pretrained = 0  # pre-training episodes done
+        self.env_steps = 0  # training env steps done
+
+    def episode(self, episode: int) -> EpisodeOutcome:
+        return play_episode(self.agent, self.env, episode_seed(self.seed, episode), None, learn=True)
+
+    def learn(self, episode: int, result: EpisodeOutcome) -> EpisodeRecord:
+        self.env_steps += result.steps
+        return EpisodeRecord(
+            _row(result),
+            {"env_s": result.env_s, "agent_s": result.agent_s, "steps": result.steps},
+            {"train_env_s": result.env_s, "train_agent_s": result.agent_s},
+            f"episode {episode:4d}: {'success' if result.success else 'fail   '} in {result.steps:3d} steps ({result.failure_reason or 'goal'})",
+        )
+
+    def evaluate(self, after: int) -> dict[str, Any]:
+        return {"env_steps": self.env_steps, **evaluate_agent(self.agent, self.env, self.tasks)}
+
+    def state(self) -> dict[str, Any]:
+        return {"agent": _plain(self.agent.state_dict()), "pretrained": self.pretrained}
+
+    def load_state(self, state: Mapping[str, Any]) -> None:
+        self.agent.load_state_dict(state["agent"])
+        self.pretrained = int(state["pretrained"])
+        self.env_steps = sum(int(m["steps"]) for m in state["metrics"])
 
 
 # --------------------------------------------------------------------------------------------- the run
@@ -442,13 +479,12 @@ def _run(
     log = (lambda msg: tqdm.write(msg)) if progress else (lambda msg: None)
     if not set(overrides) <= BASELINE_RESUME_FREE_FIELDS | BASELINE_RESUME_EXTENDS:
         raise RunError(f"resume_overrides: a resumed baseline run may change {sorted(BASELINE_RESUME_FREE_FIELDS | BASELINE_RESUME_EXTENDS)} only")
-    remedy = f"this run cannot be continued: start it again with another --out (or delete {rundir.root})"
     if resume:
         try:
             config = BaselineRunConfig.model_validate({**json.loads(rundir.config.read_text()), **overrides})
         except (ValidationError, json.JSONDecodeError) as exc:
             why = exc.errors()[0]["msg"] if isinstance(exc, ValidationError) else str(exc)
-            raise RunError(f"{rundir.config} is not a baseline run's configuration ({why}); {remedy}") from None
+            raise RunError(f"{rundir.config} is not a baseline run's configuration ({why}); {rundir.rerun_hint}") from None
         done = rundir.completed_episodes()
         if config.episodes < done:
             raise RunError(f"--resume {rundir.root}: it has {done} episodes already; --episodes must be at least {done}")
@@ -456,7 +492,7 @@ def _run(
         raise RunError(f"{rundir.root} already holds a run; continue it with --resume or choose another --out")
     assert config is not None
     spec = registry.baseline(config.algo)
-    env_spec = registry.env(run_env_id(rundir, config.env, registry, resume))
+    env_spec = registry.env(rundir.env_id(config.env, registry, resume))
     device = resolve_device(config.device)
     seed_globals(config.seed)
     rundir.root.mkdir(parents=True, exist_ok=True)
@@ -478,89 +514,33 @@ def _run(
         device=device,
     )
     agent = build_agent(spec, context)
-    all_tasks = env.env.test_tasks()
-    tasks = all_tasks[: config.eval_tasks] if config.eval_tasks else all_tasks
-
-    progress_state: dict[str, Any] = {
-        "episode": 0,
-        "pretrained": 0,
-        "metrics": [],
-        "pretrain": [],
-        "evaluations": [],
-        "episode_timings": [],
-        "timings": {"pretrain_s": 0.0, "train_env_s": 0.0, "train_agent_s": 0.0, "evaluation_s": 0.0},
-    }
-    stored = load_tree(rundir.state, remedy) if resume and rundir.state.exists() else None
-    if stored is not None:
-        if not isinstance(stored, dict) or not {"agent", "rng", *progress_state} <= set(stored):
-            raise RunError(f"{rundir.state} is not a baseline run's state; {remedy}")
-        agent.load_state_dict(stored["agent"])
-        set_global_rng_state(stored["rng"])
-        progress_state = {k: stored[k] for k in progress_state}
-        log(f"resuming {rundir.root} after pre-training episode {stored['pretrained']} and episode {stored['episode']}")
-
-    title = f"{config.variant} on {config.env} seed {config.seed}"
-
-    def records() -> dict[str, list[dict[str, Any]]]:
-        rows = {"metrics": progress_state["metrics"], "evaluations": progress_state["evaluations"], "timings": progress_state["episode_timings"]}
-        return rows | ({PRETRAIN_FILE.removesuffix(".jsonl"): progress_state["pretrain"]} if config.pretrain_on is not None else {})
-
-    def save() -> None:
-        state = {**progress_state, "agent": _plain(agent.state_dict()), "rng": global_rng_state()}
-        try:
-            commit_episode(rundir, records(), title, state)
-        except TypeError as exc:
-            raise RunError(f"baseline {config.algo!r}: its state_dict() cannot be saved: {exc}") from None
-
-    if resume:  # the records of an episode killed before its state are dropped: the state is the truth
-        write_records(rundir, records(), title)
-    timings = progress_state["timings"]
+    learner = BaselineLearner(agent, env, evaluation_tasks(env.env.test_tasks(), config.eval_tasks), config.seed)
+    streams = (PRETRAIN_STREAM,) if config.pretrain_on is not None else ()
+    recorder = RunRecorder(rundir, f"{config.variant} on {config.env} seed {config.seed}", STAGES, log, streams)
+    first = recorder.resume(learner.load_state, learner.state_keys) if resume else 1
     try:
-        if config.pretrain_on is not None and progress_state["pretrained"] < config.pretrain_episodes:
-            simple = SimpleSystemEnv(
-                registry.pairing(config.pretrain_on, env_spec.id), max_steps=config.max_steps, reward_mode=config.reward_mode
-            )
-            try:
-                for p in range(progress_state["pretrained"] + 1, config.pretrain_episodes + 1):
-                    result = play_episode(agent, simple, episode_seed(config.seed, p) + PRETRAIN_SEED_OFFSET, None, learn=True)
-                    timings["pretrain_s"] += result.env_s + result.agent_s
-                    progress_state["pretrain"].append(_row(p, result))
-                    progress_state["pretrained"] = p
-                    log(f"pre-training episode {p:3d} on {config.pretrain_on}: {'success' if result.success else 'fail   '} in {result.steps} steps")
-                    save()
-            finally:
-                simple.close()
+        if config.pretrain_on is not None and learner.pretrained < config.pretrain_episodes:
+            _pretrain(learner, recorder, config, registry.pairing(config.pretrain_on, env_spec.id), first - 1)
         if config.finetune_lr is not None:
             agent.fine_tune(config.finetune_lr)
-        if not progress_state["evaluations"]:
-            tick = time.perf_counter()
-            ev = evaluate_agent(agent, env, tasks)
-            timings["evaluation_s"] += time.perf_counter() - tick
-            progress_state["evaluations"].append({"episode": 0, "env_steps": 0, **ev})
-            log(f"evaluation before training: success {ev['success_rate']:.0%}, mean return {ev['mean_return']:.1f} on {len(tasks)} test tasks")
-        start = progress_state["episode"] + 1
-        bar = tqdm(range(start, config.episodes + 1), desc=f"{config.variant}/{config.env}", disable=not progress, initial=start - 1, total=config.episodes)
-        for episode in bar:
-            result = play_episode(agent, env, episode_seed(config.seed, episode), None, learn=True)
-            timings["train_env_s"] += result.env_s
-            timings["train_agent_s"] += result.agent_s
-            progress_state["metrics"].append(_row(episode, result))
-            row_timing: dict[str, Any] = {"episode": episode, "env_s": result.env_s, "agent_s": result.agent_s, "steps": result.steps}
-            log(f"episode {episode:4d}: {'success' if result.success else 'fail   '} in {result.steps:3d} steps ({result.failure_reason or 'goal'})")
-            if episode % config.eval_every == 0 or episode == config.episodes:
-                tick = time.perf_counter()
-                ev = evaluate_agent(agent, env, tasks)
-                row_timing["evaluation_s"] = time.perf_counter() - tick
-                timings["evaluation_s"] += row_timing["evaluation_s"]
-                env_steps = sum(m["steps"] for m in progress_state["metrics"])
-                progress_state["evaluations"].append({"episode": episode, "env_steps": env_steps, **ev})
-                log(f"evaluation after {episode} episodes ({env_steps} env steps): success {ev['success_rate']:.0%}, mean return {ev['mean_return']:.1f}")
-            progress_state["episode_timings"].append(row_timing)
-            progress_state["episode"] = episode
-            save()
+        train(learner, recorder, first, config.episodes, config.eval_every, f"{config.variant}/{config.env}", progress)
     finally:
         env.close()
-    return _write_summary(rundir, config, progress_state)
+    return _write_summary(recorder, config)
+
+
+def _pretrain(learner: BaselineLearner, recorder: RunRecorder, config: BaselineRunConfig, pairing: Pairing, episode: int) -> None:
+    """The agent's episodes on the simple system, each committed as the training episodes are."""
+    simple = SimpleSystemEnv(pairing, max_steps=config.max_steps, reward_mode=config.reward_mode)
+    try:
+        for p in range(learner.pretrained + 1, config.pretrain_episodes + 1):
+            result = play_episode(learner.agent, simple, episode_seed(config.seed, p) + PRETRAIN_SEED_OFFSET, None, learn=True)
+            message = f"pre-training episode {p:3d} on {config.pretrain_on}: {'success' if result.success else 'fail   '} in {result.steps} steps"
+            recorder.record_row(PRETRAIN_STREAM, {"episode": p, **_row(result)}, {"pretrain_s": result.env_s + result.agent_s}, message)
+            learner.pretrained = p
+            recorder.commit(episode, learner.state())
+    finally:
+        simple.close()
 
 
 def _torch_threads(rundir: RunDirectory, resume: bool, log: Any) -> int:
@@ -578,27 +558,25 @@ def _torch_threads(rundir: RunDirectory, resume: bool, log: Any) -> int:
     return int(made or now)
 
 
-def _write_summary(rundir: RunDirectory, config: BaselineRunConfig, state: Mapping[str, Any]) -> dict[str, Any]:
-    metrics, pretrain = state["metrics"], state["pretrain"]
-    summary = {
-        "algo": config.algo,
-        "model": config.model,
-        "env": config.env,
-        "variant": config.variant,
-        "seed": config.seed,
-        "reward_mode": config.reward_mode,
-        "episodes": len(metrics),
-        "evaluations": [
-            {k: e[k] for k in ("episode", "env_steps", "success_rate", "mean_return") if k in e} for e in state["evaluations"]
-        ],
-        "training_success_rate": (sum(m["success"] for m in metrics) / len(metrics)) if metrics else math.nan,
-        "env_steps": sum(m["steps"] for m in metrics),
-        "pretrain_on": config.pretrain_on,
-        "pretrain_episodes": len(pretrain),
-        "pretrain_success_rate": (sum(m["success"] for m in pretrain) / len(pretrain)) if pretrain else None,
-        "timings": dict(state["timings"]),
-    }
-    atomic_write_json(rundir.summary, summary)
-    write_point("summary")
-    return summary
-
+def _write_summary(recorder: RunRecorder, config: BaselineRunConfig) -> dict[str, Any]:
+    metrics, pretrain = recorder.metrics, recorder.extra.get(PRETRAIN_STREAM, [])
+    return recorder.write_summary(
+        {
+            "algo": config.algo,
+            "model": config.model,
+            "env": config.env,
+            "variant": config.variant,
+            "seed": config.seed,
+            "reward_mode": config.reward_mode,
+            "episodes": len(metrics),
+            "evaluations": [
+                {k: e[k] for k in ("episode", "env_steps", "success_rate", "mean_return") if k in e} for e in recorder.evaluations
+            ],
+            "training_success_rate": recorder.training_success_rate(),
+            "env_steps": sum(m["steps"] for m in metrics),
+            "pretrain_on": config.pretrain_on,
+            "pretrain_episodes": len(pretrain),
+            "pretrain_success_rate": (sum(m["success"] for m in pretrain) / len(pretrain)) if pretrain else None,
+            "timings": dict(recorder.timings),
+        }
+    )

@@ -17,7 +17,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationEr
 
 from lvspc_core.variants import VARIANT_NAMES
 
-Variant = Literal[VARIANT_NAMES]  # type: ignore[valid-type]  # the names of lvspc_core.variants.VARIANTS
+VariantName = Literal[VARIANT_NAMES]  # type: ignore[valid-type]  # the names of lvspc_core.variants.VARIANTS
 Device = Literal["cpu", "cuda", "auto"]
 DType = Literal["float32", "float64"]
 PresetName = Literal["paper", "quick", "smoke"]
@@ -175,7 +175,7 @@ class RunConfig(BaseModel):
 
     model: str = Field("cartpole", description="the simple model's name (`lvspc plugins` lists them)")
     env: str = Field("tether", description="the complex env: a versioned id (tether-v2) or a bare name (its latest version)")
-    variant: Variant = Field("full", description="what the run learns (docs/experiments.md)")
+    variant: VariantName = Field("full", description="what the run learns (docs/experiments.md)")
     cost: str | None = Field(None, description="the task cost of the env and model to plan with (None: the model's own; `lvspc plugins` lists them)")
     preset: PresetName = Field("quick", description="the base values every other setting starts from")
     episodes: int = Field(20, ge=1, description="training episodes K")

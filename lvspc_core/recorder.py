@@ -1,9 +1,11 @@
 """What a run records besides the algorithm itself: metrics, evaluations, timings, frames, checkpoints, resume.
 
 Kept apart from lvspc_core/algorithm.py so that Algorithm 1 reads in the paper's words, as mbrl-lib hands its
-loggers to the algorithm. Every file goes through :class:`~lvspc_core.results.RunDirectory` (atomic writes,
-safe formats). After each training episode the whole learned state (ρ, the GP, D, RNG states, records) is
-checkpointed, so a resumed run continues after the last completed episode and every episode appears once.
+loggers to the algorithm. The recorder knows no learner: what it records is handed to it as values
+(:class:`EpisodeRecord`, evaluation rows, the learner's state), so LVSPC and the baselines share it. Every file
+goes through :class:`~lvspc_core.results.RunDirectory` (atomic writes, safe formats). After each training
+episode the learner's whole state (for LVSPC: ρ, the GP, D), the RNG states and the records are checkpointed,
+so a resumed run continues after the last completed episode and every episode appears once.
 Wall-clock figures go to ``timings.jsonl`` and the summary only, so ``metrics.jsonl`` is reproducible for a seed.
 
 The saved state is the single source of truth for which episodes are done (:func:`commit_episode`): it is
@@ -15,23 +17,20 @@ the state does not cover (one whose records were written when the kill came befo
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import math
 import random
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from lvspc_core.algorithm import Controller, EpisodeResult
-from lvspc_core.config import RunConfig
 from lvspc_core.faults import write_point
-from lvspc_core.results import RunDirectory, atomic_write_json, plot_success
+from lvspc_core.results import RunDirectory, RunError, atomic_write_json, plot_success
 from lvspc_core.safe_io import ArtifactError
-from lvspc_core.trajectory import Trajectory
 
 
 def seed_globals(seed: int) -> None:
@@ -80,15 +79,39 @@ def commit_episode(
     write_point("state")
 
 
-class RunRecorder:
-    """The records of one run, in memory and in its run directory."""
+@dataclass(frozen=True)
+class EpisodeRecord:
+    """One training episode as a learner hands it to the recorder."""
 
-    def __init__(self, rundir: RunDirectory, config: RunConfig, log: Callable[[str], None]) -> None:
-        self.rundir, self.config, self.log = rundir, config, log
-        self.metrics: list[dict[str, Any]] = []
-        self.evaluations: list[dict[str, Any]] = []
-        self.timings: dict[str, float] = {"perception_s": 0.0, "rollout_s": 0.0, "sysid_s": 0.0, "gp_s": 0.0, "evaluation_s": 0.0}
-        self.episode_timings: list[dict[str, Any]] = []
+    metrics: dict[str, Any]  # its metrics.jsonl row, after "episode"
+    timings: dict[str, Any]  # its timings.jsonl row, after "episode"
+    totals: dict[str, float]  # seconds added to the run's timings, by stage key ("rollout_s", ...)
+    message: str  # the progress line
+    video: tuple[list[dict[str, Any]], dict[str, Any]] | None = None  # (frames, meta) of a recorded episode
+
+
+@dataclass
+class RunRecorder:
+    """The records of one run, in memory and in its run directory.
+
+    ``stages`` name the run's timing totals (``perception`` → ``timings["perception_s"]``); ``streams`` name
+    record files besides metrics, evaluations and timings (a baseline's ``pretrain``).
+    """
+
+    rundir: RunDirectory
+    title: str
+    stages: Sequence[str]
+    log: Callable[[str], None]
+    streams: Sequence[str] = ()
+    metrics: list[dict[str, Any]] = field(default_factory=list)
+    evaluations: list[dict[str, Any]] = field(default_factory=list)
+    episode_timings: list[dict[str, Any]] = field(default_factory=list)
+    extra: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.timings = {f"{stage}_s": 0.0 for stage in self.stages}
+        self.extra = {name: [] for name in self.streams}
 
     @contextlib.contextmanager
     def timed(self, stage: str) -> Iterator[None]:
@@ -99,15 +122,16 @@ class RunRecorder:
         finally:
             self.timings[f"{stage}_s"] += time.perf_counter() - tick
 
-    def resume(self, controller: Controller) -> tuple[list[Trajectory], int]:
-        """Restore the controller, the RNGs and the records from the last checkpoint: (D, the next episode).
+    def resume(self, load_state: Callable[[Mapping[str, Any]], None], learner_keys: Collection[str]) -> int:
+        """Restore the learner (``load_state`` gets the whole saved state), the RNGs and the records from the last
+        checkpoint; returns the next training episode.
 
         The records are rewritten from the state, which is the source of truth: the rows of an episode killed
         before its state go, and a damaged or edited copy is rebuilt (and said so)."""
-        state = self.rundir.load_state()
+        state = self.rundir.load_state({"episode", "rng", "metrics", *learner_keys, *self.streams})
         if state is not None:
             try:  # validated before the first episode: a poisoned state would fail every episode and still "finish"
-                controller.load_state_dict(state["controller"])
+                load_state(state)
             except (ValueError, KeyError, TypeError, RuntimeError) as exc:
                 raise ArtifactError(f"{self.rundir.state}: {exc}; {self.rundir.rerun_hint}") from None
             set_global_rng_state(state["rng"])
@@ -115,114 +139,68 @@ class RunRecorder:
             self.evaluations = list(state["evaluations"])
             self.timings = dict(state["timings"])
             self.episode_timings = list(state["episode_timings"])
+            self.extra = {name: list(state[name]) for name in self.streams}
             self.log(f"resuming {self.rundir.root} after episode {state['episode']}")
-        rebuilt = self._write_records()
+        rebuilt = write_records(self.rundir, self._records(), self.title)
         if state is None:
-            return [], 1
+            return 1
         if rebuilt:
             self.log(f"rebuilt {', '.join(p.name for p in rebuilt)} from {self.rundir.state.name}")
-        return [Trajectory.from_dict(t) for t in state["data"]], int(state["episode"]) + 1
+        return int(state["episode"]) + 1
 
-    def evaluation(self, episode: int, result: Mapping[str, Any], seconds: float) -> None:
+    def record_evaluation(self, episode: int, result: Mapping[str, Any], seconds: float) -> None:
+        """The evaluation after training episode ``episode`` (0: before the first); ``result`` holds at least
+        ``success_rate`` and the per-task ``tasks``."""
         self.timings["evaluation_s"] += seconds
         if self.episode_timings and self.episode_timings[-1]["episode"] == episode:
             self.episode_timings[-1]["evaluation_s"] = seconds
         self.evaluations.append({"episode": episode, **result})
         when = "before training" if episode == 0 else f"after {episode} episodes"
-        self.log(f"evaluation {when}: success {result['success_rate']:.0%} on {len(result['tasks'])} test tasks")
+        score = f", mean return {result['mean_return']:.1f}" if "mean_return" in result else ""
+        self.log(f"evaluation {when}: success {result['success_rate']:.0%}{score} on {len(result['tasks'])} test tasks")
 
-    def episode(self, episode: int, result: EpisodeResult, stats: dict[str, Any], beta: float, controller: Controller) -> None:
+    def record_episode(self, episode: int, record: EpisodeRecord) -> None:
         """One training episode's metrics row and timings (and its frames, if recorded)."""
-        sysid_s, gp_s = stats.pop("sysid_time_s"), stats.pop("gp_time_s")
-        if episode in self.config.record_episodes:
-            self.rundir.save_episode(episode, result.frames, self._episode_meta(controller, result, episode, beta))
+        if record.video is not None:
+            self.rundir.save_episode(episode, *record.video)
             write_point("frames")
-        self.timings["rollout_s"] += result.wall_time_s
-        self.timings["sysid_s"] += sysid_s
-        self.timings["gp_s"] += gp_s
-        self.metrics.append(
-            {
-                "episode": episode,
-                "success": result.success,
-                "steps": result.steps,
-                "env_cost": result.env_cost,
-                "events": result.events,
-                "failure_reason": result.failure_reason,
-                "beta": beta,
-                "rho": controller.rho.tolist(),
-                **stats,
-            }
-        )
-        self.episode_timings.append(
-            {"episode": episode, "rollout_s": result.wall_time_s, "control_step_s": result.step_time_s, "sysid_s": sysid_s, "gp_s": gp_s}
-        )
-        self.log(
-            f"episode {episode:3d}: {'success' if result.success else 'fail   '} in {result.steps:3d} steps"
-            f" ({result.failure_reason or 'goal'}), β={beta:.2f}, ρ={np.array2string(controller.rho, precision=3)}"
-            f", {1000 * result.step_time_s:.0f} ms/step"
-        )
+        for key, seconds in record.totals.items():
+            self.timings[key] += seconds
+        self.metrics.append({"episode": episode, **record.metrics})
+        self.episode_timings.append({"episode": episode, **record.timings})
+        self.log(record.message)
 
-    def checkpoint(self, episode: int, controller: Controller, data: list[Trajectory]) -> None:
-        """Commit ``episode``: the human-readable records, then the learned state covering them (all atomic)."""
+    def record_row(self, stream: str, row: dict[str, Any], totals: Mapping[str, float], message: str) -> None:
+        """A row of one of the run's other ``streams`` (a baseline's pre-training episode) and its seconds."""
+        for key, seconds in totals.items():
+            self.timings[key] += seconds
+        self.extra[stream].append(row)
+        self.log(message)
+
+    def commit(self, episode: int, learner_state: Mapping[str, Any]) -> None:
+        """Commit ``episode``: the human-readable records, then the state covering them (all atomic)."""
         state = {
             "episode": episode,
-            "controller": controller.state_dict(),
+            **learner_state,
             "rng": global_rng_state(),
-            "data": [dataclasses.asdict(t) for t in data],  # arrays, stored as tensors (Trajectory.from_dict reads both)
             "metrics": self.metrics,
             "evaluations": self.evaluations,
             "timings": self.timings,
             "episode_timings": self.episode_timings,
+            **self.extra,
         }
-        commit_episode(self.rundir, self._records(), self._title(), state)
+        try:
+            commit_episode(self.rundir, self._records(), self.title, state)
+        except TypeError as exc:  # only a plugin's state can hold what save_tree refuses
+            raise RunError(f"{self.title}: the learner's state cannot be saved: {exc}") from None
+
+    def training_success_rate(self) -> float:
+        return (sum(m["success"] for m in self.metrics) / len(self.metrics)) if self.metrics else math.nan
+
+    def write_summary(self, summary: Mapping[str, Any]) -> dict[str, Any]:
+        atomic_write_json(self.rundir.summary, dict(summary))
+        write_point("summary")
+        return dict(summary)
 
     def _records(self) -> dict[str, list[dict[str, Any]]]:
-        return {"metrics": self.metrics, "evaluations": self.evaluations, "timings": self.episode_timings}
-
-    def _write_records(self) -> list[Path]:
-        return write_records(self.rundir, self._records(), self._title())
-
-    def _title(self) -> str:
-        c = self.config
-        return f"{c.model}/{c.env} {c.variant} seed {c.seed}"
-
-    def summary(self, controller: Controller, checkpoint: Path) -> dict[str, Any]:
-        c = self.config
-        summary = {
-            "model": c.model,
-            "env": c.env,
-            "variant": c.variant,
-            "seed": c.seed,
-            "episodes": len(self.metrics),
-            "evaluations": [{"episode": e["episode"], "success_rate": e["success_rate"]} for e in self.evaluations],
-            "training_success_rate": (sum(m["success"] for m in self.metrics) / len(self.metrics)) if self.metrics else math.nan,
-            "final_rho": controller.rho.tolist(),
-            # The values a None in config.json resolved to (the task cost's), as this run used them.
-            "beta_max": controller.beta_max,
-            "mppi_temperature": controller.settings.mppi.temperature,
-            "timings": self.timings,
-            "perception_checkpoint": str(checkpoint),
-        }
-        atomic_write_json(self.rundir.summary, summary)
-        write_point("summary")
-        return summary
-
-    def _episode_meta(self, controller: Controller, result: EpisodeResult, episode: int, beta: float) -> dict[str, Any]:
-        """What a video needs besides the frames: names, the task, the outcome."""
-        c, model = self.config, controller.model
-        return {
-            "model": c.model,
-            "env": c.env,
-            "variant": c.variant,
-            "seed": c.seed,
-            "episode": episode,
-            "beta": beta,
-            "state_names": list(model.state_names),
-            "observation_dim": model.observation_dim,
-            "control_names": list(model.control_names),
-            "dt": model.dt,
-            "task": result.task,
-            "success": result.success,
-            "steps": result.steps,
-            "failure_reason": result.failure_reason,
-        }
+        return {"metrics": self.metrics, "evaluations": self.evaluations, "timings": self.episode_timings, **self.extra}

@@ -27,16 +27,22 @@ from __future__ import annotations
 
 import contextlib
 import json
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Collection, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from lvspc_core.safe_io import ArtifactError, LockHeld, atomic_write_bytes, exclusive_lock, load_tree, own_folder, save_tree
+from lvspc_core.specs import parse_env_id
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from lvspc_core.config import RunConfig
+    from lvspc_core.plugins import Registry
+
+
+class RunError(RuntimeError):
+    """A run cannot start or continue; the message says why and what to do."""
 
 
 class RunBusyError(RuntimeError):
@@ -226,9 +232,25 @@ class RunDirectory:
         """The remedy for a run directory whose files cannot be trusted."""
         return f"this run cannot be continued: start it again with another --out (or delete {self.root})"
 
-    def load_state(self) -> dict[str, Any] | None:
-        """The last checkpoint, or None before the first episode ended. Never unpickles anything: a
-        ``state.pt`` of an older lvspc is refused with an :class:`~lvspc_core.safe_io.ArtifactError`."""
+    def env_id(self, env: str, registry: Registry, resume: bool) -> str:
+        """The env a run steps: ``env`` as given (a bare name: the latest version), and on resume the versioned id
+        it was made on, so that installing a newer env version never changes a run's task halfway."""
+        recorded = self.recorded_env() if resume else None
+        if recorded is None:
+            return env
+        if recorded not in registry.names("env"):
+            name = parse_env_id(recorded)[0]
+            installed = ", ".join(k for k in registry.names("env") if parse_env_id(k)[0] == name)
+            raise RunError(
+                f"--resume {self.root}: the run was made on env {recorded}, which no installed plugin provides "
+                f"(installed: {installed or 'none'}); install the plugin release that has it, or start a new run"
+            )
+        return recorded
+
+    def load_state(self, keys: Collection[str]) -> dict[str, Any] | None:
+        """The last checkpoint (a dict holding at least ``keys``), or None before the first episode ended. Never
+        unpickles anything: a ``state.pt`` of an older lvspc is refused with an
+        :class:`~lvspc_core.safe_io.ArtifactError`."""
         if not self.state.exists():
             if self.legacy_state.exists():
                 raise ArtifactError(
@@ -237,7 +259,7 @@ class RunDirectory:
                 )
             return None
         state = load_tree(self.state, self.rerun_hint)
-        if not isinstance(state, dict) or not {"episode", "controller", "rng", "data", "metrics"} <= set(state):
+        if not isinstance(state, dict) or not set(keys) <= set(state):
             raise ArtifactError(f"{self.state} is not an lvspc run state; {self.rerun_hint}")
         return state
 

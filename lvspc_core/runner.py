@@ -1,10 +1,8 @@
-"""A run of LVSPC: its perception ensemble (cached), then Algorithm 1 over K training episodes, recorded.
+"""``lvspc run``: build LVSPC's learner for a run — its plugins, its perception ensemble (cached), its
+controller — and hand it to Algorithm 1's loop (lvspc_core/algorithm.py ``train``).
 
-Per run: offline perception (a cached, compatible ensemble is reused), then for k = 1..K training episodes:
-roll out with the current transition distribution p_z, add the episode to D, learn (lvspc_core/algorithm.py);
-β rises linearly from 0 to β_max over the first episodes; every ``eval_every`` episodes (and before the first)
-the current controller is evaluated on the environment's fixed test tasks, without learning from them. The
-records, checkpoints and resume are lvspc_core/recorder.py's.
+The protocol (seeds, β schedule, evaluation cadence) is lvspc_core/protocol.py's; the records, checkpoints and
+resume are lvspc_core/recorder.py's. ``lvspc baseline`` (lvspc_core/baseline.py) builds the other kind of learner.
 """
 
 from __future__ import annotations
@@ -12,7 +10,6 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
-import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -21,7 +18,7 @@ import torch
 from tqdm.auto import tqdm
 
 from lvspc_core import __version__
-from lvspc_core.algorithm import Controller, beta_for_episode, episode_seed, evaluate, finite
+from lvspc_core.algorithm import Controller, LvspcLearner, finite, train
 from lvspc_core.config import RESUME_FREE_FIELDS, ConfigError, RunConfig, config_to_dict, resolve_config
 from lvspc_core.devices import resolve_device, resolve_dtype
 from lvspc_core.faults import armed, write_point
@@ -37,14 +34,11 @@ from lvspc_core.perception.data import collect_dataset
 from lvspc_core.perception.ensemble import Ensemble, load_ensemble
 from lvspc_core.perception.training import train_ensemble
 from lvspc_core.plugins import Registry
+from lvspc_core.protocol import episode_seed, evaluation_tasks
 from lvspc_core.recorder import RunRecorder, seed_globals
-from lvspc_core.results import RunDirectory, atomic_write_json
+from lvspc_core.results import RunDirectory, RunError, atomic_write_json
 from lvspc_core.safe_io import ArtifactError, LockHeld, contained, exclusive_lock, sha256_file
-from lvspc_core.specs import ComplexEnv, Pairing, parse_env_id
-
-
-class RunError(RuntimeError):
-    """A run cannot start or continue; the message says why and what to do."""
+from lvspc_core.specs import ComplexEnv, Pairing
 
 
 # ------------------------------------------------------------------------------------------- perception
@@ -187,6 +181,8 @@ def _flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+#: The run's timing totals (``timings["perception_s"]``, ...).
+STAGES = ("perception", "rollout", "sysid", "gp", "evaluation")
 #: What a resumed run may change besides the resume-free fields: more episodes extend it.
 RESUME_EXTENDS = frozenset({"episodes"})
 
@@ -218,22 +214,6 @@ def _resumed_config(rundir: RunDirectory, overrides: Mapping[str, Any]) -> RunCo
     return config
 
 
-def run_env_id(rundir: RunDirectory, env: str, registry: Registry, resume: bool) -> str:
-    """The env a run steps: ``env`` as given (a bare name: the latest version), and on resume the versioned id
-    it was made on, so that installing a newer env version never changes a run's task halfway."""
-    recorded = rundir.recorded_env() if resume else None
-    if recorded is None:
-        return env
-    if recorded not in registry.names("env"):
-        name = parse_env_id(recorded)[0]
-        installed = ", ".join(k for k in registry.names("env") if parse_env_id(k)[0] == name)
-        raise RunError(
-            f"--resume {rundir.root}: the run was made on env {recorded}, which no installed plugin provides "
-            f"(installed: {installed or 'none'}); install the plugin release that has it, or start a new run"
-        )
-    return recorded
-
-
 def _run(
     config: RunConfig, out: Path, registry: Registry, resume: bool, progress: bool, overrides: dict[str, Any]
 ) -> dict[str, Any]:
@@ -250,7 +230,7 @@ def _run(
     torch.manual_seed(config.seed)
     device = resolve_device(config.device)
     dtype = resolve_dtype(config.dtype)
-    pairing = registry.pairing(config.model, run_env_id(rundir, config.env, registry, resume), config.cost)
+    pairing = registry.pairing(config.model, rundir.env_id(config.env, registry, resume), config.cost)
     recorded_cost = rundir.recorded_cost() if resume else None
     if recorded_cost is not None and recorded_cost != pairing.cost.id:
         raise RunError(
@@ -267,43 +247,48 @@ def _run(
         {"env": pairing.env.id, "cost": pairing.cost.id, "providers": dict(pairing.providers), "versions": registry.versions()},
     )
     write_point("config")
-    record = RunRecorder(rundir, config, log)
+    recorder = RunRecorder(rundir, f"{config.model}/{config.env} {config.variant} seed {config.seed}", STAGES, log)
 
-    with record.timed("perception"):
+    with recorder.timed("perception"):
         checkpoint = ensure_perception(pairing, config, device, progress, log)
         ensemble = load_ensemble(checkpoint, pairing.model, pairing.renderer.image_spec, device)
     seed_globals(config.seed)  # training the ensemble (or finding it cached) must not change what follows
     controller = Controller.from_config(pairing, config, ensemble, device, dtype)
     env = pairing.env.factory()
-    max_steps = config.max_steps or pairing.env.max_steps
-    tasks = env.test_tasks()[: config.eval_tasks] if config.eval_tasks else env.test_tasks()
     _check_first_image(ensemble, env, episode_seed(config.seed, 1), checkpoint)
-    beta = lambda episode: beta_for_episode(episode, controller.beta_max, config.beta_ramp_episodes)  # noqa: E731
-
-    def evaluation(after: int) -> None:
-        tick = time.perf_counter()
-        result = evaluate(controller, env, tasks, beta(after + 1), max_steps)
-        record.evaluation(after, result, time.perf_counter() - tick)
-
-    data, first = record.resume(controller) if resume else ([], 1)
+    names = {"model": config.model, "env": config.env, "variant": config.variant, "seed": config.seed}
+    learner = LvspcLearner(
+        controller,
+        env,
+        evaluation_tasks(env.test_tasks(), config.eval_tasks),
+        config.seed,
+        config.beta_ramp_episodes,
+        config.max_steps or pairing.env.max_steps,
+        config.record_episodes,
+        names,
+    )
+    first = recorder.resume(learner.load_state, learner.state_keys) if resume else 1
     if resume:
         atomic_write_json(rundir.config, config_to_dict(config))
     try:
-        if not record.evaluations:
-            evaluation(0)
-        bar = tqdm(range(first, config.episodes + 1), desc=f"{config.model}/{config.env} {config.variant}", disable=not progress, initial=first - 1, total=config.episodes)
-        for k in bar:  # Algorithm 1
-            result = controller.episode(env, None, episode_seed(config.seed, k), beta(k), max_steps, record=k in config.record_episodes)
-            if len(result.trajectory) > 0:
-                data.append(result.trajectory)
-            stats = controller.learn(data)
-            record.episode(k, result, stats, beta(k), controller)
-            if k % config.eval_every == 0 or k == config.episodes:
-                evaluation(k)
-            record.checkpoint(k, controller, data)
+        desc = f"{config.model}/{config.env} {config.variant}"
+        train(learner, recorder, first, config.episodes, config.eval_every, desc, progress)
     finally:
         env.close()
-    return record.summary(controller, checkpoint)
+    return recorder.write_summary(
+        {
+            **names,
+            "episodes": len(recorder.metrics),
+            "evaluations": [{"episode": e["episode"], "success_rate": e["success_rate"]} for e in recorder.evaluations],
+            "training_success_rate": recorder.training_success_rate(),
+            "final_rho": controller.rho.tolist(),
+            # The values a None in config.json resolved to (the task cost's), as this run used them.
+            "beta_max": controller.beta_max,
+            "mppi_temperature": controller.settings.mppi.temperature,
+            "timings": recorder.timings,
+            "perception_checkpoint": str(checkpoint),
+        }
+    )
 
 
 def _check_first_image(ensemble: Ensemble, env: ComplexEnv, seed: int, checkpoint: Path) -> None:

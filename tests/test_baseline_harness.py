@@ -34,7 +34,7 @@ from lvspc_core.gym import LvspcEnv
 from lvspc_core.hookspecs import hookimpl
 from lvspc_core.plugins import LookupFailed, Provider, Registry, load_plugins
 from lvspc_core.results import RunDirectory
-from lvspc_core.algorithm import episode_seed, evaluation_seed
+from lvspc_core.protocol import episode_seed, evaluation_seed
 from lvspc_core.specs import BaselineContext, BaselineSpec
 from lvspc_core.runner import RunError
 from lvspc_core.testing.toys import TOY_ENV, TOY_MODEL, ToyPlugin, ToyTrackEnv, toy_env_spec

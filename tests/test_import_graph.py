@@ -111,3 +111,13 @@ def test_control_and_filtering_do_not_reach_learning(package: str) -> None:
     assert len(mine) > 1, f"no modules under {package}"
     reached = {dep for name in mine for dep in reachable(graph, name) if dep.startswith("lvspc_core.learning")}
     assert reached == set()
+
+
+def test_the_protocol_and_the_recorder_know_no_learner() -> None:
+    """The protocol is plain rules; the recorder is handed values: neither reaches the algorithm or a baseline,
+    and the recorder takes no run configuration (so LVSPC and the baselines share both)."""
+    graph = import_graph()
+    assert graph["lvspc_core.protocol"] == set()
+    learners = {"lvspc_core.algorithm", "lvspc_core.baseline", "lvspc_core.runner"}
+    assert reachable(graph, "lvspc_core.recorder") & learners == set()
+    assert "lvspc_core.config" not in graph["lvspc_core.recorder"]

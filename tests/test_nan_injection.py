@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from _toy_run import read_lines, toy_config, toy_registry
-from lvspc_core import algorithm, runner
+from lvspc_core import algorithm, protocol, runner
 from lvspc_core.learning.gp import TransitionGP
 from lvspc_core.testing.toys import toy_model
 
@@ -27,7 +27,7 @@ def episode(monkeypatch: pytest.MonkeyPatch) -> dict[str, int]:
     """Tracks which training episode the runner is rolling out (0 during evaluations)."""
     current = {"episode": 0}
     original = algorithm.Controller.episode
-    seeds = {algorithm.episode_seed(0, k): k for k in range(1, 10)}
+    seeds = {protocol.episode_seed(0, k): k for k in range(1, 10)}
 
     def rollout(self: algorithm.Controller, env: Any, task: Any, seed: int, *args: Any, **kwargs: Any) -> algorithm.EpisodeResult:
         current["episode"] = seeds.get(seed, 0)

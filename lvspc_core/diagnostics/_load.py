@@ -98,7 +98,9 @@ def load_run(run_dir: Path, registry: Registry | None = None) -> FinishedRun:
     rundir = RunDirectory(path)
     if not rundir.exists():
         raise RunLoadError(f"{path} holds no run (no config.json): pass a folder written by `lvspc run`")
-    state = rundir.load_state()
+    from lvspc_core.algorithm import STATE_KEYS
+
+    state = rundir.load_state(STATE_KEYS)
     if state is None or not rundir.summary.exists():
         raise RunLoadError(f"{path} is not a finished run (no state or summary.json): finish it with `lvspc run --resume {path}`")
     config = rundir.load_config()

@@ -32,7 +32,7 @@ from lvspc_core.config import MPPIConfig
 from lvspc_core.control.cost import build_cost
 from lvspc_core.control.mppi import MPPI
 from lvspc_core.plugins import load_plugins
-from lvspc_core.algorithm import evaluation_seed
+from lvspc_core.protocol import evaluation_seed
 from lvspc_core.symbolic import SymbolicDynamics
 
 from lvspc_gusty import dynamics
