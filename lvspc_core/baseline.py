@@ -45,6 +45,7 @@ from tqdm.auto import tqdm
 from lvspc_core.config import ConfigError, Device, config_to_dict
 from lvspc_core.devices import resolve_device
 from lvspc_core.gym import LvspcEnv, SimpleSystemEnv
+from lvspc_core.live_view import LiveView
 from lvspc_core.plugins import Registry
 from lvspc_core.faults import armed, write_point
 from lvspc_core.results import RunDirectory, RunError, atomic_write_json
@@ -80,7 +81,7 @@ HARNESS_PRESETS: dict[str, dict[str, Any]] = {
 #: The harness presets: every baseline's three (:data:`lvspc_core.specs.BASELINE_PRESETS`), and ``dmc``.
 BaselinePresetName = Literal["paper", "quick", "smoke", "dmc"]
 #: ``--set`` keys that configure the harness rather than the agent.
-HARNESS_KEYS: tuple[str, ...] = ("episodes", "eval_every", "eval_tasks", "max_steps", "pretrain_episodes", "finetune_lr", "reward_mode")
+HARNESS_KEYS: tuple[str, ...] = ("episodes", "eval_every", "eval_tasks", "max_steps", "pretrain_episodes", "finetune_lr", "reward_mode", "tensorboard")
 #: The most of a run's env-step budget (episodes × time limit) its random warm-up may take. CURL's own
 #: warm-up, 1,000 decisions at action repeat 8, is 8 % of its 100k-step benchmark; PlaNet's 5 seed episodes
 #: are 1 % of its 500.
@@ -88,7 +89,7 @@ WARMUP_SHARE = 0.1
 #: Harness keys that mean something only for a pre-trained run.
 PRETRAIN_KEYS: tuple[str, ...] = ("pretrain_episodes", "finetune_lr")
 #: BaselineRunConfig fields a resumed run may change (they do not change what it computes).
-BASELINE_RESUME_FREE_FIELDS = frozenset({"device"})
+BASELINE_RESUME_FREE_FIELDS = frozenset({"device", "tensorboard"})
 #: ... and what it may raise: more episodes extend a run (each episode still exactly once).
 BASELINE_RESUME_EXTENDS = frozenset({"episodes"})
 
@@ -123,6 +124,7 @@ class BaselineRunConfig(BaseModel):
         LEGACY_REWARD_MODE,
         description="how c_env becomes the reward (lvspc_core.rewards); a config.json without it predates the modes",
     )
+    tensorboard: bool = Field(True, description="TensorBoard scalars in OUT/tb/ when tensorboard is installed (lvspc_core/live_view.py)")
     hyperparameters: dict[str, Hyperparameter]
 
     @model_validator(mode="after")
@@ -516,7 +518,8 @@ def _run(
     agent = build_agent(spec, context)
     learner = BaselineLearner(agent, env, evaluation_tasks(env.env.test_tasks(), config.eval_tasks), config.seed)
     streams = (PRETRAIN_STREAM,) if config.pretrain_on is not None else ()
-    recorder = RunRecorder(rundir, f"{config.variant} on {config.env} seed {config.seed}", STAGES, log, streams)
+    live = LiveView(rundir.root, config.tensorboard)
+    recorder = RunRecorder(rundir, f"{config.variant} on {config.env} seed {config.seed}", STAGES, log, streams, live)
     first = recorder.resume(learner.load_state, learner.state_keys) if resume else 1
     try:
         if config.pretrain_on is not None and learner.pretrained < config.pretrain_episodes:

@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from lvspc_core.faults import write_point
+from lvspc_core.live_view import LiveView
 from lvspc_core.results import RunDirectory, RunError, atomic_write_json, plot_success
 from lvspc_core.safe_io import ArtifactError
 
@@ -65,7 +66,11 @@ def write_records(rundir: RunDirectory, records: Mapping[str, Sequence[Mapping[s
 
 
 def commit_episode(
-    rundir: RunDirectory, records: Mapping[str, Sequence[Mapping[str, Any]]], title: str, state: Mapping[str, Any]
+    rundir: RunDirectory,
+    records: Mapping[str, Sequence[Mapping[str, Any]]],
+    title: str,
+    state: Mapping[str, Any],
+    live: LiveView | None = None,
 ) -> None:
     """Save an episode: its records first, then the state that covers them (the commit).
 
@@ -77,6 +82,8 @@ def commit_episode(
     write_records(rundir, records, title)
     rundir.save_state(state)
     write_point("state")
+    if live is not None:  # a view of what is now committed (lvspc_core/live_view.py)
+        live.write(records["metrics"], records["evaluations"])
 
 
 @dataclass(frozen=True)
@@ -103,6 +110,7 @@ class RunRecorder:
     stages: Sequence[str]
     log: Callable[[str], None]
     streams: Sequence[str] = ()
+    live: LiveView | None = None  # the TensorBoard view of what is committed (None: none)
     metrics: list[dict[str, Any]] = field(default_factory=list)
     evaluations: list[dict[str, Any]] = field(default_factory=list)
     episode_timings: list[dict[str, Any]] = field(default_factory=list)
@@ -190,7 +198,7 @@ class RunRecorder:
             **self.extra,
         }
         try:
-            commit_episode(self.rundir, self._records(), self.title, state)
+            commit_episode(self.rundir, self._records(), self.title, state, self.live)
         except TypeError as exc:  # only a plugin's state can hold what save_tree refuses
             raise RunError(f"{self.title}: the learner's state cannot be saved: {exc}") from None
 

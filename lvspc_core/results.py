@@ -13,6 +13,7 @@ Layout of ``OUT/``::
     success.png        success rate on the test tasks versus training episodes
     episodes/          episode-NNNN.npz: recorded frames of the episodes in ``record_episodes`` (for videos)
     .lvspc             written first: marks the folder as a run lvspc made (any other non-empty --out is refused)
+    tb/                TensorBoard event files of the same records, when tensorboard is installed (live_view.py)
     .lock              held (flock) by the process running the run, so two never write it at once
     run.log            progress lines of a run executed by ``lvspc sweep`` (appended on every resume)
 

@@ -22,6 +22,7 @@ from lvspc_core.algorithm import Controller, LvspcLearner, finite, train
 from lvspc_core.config import RESUME_FREE_FIELDS, ConfigError, RunConfig, config_to_dict, resolve_config
 from lvspc_core.devices import resolve_device, resolve_dtype
 from lvspc_core.faults import armed, write_point
+from lvspc_core.live_view import LiveView
 from lvspc_core.perception.cache import (
     ENTRY_FILE,
     TRAINING_LOCK,
@@ -247,7 +248,8 @@ def _run(
         {"env": pairing.env.id, "cost": pairing.cost.id, "providers": dict(pairing.providers), "versions": registry.versions()},
     )
     write_point("config")
-    recorder = RunRecorder(rundir, f"{config.model}/{config.env} {config.variant} seed {config.seed}", STAGES, log)
+    live = LiveView(rundir.root, config.tensorboard)
+    recorder = RunRecorder(rundir, f"{config.model}/{config.env} {config.variant} seed {config.seed}", STAGES, log, live=live)
 
     with recorder.timed("perception"):
         checkpoint = ensure_perception(pairing, config, device, progress, log)
