@@ -109,6 +109,18 @@ class WorldModel(nn.Module):
             total = total + self.reward(current.features()).squeeze(-1)
         return total
 
+    def imagine_frames(self, state: LatentState, actions: Tensor) -> Tensor:
+        """Open-loop frames (decoder means, preprocessed scale) of ``actions [B, H, k]`` from ``state``,
+        following the prior's mean: what the model believes it will see without looking. PlaNet's own check
+        of a world model (its Fig. 7) and the one that tells a model that predicts from one that copies."""
+        frames = []
+        current = state
+        for t in range(actions.shape[1]):
+            h = self.deterministic(current, actions[:, t])
+            current = LatentState(h, self.prior(h).mean)
+            frames.append(self.decoder(current.features()))
+        return torch.stack(frames, dim=1)
+
     # ----------------------------------------------------------------------------------------- the ELBO
 
     def loss(

@@ -1,5 +1,6 @@
 """PlaNet: CEM against an analytic optimum, the planner against random actions with a true model, the
-RSSM's ELBO on a toy sequence, PlaNet's frame preprocessing, exact resumption and a smoke run."""
+RSSM's ELBO on a toy sequence, PlaNet's frame preprocessing, exact resumption, a smoke run, and PlaNet learning
+end to end from pixels (planning well above random; open-loop frames better than copying the last one)."""
 
 from __future__ import annotations
 
@@ -151,3 +152,85 @@ def test_state_dict_round_trip_resumes_exactly(tmp_path) -> None:
         assert a.losses == b.losses
     with pytest.raises(ValueError, match="top_k"):
         PlanetAgent(context(PRESETS["smoke"], top_k=100))
+
+
+# ------------------------------------------------------------------------------------------- end to end
+# PlaNet trained from pixels on the dot env, small enough for a test: it must plan well above random and its
+# world model must predict frames open loop better than copying the last one.
+
+LEARNER = {
+    **PRESETS["smoke"],
+    "action_repeat": 1,
+    "seed_episodes": 3,
+    "collect_interval": 40,
+    "batch_size": 8,
+    "chunk_length": 10,
+    "horizon": 6,
+    "candidates": 100,
+    "iterations": 4,
+    "top_k": 10,
+}
+TRAINING_EPISODES = 10
+
+
+def _random_returns(episodes: int) -> list[float]:
+    rng = np.random.default_rng(0)
+    env, returns = DotEnv(), []
+    for _ in range(episodes):
+        env.reset()
+        total, done = 0.0, False
+        while not done:
+            _, reward, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 1))
+            total += reward
+            done = terminated or truncated
+        returns.append(total)
+    return returns
+
+
+@pytest.fixture(scope="module")
+def trained_planet(one_thread: None) -> tuple[PlanetAgent, float]:
+    agent = PlanetAgent(context(LEARNER))
+    untrained = float(np.mean(drive(agent, DotEnv(), episodes=3, train=False).returns))
+    drive(agent, DotEnv(), episodes=TRAINING_EPISODES)
+    return agent, untrained
+
+
+def test_planet_learns_to_reach_the_goal_from_pixels(trained_planet: tuple[PlanetAgent, float]) -> None:
+    agent, untrained = trained_planet
+    # updates start after the last seed episode, as in the smoke run above
+    assert agent.updates == (TRAINING_EPISODES - LEARNER["seed_episodes"] + 1) * LEARNER["collect_interval"]
+    learned = float(np.mean(drive(agent, DotEnv(), episodes=3, train=False).returns))
+    random = float(np.mean(_random_returns(20)))
+    optimal = -sum(1.4 - STEP * k for k in range(1, 6))  # full speed to the goal: -3.25
+    print(f"returns: optimal {optimal:.2f}, learned {learned:.2f}, untrained {untrained:.2f}, random {random:.2f}")
+    # "well above random": at least two thirds of the way from random to optimal, and above the untrained planner
+    assert learned > random + 2 / 3 * (optimal - random)
+    assert learned > untrained + 1 / 3 * (optimal - untrained)
+
+
+def test_planet_predicts_frames_open_loop_better_than_copying(trained_planet: tuple[PlanetAgent, float]) -> None:
+    """Filter 3 frames of a random-action sequence from the training start, predict the next 8 open loop."""
+    agent, _ = trained_planet
+    model, gen = agent.model, torch.Generator().manual_seed(5)
+    rng = np.random.default_rng(5)
+    context_frames, horizon = 3, 8
+    model_errors, copy_errors = [], []
+    for _ in range(4):
+        env = DotEnv(max_steps=50)
+        frames = [env.reset()[0]]
+        actions = rng.uniform(-1, 1, (context_frames + horizon, 1)).astype(np.float32)
+        for a in actions[1:]:  # frame t follows action t; the first frame enters with a zero action
+            frames.append(env.step(a)[0])
+        seen = preprocess(torch.as_tensor(np.stack(frames)), LEARNER["bit_depth"], gen)
+        with torch.no_grad():
+            state = model.initial(1)
+            for t in range(context_frames):
+                action = torch.zeros(1, 1) if t == 0 else torch.as_tensor(actions[t])[None]
+                state = model.filter(state, action, seen[t][None])
+            predicted = model.imagine_frames(state, torch.as_tensor(actions[context_frames:])[None])[0]
+        truth = seen[context_frames:]
+        model_errors.append((predicted - truth).pow(2).mean().item())
+        copy_errors.append((seen[context_frames - 1].expand_as(truth) - truth).pow(2).mean().item())
+    model_error, copy_error = float(np.mean(model_errors)), float(np.mean(copy_errors))
+    print(f"open-loop MSE over {horizon} frames: model {model_error:.4f}, copy-last {copy_error:.4f}")
+    assert model_error < 0.5 * copy_error
