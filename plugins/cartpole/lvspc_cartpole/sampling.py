@@ -14,12 +14,18 @@ Coverage comes from the initial states (cart anywhere on the slider, any angle a
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 
 import numpy as np
 import torch
 
 from lvspc_cartpole.camera import FRONT_VIEW
 from lvspc_cartpole.dynamics import PARAMETERS, RAIL_Y
+
+#: The batched torch dynamics the view check steps: ``(z [..., 5], u [..., 1], rho [..., 3]) → z' [..., 5]``
+#: (the model's :class:`~lvspc_core.symbolic.SymbolicDynamics`, handed in by :mod:`lvspc_cartpole.model`, which
+#: is built from this module and so cannot be imported by it).
+TorchDynamics = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
 
 #: Cart travel of the tether env's slider (joint limits).
 CART_RANGE = 1.2
@@ -93,7 +99,9 @@ def frames_in_view(states: np.ndarray) -> np.ndarray:
     return cart & FRONT_VIEW.contains(states[..., 1], states[..., 2], MASS_MARGIN)
 
 
-def _candidates(rng: np.random.Generator, count: int, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _candidates(
+    rng: np.random.Generator, count: int, steps: int, dynamics: TorchDynamics
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Proposals ``z0 [count, 5]``, ``u [count, steps, 1]`` and, per proposal, how many of its first frames
     stay in view at every ρ of :func:`check_parameters` (``steps`` when all do)."""
     z0 = sample_visible_states(rng, count, MASS_MARGIN)
@@ -106,22 +114,17 @@ def _candidates(rng: np.random.Generator, count: int, steps: int) -> tuple[np.nd
         xi[t] = corr * xi[t - 1] + np.sqrt(1.0 - corr**2) * sigma * noise[t]
     u = np.clip(xi.T, -1.0, 1.0)[..., None]
 
-    return z0, u, _frames_kept(z0, u, check_parameters())
+    return z0, u, _frames_kept(z0, u, check_parameters(), dynamics)
 
 
-def _frames_kept(z0: np.ndarray, u: np.ndarray, rho: np.ndarray) -> np.ndarray:
-    """Per proposal, how many first frames stay in view at every ρ of ``rho [K, 3]``.
+def _frames_kept(z0: np.ndarray, u: np.ndarray, rho: np.ndarray, dynamics: TorchDynamics) -> np.ndarray:
+    """Per proposal, how many first frames stay in view at every ρ of ``rho [K, 3]``, stepped by ``dynamics``.
 
     One batch over (ρ, proposal), stepped exactly as collection rolls out (float64, frames z_0 … z_{steps−1});
     a proposal leaves the batch at its first frame out of view, so long horizons cost little more. The cost is
     mostly per torch op (~700 per step), not per proposal: one large batch beats several small ones.
     """
-    from lvspc_core.symbolic import SymbolicDynamics
-
-    from lvspc_cartpole.model import CARTPOLE_MODEL  # here, not at the top: the model imports this module
-
     count, steps = u.shape[:2]
-    dyn = SymbolicDynamics.from_model(CARTPOLE_MODEL)
     rho_t = torch.from_numpy(rho)[:, None, :]
     kept = np.full(count, steps)
     alive = np.arange(count)
@@ -134,13 +137,16 @@ def _frames_kept(z0: np.ndarray, u: np.ndarray, rho: np.ndarray) -> np.ndarray:
             if t + 1 == steps or len(alive) == 0:
                 break
             u_t = torch.from_numpy(u[alive, t]).expand(len(rho), len(alive), 1)
-            z = dyn(z, u_t, rho_t.expand(len(rho), len(alive), 3))
+            z = dynamics(z, u_t, rho_t.expand(len(rho), len(alive), 3))
     return kept
 
 
-def sample_rollout_inputs(rng: np.random.Generator, count: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
+def sample_rollout_inputs(
+    rng: np.random.Generator, count: int, steps: int, dynamics: TorchDynamics
+) -> tuple[np.ndarray, np.ndarray]:
     """Initial states ``[count, 5]`` and smooth random commands ``[count, steps, 1]`` in [−1, 1] whose rollouts
-    keep cart and mass in view for ρ anywhere in the parameter box (checked at its corners and nominal)."""
+    under ``dynamics`` keep cart and mass in view for ρ anywhere in the parameter box (checked at its corners
+    and nominal)."""
     z0 = np.empty((count, 5))
     u = np.empty((count, steps, 1))
     filled = 0
@@ -150,7 +156,7 @@ def sample_rollout_inputs(rng: np.random.Generator, count: int, steps: int) -> t
         if need == 0:
             break
         batch = int(1.5 * need / max(acceptance, 0.05)) + 16
-        zc, uc, kept = _candidates(rng, batch, steps)
+        zc, uc, kept = _candidates(rng, batch, steps, dynamics)
         accepted = np.flatnonzero(kept == steps)
         acceptance = len(accepted) / batch
         if round_ + 1 == MAX_ROUNDS and len(accepted) < need:

@@ -13,9 +13,11 @@ from lvspc_cartpole.sampling import (
     CART_RANGE,
     LENGTH_RANGE,
     MASS_MARGIN,
-    sample_rollout_inputs,
     sample_states,
 )
+
+#: What offline data collection calls: the sampler with its view check stepped by the model's own dynamics.
+sample_rollout_inputs = CARTPOLE_MODEL.sample_rollout_inputs
 
 
 def angles_and_lengths(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
