@@ -1,6 +1,5 @@
 #!/usr/bin/env bash
-# Rerun every speed benchmark and record it in docs/performance.md (docs/rope.md for the rope env's timings),
-# and the tether's integration stability per timestep (docs/tether.md; not a timing).
+# Rerun every speed benchmark and record it in docs/performance.md (docs/rope.md for the rope env's timings).
 # Run it on a quiet machine, from anywhere:   ./dev bash benchmarks/run_all.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -13,5 +12,4 @@ python -m benchmarks.bench_control_step --steps 10 --threads 1 2 --write
 python -m benchmarks.bench_sysid --write
 python -m benchmarks.bench_frames --write
 python -m benchmarks.rope_timings --write
-python -m benchmarks.tether_stability --episodes 10000 --write
 if [ -f benchmarks/bench_baselines.py ]; then python -m benchmarks.bench_baselines --write; fi
