@@ -19,7 +19,7 @@ import torch
 from benchmarks._report import publish
 from lvspc_rigid_link.model import RIGID_LINK_MODEL
 from lvspc_rigid_link.renderer import RigidLinkRenderer
-from lvspc_rope import layout
+from lvspc_rope import geometry
 from lvspc_rope.cost import RopeRigidLinkCost
 from lvspc_rope.distance_field import compute_distance_field
 from lvspc_rope.env import RopeEnv, make_task
@@ -73,7 +73,7 @@ def cost_time(threads: int, samples: int = 1000, horizon: int = 40) -> float:
 
 
 def _cost_time(samples: int, horizon: int) -> float:
-    cost = RopeRigidLinkCost(make_task(*layout.test_starts(1)[0]), torch.device("cpu"), torch.float32)
+    cost = RopeRigidLinkCost(make_task(*geometry.test_starts(1)[0]), torch.device("cpu"), torch.float32)
     z = torch.as_tensor(RIGID_LINK_MODEL.sample_states(np.random.default_rng(0), samples * horizon), dtype=torch.float32)
     z = z.reshape(samples, horizon, 6)
     sigma = torch.full_like(z, 0.01)
@@ -90,8 +90,8 @@ def _cost_time(samples: int, horizon: int) -> float:
 def field_time() -> float:
     t0 = time.perf_counter()
     compute_distance_field(
-        layout.OBSTACLES + (layout.TABLE,), layout.GOAL, layout.FIELD_LOWER, layout.FIELD_UPPER,
-        layout.FIELD_RESOLUTION, layout.ROPE_RADIUS,
+        geometry.OBSTACLES + (geometry.TABLE,), geometry.GOAL, geometry.FIELD_LOWER, geometry.FIELD_UPPER,
+        geometry.FIELD_RESOLUTION, geometry.ROPE_RADIUS,
     )
     return time.perf_counter() - t0
 
@@ -127,7 +127,7 @@ def main() -> None:
         "",
         "Task cost for K·T = 1000·40 links (distance field + collision + uncertainty): "
         f"{1e3 * cost_time(1):.1f} ms with 1 torch thread, {1e3 * cost_time(2):.1f} ms with 2. "
-        f"Distance field (grid {layout.FIELD_RESOLUTION} m, Dijkstra): {1e3 * field_time():.0f} ms, once per process.",
+        f"Distance field (grid {geometry.FIELD_RESOLUTION} m, Dijkstra): {1e3 * field_time():.0f} ms, once per process.",
     ]
     publish("Per-step timings", lines, "rope.md", load, args.write)
 

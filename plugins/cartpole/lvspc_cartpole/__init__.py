@@ -4,18 +4,30 @@ The model follows the paper's definition, z = [p_x_cart, p_x_mass, p_y_mass, ṗ
 y = z[:3] (:mod:`lvspc_cartpole.dynamics`, :mod:`lvspc_cartpole.model`); the renderer
 (:mod:`lvspc_cartpole.renderer`) draws it from the tether env's front camera (:mod:`lvspc_cartpole.camera`)
 with domain randomization. :mod:`lvspc_cartpole.plugin` registers both through the lvspc hooks.
+
+``__all__`` is what other plugins may import (the envs that pair with the model: the camera, the dynamics
+and the renderer's appearance keys).
 """
 
+from lvspc_cartpole import plugin
 from lvspc_cartpole.camera import FRONT_CAMERA, FRONT_VIEW, FrontView
+from lvspc_cartpole.dynamics import DT, RAIL_Y, cartpole_dynamics
 from lvspc_cartpole.model import CARTPOLE_MODEL, make_model
-from lvspc_cartpole.renderer import AppearanceRanges, CartPoleRenderer
+from lvspc_cartpole.renderer import FLOAT_KEYS, AppearanceRanges, CartPoleRenderer
+from lvspc_cartpole.sampling import states_from_angles
 
 __all__ = [
     "CARTPOLE_MODEL",
+    "DT",
+    "FLOAT_KEYS",
     "FRONT_CAMERA",
     "FRONT_VIEW",
+    "RAIL_Y",
     "AppearanceRanges",
     "CartPoleRenderer",
     "FrontView",
+    "cartpole_dynamics",
     "make_model",
+    "plugin",
+    "states_from_angles",
 ]

@@ -1,9 +1,9 @@
-"""The tether env's front camera, as a world-to-pixel map.
+"""The tether env's front camera, as a world-to-pixel map: its one definition.
 
 The renderer must draw a cart-pole exactly where the tether env's camera would see a tethered mass in the
-same state, otherwise the CNN trained on renders would be biased on env images. The two plugins may not
-import each other, so the map is fixed by numbers agreed with the tether env's author (orthographic view,
-5 cm per pixel) and kept here once.
+same state, otherwise the CNN trained on renders would be biased on env images. So the view (orthographic,
+5 cm per pixel) and its name live here once: the tether env (lvspc-tether) builds its MuJoCo camera from
+them and the gusty env (lvspc-gusty) draws through them, each importing them from ``lvspc_cartpole``.
 """
 
 from __future__ import annotations

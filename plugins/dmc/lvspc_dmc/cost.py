@@ -14,7 +14,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import torch
-from lvspc_cartpole.dynamics import RAIL_Y
+from lvspc_cartpole import RAIL_Y
 from lvspc_core.specs import TaskTerms
 
 #: The mass counts as swung up within this distance of the top of its circle (about 11° for a 1 m pole).

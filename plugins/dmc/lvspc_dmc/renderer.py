@@ -12,7 +12,7 @@ from collections.abc import Mapping
 
 import numpy as np
 from dm_control.suite import cartpole
-from lvspc_cartpole.dynamics import RAIL_Y
+from lvspc_cartpole import RAIL_Y
 
 from lvspc_dmc.env import CAMERA_ID
 from lvspc_dmc.suite import image_spec

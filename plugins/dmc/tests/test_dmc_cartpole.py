@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from lvspc_cartpole.dynamics import RAIL_Y
+from lvspc_cartpole import RAIL_Y
 from lvspc_core.control.cost import PlanningCost
 
 from lvspc_dmc.cost import POSITION_ENTRIES, UprightCost

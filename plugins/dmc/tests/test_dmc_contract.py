@@ -3,8 +3,8 @@ renderers and its cost on lvspc's variant, one pytest test per check."""
 
 from __future__ import annotations
 
+from lvspc_cartpole import CARTPOLE_MODEL
 from lvspc_cartpole import plugin as cartpole_plugin
-from lvspc_cartpole.model import CARTPOLE_MODEL
 from lvspc_core.testing import BoundCheck, Subject, parametrize_with_checks
 
 from lvspc_dmc import plugin

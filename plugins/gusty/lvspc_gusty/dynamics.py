@@ -1,6 +1,6 @@
 """The true system of ``cartpole_gusty``: the ``cartpole`` simple model's own dynamics plus a regional gust.
 
-Without the gust this is exactly :func:`lvspc_cartpole.dynamics.cartpole_dynamics` at the nominal ρ, only
+Without the gust this is exactly :func:`lvspc_cartpole.cartpole_dynamics` at the nominal ρ, only
 integrated more finely (``SUBSTEPS`` split-RK4 substeps per control period instead of the model's 4), so the
 simple model is right everywhere but in the gust band. The gust is a horizontal force ``GUST_FORCE`` on the
 pole's mass while the mass centre is inside the band (:func:`in_band`), added by Strang splitting: half a kick
@@ -20,8 +20,7 @@ import functools
 import casadi as ca
 import numpy as np
 
-from lvspc_cartpole.dynamics import DT, RAIL_Y, cartpole_dynamics
-from lvspc_cartpole.model import CARTPOLE_MODEL
+from lvspc_cartpole import CARTPOLE_MODEL, DT, RAIL_Y, cartpole_dynamics
 
 from lvspc_gusty import geometry as g
 

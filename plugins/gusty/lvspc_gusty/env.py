@@ -1,7 +1,7 @@
 """The gusty cart-pole environment: the cart-pole itself, a gust band it does not model, seen by its renderer.
 
 The true system is :mod:`lvspc_gusty.dynamics` (the ``cartpole`` model at its nominal ρ, integrated finely,
-plus the gust); images are :class:`lvspc_cartpole.renderer.CartPoleRenderer` frames under one fixed
+plus the gust); images are :class:`lvspc_cartpole.CartPoleRenderer` frames under one fixed
 appearance (:data:`APPEARANCE`, inside the renderer's randomisation, the target drawn as its first
 distractor disk), so the ``cartpole_front`` ensemble sees what it was trained on. The task is the tether
 task's: hit the target with the mass without the pole or the cart touching it. Events are checked after every
@@ -16,7 +16,7 @@ substep, as the tether env does (a fast mass crosses the goal region within one 
 * ``true_state``: the cart-pole state z = [x_cart, x_mass, y_mass, ẋ_cart, θ̇] (float64 [5]);
 * ``mass_position``, ``mass_velocity``, ``cart_position`` (world [x, y]), ``cart_velocity`` (m/s), as the
   tether env names them;
-* ``env_cost`` (c_env of :func:`lvspc_tether.costs.env_cost` on the straight pole), ``task``, ``step``.
+* ``env_cost`` (c_env of :func:`lvspc_tether.cost.env_cost` on the straight pole), ``task``, ``step``.
 """
 
 from __future__ import annotations
@@ -26,10 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from lvspc_cartpole.dynamics import RAIL_Y
-from lvspc_cartpole.renderer import CartPoleRenderer
-from lvspc_cartpole.sampling import states_from_angles
-from lvspc_tether import costs, shapes
+from lvspc_cartpole import RAIL_Y, CartPoleRenderer, states_from_angles
+from lvspc_tether import cost, shapes
 from lvspc_tether import geometry as tether
 
 from lvspc_gusty import dynamics, tasks
@@ -43,7 +41,7 @@ EVENT_NAMES = ("goal_reached", POLE_COLLISION, CART_COLLISION, OFF_SCREEN, IN_GU
 FAILURES = (POLE_COLLISION, CART_COLLISION, OFF_SCREEN)
 
 #: The one appearance of every frame, one row per key of the renderer's appearance, each value inside
-#: :class:`lvspc_cartpole.renderer.AppearanceRanges` (the tether env's look: dark background, light cart,
+#: :class:`lvspc_cartpole.AppearanceRanges` (the tether env's look: dark background, light cart,
 #: a straight pole, a bright 0.08 m mass, the target a medium-gray disk behind the cart-pole).
 APPEARANCE: dict[str, np.ndarray] = {
     **{
@@ -192,14 +190,14 @@ class GustyEnv:
         assert self._task is not None
         cart, mass = self._cart(), self._mass()
         pole = np.stack([cart, shapes.mass_attachment(cart, mass)])
-        cost = costs.env_cost(mass, cart, pole, self._task.target, reached_before=False)
+        c_env = cost.env_cost(mass, cart, pole, self._task.target, reached_before=False)
         return {
             "goal_reached": events["goal_reached"],
             "failed": any(events[name] for name in FAILURES),
             "failure_reason": next((name for name in FAILURES if events[name]), None),
             "events": dict(events),
             "true_state": self._z.copy(),
-            "env_cost": float(cost),
+            "env_cost": float(c_env),
             "task": self._task.to_dict(),
             "mass_position": mass,
             "mass_velocity": self._mass_velocity(),

@@ -1,13 +1,13 @@
 """The gusty cart-pole task's fixed numbers: the gust band, the task layout, the one appearance.
 
-World frame and camera are the cart-pole renderer's (:data:`lvspc_cartpole.camera.FRONT_VIEW`, the tether
-env's ``"tether/front"`` view): x right, y up, rail at y = 0. Target, pole and mass sizes are the tether
+World frame and camera are the cart-pole renderer's (:data:`lvspc_cartpole.FRONT_VIEW`, the tether env's
+front view, named :data:`lvspc_cartpole.FRONT_CAMERA`): x right, y up, rail at y = 0. Target, pole and mass sizes are the tether
 task's (:mod:`lvspc_tether.geometry`), so its shapes and its task cost apply unchanged.
 """
 
 from __future__ import annotations
 
-from lvspc_cartpole.camera import FRONT_CAMERA, FRONT_VIEW
+from lvspc_cartpole import FRONT_CAMERA, FRONT_VIEW
 
 CAMERA = FRONT_CAMERA
 IMAGE_SPEC = FRONT_VIEW.image_spec

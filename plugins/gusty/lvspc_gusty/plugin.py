@@ -7,7 +7,7 @@ from lvspc_core.specs import EnvSpec, TaskCostSpec
 from lvspc_tether import geometry as tether
 
 from lvspc_gusty import geometry as g
-from lvspc_gusty.costs import gusty_cost
+from lvspc_gusty.cost import gusty_cost
 from lvspc_gusty.env import GustyEnv
 
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from lvspc_cartpole.model import CARTPOLE_MODEL
+from lvspc_cartpole import CARTPOLE_MODEL
 from lvspc_core.testing import BoundCheck, Subject, parametrize_with_checks
 
 from lvspc_gusty import plugin

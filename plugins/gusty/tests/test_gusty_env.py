@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from lvspc_cartpole.model import CARTPOLE_MODEL
-from lvspc_cartpole.renderer import FLOAT_KEYS, AppearanceRanges
+from lvspc_cartpole import CARTPOLE_MODEL, FLOAT_KEYS, AppearanceRanges
 from lvspc_core.plugins import load_plugins
 from lvspc_core.symbolic import SymbolicDynamics
 

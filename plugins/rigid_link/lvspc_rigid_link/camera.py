@@ -1,9 +1,9 @@
-"""The rope task's overhead RGBD camera, as the rigid-link renderer needs it (rays per pixel, in torch).
+"""The rope task's overhead RGBD camera: its pose, its names, and rays per pixel for the rigid-link renderer.
 
-The numbers are those of ``lvspc_rope/camera.py`` in the rope env plugin, written again here so that neither
-plugin imports the other; both plugins' tests project the same world point to the same pixel, which keeps
-them equal. OpenGL conventions, as PyBullet's renderers: pixel (row, col) spans [row, row+1) × [col, col+1),
-row 0 at the top of the image; depth is metric depth along the optical axis, normalised over [near, far].
+The one definition of the camera: the rope env (lvspc-rope) builds its PyBullet matrices and its env names
+from these numbers and :func:`camera_name`, so a renderer and an env pair exactly when they see the same
+view. OpenGL conventions, as PyBullet's renderers: pixel (row, col) spans [row, row+1) × [col, col+1), row 0
+at the top of the image; depth is metric depth along the optical axis, normalised over [near, far].
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ ARMLESS = "-armless"
 
 
 def camera_name(resolution: int, arms: bool = True) -> str:
+    """The name of the square overhead view of ``resolution`` pixels, with or without the arms in it."""
     return f"rope/overhead{resolution}" + ("" if arms else ARMLESS)
 
 

@@ -12,8 +12,8 @@ the link radius, colour and sag; 1–3 blocks around the gap (the env's two bloc
 and gap width, and an extra block anywhere), each inner face with a protrusion or not; the arm capsules (present
 or not, their size, direction, colour); table colour; light direction, ambient and diffuse strength; the
 camera pose (eye and target ±1 cm); pixel noise. Half of the images use colours near the env's own, half uniform
-random colours, so the data covers the env without depending on its exact look. The obstacle numbers are
-copied from the rope env's layout (``lvspc_rope/layout.py``), not imported.
+random colours, so the data covers the env without depending on its exact look. The obstacle numbers and
+colours are the rope env's own (:mod:`lvspc_rigid_link.geometry`, which the rope env builds its scene from).
 
 The link sags: it is drawn as ``LINK_SEGMENTS`` capsules along a parabola through the two grippers whose
 midpoint hangs ``link_sag`` metres below the chord, swung sideways by ``link_swing`` radians. The state is
@@ -32,16 +32,7 @@ import torch
 
 from lvspc_core.specs import ImageSpec
 from lvspc_rigid_link import camera
-
-#: The rope env's layout, copied (centre, half extents): the two blocks forming the gap, and protrusions.
-NOMINAL_FRONT = ((0.0, 0.10, 0.10), (0.12, 0.10, 0.06))
-NOMINAL_BACK = ((0.0, 0.10, -0.10), (0.12, 0.10, 0.06))
-NOMINAL_GAP_HALF = 0.04
-#: The rope env's colours (RGB): table, obstacles, rope, and the KUKA's orange and blue links.
-ENV_TABLE = (0.75, 0.7, 0.6)
-ENV_OBSTACLE = (0.35, 0.45, 0.6)
-ENV_ROPE = (0.85, 0.15, 0.1)
-ENV_ARM = ((1.0, 0.42, 0.04), (0.5, 0.7, 1.0))
+from lvspc_rigid_link.geometry import ARM_COLOURS, BACK_BLOCK, FRONT_BLOCK, OBSTACLE_COLOUR, ROPE_COLOUR, TABLE_COLOUR
 
 BLOCKS = 3  # box slots 0-2: front block, back block, extra block
 BOXES = BLOCKS + 2  # slots 3-4: protrusions on the front and back blocks' inner faces
@@ -98,7 +89,7 @@ class RigidLinkRenderer:
         active = np.zeros((count, BOXES), dtype=bool)
         gap_centre = rng.uniform(-0.04, 0.04, size=count)
         gap_half = rng.uniform(0.025, 0.06, size=count)
-        for slot, (nominal, side) in enumerate(((NOMINAL_FRONT, 1.0), (NOMINAL_BACK, -1.0))):
+        for slot, (nominal, side) in enumerate(((FRONT_BLOCK, 1.0), (BACK_BLOCK, -1.0))):
             (cx, _, _), (hx, hy, hz) = nominal
             half = np.stack(
                 [hx * rng.uniform(0.6, 1.5, count), hy * rng.uniform(0.6, 1.3, count), hz * rng.uniform(0.5, 1.5, count)],
@@ -131,12 +122,12 @@ class RigidLinkRenderer:
             active[i, rng.choice(BLOCKS, size=number[i], replace=False, p=[0.4, 0.4, 0.2])] = True
         active[:, BLOCKS:] &= active[:, :2]  # no protrusion without its block
 
-        box_colour = _colour(rng, count, ENV_OBSTACLE, near)[:, None, :].repeat(BOXES, axis=1)
+        box_colour = _colour(rng, count, OBSTACLE_COLOUR, near)[:, None, :].repeat(BOXES, axis=1)
         box_colour = np.clip(box_colour + rng.uniform(-0.05, 0.05, size=(count, BOXES, 3)), 0.0, 1.0)
         arm_near = near[:, None] & (rng.random((count, 2)) < 0.9)
         arm_colour = np.where(
             arm_near[..., None],
-            np.asarray(ENV_ARM)[rng.integers(0, 2, size=(count, 2))],
+            np.asarray(ARM_COLOURS)[rng.integers(0, 2, size=(count, 2))],
             rng.uniform(0.05, 0.95, size=(count, 2, 3)),
         )
         light = np.stack([rng.uniform(-0.6, 0.6, count), rng.uniform(0.5, 1.0, count), rng.uniform(-0.6, 0.6, count)], 1)
@@ -147,7 +138,7 @@ class RigidLinkRenderer:
             "link_radius": rng.uniform(0.007, 0.016, size=count),
             "link_sag": rng.uniform(0.0, MAX_SAG, size=count),
             "link_swing": rng.uniform(-MAX_SWING, MAX_SWING, size=count),
-            "link_colour": _colour(rng, count, ENV_ROPE, near),
+            "link_colour": _colour(rng, count, ROPE_COLOUR, near),
             "box_lower": boxes_lo,
             "box_upper": boxes_hi,
             "box_active": active,
@@ -162,7 +153,7 @@ class RigidLinkRenderer:
             ),
             "forearm_radius": rng.uniform(0.04, 0.07, size=(count, 2)),
             "arm_colour": arm_colour,
-            "table_colour": _colour(rng, count, ENV_TABLE, near),
+            "table_colour": _colour(rng, count, TABLE_COLOUR, near),
             "light": light,
             "ambient": rng.uniform(0.3, 0.65, size=count),
             "diffuse": rng.uniform(0.25, 0.7, size=count),

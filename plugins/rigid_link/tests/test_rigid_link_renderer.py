@@ -11,7 +11,7 @@ import torch
 
 from lvspc_rigid_link.renderer import BLOCKS, BOXES, RigidLinkRenderer, sagging_link
 
-#: The same world point and expected pixel as plugins/rope_env/tests/test_rope_env.py (the env's camera):
+#: The same world point and expected pixel as plugins/rope/tests/test_rope_env.py (the env's camera):
 #: straight-down pinhole at height 1.25, 40° vertical FOV, image up = −z, 64×64.
 POINT = np.array([0.2, 0.1, 0.15])
 EXPECTED_ROW_COL_64 = (

@@ -10,7 +10,7 @@ from lvspc_core import hookimpl
 from lvspc_core.specs import EnvSpec, LazyFactory, TaskCostSpec
 
 from lvspc_tether import geometry as g
-from lvspc_tether.costs import POSITION_ENTRIES, CartpoleTetherCost, PaperTetherCost
+from lvspc_tether.cost import POSITION_ENTRIES, CartpoleTetherCost, PaperTetherCost
 
 #: (name, factory, description, version) of each env: one rig, camera and task, three variants. ``tether`` is
 #: version 2 (lvspc-tether 0.2.0-0.4.0 changed its task cost, making v1; 0.7.0 halved the MuJoCo timestep, which

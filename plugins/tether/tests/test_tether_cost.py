@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from lvspc_core.control.cost import PlanningCost, goal_memory
 from lvspc_tether import geometry as g
 from lvspc_tether import shapes, tasks
-from lvspc_tether.costs import POSITION_ENTRIES, CartpoleTetherCost, PaperTetherCost, env_cost
+from lvspc_tether.cost import POSITION_ENTRIES, CartpoleTetherCost, PaperTetherCost, env_cost
 from lvspc_tether.env import TetherEnv
 
 TASK = {"goal": [0.3, -0.5], "radius": g.TARGET_RADIUS}

@@ -2,11 +2,11 @@
 
 Still a designed cost, not the paper's: it keeps the touch memory, the ``end_stop`` term and δ_g on every term.
 
-:class:`lvspc_tether.costs.CartpoleTetherCost` prices a pole within ``COLLISION_MARGIN`` (0.1 m) of the target
+:class:`lvspc_tether.cost.CartpoleTetherCost` prices a pole within ``COLLISION_MARGIN`` (0.1 m) of the target
 and a pole that would push its mass (``slack``), both standing for what a straight pole does not model of a
 bending, folding tether. Here the true system *is* the straight pole, so both are off (margin 0, slack weight
-0). With them on, true-state MPPI that steers clear of the band (``python -m lvspc_gusty.true_state
---controllers avoid``) mostly ran out of time instead of reaching the target (docs/learning-envs.md).
+0). With them on, true-state MPPI that steers clear of the band (the ``avoid`` controller of
+docs/learning-envs.md) mostly ran out of time instead of reaching the target.
 
 The uncertainty term (the core's) is the paper's β·‖σᶻ‖ over the whole state (the spec's ``sigma_entries`` is
 None), not the tether cost's position entries: a gust
@@ -22,7 +22,7 @@ from typing import Any
 
 import torch
 
-from lvspc_tether.costs import CartpoleTetherCost
+from lvspc_tether.cost import CartpoleTetherCost
 from lvspc_tether.tasks import Task
 
 

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from lvspc_core.control.cost import PlanningCost
-from lvspc_rope import layout
+from lvspc_rope import geometry
 from lvspc_rope.collision import box_bounds, segment_box_hits
 from lvspc_rope.cost import COLLISION_WEIGHT, PAPER_BETA_MAX, PaperRopeCost, RopeRigidLinkCost
 from lvspc_rope.distance_field import rope_distance_field
@@ -19,14 +19,14 @@ from lvspc_rope.env import make_task
 TASK = make_task(np.array([-0.23, 0.3, 0.25]), np.array([0.23, 0.3, 0.25]))
 COST = PlanningCost(RopeRigidLinkCost(TASK, torch.device("cpu"), torch.float64), None)  # as registered: every σ entry
 PAPER = PlanningCost(PaperRopeCost(TASK, torch.device("cpu"), torch.float64), None)
-LOWER, UPPER = box_bounds(layout.OBSTACLES, 0.0, dtype=torch.float64)
+LOWER, UPPER = box_bounds(geometry.OBSTACLES, 0.0, dtype=torch.float64)
 
 
 def sampled_hits(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
     """Reference: does any of 4001 points along the segment lie inside box i?"""
     s = np.linspace(0.0, 1.0, 4001)[:, None]
     pts = p0 + s * (p1 - p0)
-    return np.array([np.any(np.all((pts >= b.lower) & (pts <= b.upper), axis=1)) for b in layout.OBSTACLES])
+    return np.array([np.any(np.all((pts >= b.lower) & (pts <= b.upper), axis=1)) for b in geometry.OBSTACLES])
 
 
 @settings(max_examples=200, deadline=None)
@@ -48,7 +48,7 @@ def test_segment_box_test_matches_point_sampling(z: np.ndarray) -> None:
 
 
 def test_terms_on_known_links() -> None:
-    goal = np.asarray(layout.GOAL)
+    goal = np.asarray(geometry.GOAL)
     inside_gap = np.concatenate([goal - [0.23, 0, 0], goal + [0.23, 0, 0]])
     through_block = np.array([-0.23, 0.1, 0.1, 0.23, 0.1, 0.1])  # along x through the front block
     above = np.array([-0.23, 0.35, 0.25, 0.23, 0.35, 0.25])
@@ -80,10 +80,10 @@ def test_goal_memory_switches_off_the_distance_after_a_visit() -> None:
 def test_the_collision_check_uses_the_obstacles_the_task_names() -> None:
     # a link along x at z = 8 mm, at the protrusions' height: clear of the task's 2 cm protrusions (inflated by
     # the rope's radius they start at z = 10 mm), inside the 3 cm ones (from 0 mm)
-    deep = layout.obstacles(protrusion_depth=0.03)
+    deep = geometry.obstacles(protrusion_depth=0.03)
     link = torch.tensor([[-0.2, 0.18, 0.008, 0.2, 0.18, 0.008]], dtype=torch.float64)
     zero = torch.zeros(1, 6, dtype=torch.float64)
-    for obstacles, expected in ((layout.OBSTACLES, 0.0), (deep, COLLISION_WEIGHT)):
+    for obstacles, expected in ((geometry.OBSTACLES, 0.0), (deep, COLLISION_WEIGHT)):
         task = make_task(np.array([-0.23, 0.3, 0.25]), np.array([0.23, 0.3, 0.25]), obstacles=obstacles)
         cost = PlanningCost(RopeRigidLinkCost(task, torch.device("cpu"), torch.float64), None)
         assert float(cost.terms(link, zero, zero, 0.0)["collision"][0]) == expected

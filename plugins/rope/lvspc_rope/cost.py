@@ -32,7 +32,7 @@ from typing import Any
 import torch
 
 from lvspc_core.specs import TaskTerms
-from lvspc_rope import layout
+from lvspc_rope import geometry
 from lvspc_rope.collision import box_bounds, segment_collides
 from lvspc_rope.distance_field import rope_distance_field
 
@@ -47,7 +47,7 @@ COLLISION_WEIGHT = 100.0
 #: above the gap and reached 0 of 2 test tasks in 75 steps; λ = 0.1 and 0.03 reached 5 of 5 in 18-46 steps.
 MPPI_TEMPERATURE = 0.1
 #: Length of the link in ``goal_state()``: the rope held at 92 % of its length, centred on the goal along x.
-GOAL_LINK_LENGTH = 0.92 * layout.ROPE_LENGTH
+GOAL_LINK_LENGTH = 0.92 * geometry.ROPE_LENGTH
 
 
 class RopeRigidLinkCost:
@@ -56,13 +56,13 @@ class RopeRigidLinkCost:
 
     def __init__(self, task: Mapping[str, Any], device: torch.device, dtype: torch.dtype) -> None:
         self.device, self.dtype = torch.device(device), dtype
-        goal = tuple(float(v) for v in task.get("goal", layout.GOAL))
+        goal = tuple(float(v) for v in task.get("goal", geometry.GOAL))
         self.goal = torch.as_tensor(goal, device=self.device, dtype=dtype)
-        self.radius = float(task.get("goal_radius", layout.GOAL_RADIUS))
-        obstacles = layout.task_obstacles(task)
+        self.radius = float(task.get("goal_radius", geometry.GOAL_RADIUS))
+        obstacles = geometry.task_obstacles(task)
         self.field = rope_distance_field(obstacles=obstacles, goal=goal).torch(self.device, dtype)
-        self.lower, self.upper = box_bounds(obstacles, layout.ROPE_RADIUS, self.device, dtype)
-        self.floor = layout.TABLE_TOP + layout.ROPE_RADIUS  # the table is a half-space: one comparison
+        self.lower, self.upper = box_bounds(obstacles, geometry.ROPE_RADIUS, self.device, dtype)
+        self.floor = geometry.TABLE_TOP + geometry.ROPE_RADIUS  # the table is a half-space: one comparison
 
     def reached(self, z: torch.Tensor) -> torch.Tensor:
         centre = 0.5 * (z[..., 0:3] + z[..., 3:6])

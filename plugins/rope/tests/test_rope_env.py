@@ -12,7 +12,7 @@ import pybullet as pb
 import pytest
 import torch
 
-from lvspc_rope import layout
+from lvspc_rope import geometry
 from lvspc_rope.camera import Camera
 from lvspc_rope.cost import RopeRigidLinkCost
 from lvspc_rope.env import IIWA_TORQUE_LIMITS, RopeEnv, make_task
@@ -72,18 +72,18 @@ def test_ik_tracks_commanded_displacements(env: RopeEnv) -> None:
 
 
 def test_goal_reached_when_the_rope_hangs_in_the_gap(env: RopeEnv) -> None:
-    goal = np.asarray(layout.GOAL)
+    goal = np.asarray(geometry.GOAL)
     task = make_task(goal + [-0.245, 0.04, 0.0], goal + [0.245, 0.04, 0.0])
     obs, info = env.reset(options={"task": task})
     assert info["goal_reached"] and info["events"]["goal_reached"]
-    assert np.linalg.norm(info["rope_centre"] - goal) <= layout.GOAL_RADIUS
-    assert info["env_cost"] < layout.GOAL_RADIUS + 0.02
+    assert np.linalg.norm(info["rope_centre"] - goal) <= geometry.GOAL_RADIUS
+    assert info["env_cost"] < geometry.GOAL_RADIUS + 0.02
     _, reward, terminated, truncated, info = env.step(np.zeros(6))
     assert terminated and not truncated and reward == -info["env_cost"]
 
 
 def test_rope_over_a_protrusion_snags(env: RopeEnv) -> None:
-    protrusion = next(b for b in layout.OBSTACLES if b.name == "front_protrusion")
+    protrusion = next(b for b in geometry.OBSTACLES if b.name == "front_protrusion")
     z = protrusion.centre[2]
     _, info = env.reset(options={"task": make_task(np.array([-0.24, 0.25, z]), np.array([0.24, 0.25, z]))})
     assert info["events"]["snagged"] and info["events"]["obstacle_contact"] and info["contacts"] > 0
@@ -95,9 +95,9 @@ def test_rope_clear_of_everything_has_no_contact(env: RopeEnv) -> None:
     _, info = env.reset(options={"task": env.test_tasks()[0]})
     assert info["contacts"] == 0 and not info["events"]["snagged"] and not info["goal_reached"]
     nodes = info["true_state"][6:].reshape(-1, 3)
-    assert nodes.shape == (layout.ROPE_SEGMENTS + 1, 3)
+    assert nodes.shape == (geometry.ROPE_SEGMENTS + 1, 3)
     length = np.linalg.norm(np.diff(nodes, axis=0), axis=1).sum()
-    assert abs(length - layout.ROPE_LENGTH) < 0.03 * layout.ROPE_LENGTH  # the chain stretches by at most 3 %
+    assert abs(length - geometry.ROPE_LENGTH) < 0.03 * geometry.ROPE_LENGTH  # the chain stretches by at most 3 %
 
 
 def test_grippers_never_pull_the_rope_longer_than_itself(env: RopeEnv) -> None:
@@ -105,33 +105,33 @@ def test_grippers_never_pull_the_rope_longer_than_itself(env: RopeEnv) -> None:
     for _ in range(5):
         _, _, _, _, info = env.step(np.array([-0.03, 0, 0, 0.03, 0, 0]))
     g = info["gripper_positions"]
-    assert np.linalg.norm(g[3:] - g[:3]) <= layout.MAX_GRIPPER_DISTANCE + 5e-3
+    assert np.linalg.norm(g[3:] - g[:3]) <= geometry.MAX_GRIPPER_DISTANCE + 5e-3
 
 
 def test_test_starts_are_fixed_and_spread() -> None:
-    starts = layout.test_starts(10)
-    again = layout.test_starts(10)
+    starts = geometry.test_starts(10)
+    again = geometry.test_starts(10)
     assert all(np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]) for a, b in zip(starts, again))
     centres = np.array([0.5 * (left + right) for left, right in starts])
     assert np.ptp(centres, axis=0).min() > 0.02
-    ratio = np.array([np.linalg.norm(r - l) for l, r in starts]) / layout.ROPE_LENGTH
+    ratio = np.array([np.linalg.norm(r - l) for l, r in starts]) / geometry.ROPE_LENGTH
     assert np.all((ratio >= 0.93 - 1e-9) & (ratio <= 0.99 + 1e-9))
 
 
 def test_slack_starts_keep_the_default_centres_at_their_own_distance() -> None:
-    taut, slack = layout.test_starts(10), layout.test_starts(10, (0.6, 0.8))
+    taut, slack = geometry.test_starts(10), geometry.test_starts(10, (0.6, 0.8))
     for (left, right), (s_left, s_right) in zip(taut, slack):
         np.testing.assert_allclose(0.5 * (s_left + s_right), 0.5 * (left + right), atol=1e-12)
-    ratio = np.array([np.linalg.norm(r - l) for l, r in slack]) / layout.ROPE_LENGTH
+    ratio = np.array([np.linalg.norm(r - l) for l, r in slack]) / geometry.ROPE_LENGTH
     assert np.all((ratio >= 0.6 - 1e-9) & (ratio <= 0.8 + 1e-9)) and np.ptp(ratio) > 0.05
 
 
 def test_a_slack_start_sags_as_its_catenary_says(env: RopeEnv) -> None:
-    left, right = layout.test_starts(10, (0.8, 0.8))[0]
+    left, right = geometry.test_starts(10, (0.8, 0.8))[0]
     _, info = env.reset(options={"task": make_task(left, right)})
     chord = np.linalg.norm(right - left)
     # a shallow parabola of arc length L over chord c sags sqrt(3c(L − c)/8): 12.2 cm at c = 0.8 L
-    expected = np.sqrt(3.0 * chord * (layout.ROPE_LENGTH - chord) / 8.0)
+    expected = np.sqrt(3.0 * chord * (geometry.ROPE_LENGTH - chord) / 8.0)
     sag = 0.5 * (left + right)[1] - info["rope_centre"][1]
     assert abs(sag - expected) < 0.2 * expected
 
@@ -143,11 +143,11 @@ def test_a_taut_range_that_is_no_range_of_fractions_is_refused(taut: tuple[float
 
 
 def test_the_default_obstacles_are_the_task_layout() -> None:
-    assert layout.OBSTACLES == (
-        layout.Box("front_block", (0.0, 0.10, 0.10), (0.12, 0.10, 0.06)),
-        layout.Box("back_block", (0.0, 0.10, -0.10), (0.12, 0.10, 0.06)),
-        layout.Box("front_protrusion", (-0.06, 0.18, 0.03), (0.02, 0.02, 0.01), snag=True),
-        layout.Box("back_protrusion", (0.06, 0.18, -0.03), (0.02, 0.02, 0.01), snag=True),
+    assert geometry.OBSTACLES == (
+        geometry.Box("front_block", (0.0, 0.10, 0.10), (0.12, 0.10, 0.06)),
+        geometry.Box("back_block", (0.0, 0.10, -0.10), (0.12, 0.10, 0.06)),
+        geometry.Box("front_protrusion", (-0.06, 0.18, 0.03), (0.02, 0.02, 0.01), snag=True),
+        geometry.Box("back_protrusion", (0.06, 0.18, -0.03), (0.02, 0.02, 0.01), snag=True),
     )
     assert "obstacles" not in RopeEnv(64).test_tasks()[0]  # the registered env's tasks stay as they were
 
@@ -155,14 +155,14 @@ def test_the_default_obstacles_are_the_task_layout() -> None:
 def test_deeper_protrusions_catch_a_rope_the_task_layout_lets_pass(env: RopeEnv) -> None:
     # a rope along x at z = 8 mm spans z in [-2, 18] mm: clear of the 2 cm protrusions (from z = ±20 mm),
     # on the 3 cm ones (from ±10 mm)
-    deep = RopeEnv(64, obstacles=layout.obstacles(protrusion_depth=0.03))
+    deep = RopeEnv(64, obstacles=geometry.obstacles(protrusion_depth=0.03))
     try:
         left, right = np.array([-0.24, 0.25, 0.008]), np.array([0.24, 0.25, 0.008])
         _, info = env.reset(options={"task": make_task(left, right)})
         assert not info["events"]["snagged"]
         _, info = deep.reset(options={"task": make_task(left, right, obstacles=deep.obstacles)})
         assert info["events"]["snagged"] and {name for _, name in info["snag_contacts"]} == {"front_protrusion"}
-        assert layout.task_obstacles(info["task"]) == deep.obstacles  # the task names what the env built
+        assert geometry.task_obstacles(info["task"]) == deep.obstacles  # the task names what the env built
         with pytest.raises(ValueError, match="obstacles are not the ones this env built"):
             deep.reset(options={"task": make_task(left, right)})
     finally:
@@ -214,7 +214,7 @@ def test_the_real_iiwa_torque_limits_still_track_the_grippers() -> None:
 @pytest.mark.parametrize("kwargs", [{"protrusion_depth": 0.04}, {"protrusion_depth": 0.0}, {"protrusion_x": 0.11}, {"protrusion_length": 0.0}])
 def test_protrusions_off_their_faces_are_refused(kwargs: dict[str, float]) -> None:
     with pytest.raises(ValueError, match="protrusion"):
-        layout.obstacles(**kwargs)
+        geometry.obstacles(**kwargs)
 
 
 def test_a_deeper_goal_is_what_the_tasks_the_field_and_the_cost_aim_at() -> None:
@@ -223,14 +223,14 @@ def test_a_deeper_goal_is_what_the_tasks_the_field_and_the_cost_aim_at() -> None
     try:
         task = deep.test_tasks()[0]
         assert task["goal"] == list(goal) and task["goal_radius"] == radius
-        assert deep.field(np.asarray(goal)) == 0.0 and deep.field(np.asarray(layout.GOAL)) > 0.02
+        assert deep.field(np.asarray(goal)) == 0.0 and deep.field(np.asarray(geometry.GOAL)) > 0.02
         cost = RopeRigidLinkCost(task, torch.device("cpu"), torch.float64)
         np.testing.assert_allclose(cost.goal.numpy(), goal)
         centre = torch.tensor([0.0, 0.06, 0.0], dtype=torch.float64)
         np.testing.assert_allclose(float(cost.field(centre)), 0.0, atol=1e-12)
         # the registered task (goal 0.09 high) is not this env's
         with pytest.raises(ValueError, match="goal .* is not this env's"):
-            deep.reset(options={"task": task | {"goal": list(layout.GOAL)}})
+            deep.reset(options={"task": task | {"goal": list(geometry.GOAL)}})
     finally:
         deep.close()
     with pytest.raises(ValueError, match="inside the workspace"):

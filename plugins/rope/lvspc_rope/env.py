@@ -32,7 +32,8 @@ import pybullet as pb
 import pybullet_data
 
 from lvspc_core.specs import ImageSpec
-from lvspc_rope import layout
+from lvspc_rigid_link import geometry as scene
+from lvspc_rope import geometry
 from lvspc_rope.camera import Camera
 from lvspc_rope.distance_field import rope_distance_field
 
@@ -40,7 +41,7 @@ PHYSICS_HZ = 240
 CONTROL_DT = 0.1
 SUBSTEPS = round(PHYSICS_HZ * CONTROL_DT)
 SOLVER_ITERATIONS = 50
-MAX_STEPS = layout.MAX_STEPS
+MAX_STEPS = geometry.MAX_STEPS
 SETTLE_SUBSTEPS = 96  # 0.4 s for the rope to hang after it is built
 
 ARM_URDF = "kuka_iiwa/model.urdf"
@@ -62,9 +63,10 @@ EE_DOWN = (math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5))
 REST_POSE = (0.0, 0.6, 0.0, -1.5, 0.0, 1.0, 0.0)
 
 ROPE_MASS = 0.02  # kg per segment
-ROPE_COLOUR = (0.85, 0.15, 0.1, 1.0)
-OBSTACLE_COLOUR = (0.35, 0.45, 0.6, 1.0)
-TABLE_COLOUR = (0.75, 0.7, 0.6, 1.0)
+#: RGBA of the scene: the colours the rigid-link renderer draws near, opaque.
+ROPE_COLOUR = (*scene.ROPE_COLOUR, 1.0)
+OBSTACLE_COLOUR = (*scene.OBSTACLE_COLOUR, 1.0)
+TABLE_COLOUR = (*scene.TABLE_COLOUR, 1.0)
 
 
 @dataclass(frozen=True)
@@ -80,9 +82,9 @@ def make_task(
     start_left: np.ndarray,
     start_right: np.ndarray,
     index: int | None = None,
-    obstacles: tuple[layout.Box, ...] = layout.OBSTACLES,
-    goal: tuple[float, float, float] = layout.GOAL,
-    goal_radius: float = layout.GOAL_RADIUS,
+    obstacles: tuple[geometry.Box, ...] = geometry.OBSTACLES,
+    goal: tuple[float, float, float] = geometry.GOAL,
+    goal_radius: float = geometry.GOAL_RADIUS,
 ) -> dict[str, Any]:
     """A task as JSON-able values (``info["task"]``): the goal and one pair of gripper starts, and the
     obstacles where they are not the task's own (so the cost checks collisions against what the env built)."""
@@ -91,11 +93,11 @@ def make_task(
         "goal_radius": float(goal_radius),
         "start_left": [float(v) for v in start_left],
         "start_right": [float(v) for v in start_right],
-        "rope_length": layout.ROPE_LENGTH,
+        "rope_length": geometry.ROPE_LENGTH,
         "index": index,
     }
-    if obstacles != layout.OBSTACLES:
-        task["obstacles"] = layout.boxes_to_json(obstacles)
+    if obstacles != geometry.OBSTACLES:
+        task["obstacles"] = geometry.boxes_to_json(obstacles)
     return task
 
 
@@ -143,19 +145,19 @@ class RopeEnv:
         self,
         resolution: int = 64,
         max_steps: int = MAX_STEPS,
-        taut: tuple[float, float] = layout.TAUT_RANGE,
-        obstacles: tuple[layout.Box, ...] = layout.OBSTACLES,
+        taut: tuple[float, float] = geometry.TAUT_RANGE,
+        obstacles: tuple[geometry.Box, ...] = geometry.OBSTACLES,
         show_arms: bool = True,
         joint_forces: tuple[float, ...] = (JOINT_FORCE,) * ARM_JOINTS,
-        goal: tuple[float, float, float] = layout.GOAL,
-        goal_radius: float = layout.GOAL_RADIUS,
+        goal: tuple[float, float, float] = geometry.GOAL,
+        goal_radius: float = geometry.GOAL_RADIUS,
     ) -> None:
         """``taut``: the starts' gripper distance as a range of fractions of the rope's length (training
-        episodes and test tasks alike); ``obstacles``: the boxes to build (``layout.obstacles(...)`` varies the
+        episodes and test tasks alike); ``obstacles``: the boxes to build (``geometry.obstacles(...)`` varies the
         protrusions); ``show_arms``: False hides the arms from the camera (RGB and depth), so the grippers must be read
         from the rope; ``joint_forces``: the position controllers' force limit per joint (``IIWA_TORQUE_LIMITS`` for
         the real arm's); ``goal``, ``goal_radius``: where the rope's centre must come (the gap's centre by default;
-        ``layout.DEEP_GOAL`` lies below the protrusions). The registered envs set these in
+        ``geometry.DEEP_GOAL`` lies below the protrusions). The registered envs set these in
         :data:`lvspc_rope.plugin.ENVS`."""
         if not 0.0 < taut[0] <= taut[1] <= 1.0:
             raise ValueError(f"taut={taut}: it must be a range (low, high) with 0 < low <= high <= 1 (fractions of the rope's length)")
@@ -163,21 +165,21 @@ class RopeEnv:
         if len(joint_forces) != ARM_JOINTS or min(joint_forces) <= 0.0:
             raise ValueError(f"joint_forces={joint_forces}: give {ARM_JOINTS} positive force limits (N·m), one per joint")
         self.joint_forces = tuple(float(f) for f in joint_forces)
-        self.goal, self.goal_radius = layout.check_goal(goal, goal_radius)
+        self.goal, self.goal_radius = geometry.check_goal(goal, goal_radius)
         self.obstacles = tuple(obstacles)
         self.show_arms = show_arms
         self._snag_names = frozenset(b.name for b in self.obstacles if b.snag)
         self.camera = Camera(resolution, resolution)
         self.image_spec = ImageSpec(resolution, resolution, streams=(3, 1), stream_names=("rgb", "depth"))
-        self.action_low = np.full(6, -layout.MAX_STEP)
-        self.action_high = np.full(6, layout.MAX_STEP)
+        self.action_low = np.full(6, -geometry.MAX_STEP)
+        self.action_high = np.full(6, geometry.MAX_STEP)
         self.max_steps = max_steps
         self.field = rope_distance_field(obstacles=self.obstacles, goal=self.goal)
         self._client = pb.connect(pb.DIRECT)
         self._view = self.camera.view_matrix()
         self._proj = self.camera.projection_matrix()
-        self._ws_lo = np.asarray(layout.WORKSPACE_LOWER)
-        self._ws_hi = np.asarray(layout.WORKSPACE_UPPER)
+        self._ws_lo = np.asarray(geometry.WORKSPACE_LOWER)
+        self._ws_hi = np.asarray(geometry.WORKSPACE_UPPER)
         self._task: dict[str, Any] | None = None
         self._steps = 0
         self.timings = StepTimings(0.0, 0.0, 0.0)
@@ -186,7 +188,7 @@ class RopeEnv:
     def test_tasks(self) -> list[dict[str, Any]]:
         return [
             make_task(left, right, i, self.obstacles, self.goal, self.goal_radius)
-            for i, (left, right) in enumerate(layout.test_starts(10, self.taut))
+            for i, (left, right) in enumerate(geometry.test_starts(10, self.taut))
         ]
 
     def reset(
@@ -194,16 +196,16 @@ class RopeEnv:
     ) -> tuple[np.ndarray, dict[str, Any]]:
         task = (options or {}).get("task")
         if task is None:
-            left, right = layout.start_distribution(np.random.default_rng(seed), self.taut)
+            left, right = geometry.start_distribution(np.random.default_rng(seed), self.taut)
             task = make_task(left, right, obstacles=self.obstacles, goal=self.goal, goal_radius=self.goal_radius)
-        elif layout.task_obstacles(task) != self.obstacles:
+        elif geometry.task_obstacles(task) != self.obstacles:
             raise ValueError(
                 "the task's obstacles are not the ones this env built: make the task with make_task(..., "
                 "obstacles=env.obstacles), or build RopeEnv(obstacles=...) with the task's"
             )
         elif (
-            tuple(float(v) for v in task.get("goal", layout.GOAL)) != self.goal
-            or float(task.get("goal_radius", layout.GOAL_RADIUS)) != self.goal_radius
+            tuple(float(v) for v in task.get("goal", geometry.GOAL)) != self.goal
+            or float(task.get("goal_radius", geometry.GOAL_RADIUS)) != self.goal_radius
         ):
             raise ValueError(
                 f"the task's goal {task.get('goal')} (radius {task.get('goal_radius')}) is not this env's {self.goal} "
@@ -214,8 +216,8 @@ class RopeEnv:
             for k, v in task.items()
             if k != "obstacles"
         }
-        if self.obstacles != layout.OBSTACLES:
-            self._task["obstacles"] = layout.boxes_to_json(self.obstacles)
+        if self.obstacles != geometry.OBSTACLES:
+            self._task["obstacles"] = geometry.boxes_to_json(self.obstacles)
         self._build(np.asarray(task["start_left"], dtype=np.float64), np.asarray(task["start_right"], dtype=np.float64))
         self._steps = 0
         contacts = self._contacts()
@@ -290,9 +292,9 @@ class RopeEnv:
         right = np.clip(right, self._ws_lo, self._ws_hi)
         d = right - left
         dist = float(np.linalg.norm(d))
-        if dist > layout.MAX_GRIPPER_DISTANCE:
+        if dist > geometry.MAX_GRIPPER_DISTANCE:
             mid = 0.5 * (left + right)
-            d *= layout.MAX_GRIPPER_DISTANCE / dist
+            d *= geometry.MAX_GRIPPER_DISTANCE / dist
             left, right = mid - 0.5 * d, mid + 0.5 * d
         return left, right
 
@@ -328,7 +330,7 @@ class RopeEnv:
             physicsClientId=self._client,
         )
 
-    def _box(self, box: layout.Box, colour: tuple[float, float, float, float]) -> int:
+    def _box(self, box: geometry.Box, colour: tuple[float, float, float, float]) -> int:
         c = self._client
         col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=box.half_extents, physicsClientId=c)
         vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=box.half_extents, rgbaColor=colour, physicsClientId=c)
@@ -344,7 +346,7 @@ class RopeEnv:
             fixedTimeStep=1.0 / PHYSICS_HZ, numSolverIterations=SOLVER_ITERATIONS, physicsClientId=c
         )
         pb.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=c)
-        self._box(layout.TABLE, TABLE_COLOUR)
+        self._box(geometry.TABLE, TABLE_COLOUR)
         self._obstacles = {self._box(b, OBSTACLE_COLOUR): b for b in self.obstacles}
 
         self._arms = []
@@ -376,15 +378,15 @@ class RopeEnv:
 
     def _build_rope(self, p_left: np.ndarray, p_right: np.ndarray) -> None:
         c = self._client
-        n = layout.ROPE_SEGMENTS
-        nodes = sagging_rope(p_left, p_right, layout.ROPE_LENGTH, n)
-        self._segment_length = layout.ROPE_LENGTH / n
+        n = geometry.ROPE_SEGMENTS
+        nodes = sagging_rope(p_left, p_right, geometry.ROPE_LENGTH, n)
+        self._segment_length = geometry.ROPE_LENGTH / n
         half = 0.5 * self._segment_length
         col = pb.createCollisionShape(
-            pb.GEOM_CAPSULE, radius=layout.ROPE_RADIUS, height=self._segment_length, physicsClientId=c
+            pb.GEOM_CAPSULE, radius=geometry.ROPE_RADIUS, height=self._segment_length, physicsClientId=c
         )
         vis = pb.createVisualShape(
-            pb.GEOM_CAPSULE, radius=layout.ROPE_RADIUS, length=self._segment_length, rgbaColor=ROPE_COLOUR,
+            pb.GEOM_CAPSULE, radius=geometry.ROPE_RADIUS, length=self._segment_length, rgbaColor=ROPE_COLOUR,
             physicsClientId=c,
         )
         self._rope = []

@@ -12,7 +12,7 @@ import torch
 from lvspc_core.plugins import load_plugins
 from lvspc_core.testing import BoundCheck, Subject, parametrize_with_checks
 
-from lvspc_rope import layout, plugin
+from lvspc_rope import geometry, plugin
 
 ENV, ENV_128, ENV_ARMLESS, ENV_DEEP = plugin.lvspc_register_envs()
 COSTS = {cost.id: cost for cost in plugin.lvspc_register_costs()}
@@ -49,13 +49,13 @@ def test_the_deep_variant_moves_the_goal_and_nothing_else() -> None:
     """Its tasks are the armless view's with the goal below the protrusions, and its cost aims there."""
     armless, deep = ENV_ARMLESS.factory(), ENV_DEEP.factory()
     try:
-        assert (deep.goal, deep.goal_radius) == (layout.DEEP_GOAL, layout.DEEP_GOAL_RADIUS)
-        assert deep.goal[1] + deep.goal_radius < min(b.centre[1] - b.half_extents[1] for b in layout.OBSTACLES if b.snag)
+        assert (deep.goal, deep.goal_radius) == (geometry.DEEP_GOAL, geometry.DEEP_GOAL_RADIUS)
+        assert deep.goal[1] + deep.goal_radius < min(b.centre[1] - b.half_extents[1] for b in geometry.OBSTACLES if b.snag)
         for a, d in zip(armless.test_tasks(), deep.test_tasks(), strict=True):
             assert {**a, "goal": d["goal"], "goal_radius": d["goal_radius"]} == d
-            assert d["goal"] == list(layout.DEEP_GOAL)
+            assert d["goal"] == list(geometry.DEEP_GOAL)
         cost = COST_DEEP.factory(deep.test_tasks()[0], torch.device("cpu"), torch.float32)
-        assert cost.goal.tolist() == pytest.approx(list(layout.DEEP_GOAL)) and cost.radius == layout.DEEP_GOAL_RADIUS
+        assert cost.goal.tolist() == pytest.approx(list(geometry.DEEP_GOAL)) and cost.radius == geometry.DEEP_GOAL_RADIUS
     finally:
         armless.close()
         deep.close()

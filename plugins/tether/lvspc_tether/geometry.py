@@ -1,9 +1,9 @@
 """The tethered-mass task's fixed numbers: physics, camera, appearance, task region, time limit.
 
-These numbers are shared *by value* with the cart-pole plugin (plugins never import each other): its
-renderer draws a cart-pole where this env's camera would see the tethered mass in the same state, and its
-nominal parameters describe this rig. Change one here and the pairing breaks silently, so they live in one
-place and ``docs/tether.md`` lists them.
+The camera is the cart-pole plugin's (:data:`lvspc_cartpole.FRONT_VIEW`, named :data:`lvspc_cartpole.FRONT_CAMERA`):
+its renderer draws a cart-pole where this env's camera sees the tethered mass in the same state, so both take
+the view from that one definition. The cart-pole's nominal parameters describe this rig; ``docs/tether.md``
+lists the numbers.
 
 Frames: our world frame is x right, y up; MuJoCo's motion plane is its x–z plane (gravity −z), so world
 (x, y) = MuJoCo (x, z). MuJoCo's y axis points away from the camera (depth only).
@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
-from lvspc_core.specs import ImageSpec
+from lvspc_cartpole import FRONT_CAMERA, FRONT_VIEW
 
 # ----------------------------------------------------------------------------------------- physics
 #: Control period (one env step) and the MuJoCo timestep inside it. FIELD-NOTES found 5 ms stable for a gently
@@ -57,15 +55,15 @@ GRAVITY = 9.81
 TAUT_FRACTION = 0.97
 
 # ----------------------------------------------------------------------------------------- camera
-CAMERA = "tether/front"
+CAMERA = FRONT_CAMERA
 #: Orthographic view: world x ∈ VIEW_X → columns 0..64 left→right, world y ∈ VIEW_Y → rows 64..0.
-VIEW_X = (-1.6, 1.6)
-VIEW_Y = (-1.4, 1.8)
-IMAGE_SIZE = 64
-PIXEL_SIZE = (VIEW_X[1] - VIEW_X[0]) / IMAGE_SIZE  # 0.05 m
+VIEW_X = (FRONT_VIEW.x_min, FRONT_VIEW.x_max)
+VIEW_Y = (FRONT_VIEW.y_min, FRONT_VIEW.y_max)
+IMAGE_SIZE = FRONT_VIEW.width
+PIXEL_SIZE = FRONT_VIEW.pixel_size  # 0.05 m
 #: MuJoCo's orthographic ``fovy`` is the vertical extent of the view in metres.
 CAMERA_FOVY = VIEW_Y[1] - VIEW_Y[0]
-IMAGE_SPEC = ImageSpec(IMAGE_SIZE, IMAGE_SIZE, streams=(1,), stream_names=("gray",))
+IMAGE_SPEC = FRONT_VIEW.image_spec
 #: Grayscale = ITU-R 601 luma of the rendered RGB (what PIL's ``convert("L")`` uses).
 LUMA_WEIGHTS = (0.299, 0.587, 0.114)
 
@@ -145,10 +143,3 @@ MPPI_TEMPERATURE = 1.0
 def pendulum_period(length: float = TETHER_LENGTH, gravity: float = GRAVITY) -> float:
     """Small-oscillation period 2π√(L/g) of a point pendulum (the taut-tether reference)."""
     return 2.0 * math.pi * math.sqrt(length / gravity)
-
-
-def world_to_pixel(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Continuous (row, col) of world points in the 64×64 image; integer values are pixel centres."""
-    col = (np.asarray(x) - VIEW_X[0]) / PIXEL_SIZE - 0.5
-    row = (VIEW_Y[1] - np.asarray(y)) / PIXEL_SIZE - 0.5
-    return row, col

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from lvspc_rope import layout
+from lvspc_rope import geometry
 from lvspc_rope.distance_field import compute_distance_field, rope_distance_field
 
 FIELD = rope_distance_field()
@@ -31,7 +31,7 @@ def test_empty_grid_matches_the_closed_form() -> None:
 
 
 def test_zero_at_the_goal_and_detours_behind_obstacles() -> None:
-    goal = np.asarray(layout.GOAL)
+    goal = np.asarray(geometry.GOAL)
     assert FIELD(goal) == 0.0
     # in front of the front block, at half its height: the way goes over or around the block
     behind = np.array([0.0, 0.10, 0.24])
@@ -41,16 +41,16 @@ def test_zero_at_the_goal_and_detours_behind_obstacles() -> None:
     above = np.array([0.0, 0.35, 0.0])
     np.testing.assert_allclose(FIELD(above), 0.35 - goal[1], atol=1e-9)
     # never shorter than the straight line (the field is a path length)
-    pts = np.random.default_rng(1).uniform(layout.FIELD_LOWER, layout.FIELD_UPPER, size=(2000, 3))
-    free = ~np.any([np.all((pts > b.lower - 0.03) & (pts < b.upper + 0.03), axis=1) for b in layout.OBSTACLES], axis=0)
+    pts = np.random.default_rng(1).uniform(geometry.FIELD_LOWER, geometry.FIELD_UPPER, size=(2000, 3))
+    free = ~np.any([np.all((pts > b.lower - 0.03) & (pts < b.upper + 0.03), axis=1) for b in geometry.OBSTACLES], axis=0)
     assert np.all(FIELD(pts[free]) >= np.linalg.norm(pts[free] - goal, axis=1) - FIELD.resolution)
 
 
 def test_inside_obstacles_values_rise_from_the_nearest_free_side() -> None:
     """From the gap into the front block the value grows with the depth of the way in, without a jump at the
     wall; past the block's middle the nearest free side is the block's far face, whose path is longer."""
-    block = layout.OBSTACLES[0]
-    wall = block.lower[2] - layout.ROPE_RADIUS
+    block = geometry.OBSTACLES[0]
+    wall = block.lower[2] - geometry.ROPE_RADIUS
     middle = block.centre[2]
     line = np.stack([np.zeros(100), np.full(100, 0.10), np.linspace(0.0, middle - 0.01, 100)], axis=1)
     values = FIELD(line)
@@ -61,7 +61,7 @@ def test_inside_obstacles_values_rise_from_the_nearest_free_side() -> None:
 
 
 def test_outside_the_grid_pays_the_distance_to_it() -> None:
-    edge = np.array([0.0, layout.FIELD_UPPER[1], 0.0])
+    edge = np.array([0.0, geometry.FIELD_UPPER[1], 0.0])
     np.testing.assert_allclose(FIELD(edge + [0.0, 0.3, 0.0]), FIELD(edge) + 0.3, atol=1e-12)
 
 

@@ -18,7 +18,7 @@ limit: a touch is no failure there, only a cost (10 for every step in which the 
 * ``mass_position``, ``mass_velocity``, ``cart_position`` (world [x, y]), ``cart_velocity`` (m/s),
   ``tether_points`` ``[N_LINKS + 1, 2]`` (pivot, joints, end of the chain on the mass surface),
   ``tether_extension`` (pivot–mass-centre distance / TETHER_LENGTH; taut ≈ ≥ TAUT_FRACTION);
-* ``env_cost`` (c_env, see :mod:`lvspc_tether.costs`), ``task`` ({"goal": [x, y], "radius": r}), ``step``.
+* ``env_cost`` (c_env, see :mod:`lvspc_tether.cost`), ``task`` ({"goal": [x, y], "radius": r}), ``step``.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from lvspc_tether import costs, mjcf, shapes, tasks
+from lvspc_tether import cost, mjcf, shapes, tasks
 from lvspc_tether import geometry as g
 
 #: (name, length) of each block of ``info["true_state"]``, in order.
@@ -214,7 +214,7 @@ class TetherEnv:
         points = self._tether_points().copy()
         true_state = np.concatenate([d.qpos, d.qvel, mass, mass_vel, cart]).astype(np.float64)
         touched = events[COLLISION] or events[CART_COLLISION]
-        cost = costs.env_cost(mass, cart, points, self._task, reached_before=False, touched=touched)
+        c_env = cost.env_cost(mass, cart, points, self._task, reached_before=False, touched=touched)
         failure = next((e for e in (COLLISION, CART_COLLISION) if events[e]), None) if self.ends_at_touch else None
         return {
             "goal_reached": events["goal_reached"],
@@ -222,7 +222,7 @@ class TetherEnv:
             "failure_reason": failure,
             "events": dict(events),
             "true_state": true_state,
-            "env_cost": float(cost),
+            "env_cost": float(c_env),
             "task": self._task.to_dict(),
             "mass_position": mass,
             "mass_velocity": mass_vel,

@@ -26,8 +26,8 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from lvspc_rope import layout
-from lvspc_rope.layout import Box
+from lvspc_rope import geometry
+from lvspc_rope.geometry import Box
 
 
 @dataclass(frozen=True)
@@ -155,16 +155,16 @@ def compute_distance_field(
 
 @functools.lru_cache(maxsize=4)
 def rope_distance_field(
-    resolution: float = layout.FIELD_RESOLUTION,
-    obstacles: tuple[layout.Box, ...] = layout.OBSTACLES,
-    goal: tuple[float, float, float] = layout.GOAL,
+    resolution: float = geometry.FIELD_RESOLUTION,
+    obstacles: tuple[geometry.Box, ...] = geometry.OBSTACLES,
+    goal: tuple[float, float, float] = geometry.GOAL,
 ) -> DistanceField:
     """The rope task's field (the task's obstacles and goal unless told otherwise), computed once per process."""
     return compute_distance_field(
-        obstacles + (layout.TABLE,),
+        obstacles + (geometry.TABLE,),
         goal,
-        layout.FIELD_LOWER,
-        layout.FIELD_UPPER,
+        geometry.FIELD_LOWER,
+        geometry.FIELD_UPPER,
         resolution,
-        inflation=layout.ROPE_RADIUS,
+        inflation=geometry.ROPE_RADIUS,
     )

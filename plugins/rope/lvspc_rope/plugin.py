@@ -1,5 +1,5 @@
 """The lvspc hooks of lvspc-rope: the rope env in its registered settings (:data:`ENVS`) and their task cost
-for the ``rigid_link`` model (which lives in the lvspc-rigid-link plugin; nothing here imports it).
+for the ``rigid_link`` model (plugin lvspc-rigid-link, whose camera names the env's views).
 
 The env is named as ``"lvspc_rope.env:RopeEnv"`` with each setting's arguments, so registering it imports no
 PyBullet: the env module is imported when an env is first built.
@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 from lvspc_core import hookimpl
 from lvspc_core.specs import EnvSpec, ImageSpec, LazyFactory, TaskCostSpec
-from lvspc_rope import layout
-from lvspc_rope.camera import Camera
+from lvspc_rigid_link.camera import camera_name
+from lvspc_rope import geometry
 from lvspc_rope.cost import BETA_MAX, MPPI_TEMPERATURE, PAPER_BETA_MAX, PaperRopeCost, RopeRigidLinkCost
 
 
@@ -23,14 +23,14 @@ class RopeSetting:
 
     resolution: int = 64
     arms: bool = True
-    goal: tuple[float, float, float] = layout.GOAL
-    goal_radius: float = layout.GOAL_RADIUS
+    goal: tuple[float, float, float] = geometry.GOAL
+    goal_radius: float = geometry.GOAL_RADIUS
 
     def describe(self) -> str:
         text = f"two KUKA iiwa arms moving a rope into a narrow gap (PyBullet), RGBD {self.resolution}x{self.resolution}"
         if not self.arms:
             text += ", the arms hidden from the camera"
-        if (self.goal, self.goal_radius) != (layout.GOAL, layout.GOAL_RADIUS):
+        if (self.goal, self.goal_radius) != (geometry.GOAL, geometry.GOAL_RADIUS):
             goal = ", ".join(f"{v:g}" for v in self.goal)
             text += f", the goal at ({goal}) m, radius {self.goal_radius:g} m"
         return text
@@ -43,9 +43,8 @@ ENVS: dict[str, RopeSetting] = {
     "rope": RopeSetting(),
     "rope128": RopeSetting(resolution=128),
     "rope_armless": RopeSetting(arms=False),
-    "rope_armless_deep": RopeSetting(arms=False, goal=layout.DEEP_GOAL, goal_radius=layout.DEEP_GOAL_RADIUS),
+    "rope_armless_deep": RopeSetting(arms=False, goal=geometry.DEEP_GOAL, goal_radius=geometry.DEEP_GOAL_RADIUS),
 }
-ARMLESS = "-armless"  # camera-name suffix of the views without the arms (lvspc_rigid_link.camera.ARMLESS)
 MODEL = "rigid_link"
 PAPER_COST = "rigid_link_paper"
 
@@ -53,10 +52,10 @@ PAPER_COST = "rigid_link_paper"
 def _env_spec(name: str, setting: RopeSetting) -> EnvSpec:
     return EnvSpec(
         name=name,
-        camera=Camera(setting.resolution, setting.resolution).name + ("" if setting.arms else ARMLESS),
+        camera=camera_name(setting.resolution, setting.arms),
         image_spec=ImageSpec(setting.resolution, setting.resolution, streams=(3, 1), stream_names=("rgb", "depth")),
         control_dim=6,
-        max_steps=layout.MAX_STEPS,
+        max_steps=geometry.MAX_STEPS,
         factory=LazyFactory(
             "lvspc_rope.env:RopeEnv",
             {"resolution": setting.resolution, "show_arms": setting.arms, "goal": setting.goal, "goal_radius": setting.goal_radius},

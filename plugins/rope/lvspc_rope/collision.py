@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 import torch
 
-from lvspc_rope.layout import Box
+from lvspc_rope.geometry import Box
 
 _TINY = 1e-12
 

@@ -1,9 +1,10 @@
-"""The overhead RGBD camera: one definition for PyBullet's matrices and for projecting world points.
+"""The overhead RGBD camera as PyBullet needs it: view and projection matrices, projecting world points.
 
-The rigid-link renderer (plugin lvspc-rigid-link) writes the same numbers in its own camera module; the
-rope tests check that a known point projects where PyBullet's TinyRenderer draws it, so the two stay equal.
-Depth is returned as normalised metric depth along the optical axis: ``(d - near) / (far - near)`` in
-[0, 1], after linearising PyBullet's depth buffer with ``far·near / (far - (far - near)·b)``.
+The camera's pose is :mod:`lvspc_rigid_link.camera`'s (the renderer the rope env pairs with), so the env's
+images and the renders the ensemble learns from are taken from one definition; the rope tests check that a
+known point projects where PyBullet's TinyRenderer draws it. Depth is returned as normalised metric depth
+along the optical axis: ``(d - near) / (far - near)`` in [0, 1], after linearising PyBullet's depth buffer
+with ``far·near / (far - (far - near)·b)``.
 """
 
 from __future__ import annotations
@@ -12,13 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: The camera's numbers (world frame: x right, y up). Copied verbatim in lvspc_rigid_link/camera.py.
-EYE: tuple[float, float, float] = (0.0, 1.25, 0.05)
-TARGET: tuple[float, float, float] = (0.0, 0.0, 0.05)
-UP: tuple[float, float, float] = (0.0, 0.0, -1.0)  # image "up" is the far side (−z)
-FOV_DEG = 40.0  # vertical field of view; the image is square
-NEAR = 0.5
-FAR = 1.5
+from lvspc_rigid_link.camera import EYE, FAR, FOV_DEG, NEAR, TARGET, UP
 
 
 @dataclass(frozen=True)
@@ -33,10 +28,6 @@ class Camera:
     fov_deg: float = FOV_DEG
     near: float = NEAR
     far: float = FAR
-
-    @property
-    def name(self) -> str:
-        return f"rope/overhead{self.width}" if self.width == self.height else f"rope/overhead{self.width}x{self.height}"
 
     def rotation(self) -> np.ndarray:
         """Rows: camera right, up and backward axes in world coordinates (camera looks along −backward)."""

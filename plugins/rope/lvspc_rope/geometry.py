@@ -3,8 +3,8 @@
 Everything is in the lvspc world frame shared with the rigid-link model: x right, y up, z horizontal (toward
 the robots' near side, the bottom of the overhead image). Units are metres. The layout is fixed across
 trials (paper: "the goal and obstacle configuration for the task remain fixed"); only the grippers' start
-positions vary. The rigid-link renderer randomizes obstacles around these same numbers, copied rather than
-imported so that the two plugins stay independent.
+positions vary. The blocks, the gap and the step bound are the rigid-link plugin's (:mod:`lvspc_rigid_link.geometry`,
+whose renderer randomizes obstacles around them), so the two cannot drift apart.
 
 Layout (top view, camera looking down −y)::
 
@@ -23,6 +23,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from lvspc_rigid_link import MAX_STEP
+from lvspc_rigid_link.geometry import BACK_BLOCK, FRONT_BLOCK, GAP_HALF_WIDTH
 
 
 @dataclass(frozen=True)
@@ -45,8 +48,6 @@ class Box:
 
 TABLE_TOP = 0.0
 
-GAP_HALF_WIDTH = 0.04  # the slot between the blocks: z ∈ [-0.04, 0.04]
-
 
 def obstacles(protrusion_x: float = 0.06, protrusion_length: float = 0.04, protrusion_depth: float = 0.02) -> tuple[Box, ...]:
     """The two blocks forming the slot, and one protrusion on each inner face at the top of the slot.
@@ -65,8 +66,8 @@ def obstacles(protrusion_x: float = 0.06, protrusion_length: float = 0.04, protr
     half = (0.5 * protrusion_length, 0.02, 0.5 * protrusion_depth)
     inner = GAP_HALF_WIDTH - 0.5 * protrusion_depth
     return (
-        Box("front_block", (0.0, 0.10, 0.10), (0.12, 0.10, 0.06)),
-        Box("back_block", (0.0, 0.10, -0.10), (0.12, 0.10, 0.06)),
+        Box("front_block", *FRONT_BLOCK),
+        Box("back_block", *BACK_BLOCK),
         Box("front_protrusion", (-protrusion_x, 0.18, inner), half, snag=True),
         Box("back_protrusion", (protrusion_x, 0.18, -inner), half, snag=True),
     )
@@ -115,8 +116,8 @@ WORKSPACE_UPPER: tuple[float, float, float] = (0.45, 0.50, 0.40)
 #: The grippers cannot pull the rope longer than itself: targets are pulled in symmetrically past this.
 MAX_GRIPPER_DISTANCE = ROPE_LENGTH
 
-#: Largest gripper displacement per 0.1 s control step (m): 0.3 m/s keeps the rope's swing small.
-MAX_STEP = 0.03
+# MAX_STEP (imported above, the rigid-link model's bound) is the largest gripper displacement per 0.1 s control
+# step (m): 0.3 m/s keeps the rope's swing small.
 
 def check_goal(goal: tuple[float, float, float], radius: float) -> tuple[tuple[float, float, float], float]:
     """``(goal, radius)`` as floats, or ValueError unless the goal is a point inside the workspace and the

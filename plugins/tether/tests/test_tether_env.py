@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from lvspc_cartpole import FRONT_VIEW
 from lvspc_tether import geometry as g
 from lvspc_tether import tasks
 from lvspc_tether.env import TRUE_STATE_DIM, TetherEnv, unpack_true_state
@@ -169,14 +170,15 @@ def test_true_state_layout(env: TetherEnv) -> None:
 
 
 def test_camera_draws_the_mass_where_the_geometry_says(env: TetherEnv) -> None:
-    """The brightest blob's centroid is at world_to_pixel(mass); gray levels are the documented ones."""
+    """The brightest blob's centroid is where the shared front view (the cart-pole renderer's) puts the mass;
+    gray levels are the documented ones."""
     for seed in range(3):
         obs, info = env.reset(seed=seed, options={"task": FAR})
         for _ in range(10):
             obs, *_, info = env.step([0.8])
         img = obs[0]
         rows, cols = np.nonzero(img > 0.99)
-        r, c = g.world_to_pixel(*info["mass_position"])
+        r, c = FRONT_VIEW.world_to_pixel(*info["mass_position"])
         assert abs(rows.mean() - r) < 0.6 and abs(cols.mean() - c) < 0.6
         levels = {round(float(v), 2) for v in np.unique(img)}
         assert levels <= {round(v, 2) for v in (g.BACKGROUND_GRAY, g.RAIL_GRAY, g.CART_GRAY, g.TETHER_GRAY, g.MASS_GRAY, g.TARGET_GRAY)}
@@ -221,7 +223,7 @@ def _slam(env: TetherEnv, seed: int) -> float:
 
 
 #: Bang-bang episodes whose chain whip made MuJoCo diverge at the previous version's 2.5 ms timestep
-#: (2 of 400 such episodes did; at 1.25 ms none of 10,000 in benchmarks.tether_stability did, hinges below 460 rad/s).
+#: (2 of 400 such episodes did; at 1.25 ms none of 10,000 did (docs/tether.md, *Timestep and stability*), hinges below 460 rad/s).
 WHIPPING_SEEDS = (49, 151)
 
 
