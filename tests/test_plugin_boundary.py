@@ -166,6 +166,28 @@ def test_a_plugins_own_modules_import_each_other_without_a_loop(plugin: Plugin) 
         pytest.fail(f"{plugin.distribution}: import loop {' -> '.join(exc.args[1])}")
 
 
+def test_every_camera_name_is_written_in_one_place_at_most() -> None:
+    """An env and a renderer pair on their camera name: spelt out in two plugins, the pair can drift apart.
+
+    Every camera the installed envs and renderers register is looked for as a string literal in the plugins'
+    package sources; a name built at run time (``f"rope/overhead{resolution}"``) appears in none, which is
+    fine: what counts is that no second plugin writes it again.
+    """
+    from lvspc_core.plugins import load_plugins
+
+    registry = load_plugins(strict=False)
+    cameras = {c.spec.camera for kind in ("env", "renderer") for c in registry.components[kind].values()}
+    assert "tether/front" in cameras  # the scan below sees the registered plugins
+    sources = {
+        path: {n.value for n in ast.walk(ast.parse(path.read_text())) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
+        for plugin in PLUGIN_LIST
+        for path in plugin_files(plugin)
+        if "tests" not in path.relative_to(plugin.folder).parts
+    }
+    written = {camera: sorted(str(p.relative_to(PLUGINS)) for p, strings in sources.items() if camera in strings) for camera in cameras}
+    assert not {c: files for c, files in written.items() if len(files) > 1}, written
+
+
 @pytest.mark.parametrize("plugin", PLUGIN_LIST, ids=lambda p: p.folder.name)
 def test_every_published_name_exists(plugin: Plugin) -> None:
     module = __import__(plugin.package)
