@@ -14,7 +14,7 @@ from pathlib import Path
 
 import torch
 
-from lvspc_core.safe_io import atomic_write_bytes
+from lvspc_core.contracts.safe_io import atomic_write_bytes
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 

@@ -3,7 +3,7 @@
     ./dev python -m benchmarks.bench_baselines [--env tether] [--algos curl planet] [--presets quick] \
         [--episodes 2] [--threads 2] [--device cpu] [--write]
 
-Per (baseline, preset) the agent trains through :func:`lvspc_core.baseline.play_episode` exactly as
+Per (baseline, preset) the agent trains through :func:`lvspc_core.harness.baseline.play_episode` exactly as
 ``lvspc baseline`` does. Warm-up episodes (random actions until the agent's first gradient update: CURL's
 ``init_steps``, PlaNet's ``seed_episodes``) are not timed; then ``--episodes`` training episodes are, with the
 agent's ``act`` and its learning (``observe`` + ``end_episode``) timed apart from the env's steps.
@@ -31,12 +31,12 @@ import numpy as np
 import torch
 
 from benchmarks._report import parse_args, publish
-from lvspc_core.protocol import episode_seed
-from lvspc_core.baseline import HARNESS_PRESETS, build_agent, play_episode, resolve_baseline_config
+from lvspc_core.bridges.gym_export import LvspcEnv
+from lvspc_core.contracts.protocol import episode_seed
+from lvspc_core.contracts.registry import load_plugins
+from lvspc_core.contracts.specs import BaselineAgent, BaselineContext
 from lvspc_core.devices import resolve_device
-from lvspc_core.gym import LvspcEnv
-from lvspc_core.plugins import load_plugins
-from lvspc_core.specs import BaselineAgent, BaselineContext
+from lvspc_core.harness.baseline import HARNESS_PRESETS, build_agent, play_episode, resolve_baseline_config
 
 #: Warm-up episodes before giving up on seeing a gradient update.
 MAX_WARMUP_EPISODES = 400

@@ -31,14 +31,14 @@ import torch
 
 from benchmarks._report import publish
 from lvspc_core.config import PRESETS, FilterConfig, GPConfig, MPPIConfig, PerceptionConfig, resolve_config
+from lvspc_core.contracts.registry import load_plugins
+from lvspc_core.contracts.specs import sigma_entries_of
 from lvspc_core.control.cost import build_cost
 from lvspc_core.control.mppi import MPPI, variance_knots
 from lvspc_core.diagnostics._load import load_run
 from lvspc_core.filtering.gpukf import GPUKF
 from lvspc_core.learning.gp import TransitionGP
 from lvspc_core.perception.ensemble import Architecture, Ensemble, Normaliser, make_members
-from lvspc_core.plugins import load_plugins
-from lvspc_core.specs import sigma_entries_of
 from lvspc_core.symbolic import SymbolicDynamics
 from lvspc_core.trajectory import Trajectory
 

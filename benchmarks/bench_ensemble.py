@@ -26,6 +26,7 @@ from torch.func import functional_call, stack_module_state, vmap
 
 from benchmarks._report import publish
 from lvspc_core.config import resolve_config
+from lvspc_core.contracts.specs import ImageSpec
 from lvspc_core.perception.ensemble import (
     Architecture,
     Member,
@@ -34,7 +35,6 @@ from lvspc_core.perception.ensemble import (
     split_output,
     stack_members,
 )
-from lvspc_core.specs import ImageSpec
 
 SECTION = "CNN ensemble"
 

@@ -1,4 +1,4 @@
-"""Frames to images: the cost of ``lvspc_core.envs.frames_to_images`` on a Gymnasium env's large frames.
+"""Frames to images: the cost of ``lvspc_core.bridges.gym_import.frames_to_images`` on a Gymnasium env's large frames.
 
     ./dev python -m benchmarks.bench_frames [--repeats 200] [--write]
 
@@ -23,8 +23,8 @@ import torch
 import torch.nn.functional as F
 
 from benchmarks._report import parse_args, publish
-from lvspc_core.envs import LUMA, frames_to_images
-from lvspc_core.specs import ImageSpec
+from lvspc_core.bridges.gym_import import LUMA, frames_to_images
+from lvspc_core.contracts.specs import ImageSpec
 
 SPECS = {"gray 64×64": ImageSpec(64, 64), "RGB 64×64": ImageSpec(64, 64, streams=(3,), stream_names=("rgb",))}
 SOURCES = {"Pendulum-v1, 500×500": (500, 500), "MuJoCo default, 480×480": (480, 480), "at the spec, 64×64": (64, 64)}

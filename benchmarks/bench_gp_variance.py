@@ -25,8 +25,8 @@ import torch
 
 from benchmarks._report import publish
 from lvspc_core.config import FilterConfig, GPConfig
+from lvspc_core.contracts.registry import load_plugins
 from lvspc_core.learning.gp import TransitionGP
-from lvspc_core.plugins import load_plugins
 from lvspc_core.symbolic import SymbolicDynamics
 from lvspc_core.trajectory import Trajectory
 

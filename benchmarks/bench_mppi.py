@@ -32,9 +32,9 @@ import torch
 
 from benchmarks._report import parse_args, publish
 from lvspc_core.config import MPPIConfig
+from lvspc_core.contracts.registry import load_plugins
 from lvspc_core.control.cost import build_cost
 from lvspc_core.control.mppi import MPPI
-from lvspc_core.plugins import load_plugins
 from lvspc_core.symbolic import SymbolicDynamics
 
 DTYPE = torch.float32

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from benchmarks._report import DOCS, publish
-from lvspc_core.plugins import load_plugins
+from lvspc_core.contracts.registry import load_plugins
 
 BUDGET_S = 60.0
 BUDGET_FRAMES = 100_000

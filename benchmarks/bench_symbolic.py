@@ -18,7 +18,7 @@ import time
 import torch
 
 from benchmarks._report import publish
-from lvspc_core.plugins import load_plugins
+from lvspc_core.contracts.registry import load_plugins
 from lvspc_core.symbolic import SymbolicDynamics
 
 FORCE_SCALE, GRAVITY, MIN_LENGTH, SMOOTH, EPS, SUBSTEPS, DT = 20.0, 9.81, 0.05, 1e-3, 1e-6, 4, 0.05

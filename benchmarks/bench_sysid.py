@@ -22,8 +22,8 @@ import torch
 
 from benchmarks._report import publish
 from lvspc_core.config import SysIdConfig
+from lvspc_core.contracts.registry import load_plugins
 from lvspc_core.learning.sysid import identify, select_windows, split_windows
-from lvspc_core.plugins import load_plugins
 from lvspc_core.symbolic import SymbolicDynamics
 from lvspc_core.trajectory import Trajectory
 

@@ -11,9 +11,9 @@ episode as a failure naming the stage and step (one guard, :func:`_stage`); one 
 GP fit skips that learning step (``sysid_failure`` / ``gp_failure``) and keeps the previous ρ or GP.
 
 Algorithm 1's outer loop, :func:`train`, runs K training episodes of any :class:`Learner` — LVSPC's
-(:class:`LvspcLearner`: the controller and D) or an RL baseline's (lvspc_core/baseline.py) — under the one
-protocol (lvspc_core/protocol.py), and hands what happened to the recorder (lvspc_core/recorder.py) as values.
-Building a run (perception, plugins, resume checks) is lvspc_core/runner.py's.
+(:class:`LvspcLearner`: the controller and D) or an RL baseline's (lvspc_core/harness/baseline.py) — under the one
+protocol (lvspc_core/contracts/protocol.py), and hands what happened to the recorder (lvspc_core/harness/recorder.py) as values.
+Building a run (perception, plugins, resume checks) is lvspc_core/harness/runner.py's.
 """
 
 from __future__ import annotations
@@ -24,25 +24,23 @@ import math
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any, Protocol, TypeVar
+from typing import Any
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
-from lvspc_core.config import FilterConfig, GPConfig, MPPIConfig, RunConfig, SysIdConfig
+from lvspc_core.config import FilterConfig, GPConfig, MPPIConfig, SysIdConfig
+from lvspc_core.contracts.protocol import EpisodeRecord, beta_for_episode, episode_seed, evaluation_seed, outcome
+from lvspc_core.contracts.specs import ComplexEnv, Pairing
 from lvspc_core.control.cost import PlanningCost, build_cost
 from lvspc_core.control.mppi import MPPI
 from lvspc_core.filtering.gpukf import GPUKF, Belief
 from lvspc_core.learning.gp import TransitionGP
 from lvspc_core.learning.sysid import identify
 from lvspc_core.perception.ensemble import Ensemble
-from lvspc_core.protocol import beta_for_episode, episode_seed, evaluates_after, evaluation_seed, outcome
-from lvspc_core.recorder import EpisodeRecord, RunRecorder
-from lvspc_core.specs import ComplexEnv, Pairing
 from lvspc_core.symbolic import SymbolicDynamics
 from lvspc_core.trajectory import Trajectory
-from lvspc_core.variants import VARIANTS, Variant
+from lvspc_core.variants import Variant
 
 
 def _numerical_errors() -> tuple[type[BaseException], ...]:
@@ -101,7 +99,8 @@ def _require_finite(what: str, step: int, *values: Any) -> None:
 @dataclass(frozen=True)
 class Settings:
     """The sections of the run configuration the online loop and the learning read, with the task cost's
-    β_max and MPPI temperature filled in where the configuration leaves them unset."""
+    β_max and MPPI temperature filled in where the configuration leaves them unset
+    (:func:`lvspc_core.harness.runner.controller_settings` makes them from a run's configuration)."""
 
     variant: Variant
     filter: FilterConfig
@@ -111,21 +110,6 @@ class Settings:
     beta_max: float
     seed: int
     compile_dynamics: bool
-
-    @classmethod
-    def of(cls, config: RunConfig, pairing: Pairing) -> Settings:
-        beta_max = config.beta_max if config.beta_max is not None else pairing.cost.beta_max
-        temperature = config.mppi.temperature if config.mppi.temperature is not None else pairing.cost.temperature
-        return cls(
-            VARIANTS[config.variant],
-            config.filter,
-            config.mppi.model_copy(update={"temperature": float(temperature)}),
-            config.sysid,
-            config.gp,
-            float(beta_max),
-            config.seed,
-            config.compile_dynamics,
-        )
 
 
 @dataclass
@@ -179,10 +163,6 @@ class Controller:
         self.gp: TransitionGP | None = None
         self.generator = torch.Generator(device="cpu").manual_seed(settings.seed)
         self._episode: _Episode | None = None
-
-    @classmethod
-    def from_config(cls, pairing: Pairing, config: RunConfig, ensemble: Ensemble, device: torch.device, dtype: torch.dtype) -> Controller:
-        return cls(pairing, ensemble, Settings.of(config, pairing), device, dtype)
 
     @property
     def beta_max(self) -> float:
@@ -298,7 +278,7 @@ class Controller:
         return Trajectory(as_rows([a.mu_y for a in kept], m), as_rows([a.var_y for a in kept], m), as_rows([a.u for a in kept], k))
 
     def _frame(self, observation: np.ndarray, action: Action) -> dict[str, Any]:
-        """What a recorded episode's video shows of one step (lvspc_core/results.py ``save_episode``)."""
+        """What a recorded episode's video shows of one step (lvspc_core/harness/results.py ``save_episode``)."""
         mppi = self._episode.mppi if self._episode is not None else None
         return {
             "image": observation.copy(),
@@ -399,53 +379,7 @@ def evaluate(controller: Controller, env: ComplexEnv, tasks: list[dict[str, Any]
     return {"success_rate": sum(o["success"] for o in outcomes) / max(1, len(outcomes)), "tasks": outcomes}
 
 
-# Algorithm 1 ------------------------------------------------------------------------------------------
-
-R = TypeVar("R")
-
-
-class Learner(Protocol[R]):
-    """What Algorithm 1's loop needs of a learner: LVSPC (:class:`LvspcLearner`) and the RL baselines alike."""
-
-    #: The keys :meth:`state` returns (a saved state without them is not this learner's).
-    state_keys: tuple[str, ...]
-
-    def episode(self, episode: int) -> R:
-        """Training episode ``episode`` (1-based), reset with the protocol's seed for it."""
-        ...
-
-    def learn(self, episode: int, result: R) -> EpisodeRecord:
-        """Learn from the episode just run; what the recorder keeps of both."""
-        ...
-
-    def evaluate(self, after: int) -> dict[str, Any]:
-        """Evaluate on the fixed test tasks, learning nothing: ``success_rate`` and the per-task ``tasks``."""
-        ...
-
-    def state(self) -> dict[str, Any]: ...
-
-    def load_state(self, state: Mapping[str, Any]) -> None:
-        """Restore :meth:`state` (given the whole saved state); ValueError for one a run could not have written."""
-        ...
-
-
-def train(learner: Learner[Any], recorder: RunRecorder, first: int, episodes: int, eval_every: int, desc: str, progress: bool) -> None:
-    """Algorithm 1 from episode ``first`` to ``episodes``: an episode, learning from it, an evaluation where
-    the protocol says so (and one before the first episode), then the commit of its records and state."""
-    if not recorder.evaluations:
-        _evaluate(learner, recorder, 0)
-    for k in tqdm(range(first, episodes + 1), desc=desc, disable=not progress, initial=first - 1, total=episodes):
-        result = learner.episode(k)
-        recorder.record_episode(k, learner.learn(k, result))
-        if evaluates_after(k, eval_every, episodes):
-            _evaluate(learner, recorder, k)
-        recorder.commit(k, learner.state())
-
-
-def _evaluate(learner: Learner[Any], recorder: RunRecorder, after: int) -> None:
-    tick = time.perf_counter()
-    result = learner.evaluate(after)
-    recorder.record_evaluation(after, result, time.perf_counter() - tick)
+# Algorithm 1's learner ----------------------------------------------------------------------------
 
 
 class LvspcLearner:

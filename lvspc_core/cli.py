@@ -32,7 +32,7 @@ class UsageError(Exception):
 
 
 def _registry(strict: bool = False) -> Any:
-    from lvspc_core.plugins import load_plugins
+    from lvspc_core.contracts.registry import load_plugins
 
     return load_plugins(strict=strict or None)
 
@@ -74,7 +74,7 @@ def config_from_args(args: argparse.Namespace) -> Any:
 
 
 def _lookup(call: Callable[[], Any]) -> Any:
-    from lvspc_core.plugins import LookupFailed
+    from lvspc_core.contracts.registry import LookupFailed
 
     try:
         return call()
@@ -86,7 +86,7 @@ def _lookup(call: Callable[[], Any]) -> Any:
 
 
 def cmd_plugins(args: argparse.Namespace) -> int:
-    from lvspc_core.plugins import load_plugins, strict_from_env
+    from lvspc_core.contracts.registry import load_plugins, strict_from_env
 
     strict = args.strict or strict_from_env()
     registry = load_plugins(strict=False)
@@ -193,8 +193,8 @@ def _model_and_renderer(args: argparse.Namespace) -> tuple[Any, Any, Any]:
 
 
 def _collect(args: argparse.Namespace, config: Any, model: Any, renderer: Any, out: Path) -> Path:
+    from lvspc_core.contracts.safe_io import own_folder
     from lvspc_core.perception.data import MANIFEST, collect_dataset
-    from lvspc_core.safe_io import own_folder
 
     own_folder(out, "dataset", made_before_marker=(MANIFEST,))
     return collect_dataset(model, renderer, config.perception, out, config.seed, progress=not args.no_progress)
@@ -210,9 +210,9 @@ def cmd_collect(args: argparse.Namespace) -> int:
 
 def cmd_train(args: argparse.Namespace) -> int:
     config, model, renderer = _model_and_renderer(args)
+    from lvspc_core.contracts.safe_io import own_folder
     from lvspc_core.devices import resolve_device
     from lvspc_core.perception.training import CHECKPOINT, train_ensemble
-    from lvspc_core.safe_io import own_folder
 
     out = _out(args, config, "perception_{c.model}_{c.env}_{c.preset}_seed{c.seed}")
     own_folder(out, "ensemble", made_before_marker=(CHECKPOINT,))
@@ -229,7 +229,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from lvspc_core import runner
+    from lvspc_core.harness import runner
 
     overrides: dict[str, Any] | None = None
     if args.resume:
@@ -248,14 +248,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         config = config_from_args(args)
         registry = _registry()
         _lookup(lambda: registry.pairing(config.model, config.env, config.cost))
-        from lvspc_core.preflight import PreflightError, preflight
+        from lvspc_core.harness.preflight import PreflightError, preflight
 
         try:  # the contract checks of everything the run wires, before any data or training
             preflight(registry, config)
         except PreflightError as exc:
             raise UsageError(str(exc)) from None
         out = _out(args, config, "{c.model}_{c.env}_{c.variant}_{c.preset}_seed{c.seed}")
-    from lvspc_core.results import RunBusyError
+    from lvspc_core.harness.results import RunBusyError
 
     try:
         summary = runner.run(
@@ -269,14 +269,14 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_baseline(args: argparse.Namespace) -> int:
-    from lvspc_core.baseline import (
+    from lvspc_core.config import config_to_dict
+    from lvspc_core.harness.baseline import (
         BASELINE_RESUME_EXTENDS,
         BASELINE_RESUME_FREE_FIELDS,
         resolve_baseline_config,
         run_baseline,
         with_recorded_reward_mode,
     )
-    from lvspc_core.config import config_to_dict
 
     registry = _registry()
     planned = None
@@ -320,7 +320,7 @@ def cmd_baseline(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from lvspc_core.config import ConfigError
-    from lvspc_core.sweep import SweepError, make_spec, run_sweep
+    from lvspc_core.harness.sweep import SweepError, make_spec, run_sweep
 
     run_values = parse_overrides(args.set or [])
     if args.episodes is not None:
@@ -343,7 +343,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         raise UsageError(str(exc)) from None
     out = Path(args.out or f"sweep_{'_'.join(f'{m}-{e}' for m, e in spec.tasks)}_{spec.preset}")
-    from lvspc_core.plugins import LookupFailed
+    from lvspc_core.contracts.registry import LookupFailed
 
     try:
         result = run_sweep(spec, out)
@@ -353,7 +353,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         print(f"lvspc sweep: interrupted; run the same command to continue {out}", file=sys.stderr)
         return 130
     if args.report:
-        from lvspc_core.report import report
+        from lvspc_core.harness.report import report
 
         print(f"report: {report(out).markdown}")
     failed = [o for o in result.outcomes if o.status not in ("done", "skipped")]
@@ -364,7 +364,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from lvspc_core.report import ReportError, report
+    from lvspc_core.harness.report import ReportError, report
 
     episodes = [int(e) for e in args.episodes.split(",")] if args.episodes else None
     try:
@@ -383,7 +383,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def cmd_config(args: argparse.Namespace) -> int:
     from lvspc_core.config import config_to_dict
-    from lvspc_core.settings_doc import config_toml, settings_markdown
+    from lvspc_core.harness.settings_doc import config_toml, settings_markdown
 
     if args.markdown:
         if args.json or args.preset or args.config or args.set:
@@ -403,8 +403,8 @@ def _size(n: int) -> str:
 
 
 def cmd_cache(args: argparse.Namespace) -> int:
+    from lvspc_core.contracts.safe_io import LockHeld
     from lvspc_core.perception.cache import default_cache_dir, list_entries, remove_entry
-    from lvspc_core.safe_io import LockHeld
 
     cache = Path(args.cache_dir) if args.cache_dir else default_cache_dir()
     entries = list_entries(cache)
@@ -464,8 +464,8 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
 
 
 def cmd_select(args: argparse.Namespace) -> int:
-    """Rank the installed simple models for --env (lvspc_core/model_ranking.py says how)."""
-    from lvspc_core.model_ranking import SelectionError, select, table, write
+    """Rank the installed simple models for --env (lvspc_core/harness/model_ranking.py says how)."""
+    from lvspc_core.harness.model_ranking import SelectionError, select, table, write
 
     config = config_from_args(args)
     models = [m.strip() for m in args.models.split(",") if m.strip()] if args.models else None
@@ -636,17 +636,17 @@ def build_parser() -> argparse.ArgumentParser:
 #: Errors that mean "the input is wrong" (a file, an option, the machine), by module: they are printed as one
 #: line with exit status 2. Looked up in sys.modules, since a module never imported cannot have raised.
 _USER_ERRORS = {
-    "lvspc_core.safe_io": ("ArtifactError",),
+    "lvspc_core.contracts.safe_io": ("ArtifactError",),
     "lvspc_core.config": ("ConfigError",),
     "lvspc_core.devices": ("DeviceError",),
     "lvspc_core.perception.data": ("DatasetError",),
     "lvspc_core.perception.ensemble": ("EnsembleMismatchError",),
     "lvspc_core.perception.training": ("TrainingError",),
-    "lvspc_core.runner": ("RunError",),
-    "lvspc_core.results": ("RunBusyError",),
-    "lvspc_core.sweep": ("SweepError",),
-    "lvspc_core.report": ("ReportError",),
-    "lvspc_core.plugins": ("LookupFailed",),
+    "lvspc_core.harness.runner": ("RunError",),
+    "lvspc_core.harness.results": ("RunBusyError",),
+    "lvspc_core.harness.sweep": ("SweepError",),
+    "lvspc_core.harness.report": ("ReportError",),
+    "lvspc_core.contracts.registry": ("LookupFailed",),
 }
 
 
@@ -672,7 +672,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     # Before any simulator is imported: MuJoCo renders offscreen only through EGL on a machine without a
     # display (glfw and osmesa fail there, docs/reliability.md); the user's own setting wins.
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from lvspc_core.plugins import PluginLoadError
+    from lvspc_core.contracts.registry import PluginLoadError
 
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import copy
 import tomllib
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -218,6 +219,26 @@ class RunConfig(BaseModel):
         if outside:
             raise ValueError(f"record_episodes {outside} lie outside the run's episodes 1..{self.episodes}")
         return self
+
+
+@dataclass(frozen=True)
+class PerceptionSource:
+    """Where a run's ensemble comes from: the checkpoint given, else the cache entry that the perception section
+    and its seed determine (trained there once). Equal sources share one ensemble."""
+
+    settings: PerceptionConfig
+    seed: int
+    cache_dir: Path | None = None  # None: $LVSPC_CACHE or ~/.cache/lvspc
+    checkpoint: Path | None = None
+
+    @classmethod
+    def of(cls, config: RunConfig) -> PerceptionSource:
+        return cls(
+            config.perception,
+            config.perception_seed,
+            Path(config.cache_dir) if config.cache_dir else None,
+            Path(config.perception_checkpoint) if config.perception_checkpoint else None,
+        )
 
 
 #: Preset overrides of the defaults above (the defaults are the paper's values where the paper gives one).

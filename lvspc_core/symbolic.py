@@ -1,6 +1,6 @@
 """One CasADi definition of a simple model's dynamics, two uses.
 
-A plugin writes ``z' = f̂(z, u, ρ)`` once with CasADi ``SX`` expressions (:class:`~lvspc_core.specs.SimpleModel`).
+A plugin writes ``z' = f̂(z, u, ρ)`` once with CasADi ``SX`` expressions (:class:`~lvspc_core.contracts.specs.SimpleModel`).
 :class:`SymbolicDynamics` turns it into
 
 * ``function`` — a ``casadi.Function`` for nonlinear programs (system identification with IPOPT), and
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import casadi as ca
 import torch
 
-from lvspc_core.specs import SimpleModel
+from lvspc_core.contracts.specs import SimpleModel
 
 # op code → (torch expression template, numpy-free constant folder). "{0}", "{1}" are operands.
 _UNARY: dict[int, tuple[str, Callable[[float], float]]] = {

@@ -17,10 +17,10 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from _toy_run import REGISTRY_FACTORY, SWEEP_DRIVER_SPEC, TESTS_DIR, read_lines, toy_sweep_spec
-from lvspc_core.faults import ENV as FAULT_ENV
-from lvspc_core.faults import Fault
-from lvspc_core.results import RunDirectory
-from lvspc_core.sweep import PlannedRun, plan, run_status, run_sweep
+from lvspc_core.harness.faults import ENV as FAULT_ENV
+from lvspc_core.harness.faults import Fault
+from lvspc_core.harness.results import RunDirectory
+from lvspc_core.harness.sweep import PlannedRun, plan, run_status, run_sweep
 
 #: Seconds a condition may take on a loaded machine before a wait gives up (a failure, not a flake).
 PATIENCE_S = 300.0
@@ -31,7 +31,7 @@ class KilledHere(BaseException):
 
 
 def kill_here(fault: Fault) -> None:
-    """Stands in for :func:`lvspc_core.faults.act` where a test cannot spare a subprocess."""
+    """Stands in for :func:`lvspc_core.harness.faults.act` where a test cannot spare a subprocess."""
     raise KilledHere(fault)
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from lvspc_core.config import RunConfig, resolve_config
-from lvspc_core.plugins import Provider, Registry, load_plugins
+from lvspc_core.contracts.registry import Provider, Registry, load_plugins
 from lvspc_core.testing.toys import TOY_ENV, TOY_MODEL, ToyPlugin
 
 TESTS_DIR = Path(__file__).resolve().parent
@@ -58,7 +58,7 @@ def toy_config(cache_dir: Path, **overrides: Any) -> RunConfig:
 
 def toy_sweep_spec(cache: Path, **kwargs: Any) -> Any:
     """A sweep of toy runs (``run`` values on top of :data:`TOY_RUN`; other keywords go to the spec)."""
-    from lvspc_core.sweep import make_spec
+    from lvspc_core.harness.sweep import make_spec
 
     run_values = {k: v for k, v in TOY_RUN.items() if k not in ("model", "env")}
     run_values.update({"episodes": 2, "eval_tasks": 1, "cache_dir": str(cache)})
@@ -69,10 +69,10 @@ def toy_sweep_spec(cache: Path, **kwargs: Any) -> Any:
 def main(argv: list[str]) -> int:
     """``python _toy_run.py OUT CACHE [--resume] [--episodes=N] [--record=K]``: one toy run (the SIGKILL test's driver);
     ``python _toy_run.py --sweep OUT CACHE``: a 2-run toy sweep on the local pool (the sweep-kill driver)."""
-    from lvspc_core.runner import run
+    from lvspc_core.harness.runner import run
 
     if argv[0] == "--sweep":
-        from lvspc_core.sweep import run_sweep
+        from lvspc_core.harness.sweep import run_sweep
 
         spec = toy_sweep_spec(Path(argv[2]), **copy.deepcopy(SWEEP_DRIVER_SPEC))
         run_sweep(spec, Path(argv[1]), registry_factory=REGISTRY_FACTORY)

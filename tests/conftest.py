@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from lvspc_core.plugins import Provider, Registry, load_plugins
+from lvspc_core.contracts.registry import Provider, Registry, load_plugins
 from lvspc_core.testing.toys import ToyPlugin
 
 FakeDist = Callable[..., md.Distribution]

@@ -16,7 +16,7 @@ import casadi
 import numpy as np
 import torch
 
-from lvspc_core.specs import Parameter, SimpleModel
+from lvspc_core.contracts.specs import Parameter, SimpleModel
 from lvspc_core.symbolic import SymbolicDynamics
 from lvspc_core.testing.subject import Subject
 from lvspc_core.testing.suite import run_checks

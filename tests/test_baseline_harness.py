@@ -20,7 +20,14 @@ import torch
 
 from _kill import KilledHere, kill_here
 from _toy_run import TOY_RUN, read_lines
-from lvspc_core.baseline import (
+from lvspc_core.bridges.gym_export import LvspcEnv
+from lvspc_core.config import ConfigError, config_to_dict
+from lvspc_core.contracts.hookspecs import hookimpl
+from lvspc_core.contracts.protocol import episode_seed, evaluation_seed
+from lvspc_core.contracts.registry import LookupFailed, Provider, Registry, load_plugins
+from lvspc_core.contracts.specs import BaselineContext, BaselineSpec
+from lvspc_core.harness import faults
+from lvspc_core.harness.baseline import (
     PRETRAIN_FILE,
     BaselineRunConfig,
     play_episode,
@@ -28,15 +35,8 @@ from lvspc_core.baseline import (
     run_baseline,
     with_recorded_reward_mode,
 )
-from lvspc_core import faults
-from lvspc_core.config import ConfigError, config_to_dict
-from lvspc_core.gym import LvspcEnv
-from lvspc_core.hookspecs import hookimpl
-from lvspc_core.plugins import LookupFailed, Provider, Registry, load_plugins
-from lvspc_core.results import RunDirectory
-from lvspc_core.protocol import episode_seed, evaluation_seed
-from lvspc_core.specs import BaselineContext, BaselineSpec
-from lvspc_core.runner import RunError
+from lvspc_core.harness.results import RunDirectory
+from lvspc_core.harness.runner import RunError
 from lvspc_core.testing.toys import TOY_ENV, TOY_MODEL, ToyPlugin, ToyTrackEnv, toy_env_spec
 
 TINY = "tiny"
@@ -480,7 +480,7 @@ def test_cli_resumes_a_run_from_before_reward_modes_only_with_its_reward(monkeyp
 
 
 def test_a_sweep_continues_a_run_from_before_reward_modes_only_with_its_reward(registry: Registry, tmp_path: Path) -> None:
-    from lvspc_core.sweep import PlannedRun, SweepError, run_status
+    from lvspc_core.harness.sweep import PlannedRun, SweepError, run_status
 
     old = _config(registry, episodes=1, reward_mode="absorbing-v0")
     run_baseline(old, tmp_path, registry, progress=False)
@@ -498,8 +498,8 @@ def test_a_sweep_mixes_lvspc_and_baselines_and_the_report_draws_them_on_a_log_ax
     import matplotlib.axes
 
     from _toy_run import toy_sweep_spec
-    from lvspc_core.report import report
-    from lvspc_core.sweep import make_spec, plan, run_sweep
+    from lvspc_core.harness.report import report
+    from lvspc_core.harness.sweep import make_spec, plan, run_sweep
 
     with pytest.raises(ConfigError, match=r"variants = \['curl'\]: neither LVSPC variants .* nor installed baselines \['tiny'\]"):
         make_spec(model=TOY_MODEL, env=TOY_ENV, variants=["full", "curl"], registry=baseline_registry())

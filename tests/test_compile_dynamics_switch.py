@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from _toy_run import toy_config, toy_registry
-from lvspc_core import runner
+from lvspc_core.harness import runner
 from lvspc_core.symbolic import SymbolicDynamics
 
 

@@ -24,7 +24,7 @@ import pytest
 import torch
 
 from lvspc_core import symbolic
-from lvspc_core.specs import EnvSpec, RendererSpec, SimpleModel, Spec, TaskCostSpec, TaskTerms
+from lvspc_core.contracts.specs import EnvSpec, RendererSpec, SimpleModel, Spec, TaskCostSpec, TaskTerms
 from lvspc_core.testing import CheckResult, ContractError, Subject, check_plugin, checks_for, run_checks
 from lvspc_core.testing import toys
 from lvspc_core.testing.toys import (
@@ -461,7 +461,7 @@ def test_registry_checks_fail_without_a_matching_renderer_and_honour_expected_fa
     import dataclasses as dc
 
     from lvspc_core import hookimpl
-    from lvspc_core.plugins import Provider, load_plugins
+    from lvspc_core.contracts.registry import Provider, load_plugins
     from lvspc_core.testing import check_registry
 
     class SideCamera:
@@ -523,7 +523,7 @@ def test_quick_checks_pass_on_a_sound_pairing(toy_registry) -> None:
 
 
 def test_quick_checks_stop_at_the_first_failure_with_its_message(toy_registry) -> None:
-    from lvspc_core.specs import Pairing
+    from lvspc_core.contracts.specs import Pairing
     from lvspc_core.testing import run_quick_checks
 
     sound = toy_registry.pairing("toy_integrator", "toy_track")

@@ -12,8 +12,8 @@ import math
 import pytest
 import torch
 
+from lvspc_core.contracts.specs import TaskTerms
 from lvspc_core.control.cost import UNCERTAINTY, PlanningCost, build_cost, goal_memory, uncertainty_penalty
-from lvspc_core.specs import TaskTerms
 from lvspc_core.testing.toys import toy_cost_spec
 
 F64 = torch.float64

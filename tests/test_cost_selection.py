@@ -10,13 +10,13 @@ import pytest
 import torch
 from _toy_run import toy_config, toy_sweep_spec
 
-from lvspc_core import runner
 from lvspc_core.cli import main
-from lvspc_core.hookspecs import hookimpl
-from lvspc_core.plugins import Provider, load_plugins
-from lvspc_core.runner import RunError
-from lvspc_core.specs import TaskCostSpec, TaskTerms
-from lvspc_core.sweep import plan
+from lvspc_core.contracts.hookspecs import hookimpl
+from lvspc_core.contracts.registry import Provider, load_plugins
+from lvspc_core.contracts.specs import TaskCostSpec, TaskTerms
+from lvspc_core.harness import runner
+from lvspc_core.harness.runner import RunError
+from lvspc_core.harness.sweep import plan
 from lvspc_core.testing.toys import ToyPlugin, ToyTrackCost, toy_cost_spec
 
 

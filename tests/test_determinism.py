@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from _toy_run import read_lines, toy_config, toy_registry
-from lvspc_core.runner import run
+from lvspc_core.harness.runner import run
 
 
 @pytest.fixture(scope="module")

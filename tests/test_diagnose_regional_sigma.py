@@ -14,10 +14,10 @@ import torch
 from scipy.stats import mannwhitneyu
 
 from _toy_run import toy_config, toy_registry
-from lvspc_core import runner
 from lvspc_core.cli import main
 from lvspc_core.diagnostics import regional_sigma
 from lvspc_core.diagnostics._load import FinishedRun, load_run
+from lvspc_core.harness import runner
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -82,7 +82,7 @@ def test_the_command_line_prints_one_row_per_measure_and_one_line_for_a_bad_box(
     finished: FinishedRun, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     registry = toy_registry()
-    monkeypatch.setattr("lvspc_core.plugins.load_plugins", lambda *args, **kwargs: registry)
+    monkeypatch.setattr("lvspc_core.contracts.registry.load_plugins", lambda *args, **kwargs: registry)
     run_dir = str(finished.path)
     assert main(["diagnose", "regional_sigma", run_dir, "--box", f"x={_box(finished)['x'][0]!r},10"]) == 0
     rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith(f"| {finished.label} |")]

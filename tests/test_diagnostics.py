@@ -19,10 +19,11 @@ import torch
 from scipy.stats import mannwhitneyu
 
 from _toy_run import toy_config, toy_registry
-from lvspc_core import algorithm, diagnostics, runner
+from lvspc_core import algorithm, diagnostics
 from lvspc_core.cli import main
 from lvspc_core.diagnostics import ablation, events
 from lvspc_core.diagnostics._load import FinishedRun, RunLoadError, load_run
+from lvspc_core.harness import runner
 
 TOY_PLUGIN = """
 from lvspc_core.testing.toys import ToyPlugin

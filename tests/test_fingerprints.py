@@ -21,11 +21,11 @@ from typing import Any
 import pytest
 import torch
 
-from lvspc_core.baseline import resolve_baseline_config, run_baseline
 from lvspc_core.config import resolve_config
-from lvspc_core.plugins import load_plugins
-from lvspc_core.results import read_jsonl
-from lvspc_core.runner import run
+from lvspc_core.contracts.registry import load_plugins
+from lvspc_core.harness.baseline import resolve_baseline_config, run_baseline
+from lvspc_core.harness.results import read_jsonl
+from lvspc_core.harness.runner import run
 
 STORED = Path(__file__).with_name("fingerprints.json")
 ENV = "tether-v2"

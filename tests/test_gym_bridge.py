@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from lvspc_core.gym import NAMESPACE, LvspcEnv, SimpleSystemEnv, env_id, simple_env_id, to_uint8
-from lvspc_core.plugins import Registry
+from lvspc_core.bridges.gym_export import NAMESPACE, LvspcEnv, SimpleSystemEnv, env_id, simple_env_id, to_uint8
+import lvspc_core.bridges.gym_register  # noqa: F401  (registers the installed envs, as gymnasium.make('MODULE:ID') does)
+from lvspc_core.contracts.registry import Registry
 from lvspc_core.testing.toys import (
     TOY_DT,
     TOY_ENV,
@@ -38,7 +39,7 @@ def _check(env: gymnasium.Env) -> None:
 
 
 def test_every_installed_env_and_its_simple_systems_are_registered() -> None:
-    from lvspc_core.plugins import load_plugins
+    from lvspc_core.contracts.registry import load_plugins
 
     registry = load_plugins(strict=False)
     expected = {env_id(registry.env(n)) for n in registry.names("env")}
@@ -150,19 +151,35 @@ def test_simple_system_ends_at_the_goal(toy_registry: Registry) -> None:
 
 
 def test_gymnasium_makes_an_lvspc_env_without_importing_lvspc() -> None:
-    from lvspc_core.plugins import load_plugins
+    from lvspc_core.contracts.registry import load_plugins
 
     tether = env_id(load_plugins(strict=False).env("tether"))
     script = (
         "import sys, gymnasium\n"
         "assert not any(m.startswith('lvspc') for m in sys.modules)\n"
-        f"env = gymnasium.make('lvspc_core.gym:{tether}')\n"
+        f"env = gymnasium.make('lvspc_core.bridges.gym_register:{tether}')\n"
         "obs, info = env.reset(seed=0)\n"
         "print(env.spec.id, env.spec.max_episode_steps, obs.shape, obs.dtype, 'env_cost' in info)\n"
     )
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip().splitlines()[-1] == f"{tether} 100 (1, 64, 64) uint8 True"
+
+
+def test_importing_the_bridge_discovers_no_plugins() -> None:
+    """Lazy discovery: importing the export bridge (as the baseline harness does) loads no plugin and registers
+    nothing with Gymnasium; only importing ``gym_register`` does."""
+    script = (
+        "import sys, gymnasium\n"
+        "import lvspc_core.bridges.gym_export, lvspc_core.harness.baseline\n"
+        "plugins = sorted(m for m in sys.modules if m.startswith('lvspc_') and not m.startswith('lvspc_core'))\n"
+        "print(plugins, sorted(k for k in gymnasium.registry if k.startswith('lvspc/')))\n"
+        "import lvspc_core.bridges.gym_register\n"
+        "print('lvspc/tether-v2' in gymnasium.registry)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split("\n")[:2] == ["[] []", "True"]
 
 
 def test_bad_bridge_arguments_are_one_clear_error(toy_registry: Registry) -> None:
@@ -179,7 +196,7 @@ def test_bad_bridge_arguments_are_one_clear_error(toy_registry: Registry) -> Non
 
 
 def test_gymnasium_make_refuses_an_env_other_than_its_id_names() -> None:
-    from lvspc_core.plugins import load_plugins
+    from lvspc_core.contracts.registry import load_plugins
 
     heavy = env_id(load_plugins(strict=False).env("tether_heavy"))
     tether = env_id(load_plugins(strict=False).env("tether"))

@@ -1,4 +1,4 @@
-"""``lvspc_core.envs``: frames converted to the image spec as computed by hand, the task rules, and the guide's
+"""``lvspc_core.bridges.gym_import``: frames converted to the image spec as computed by hand, the task rules, and the guide's
 Gymnasium example (MuJoCo's InvertedPendulum-v5) passing the contract suite."""
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from lvspc_core.envs import LUMA, GymnasiumEnv, frames_to_images
-from lvspc_core.specs import ImageSpec
+from lvspc_core.bridges.gym_import import LUMA, GymnasiumEnv, frames_to_images
+from lvspc_core.contracts.specs import ImageSpec
 
 RED, GREEN, BLUE, WHITE = (255, 0, 0), (0, 255, 0), (0, 0, 255), (255, 255, 255)
 

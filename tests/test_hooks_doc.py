@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from lvspc_core import hookspecs
+from lvspc_core.contracts import hookspecs
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "hooks.md"
 SECTION = re.compile(r"^## `(?P<name>lvspc_\w+)`\s*$(?P<body>.*?)(?=^## |\Z)", re.M | re.S)

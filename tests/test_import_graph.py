@@ -1,4 +1,6 @@
-"""The core's modules import each other without a loop, and the filter and the planner know nothing of learning.
+"""The core's modules import each other without a loop and only down its layers (contracts ← method ←
+bridges, testing ← harness ← diagnostics ← cli), the filter and the planner know nothing of learning, and the
+plugins import the core only through its public API (``lvspc_core.PLUGIN_API``).
 
 The graph is read from the source with ``ast`` (every ``import`` anywhere in a module: top level, inside
 functions and under ``TYPE_CHECKING``), so a loop hidden in a function-level import counts too. Cycles are
@@ -71,10 +73,10 @@ def first_cycle(graph: dict[str, set[str]]) -> list[str] | None:
 
 def test_the_graph_is_read_from_the_source() -> None:
     graph = import_graph()
-    assert "lvspc_core.specs" in graph["lvspc_core.control.mppi"]
+    assert "lvspc_core.contracts.specs" in graph["lvspc_core.control.mppi"]
     assert "lvspc_core.filtering.gpukf" in graph["lvspc_core.learning.gp"]
     assert {"lvspc_core.testing.registry", "lvspc_core.testing.subject"} <= graph["lvspc_core.testing.checks_env"]
-    assert "lvspc_core.specs" in reachable(graph, "lvspc_core.learning.gp")  # through filtering.gpukf too
+    assert "lvspc_core.contracts.specs" in reachable(graph, "lvspc_core.learning.gp")  # through filtering.gpukf too
 
 
 def test_the_core_has_no_import_cycle() -> None:
@@ -90,7 +92,7 @@ def test_a_cycle_is_found() -> None:
 
 
 def test_specs_is_the_bottom_floor() -> None:
-    assert import_graph()["lvspc_core.specs"] == set()
+    assert import_graph()["lvspc_core.contracts.specs"] == set()
 
 
 def reachable(graph: dict[str, set[str]], start: str) -> set[str]:
@@ -117,7 +119,122 @@ def test_the_protocol_and_the_recorder_know_no_learner() -> None:
     """The protocol is plain rules; the recorder is handed values: neither reaches the algorithm or a baseline,
     and the recorder takes no run configuration (so LVSPC and the baselines share both)."""
     graph = import_graph()
-    assert graph["lvspc_core.protocol"] == set()
-    learners = {"lvspc_core.algorithm", "lvspc_core.baseline", "lvspc_core.runner"}
-    assert reachable(graph, "lvspc_core.recorder") & learners == set()
-    assert "lvspc_core.config" not in graph["lvspc_core.recorder"]
+    assert graph["lvspc_core.contracts.protocol"] == set()
+    learners = {"lvspc_core.algorithm", "lvspc_core.harness.baseline", "lvspc_core.harness.runner"}
+    assert reachable(graph, "lvspc_core.harness.recorder") & learners == set()
+    assert "lvspc_core.config" not in graph["lvspc_core.harness.recorder"]
+
+
+#: The core's layers, bottom first: a module imports only modules of its own layer or one below. ``lvspc_core``
+#: itself (the package's face: hookimpl, PLUGIN_API) stands with the contracts.
+LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("contracts", ("lvspc_core", "lvspc_core.contracts")),
+    (
+        "method",
+        (
+            "lvspc_core.variants",
+            "lvspc_core.trajectory",
+            "lvspc_core.symbolic",
+            "lvspc_core.config",
+            "lvspc_core.devices",
+            "lvspc_core.algorithm",
+            "lvspc_core.perception",
+            "lvspc_core.filtering",
+            "lvspc_core.control",
+            "lvspc_core.learning",
+        ),
+    ),
+    ("bridges and testing", ("lvspc_core.bridges", "lvspc_core.testing")),
+    ("harness", ("lvspc_core.harness",)),
+    ("diagnostics", ("lvspc_core.diagnostics",)),
+    ("cli", ("lvspc_core.cli",)),
+)
+
+
+def layer_of(module: str) -> int:
+    """The index in :data:`LAYERS` of the layer ``module`` belongs to (its longest matching prefix)."""
+    matches = [
+        (len(prefix), index)
+        for index, (_, prefixes) in enumerate(LAYERS)
+        for prefix in prefixes
+        if module == prefix or module.startswith(prefix + ".")
+    ]
+    assert matches, f"{module} is on no layer: add it to LAYERS"
+    return max(matches)[1]
+
+
+def upward_imports(graph: dict[str, set[str]]) -> list[str]:
+    return sorted(
+        f"{module} ({LAYERS[layer_of(module)][0]}) imports {dep} ({LAYERS[layer_of(dep)][0]})"
+        for module, deps in graph.items()
+        for dep in deps
+        if layer_of(dep) > layer_of(module)
+    )
+
+
+def test_every_module_is_on_a_layer() -> None:
+    for module in import_graph():
+        layer_of(module)
+
+
+def test_the_layers_import_only_downwards() -> None:
+    assert upward_imports(import_graph()) == []
+
+
+def test_an_upward_import_is_found() -> None:
+    """The rule is not blind: the method reaching the harness, or contracts reaching the method, is reported."""
+    graph = import_graph()
+    graph["lvspc_core.algorithm"] = graph["lvspc_core.algorithm"] | {"lvspc_core.harness.recorder"}
+    graph["lvspc_core.contracts.specs"] = graph["lvspc_core.contracts.specs"] | {"lvspc_core.config"}
+    assert upward_imports(graph) == [
+        "lvspc_core.algorithm (method) imports lvspc_core.harness.recorder (harness)",
+        "lvspc_core.contracts.specs (contracts) imports lvspc_core.config (method)",
+    ]
+
+
+# ------------------------------------------------------------------------------------ the plugins' side
+
+PLUGINS = PACKAGE.parent / "plugins"
+
+
+def core_imports(source: str) -> set[str]:
+    """Every ``lvspc_core`` module a plugin file names in an import (``from lvspc_core.x import y`` names
+    ``lvspc_core.x``; ``from lvspc_core import x`` names ``lvspc_core``; ``import lvspc_core.x.y``, the module
+    itself)."""
+    named: set[str] = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            named |= {alias.name for alias in node.names if alias.name.split(".")[0] == "lvspc_core"}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and (node.module or "").split(".")[0] == "lvspc_core":
+            named.add(node.module or "")
+    return named
+
+
+def private_imports(files: dict[str, str]) -> list[str]:
+    """``file: module`` for every core module outside :data:`lvspc_core.PLUGIN_API` that a plugin file imports."""
+    return sorted(f"{name}: {module}" for name, source in files.items() for module in core_imports(source) - set(lvspc_core.PLUGIN_API))
+
+
+def plugin_files() -> dict[str, str]:
+    return {str(path.relative_to(PLUGINS)): path.read_text() for path in sorted(PLUGINS.rglob("*.py"))}
+
+
+def test_plugins_import_the_core_through_its_public_api_only() -> None:
+    files = plugin_files()
+    assert len(files) > 50, f"plugin sources not found under {PLUGINS}"
+    assert private_imports(files) == []
+
+
+def test_a_private_import_is_found() -> None:
+    """Each import form is read: a private module is reported, a public one is not."""
+    files = {
+        "a.py": "from lvspc_core.harness.runner import run\nfrom lvspc_core.contracts.specs import ImageSpec\n",
+        "b.py": "def f():\n    import lvspc_core.perception.data as data\n",
+        "c.py": "from lvspc_core import hookimpl\nfrom lvspc_core.testing import check_plugin\n",
+    }
+    assert private_imports(files) == ["a.py: lvspc_core.harness.runner", "b.py: lvspc_core.perception.data"]
+
+
+def test_the_public_api_names_real_modules() -> None:
+    known = modules()
+    assert [name for name in lvspc_core.PLUGIN_API if name not in known] == []

@@ -7,7 +7,7 @@ import json
 import subprocess
 import sys
 
-from lvspc_core.plugins import load_plugins
+from lvspc_core.contracts.registry import load_plugins
 
 SIMULATORS = ("mujoco", "pybullet", "pybullet_data")
 

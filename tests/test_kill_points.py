@@ -1,6 +1,6 @@
 """A kill at any write point of a run or a sweep loses no episode: the rerun records every episode exactly once.
 
-Each case SIGKILLs the process at the n-th pass of one write point (``LVSPC_FAULT``, lvspc_core/faults.py),
+Each case SIGKILLs the process at the n-th pass of one write point (``LVSPC_FAULT``, lvspc_core/harness/faults.py),
 checks what the kill left (the records of every episode the state covers, at most one more), resumes, and
 compares with an uninterrupted run of the same seed byte for byte.
 """
@@ -28,11 +28,12 @@ from _kill import (
     sweep_runs,
 )
 from _toy_run import toy_config, toy_registry, toy_sweep_spec
-from lvspc_core import cli, faults
-from lvspc_core.faults import WRITE_POINTS, FaultSpecError, parse_fault
-from lvspc_core.results import RunDirectory
-from lvspc_core.runner import run
-from lvspc_core.sweep import plan, run_status
+from lvspc_core import cli
+from lvspc_core.harness import faults
+from lvspc_core.harness.faults import WRITE_POINTS, FaultSpecError, parse_fault
+from lvspc_core.harness.results import RunDirectory
+from lvspc_core.harness.runner import run
+from lvspc_core.harness.sweep import plan, run_status
 
 EPISODES = 3
 #: episode 2 is recorded (frames) and evaluated (eval_every 2), so every write point is passed in it

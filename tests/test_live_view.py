@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 from _toy_run import read_lines, toy_config, toy_registry
 
-from lvspc_core.live_view import TB_FOLDER, LiveView, scalars, tensorboard_available
-from lvspc_core.runner import run
+from lvspc_core.harness.live_view import TB_FOLDER, LiveView, scalars, tensorboard_available
+from lvspc_core.harness.runner import run
 
 event_accumulator = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
 
@@ -66,7 +66,7 @@ def test_a_continued_view_shows_each_episode_once(tmp_path: Path) -> None:
 def test_a_baseline_run_writes_its_records_as_scalars(tmp_path: Path) -> None:
     from test_baseline_harness import _config, baseline_registry
 
-    from lvspc_core.baseline import run_baseline
+    from lvspc_core.harness.baseline import run_baseline
 
     registry = baseline_registry()
     run_baseline(_config(registry), tmp_path, registry, progress=False)
@@ -84,7 +84,7 @@ def test_a_baseline_run_writes_its_records_as_scalars(tmp_path: Path) -> None:
 def test_every_run_of_a_sweep_has_its_view(tmp_path: Path) -> None:
     from _toy_run import REGISTRY_FACTORY, toy_sweep_spec
 
-    from lvspc_core.sweep import run_sweep
+    from lvspc_core.harness.sweep import run_sweep
 
     spec = toy_sweep_spec(tmp_path / "cache", variants=["no-gp"], seeds="0-1")
     run_sweep(spec, tmp_path / "sweep", registry_factory=REGISTRY_FACTORY, log=lambda _: None)

@@ -16,8 +16,8 @@ from _toy_run import toy_config
 from scipy.stats import multivariate_normal
 
 from lvspc_core.cli import main
-from lvspc_core.model_ranking import ModelScore, one_step_log_likelihood, rank, select
-from lvspc_core.plugins import Provider, Registry, load_plugins
+from lvspc_core.contracts.registry import Provider, Registry, load_plugins
+from lvspc_core.harness.model_ranking import ModelScore, one_step_log_likelihood, rank, select
 from lvspc_core.testing.toys import TOY_DT, TOY_ENV, TOY_MODEL, TOY_SPRING_MODEL, ToyPlugin, ToySpringPlugin
 from lvspc_core.trajectory import Trajectory
 
@@ -64,7 +64,7 @@ def test_the_true_model_ranks_first(selection) -> None:
 
 
 def test_the_json_and_figure(selection, tmp_path) -> None:
-    from lvspc_core.model_ranking import write
+    from lvspc_core.harness.model_ranking import write
 
     json_path, png_path = write(selection, tmp_path)
     stored = json.loads(json_path.read_text())
@@ -98,7 +98,7 @@ def test_the_likelihood_is_the_kalman_filters(tmp_path) -> None:
     traj = Trajectory(rng.uniform(-1, 1, (steps, 1)), rng.uniform(0.01, 0.05, (steps, 1)), rng.uniform(-1, 1, (steps, 1)))
     mass, damping = 1.2, 0.3
     label_std = np.array([0.7])
-    got, transitions = one_step_log_likelihood(pairing, np.array([mass, damping]), [traj], config, label_std)
+    got, transitions = one_step_log_likelihood(pairing, np.array([mass, damping]), [traj], config.filter, label_std)
 
     a = np.array([[1.0, TOY_DT * (1 - TOY_DT * damping)], [0.0, 1 - TOY_DT * damping]])
     b = np.array([TOY_DT**2 / mass, TOY_DT / mass])

@@ -11,7 +11,9 @@ import pytest
 import torch
 
 from _toy_run import read_lines, toy_config, toy_registry
-from lvspc_core import algorithm, protocol, runner
+from lvspc_core import algorithm
+from lvspc_core.contracts import protocol
+from lvspc_core.harness import runner
 from lvspc_core.learning.gp import TransitionGP
 from lvspc_core.testing.toys import toy_model
 

@@ -11,21 +11,22 @@ import pytest
 import torch
 
 from _toy_run import toy_config, toy_registry
-from lvspc_core import runner
-from lvspc_core.safe_io import exclusive_lock
+from lvspc_core.config import PerceptionSource
+from lvspc_core.contracts.safe_io import exclusive_lock
+from lvspc_core.harness import runner
 from lvspc_core.testing.toys import TOY_ENV, TOY_MODEL
 
 
 def test_the_key_follows_the_model_and_renderer_providers_only(tmp_path: Path) -> None:
     pairing = toy_registry().pairing(TOY_MODEL, TOY_ENV)
     config = toy_config(tmp_path)
-    key = runner.perception_key(pairing, config)
+    key = runner.perception_key(pairing, config.perception, config.perception_seed)
     others = dataclasses.replace(pairing, providers={**pairing.providers, "env": "lvspc-other 9.9", "cost": "lvspc-other 9.9"})
-    assert runner.perception_key(others, config) == key  # an env or cost release keeps the ensemble
+    assert runner.perception_key(others, config.perception, config.perception_seed) == key  # an env or cost release keeps the ensemble
     for component in ("model", "renderer"):
         newer = dataclasses.replace(pairing, providers={**pairing.providers, component: "lvspc-toy 0.1 (entry point 'toy')"})
-        assert runner.perception_key(newer, config) != key, component
-    assert runner.perception_key(pairing, toy_config(tmp_path, perception_seed=1)) != key
+        assert runner.perception_key(newer, config.perception, config.perception_seed) != key, component
+    assert runner.perception_key(pairing, config.perception, 1) != key
 
 
 def test_concurrent_runs_with_one_key_collect_and_train_it_once(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -47,7 +48,7 @@ def test_concurrent_runs_with_one_key_collect_and_train_it_once(tmp_path: Path, 
 
     def ensure(name: str) -> None:
         try:
-            found[name] = runner.ensure_perception(pairing, config, torch.device("cpu"), False, logs[name].append)
+            found[name] = runner.ensure_perception(pairing, PerceptionSource.of(config), torch.device("cpu"), False, logs[name].append)
         except BaseException as exc:  # surfaced below, in the test's thread
             errors.append(exc)
 
@@ -69,12 +70,12 @@ def test_a_trained_entry_is_reused_while_another_process_holds_its_lock(tmp_path
     torch.set_num_threads(1)
     pairing = toy_registry().pairing(TOY_MODEL, TOY_ENV)
     config = toy_config(tmp_path)
-    first = runner.ensure_perception(pairing, config, torch.device("cpu"), False, lambda line: None)
+    first = runner.ensure_perception(pairing, PerceptionSource.of(config), torch.device("cpu"), False, lambda line: None)
     folder = next(p for p in first.parents if (p / "ready.json").exists())
     with exclusive_lock(folder / "training.lock"):
         logs: list[str] = []
         result: list[Path] = []
-        worker = threading.Thread(target=lambda: result.append(runner.ensure_perception(pairing, config, torch.device("cpu"), False, logs.append)))
+        worker = threading.Thread(target=lambda: result.append(runner.ensure_perception(pairing, PerceptionSource.of(config), torch.device("cpu"), False, logs.append)))
         worker.start()
         worker.join(timeout=60)
         assert not worker.is_alive(), "reuse waited for the training lock"

@@ -14,6 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lvspc_core.config import PerceptionConfig
+from lvspc_core.contracts.specs import ImageSpec
 from lvspc_core.perception.data import (
     MANIFEST,
     Dataset,
@@ -27,7 +28,6 @@ from lvspc_core.perception.data import (
     validation_trajectories,
     write_npz,
 )
-from lvspc_core.specs import ImageSpec
 from lvspc_core.symbolic import SymbolicDynamics
 from lvspc_core.testing.toys import TOY_IMAGE, toy_model, toy_renderer_spec
 

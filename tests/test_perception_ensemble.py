@@ -13,6 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lvspc_core.config import resolve_config
+from lvspc_core.contracts.safe_io import ArtifactError, save_tree
+from lvspc_core.contracts.specs import ImageSpec
 from lvspc_core.perception.ensemble import (
     GROUPED_MAX_BATCH,
     Architecture,
@@ -30,8 +32,6 @@ from lvspc_core.perception.ensemble import (
     unstack_members,
 )
 from lvspc_core.perception.training import Trainer
-from lvspc_core.safe_io import ArtifactError, save_tree
-from lvspc_core.specs import ImageSpec
 from lvspc_core.testing.toys import toy_model
 
 GRAY = ImageSpec(20, 24)

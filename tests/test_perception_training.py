@@ -12,10 +12,10 @@ import pytest
 import torch
 
 from lvspc_core.config import PerceptionConfig, resolve_config
+from lvspc_core.contracts.specs import ImageSpec
 from lvspc_core.perception.data import Dataset, DatasetError, collect_dataset, iterate_frames, validation_trajectories
 from lvspc_core.perception.ensemble import Architecture, load_ensemble
 from lvspc_core.perception.training import Evaluation, choose_threads, metrics, train_ensemble
-from lvspc_core.specs import ImageSpec
 from lvspc_core.testing.toys import TOY_IMAGE, toy_model, toy_renderer_spec
 
 CPU = torch.device("cpu")

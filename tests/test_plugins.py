@@ -13,8 +13,8 @@ import sys
 import pytest
 
 from lvspc_core import hookimpl
-from lvspc_core.plugins import LookupFailed, PluginLoadError, Provider, load_plugins
-from lvspc_core.specs import ImageSpec
+from lvspc_core.contracts.registry import LookupFailed, PluginLoadError, Provider, load_plugins
+from lvspc_core.contracts.specs import ImageSpec
 from lvspc_core.testing.toys import ToyPlugin, toy_env_spec, toy_model, toy_renderer_spec
 
 GOOD = """
@@ -272,7 +272,7 @@ def test_a_run_records_the_env_id_it_resolved(tmp_path) -> None:
 
     from _toy_run import toy_config
 
-    from lvspc_core.runner import run
+    from lvspc_core.harness.runner import run
 
     run(toy_config(tmp_path / "cache", episodes=1, env="toy_track"), tmp_path / "run", _versions_registry(), progress=False)
     assert json.loads((tmp_path / "run" / "plugins.json").read_text())["env"] == "toy_track-v2"
@@ -319,7 +319,7 @@ def make():
 
 
 def test_string_factories_are_imported_on_first_use_and_name_the_plugin_when_they_cannot_be(fake_dist) -> None:
-    from lvspc_core.specs import FactoryImportError
+    from lvspc_core.contracts.specs import FactoryImportError
 
     dist = fake_dist("lvspc-lazy", "0.2", {"lazy": "lazy_plugin"}, {"lazy_plugin": LAZY_ENV, "lazy_env_module": LAZY_ENV_MODULE})
     registry = load_plugins(entry_points=dist.entry_points, strict=True)
@@ -337,7 +337,7 @@ def test_string_factories_are_imported_on_first_use_and_name_the_plugin_when_the
 
 
 def test_a_string_factory_must_name_module_and_attribute() -> None:
-    from lvspc_core.specs import SpecError
+    from lvspc_core.contracts.specs import SpecError
 
     with pytest.raises(SpecError, match="'lazy_env_module.make': a factory given as a string must read 'package.module:attribute'"):
         dataclasses.replace(toy_env_spec(), factory="lazy_env_module.make")
@@ -400,7 +400,7 @@ def test_discovery_is_not_an_import_side_effect() -> None:
     probe = (
         "import importlib.metadata as md; calls = []; "
         "orig = md.entry_points; md.entry_points = lambda **kw: calls.append(kw.get('group')) or orig(**kw); "
-        "import lvspc_core, lvspc_core.plugins, lvspc_core.testing, lvspc_core.cli, lvspc_core.config; "
+        "import lvspc_core, lvspc_core.contracts.registry, lvspc_core.testing, lvspc_core.cli, lvspc_core.config; "
         "from lvspc_core.testing import check_plugin; print(calls.count('lvspc'))"
     )
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
@@ -408,9 +408,9 @@ def test_discovery_is_not_an_import_side_effect() -> None:
 
 
 def test_a_lazy_factory_passes_its_arguments_and_validates_its_target() -> None:
-    from lvspc_core.specs import ImageSpec, LazyFactory, SpecError
+    from lvspc_core.contracts.specs import ImageSpec, LazyFactory, SpecError
 
-    wide = LazyFactory("lvspc_core.specs:ImageSpec", {"height": 4, "width": 6})
+    wide = LazyFactory("lvspc_core.contracts.specs:ImageSpec", {"height": 4, "width": 6})
     assert wide() == ImageSpec(4, 6) and wide(streams=(3,), stream_names=("rgb",)) == ImageSpec(4, 6, (3,), ("rgb",))
     spec = dataclasses.replace(toy_env_spec(), factory=LazyFactory("lvspc_core.testing.toys:ToyTrackEnv"))
     assert type(spec.factory()).__name__ == "ToyTrackEnv"

@@ -9,9 +9,9 @@ import pytest
 
 from lvspc_core.cli import main
 from lvspc_core.config import resolve_config
+from lvspc_core.contracts.specs import ImageSpec
+from lvspc_core.harness.preflight import preflight
 from lvspc_core.perception.ensemble import check_image_size
-from lvspc_core.preflight import preflight
-from lvspc_core.specs import ImageSpec
 
 #: The toys, except that the model's dynamics return the position only: 1 entry where the state has 2.
 SHORT_DYNAMICS = """

@@ -13,10 +13,18 @@ from typing import Any
 
 import pytest
 
-from lvspc_core.algorithm import train
-from lvspc_core.protocol import beta_for_episode, episode_seed, evaluates_after, evaluation_seed, evaluation_tasks, outcome
-from lvspc_core.recorder import EpisodeRecord, RunRecorder
-from lvspc_core.results import RunDirectory, read_jsonl
+from lvspc_core.contracts.protocol import (
+    EpisodeRecord,
+    beta_for_episode,
+    episode_seed,
+    evaluates_after,
+    evaluation_seed,
+    evaluation_tasks,
+    outcome,
+)
+from lvspc_core.harness.loop import train
+from lvspc_core.harness.recorder import RunRecorder
+from lvspc_core.harness.results import RunDirectory, read_jsonl
 
 
 def test_seeds_are_the_published_ones() -> None:

@@ -23,10 +23,11 @@ import torch
 
 from _toy_run import TOY_RUN, read_lines, toy_config, toy_registry
 from lvspc_core import cli
+from lvspc_core.config import PerceptionSource
+from lvspc_core.contracts.safe_io import ArtifactError
+from lvspc_core.harness.runner import RunError, ensure_perception, run
 from lvspc_core.perception import training
 from lvspc_core.perception.data import DatasetError, collect_dataset
-from lvspc_core.runner import RunError, ensure_perception, run
-from lvspc_core.safe_io import ArtifactError
 
 
 class Exploit:
@@ -97,7 +98,7 @@ def test_a_pickle_in_the_cache_is_refused_unrun(own_cache: Path, tmp_path: Path,
     checkpoint = folder / "ensemble.safetensors"
     torch.save({"x": Exploit(marker)}, checkpoint)
     ready = json.loads((folder / "ready.json").read_text())
-    from lvspc_core.safe_io import sha256_file
+    from lvspc_core.contracts.safe_io import sha256_file
 
     (folder / "ready.json").write_text(json.dumps({**ready, "sha256": sha256_file(checkpoint)}))  # a consistent forgery
     fails(capsys, ["run", *toy_args(own_cache, tmp_path / "run")], str(checkpoint), "old pickle-based format")
@@ -140,9 +141,9 @@ def test_a_nan_poisoned_chunk_is_refused_by_name_and_nothing_is_marked_ready(tmp
     config = toy_config(tmp_path / "cache")
     registry = toy_registry()
     pairing = registry.pairing(config.model, config.env)
-    from lvspc_core.runner import perception_key
+    from lvspc_core.harness.runner import perception_key
 
-    folder = tmp_path / "cache" / "perception" / f"{pairing.model.name}-{pairing.renderer.name}-{perception_key(pairing, config)}"
+    folder = tmp_path / "cache" / "perception" / f"{pairing.model.name}-{pairing.renderer.name}-{perception_key(pairing, config.perception, config.perception_seed)}"
     data = collect_dataset(pairing.model, pairing.renderer, config.perception, folder / "data", config.perception_seed, progress=False)
     chunk = sorted(data.glob("chunk-*.npz"))[0]
     with np.load(chunk, allow_pickle=False) as z:
@@ -150,7 +151,7 @@ def test_a_nan_poisoned_chunk_is_refused_by_name_and_nothing_is_marked_ready(tmp
     arrays["labels"][3, 0] = np.nan
     np.savez(chunk, **arrays)
     with pytest.raises(DatasetError, match=rf"{chunk.name}: labels of frame 3 are not finite"):
-        ensure_perception(pairing, config, torch.device("cpu"), False, lambda _: None)
+        ensure_perception(pairing, PerceptionSource.of(config), torch.device("cpu"), False, lambda _: None)
     assert not (folder / "ready.json").exists() and not (folder / "ensemble.safetensors").exists()
 
 
@@ -282,11 +283,11 @@ def test_out_of_range_record_episodes_and_string_numbers_are_errors(cache: Path,
 
 def _poison_first_chunk(tmp_path: Path, value: float) -> tuple[Any, Any, Path, Path]:
     """A cache entry's data with one label of the first chunk set to ``value``: (config, pairing, entry, chunk)."""
-    from lvspc_core.runner import perception_key
+    from lvspc_core.harness.runner import perception_key
 
     config = toy_config(tmp_path / "cache")
     pairing = toy_registry().pairing(config.model, config.env)
-    folder = tmp_path / "cache" / "perception" / f"{pairing.model.name}-{pairing.renderer.name}-{perception_key(pairing, config)}"
+    folder = tmp_path / "cache" / "perception" / f"{pairing.model.name}-{pairing.renderer.name}-{perception_key(pairing, config.perception, config.perception_seed)}"
     data = collect_dataset(pairing.model, pairing.renderer, config.perception, folder / "data", config.perception_seed, progress=False)
     chunk = sorted(data.glob("chunk-*.npz"))[0]
     with np.load(chunk, allow_pickle=False) as z:
@@ -301,7 +302,7 @@ def test_a_finite_but_absurd_label_is_refused_and_nothing_is_marked_ready(tmp_pa
     config, pairing, folder, chunk = _poison_first_chunk(tmp_path, value)
     stored = re.escape(f"{np.float32(value):.4g}")  # labels are float32
     with pytest.raises(DatasetError, match=rf"{chunk.name}: label 0 of frame 5 is {stored}, outside the model's range -4.797..4.797"):
-        ensure_perception(pairing, config, torch.device("cpu"), False, lambda _: None)
+        ensure_perception(pairing, PerceptionSource.of(config), torch.device("cpu"), False, lambda _: None)
     assert not (folder / "ready.json").exists() and not (folder / "ensemble.safetensors").exists()
 
 
@@ -336,7 +337,7 @@ def test_non_finite_config_floats_are_refused(cache: Path, tmp_path: Path, capsy
 
 
 def _tamper_state(out: Path, **controller: Any) -> None:
-    from lvspc_core.safe_io import load_tree, save_tree
+    from lvspc_core.contracts.safe_io import load_tree, save_tree
 
     state = load_tree(out / "state.safetensors", "")
     state["controller"].update(controller)
@@ -371,7 +372,7 @@ def test_a_poisoned_resumed_state_is_refused_before_the_first_episode(
 
 def _two_toys(monkeypatch: pytest.MonkeyPatch, prefer: str | None = None) -> None:
     """The toy components from two distributions (an impostor installed beside the real one)."""
-    from lvspc_core.plugins import Provider, load_plugins
+    from lvspc_core.contracts.registry import Provider, load_plugins
     from lvspc_core.testing.toys import ToyPlugin
 
     if prefer is not None:
@@ -467,7 +468,7 @@ def test_a_full_disk_names_the_file(cache: Path, tmp_path: Path, capsys: pytest.
 
 
 def _checkpoint_with(path: Path, change: Any) -> Path:
-    from lvspc_core.safe_io import load_tree, save_tree
+    from lvspc_core.contracts.safe_io import load_tree, save_tree
 
     payload = load_tree(path, "")
     change(payload)
@@ -540,7 +541,7 @@ def test_bad_sweep_specs_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixt
 @pytest.mark.parametrize("damaged", ["summary.json", "config.json"])
 def test_a_sweep_over_a_damaged_run_names_the_file(cache: Path, tmp_path: Path, damaged: str) -> None:
     from _toy_run import toy_sweep_spec
-    from lvspc_core.sweep import plan, run_status
+    from lvspc_core.harness.sweep import plan, run_status
 
     spec = toy_sweep_spec(cache, variants=["no-gp"], seeds="0", run={"episodes": 1})
     [planned] = plan(spec, tmp_path / "sweep", toy_registry())
@@ -641,7 +642,7 @@ def test_train_out_replaces_an_ensemble_only_with_force(cache: Path, tmp_path: P
 
 
 def test_an_edited_renderer_changes_the_cache_key(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from lvspc_core.runner import perception_key
+    from lvspc_core.harness.runner import perception_key
 
     package = tmp_path / "src" / "edited_renderer"
     package.mkdir(parents=True)
@@ -652,22 +653,22 @@ def test_an_edited_renderer_changes_the_cache_key(tmp_path: Path, monkeypatch: p
     config = toy_config(tmp_path / "cache")
     pairing = toy_registry().pairing(config.model, config.env)
     edited = dataclasses.replace(pairing, renderer=dataclasses.replace(pairing.renderer, factory="edited_renderer.draw:Renderer"))
-    key = perception_key(edited, config)
-    assert key != perception_key(pairing, config)
+    key = perception_key(edited, config.perception, config.perception_seed)
+    assert key != perception_key(pairing, config.perception, config.perception_seed)
     original = draw.read_text()
     draw.write_text(original.replace("pass", "scale = 2.0"))  # same version, new code
-    assert perception_key(edited, config) != key
+    assert perception_key(edited, config.perception, config.perception_seed) != key
     draw.write_text(original)
-    assert perception_key(edited, config) == key  # the content counts, not the time it was written
+    assert perception_key(edited, config.perception, config.perception_seed) == key  # the content counts, not the time it was written
     (package / "__pycache__").mkdir()
     (package / "__pycache__" / "draw.cpython-311.pyc").write_bytes(b"bytecode")
-    assert perception_key(edited, config) == key
+    assert perception_key(edited, config.perception, config.perception_seed) == key
     (package / "scene.xml").write_text("<mujoco/>")  # a data file the renderer may load
-    assert perception_key(edited, config) != key
+    assert perception_key(edited, config.perception, config.perception_seed) != key
 
 
 def test_cache_list_and_clear(own_cache: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
-    from lvspc_core.safe_io import exclusive_lock
+    from lvspc_core.contracts.safe_io import exclusive_lock
 
     ready = entry(own_cache)
     key = ready.name.rsplit("-", 1)[1]

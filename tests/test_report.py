@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lvspc_core.report import ReportError, aggregate, find_runs, position_pairs, render_episode_video, report
-from lvspc_core.results import RunDirectory, atomic_write_json
+from lvspc_core.harness.report import ReportError, aggregate, find_runs, position_pairs, render_episode_video, report
+from lvspc_core.harness.results import RunDirectory, atomic_write_json
 
 EPISODES = [0, 5, 10]
 
@@ -60,7 +60,7 @@ def test_a_run_stopped_before_its_first_evaluation_adds_no_seed(tmp_path: Path) 
 def test_the_figure_draws_points_not_every_seed_has_reached_hollow_and_off_the_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import matplotlib.axes
 
-    from lvspc_core.report import plot_curves
+    from lvspc_core.harness.report import plot_curves
 
     _fake_run(tmp_path / "full" / "seed-0", "full", 0, [0.5, 0.6, 0.7])
     rd = RunDirectory(_fake_run(tmp_path / "full" / "seed-1", "full", 1, [0.1, 0.2, 0.3], finished=False))
@@ -79,7 +79,7 @@ def test_the_figure_draws_points_not_every_seed_has_reached_hollow_and_off_the_l
 def test_every_variant_keeps_one_colour_of_its_own_in_every_figure() -> None:
     from matplotlib.colors import to_hex
 
-    from lvspc_core.report import VARIANT_COLOURS, variant_colour
+    from lvspc_core.harness.report import VARIANT_COLOURS, variant_colour
 
     named = {v: to_hex(variant_colour(v)) for v in VARIANT_COLOURS}
     assert len(set(named.values())) == len(named)  # the named variants never share one

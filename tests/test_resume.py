@@ -14,8 +14,8 @@ import pytest
 import torch
 
 from _toy_run import REGISTRY_FACTORY, TESTS_DIR, read_lines, toy_config, toy_registry
-from lvspc_core.results import RunBusyError, RunDirectory
-from lvspc_core.runner import RunError, run
+from lvspc_core.harness.results import RunBusyError, RunDirectory
+from lvspc_core.harness.runner import RunError, run
 
 EPISODES = 4
 
@@ -80,9 +80,10 @@ def test_a_resumed_sweep_run_uses_the_new_resume_free_values_and_refuses_others(
 ) -> None:
     """A sweep rerun with, say, a perception_checkpoint resumes its stopped runs *with* it (they used to
     reload their stored config whole and train an ensemble the sweep had been told not to)."""
-    from lvspc_core import algorithm, runner
+    from lvspc_core import algorithm
     from lvspc_core.config import config_to_dict
-    from lvspc_core.sweep import execute_run
+    from lvspc_core.harness import runner
+    from lvspc_core.harness.sweep import execute_run
 
     out = tmp_path / "run"
     config = toy_config(cache, episodes=2, eval_tasks=1)

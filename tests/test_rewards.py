@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lvspc_core.rewards import REWARD_MODES, reward
+from lvspc_core.bridges.rewards import REWARD_MODES, reward
 
 LIMIT = 100
 

@@ -10,11 +10,12 @@ import pytest
 import torch
 
 from _toy_run import toy_config, toy_registry
-from lvspc_core import hookimpl, runner
+from lvspc_core import hookimpl
+from lvspc_core.contracts.registry import Provider, load_plugins
+from lvspc_core.contracts.specs import TaskCostSpec
 from lvspc_core.control.mppi import MPPI
-from lvspc_core.plugins import Provider, load_plugins
-from lvspc_core.results import RunDirectory
-from lvspc_core.specs import TaskCostSpec
+from lvspc_core.harness import runner
+from lvspc_core.harness.results import RunDirectory
 from lvspc_core.testing.toys import ToyPlugin, ToyTrackEnv, toy_cost_spec
 
 

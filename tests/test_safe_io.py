@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from lvspc_core.safe_io import ArtifactError, contained, load_tree, save_tree, sha256_file
+from lvspc_core.contracts.safe_io import ArtifactError, contained, load_tree, save_tree, sha256_file
 
 NUMPY_DTYPES = [np.bool_, np.uint8, np.int8, np.int16, np.uint16, np.int32, np.uint32, np.int64, np.uint64,
                 np.float16, np.float32, np.float64, np.complex64, np.dtype(">f8"), np.dtype(">i4")]

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from lvspc_core.safe_io import (
+from lvspc_core.contracts.safe_io import (
     OWNER_MARKER,
     ForeignFolderError,
     LinkError,
@@ -88,7 +88,7 @@ def test_a_lock_refuses_links_and_foreign_files_and_never_truncates_them(tmp_pat
 def test_a_held_lock_names_its_holder_and_is_released_on_exit(tmp_path: Path) -> None:
     lock = tmp_path / ".lock"
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time; from lvspc_core.safe_io import exclusive_lock\n"
+        [sys.executable, "-c", "import sys, time; from lvspc_core.contracts.safe_io import exclusive_lock\n"
          f"with exclusive_lock({str(lock)!r}):\n    print('held', flush=True); sys.stdin.read()"],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
     )
@@ -159,7 +159,7 @@ def test_an_owned_folder_with_a_link_in_it_is_refused_before_anything_is_written
 
 
 def test_a_marker_being_written_by_another_process_is_not_a_foreign_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from lvspc_core import safe_io
+    from lvspc_core.contracts import safe_io
 
     renamed: list[str] = []
     replace = os.replace

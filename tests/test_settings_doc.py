@@ -12,7 +12,7 @@ from pydantic import BaseModel
 
 from lvspc_core.cli import main
 from lvspc_core.config import PRESETS, RunConfig, config_to_dict, resolve_config
-from lvspc_core.settings_doc import REGENERATE, config_toml, settings_markdown
+from lvspc_core.harness.settings_doc import REGENERATE, config_toml, settings_markdown
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "settings.md"
 

@@ -15,10 +15,11 @@ from hypothesis import strategies as st
 
 from _kill import PATIENCE_S, gone, rerun_sweep_completes_every_episode_once, sweep_runs, sweep_stopped_after_its_first_records, wait_for
 from _toy_run import REGISTRY_FACTORY, TESTS_DIR, read_lines, toy_registry, toy_sweep_spec
-from lvspc_core import algorithm, runner
+from lvspc_core import algorithm
 from lvspc_core.config import ConfigError, config_to_dict
-from lvspc_core.report import report
-from lvspc_core.sweep import PlannedRun, SweepError, execute_run, make_spec, parse_seeds, plan, run_status, run_sweep
+from lvspc_core.harness import runner
+from lvspc_core.harness.report import report
+from lvspc_core.harness.sweep import PlannedRun, SweepError, execute_run, make_spec, parse_seeds, plan, run_status, run_sweep
 
 
 @pytest.fixture(scope="module")
@@ -203,7 +204,8 @@ def test_ray_sweep_on_a_local_instance_it_starts_on_loopback_only(tmp_path: Path
 
 
 def test_cli_sweep_builds_the_spec_from_its_options(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from lvspc_core import cli, sweep
+    from lvspc_core import cli
+    from lvspc_core.harness import sweep
 
     seen: dict[str, Any] = {}
 
@@ -224,7 +226,7 @@ def test_cli_sweep_builds_the_spec_from_its_options(tmp_path: Path, monkeypatch:
 
 
 def test_ctrl_c_marks_unfinished_runs_interrupted(tmp_path: Path, cache: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from lvspc_core import sweep
+    from lvspc_core.harness import sweep
 
     spec = _spec(cache, variants=["no-gp"], seeds="0-2")
 

@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from lvspc_core.specs import Parameter, SimpleModel
+from lvspc_core.contracts.specs import Parameter, SimpleModel
 from lvspc_core.symbolic import SymbolicDynamics, UnsupportedOperation, generate_torch_source
 
 

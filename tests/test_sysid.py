@@ -13,9 +13,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lvspc_core.config import SysIdConfig
+from lvspc_core.contracts.registry import load_plugins
+from lvspc_core.contracts.specs import SimpleModel
 from lvspc_core.learning.sysid import SysIdResult, identify, likelihood_ratio_p_value, select_windows, split_windows
-from lvspc_core.plugins import load_plugins
-from lvspc_core.specs import SimpleModel
 from lvspc_core.symbolic import SymbolicDynamics
 from lvspc_core.trajectory import Trajectory
 

@@ -10,8 +10,9 @@ import pytest
 import torch
 
 from _toy_run import read_lines, toy_config, toy_registry
-from lvspc_core import algorithm, runner
+from lvspc_core import algorithm
 from lvspc_core.config import ConfigError
+from lvspc_core.harness import runner
 from lvspc_core.testing.toys import TOY_MODEL
 from lvspc_core.variants import VARIANT_NAMES, VARIANTS
 

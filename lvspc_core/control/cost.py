@@ -23,7 +23,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from lvspc_core.specs import TaskCost, TaskCostSpec, TaskTerms
+from lvspc_core.contracts.specs import TaskCost, TaskCostSpec, TaskTerms
 
 #: The name of the β·‖σᶻ‖ term in :meth:`PlanningCost.terms` (a task term may not use it).
 UNCERTAINTY = "uncertainty"

@@ -20,8 +20,8 @@ import torch
 from torch import Tensor
 
 from lvspc_core.config import MPPIConfig
+from lvspc_core.contracts.specs import TrajectoryCost, TransitionModel, sigma_entries_of
 from lvspc_core.devices import intra_op_threads
-from lvspc_core.specs import TrajectoryCost, TransitionModel, sigma_entries_of
 
 Dynamics = Callable[[Tensor, Tensor], Tensor]
 

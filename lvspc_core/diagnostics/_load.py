@@ -1,6 +1,6 @@
 """A finished run folder read back for a diagnostic: its stored configuration, records and learned controller.
 
-Everything comes through the public API: :class:`~lvspc_core.results.RunDirectory` for the files (the learned
+Everything comes through the public API: :class:`~lvspc_core.harness.results.RunDirectory` for the files (the learned
 state through ``load_state``, never a raw ``torch.load``), the plugin registry for the (model, env) pairing, and
 Algorithm 1's controller (lvspc_core/algorithm.py) with ``load_state_dict`` to restore ρ and the GP.
 """
@@ -16,11 +16,11 @@ from typing import TYPE_CHECKING, Any
 import torch
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
-    from lvspc_core.config import RunConfig
-    from lvspc_core.perception.ensemble import Ensemble
-    from lvspc_core.plugins import Registry
     from lvspc_core.algorithm import Controller
-    from lvspc_core.specs import Pairing
+    from lvspc_core.config import RunConfig
+    from lvspc_core.contracts.registry import Registry
+    from lvspc_core.contracts.specs import Pairing
+    from lvspc_core.perception.ensemble import Ensemble
     from lvspc_core.trajectory import Trajectory
 
 
@@ -81,9 +81,11 @@ class FinishedRun:
         """The run's final controller (ρ, GP), its sampling seeded by ``seed``, under ``config`` (default: the
         stored one) and ``ensemble`` (default: the run's; anything with ``predict`` will do)."""
         from lvspc_core.algorithm import Controller
+        from lvspc_core.harness.runner import controller_settings
 
         config = (config or self.config).model_copy(update={"seed": seed})
-        controller = Controller.from_config(self.pairing, config, ensemble or self.ensemble, torch.device("cpu"), torch.float32)
+        settings = controller_settings(config, self.pairing)
+        controller = Controller(self.pairing, ensemble or self.ensemble, settings, torch.device("cpu"), torch.float32)
         generator = torch.Generator().manual_seed(seed).get_state()
         controller.load_state_dict({**self.state["controller"], "generator": generator})
         return controller
@@ -91,8 +93,8 @@ class FinishedRun:
 
 def load_run(run_dir: Path, registry: Registry | None = None) -> FinishedRun:
     """Read a finished run folder; :class:`RunLoadError` when it is not one or its plugins are missing."""
-    from lvspc_core.plugins import LookupFailed, load_plugins
-    from lvspc_core.results import RunDirectory, read_jsonl
+    from lvspc_core.contracts.registry import LookupFailed, load_plugins
+    from lvspc_core.harness.results import RunDirectory, read_jsonl
 
     path = Path(run_dir)
     rundir = RunDirectory(path)

@@ -56,8 +56,8 @@ def auc(positive: np.ndarray, negative: np.ndarray) -> float:
 
 def episodes(run: FinishedRun, seed: int, tasks: int | None = None) -> list[Episode]:
     """The run's final controller, seeded ``seed``, on the env's test tasks as ``evaluate`` runs them."""
+    from lvspc_core.contracts.protocol import evaluation_seed
     from lvspc_core.diagnostics._load import Observed
-    from lvspc_core.protocol import evaluation_seed
 
     controller = run.controller(seed)
     env = Observed(run.pairing.env.factory())

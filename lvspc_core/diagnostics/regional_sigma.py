@@ -114,7 +114,7 @@ def contrasts(run: FinishedRun, box: Box) -> dict[str, Contrast]:
     """Per state entry, and for ``‖σᶻ‖`` over the cost's priced entries, σ inside the box against outside."""
     import torch
 
-    from lvspc_core.specs import sigma_entries_of
+    from lvspc_core.contracts.specs import sigma_entries_of
 
     if not run.has_gp:
         raise ValueError(f"no GP was learned (variant {run.config.variant}); pass a run of a variant with a GP")

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lvspc_core.safe_io import atomic_write_bytes
+from lvspc_core.contracts.safe_io import atomic_write_bytes
 
 DESCRIPTION = "the run's GP σᶻ over a plane of two state entries (observed vs unobserved entries), with a box drawn"
 
@@ -66,7 +66,7 @@ class SigmaMap:
 
 def sigma_map(gp: object, state_names: tuple[str, ...], observation_dim: int, control_dim: int, x: str, y: str,
               xlim: tuple[float, float], ylim: tuple[float, float], at: dict[str, str], u: list[float] | None, grid: int) -> SigmaMap:
-    """Evaluate ``gp.variance`` (a :class:`~lvspc_core.specs.TransitionModel`) on the grid."""
+    """Evaluate ``gp.variance`` (a :class:`~lvspc_core.contracts.specs.TransitionModel`) on the grid."""
     import torch
 
     names = list(state_names)

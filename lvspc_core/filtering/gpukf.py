@@ -21,8 +21,8 @@ import torch
 from torch import Tensor
 
 from lvspc_core.config import FilterConfig
+from lvspc_core.contracts.specs import TransitionModel
 from lvspc_core.filtering.unscented import SigmaWeights, sigma_points, unscented_moments
-from lvspc_core.specs import TransitionModel
 
 Dynamics = Callable[[Tensor, Tensor], Tensor]
 

@@ -68,9 +68,9 @@ import torch
 from torch import Tensor
 
 from lvspc_core.config import FilterConfig, GPConfig
+from lvspc_core.contracts.specs import TransitionModel
 from lvspc_core.devices import intra_op_threads
 from lvspc_core.filtering.gpukf import GPUKF, Belief
-from lvspc_core.specs import TransitionModel
 from lvspc_core.trajectory import Trajectory
 
 _FIT_DTYPE = torch.float64

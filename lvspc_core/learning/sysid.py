@@ -49,7 +49,7 @@ import numpy as np
 import torch
 
 from lvspc_core.config import SysIdConfig
-from lvspc_core.specs import SimpleModel
+from lvspc_core.contracts.specs import SimpleModel
 from lvspc_core.symbolic import SymbolicDynamics
 from lvspc_core.trajectory import Trajectory
 

@@ -1,6 +1,6 @@
 """The trained-ensemble cache on disk: what the code behind an entry is, and listing and clearing entries.
 
-An entry is ``CACHE/perception/MODEL-RENDERER-KEY/`` (the key: :func:`lvspc_core.runner.perception_key`),
+An entry is ``CACHE/perception/MODEL-RENDERER-KEY/`` (the key: :func:`lvspc_core.harness.runner.perception_key`),
 holding ``entry.json`` (what it is for, written first), ``data/``, the checkpoint and ``ready.json`` once
 trained. The key covers the *source* of the packages that make the data (the simple model's and the
 renderer's), not only their versions: an edited renderer in an editable install keeps its version number,
@@ -21,8 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from lvspc_core.safe_io import exclusive_lock
-from lvspc_core.specs import LazyFactory, Pairing
+from lvspc_core.contracts.safe_io import exclusive_lock
+from lvspc_core.contracts.specs import LazyFactory, Pairing
 
 ENTRY_FILE = "entry.json"
 READY_FILE = "ready.json"
@@ -142,7 +142,7 @@ def list_entries(cache: Path) -> list[CacheEntry]:
 
 
 def remove_entry(entry: CacheEntry) -> None:
-    """Delete an entry's folder; :class:`~lvspc_core.safe_io.LockHeld` while a process is training it. A link
+    """Delete an entry's folder; :class:`~lvspc_core.contracts.safe_io.LockHeld` while a process is training it. A link
     standing as an entry is removed itself, never what it points to."""
     if entry.path.is_symlink():
         entry.path.unlink()

@@ -26,8 +26,8 @@ import numpy as np
 import torch
 
 from lvspc_core.config import PerceptionConfig
-from lvspc_core.safe_io import atomic_write_bytes, contained
-from lvspc_core.specs import ImageSpec, RendererSpec, SimpleModel
+from lvspc_core.contracts.safe_io import atomic_write_bytes, contained
+from lvspc_core.contracts.specs import ImageSpec, RendererSpec, SimpleModel
 from lvspc_core.symbolic import SymbolicDynamics
 
 DATASET_FORMAT = "lvspc-dataset"

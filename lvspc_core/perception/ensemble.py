@@ -33,8 +33,8 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from lvspc_core.config import PerceptionConfig
-from lvspc_core.safe_io import ArtifactError, load_tree, save_tree
-from lvspc_core.specs import ImageSpec, SimpleModel
+from lvspc_core.contracts.safe_io import ArtifactError, load_tree, save_tree
+from lvspc_core.contracts.specs import ImageSpec, SimpleModel
 
 CHECKPOINT_FORMAT = "lvspc-ensemble"
 CHECKPOINT_VERSION = 2  # 2: one safetensors file through safe_io (1 was a pickle-based torch.save)
@@ -444,7 +444,7 @@ def save_checkpoint(
     extra: Mapping[str, Any],
 ) -> Path:
     """Write a checkpoint atomically as a safetensors file (weights as tensors, everything else as JSON in its
-    header, see :mod:`lvspc_core.safe_io`): loading one can never run code, wherever it came from."""
+    header, see :mod:`lvspc_core.contracts.safe_io`): loading one can never run code, wherever it came from."""
     payload = {
         "format": CHECKPOINT_FORMAT,
         "version": CHECKPOINT_VERSION,
@@ -461,7 +461,7 @@ def save_checkpoint(
 
 
 def read_checkpoint(path: Path) -> dict[str, Any]:
-    """The checkpoint's contents; :class:`~lvspc_core.safe_io.ArtifactError` for anything that is not one."""
+    """The checkpoint's contents; :class:`~lvspc_core.contracts.safe_io.ArtifactError` for anything that is not one."""
     remedy = "train a new one (`lvspc train`, or delete its cache entry and run again)"
     payload = load_tree(Path(path), remedy)
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:

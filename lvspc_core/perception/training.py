@@ -24,6 +24,8 @@ import numpy as np
 import torch
 
 from lvspc_core.config import PerceptionConfig
+from lvspc_core.contracts.safe_io import append_file, atomic_write_bytes, sha256_file
+from lvspc_core.contracts.specs import ImageSpec, SimpleModel
 from lvspc_core.devices import intra_op_threads
 from lvspc_core.perception.data import (
     MANIFEST,
@@ -46,8 +48,6 @@ from lvspc_core.perception.ensemble import (
     stack_members,
     unstack_members,
 )
-from lvspc_core.safe_io import append_file, atomic_write_bytes, sha256_file
-from lvspc_core.specs import ImageSpec, SimpleModel
 
 CHECKPOINT = "ensemble.safetensors"
 METRICS = "perception.json"

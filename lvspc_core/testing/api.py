@@ -5,10 +5,10 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
-from lvspc_core.plugins import Component, Provider, Registry, load_plugins
-from lvspc_core.specs import SPEC_TYPES, EnvSpec, RendererSpec, SimpleModel, Spec, TaskCostSpec
-from lvspc_core.testing.selection import check_registry, subject_from_registry
+from lvspc_core.contracts.registry import Component, Provider, Registry, load_plugins
+from lvspc_core.contracts.specs import SPEC_TYPES, EnvSpec, RendererSpec, SimpleModel, Spec, TaskCostSpec
 from lvspc_core.testing.registry import Check
+from lvspc_core.testing.selection import check_registry, subject_from_registry
 from lvspc_core.testing.subject import Subject
 from lvspc_core.testing.suite import CheckResult, ContractError, checks_for, run_checks, xfail_reason
 
@@ -54,7 +54,7 @@ def check_plugin(
     """Run every contract check that applies to ``component`` and return one result per check.
 
     ``component`` may be a spec (``SimpleModel``, ``RendererSpec``, ``EnvSpec``, ``TaskCostSpec``), a registry
-    :class:`~lvspc_core.plugins.Component`, or a plugin object (a module or instance with ``@hookimpl``
+    :class:`~lvspc_core.contracts.registry.Component`, or a plugin object (a module or instance with ``@hookimpl``
     functions): then every component it registers is checked, plus its env/renderer and model/env pairings.
     A renderer needs its model and a cost needs its model and a task (or the env, whose first test task is
     used): pass them, or a ``registry`` to take them from. ``xfail`` maps check names or ids to the reason

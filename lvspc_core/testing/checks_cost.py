@@ -1,4 +1,4 @@
-"""Contract checks for a :class:`~lvspc_core.specs.TaskCostSpec`: the task terms and goal its factory builds.
+"""Contract checks for a :class:`~lvspc_core.contracts.specs.TaskCostSpec`: the task terms and goal its factory builds.
 
 The paper's rule (δ_g, β·‖σᶻ‖, the sum) is the core's, checked once by the core's own tests
 (``tests/test_cost_rule.py``); what a plugin supplies is checked here. MPPI scores K predicted trajectories of T
@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from lvspc_core.contracts.specs import SimpleModel, TaskCostSpec, TaskTerms
 from lvspc_core.control.cost import UNCERTAINTY, PlanningCost, build_cost
-from lvspc_core.specs import SimpleModel, TaskCostSpec, TaskTerms
 from lvspc_core.testing.registry import check
 from lvspc_core.testing.subject import Subject
 
@@ -51,7 +51,7 @@ def check_cost_shapes(subject: Subject[TaskCostSpec]) -> None:
     cost = _build(spec, task)
     z, u = _batch(model)
     terms = cost.task_cost.task_terms(z)
-    assert isinstance(terms, TaskTerms), f"task_terms(z) must return a lvspc_core.specs.TaskTerms, got {type(terms).__name__}"
+    assert isinstance(terms, TaskTerms), f"task_terms(z) must return a lvspc_core.contracts.specs.TaskTerms, got {type(terms).__name__}"
     named = _named(terms)
     assert named, "task_terms(z) has no terms"
     twice = sorted(set(terms.gated) & set(terms.ungated))

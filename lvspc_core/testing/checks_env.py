@@ -1,4 +1,4 @@
-"""Contract checks for an :class:`~lvspc_core.specs.EnvSpec` (and the env its factory builds).
+"""Contract checks for an :class:`~lvspc_core.contracts.specs.EnvSpec` (and the env its factory builds).
 
 After Gymnasium's ``check_env``: the reset/step API and its types, observations of the declared image spec
 (the spec a paired renderer must share), seeded determinism of reset and step (outputs copied before they
@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from lvspc_core.specs import REQUIRED_INFO_KEYS, ComplexEnv, EnvSpec
+from lvspc_core.contracts.specs import REQUIRED_INFO_KEYS, ComplexEnv, EnvSpec
 from lvspc_core.testing.registry import check
 from lvspc_core.testing.subject import Subject
 

@@ -1,4 +1,4 @@
-"""Contract checks for a :class:`~lvspc_core.specs.SimpleModel`.
+"""Contract checks for a :class:`~lvspc_core.contracts.specs.SimpleModel`.
 
 The dynamics are written once in CasADi; :class:`lvspc_core.symbolic.SymbolicDynamics` derives the
 ``casadi.Function`` used by system identification and the batched torch function used by the filter, MPPI and
@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from lvspc_core.specs import SimpleModel
+from lvspc_core.contracts.specs import SimpleModel
 from lvspc_core.testing.registry import check
 from lvspc_core.testing.subject import Subject
 

@@ -1,4 +1,4 @@
-"""Contract checks for a :class:`~lvspc_core.specs.RendererSpec` (and the renderer its factory builds).
+"""Contract checks for a :class:`~lvspc_core.contracts.specs.RendererSpec` (and the renderer its factory builds).
 
 Offline data collection trusts the renderer blindly: images of the declared shape and range, batches equal to
 their rows, reproducible from a seed, and a domain randomization that really changes the images while the
@@ -11,7 +11,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from lvspc_core.specs import RendererSpec, SimpleModel
+from lvspc_core.contracts.specs import RendererSpec, SimpleModel
 from lvspc_core.testing.registry import check
 from lvspc_core.testing.subject import Subject
 

@@ -7,7 +7,7 @@ A plugin author can test a plugin before (or without) installing it::
         assert registry.names("model") == ["my_model"]
 
 The registry sees only the objects given (no installed entry points) and loads them strictly: a misspelt hook
-or an invalid spec raises :class:`~lvspc_core.plugins.PluginLoadError` in the test.
+or an invalid spec raises :class:`~lvspc_core.contracts.registry.PluginLoadError` in the test.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 import pytest
 
-from lvspc_core.plugins import Provider, Registry, load_plugins
+from lvspc_core.contracts.registry import Provider, Registry, load_plugins
 
 RegistryFactory = Callable[..., Registry]
 

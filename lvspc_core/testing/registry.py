@@ -16,7 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
-from lvspc_core.specs import KINDS
+from lvspc_core.contracts.specs import KINDS
 from lvspc_core.testing.subject import Subject
 
 Check = Callable[[Subject[Any]], "str | None"]

@@ -1,4 +1,4 @@
-"""Checking components found in a :class:`~lvspc_core.plugins.Registry`: by name, with their pairings.
+"""Checking components found in a :class:`~lvspc_core.contracts.registry.Registry`: by name, with their pairings.
 
 ``lvspc check NAME...`` and ``check_plugin(plugin_object)`` go through here: a name is looked up across the
 four kinds (a model and a renderer may share a name; a cost is named ``env/model``), each component is checked
@@ -18,8 +18,8 @@ import time
 import traceback
 from collections.abc import Callable, Iterable, Mapping
 
-from lvspc_core.plugins import LookupFailed, Registry, key_of
-from lvspc_core.specs import KINDS, EnvSpec, Pairing, RendererSpec, Spec, TaskCostSpec, parse_env_id
+from lvspc_core.contracts.registry import LookupFailed, Registry, key_of
+from lvspc_core.contracts.specs import KINDS, EnvSpec, Pairing, RendererSpec, Spec, TaskCostSpec, parse_env_id
 from lvspc_core.testing.subject import Subject
 from lvspc_core.testing.suite import CheckResult, ContractError, checks_for, run_check, run_checks
 

@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
-from lvspc_core.specs import EnvSpec, RendererSpec, SimpleModel, TaskCostSpec, kind_of
+from lvspc_core.contracts.specs import EnvSpec, RendererSpec, SimpleModel, TaskCostSpec, kind_of
 
 S = TypeVar("S", SimpleModel, RendererSpec, EnvSpec, TaskCostSpec)
 

@@ -7,7 +7,7 @@ plugin from them.
 
 ``ToyPlugin`` registers all four through the public hooks, exactly as an installed plugin would::
 
-    from lvspc_core.plugins import Provider, load_plugins
+    from lvspc_core.contracts.registry import Provider, load_plugins
     registry = load_plugins(entry_points=[], extra=[(ToyPlugin(), Provider("toy", "toy", "0", "toy"))])
 """
 
@@ -20,8 +20,8 @@ import casadi
 import numpy as np
 import torch
 
-from lvspc_core.hookspecs import hookimpl
-from lvspc_core.specs import EnvSpec, ImageSpec, Parameter, RendererSpec, SimpleModel, TaskCostSpec, TaskTerms
+from lvspc_core.contracts.hookspecs import hookimpl
+from lvspc_core.contracts.specs import EnvSpec, ImageSpec, Parameter, RendererSpec, SimpleModel, TaskCostSpec, TaskTerms
 
 TOY_MODEL = "toy_integrator"
 TOY_RENDERER = "toy_dot"

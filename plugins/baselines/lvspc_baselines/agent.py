@@ -22,7 +22,7 @@ import torch
 from pydantic import BaseModel, ConfigDict, ValidationError
 from torch import nn
 
-from lvspc_core.specs import BaselineContext
+from lvspc_core.contracts.specs import BaselineContext
 
 from lvspc_baselines.encoder import CONV_CHANNELS
 from lvspc_baselines.replay import EpisodeReplay

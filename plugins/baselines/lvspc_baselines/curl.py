@@ -59,7 +59,7 @@ import torch.nn.functional as F
 from pydantic import Field
 from torch import Tensor, nn
 
-from lvspc_core.specs import BaselineContext
+from lvspc_core.contracts.specs import BaselineContext
 
 from lvspc_baselines.agent import Hyperparameters, PixelAgent, soft_update, validated
 from lvspc_baselines.encoder import ENCODERS, ConvTrunk

@@ -26,7 +26,7 @@ import torch
 from pydantic import Field, model_validator
 from torch import nn
 
-from lvspc_core.specs import BaselineContext
+from lvspc_core.contracts.specs import BaselineContext
 
 from lvspc_baselines.agent import Hyperparameters, PixelAgent, validated
 from lvspc_baselines.cem import CemSettings, plan

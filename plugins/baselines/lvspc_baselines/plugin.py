@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from lvspc_core import hookimpl
-from lvspc_core.specs import BaselineSpec
+from lvspc_core.contracts.specs import BaselineSpec
 
 from lvspc_baselines import curl, planet, random_policy
 

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from pydantic import Field
 
-from lvspc_core.specs import BaselineContext
+from lvspc_core.contracts.specs import BaselineContext
 
 from lvspc_baselines.agent import Hyperparameters, action_bounds, validated
 

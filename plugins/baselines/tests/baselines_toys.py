@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from lvspc_core.specs import BaselineAgent, BaselineContext
+from lvspc_core.contracts.specs import BaselineAgent, BaselineContext
 
 SIZE = 16
 STEP = 0.25  # position change per unit action

@@ -13,8 +13,8 @@ import torch
 from baselines_toys import DotEnv, context, draw, drive, one_thread  # noqa: F401
 from torch.distributions import Normal
 
-from lvspc_core.safe_io import load_tree, save_tree
-from lvspc_core.specs import BaselineAgent
+from lvspc_core.contracts.safe_io import load_tree, save_tree
+from lvspc_core.contracts.specs import BaselineAgent
 
 from lvspc_baselines.curl import PRESETS, CurlAgent, pad_and_crop, random_crop
 from lvspc_baselines.random_policy import PRESETS as RANDOM_PRESETS

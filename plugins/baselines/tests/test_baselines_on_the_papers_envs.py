@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from lvspc_core.baseline import resolve_baseline_config, run_baseline
-from lvspc_core.plugins import load_plugins
+from lvspc_core.contracts.registry import load_plugins
+from lvspc_core.harness.baseline import resolve_baseline_config, run_baseline
 
 #: The loss keys each baseline reports per episode (what its learning step computed).
 LOSSES = {

@@ -10,8 +10,8 @@ import pytest
 import torch
 from baselines_toys import STEP, DotEnv, DotReturns, context, draw, drive, one_thread  # noqa: F401
 
-from lvspc_core.safe_io import load_tree, save_tree
-from lvspc_core.specs import BaselineAgent
+from lvspc_core.contracts.safe_io import load_tree, save_tree
+from lvspc_core.contracts.specs import BaselineAgent
 
 from lvspc_baselines.cem import CemSettings, cem, plan
 from lvspc_baselines.planet import PRESETS, PlanetAgent

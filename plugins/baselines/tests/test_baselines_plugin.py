@@ -7,9 +7,9 @@ import math
 
 import pytest
 
-from lvspc_core.baseline import HARNESS_PRESETS, resolve_baseline_config
 from lvspc_core.config import ConfigError
-from lvspc_core.plugins import load_plugins
+from lvspc_core.contracts.registry import load_plugins
+from lvspc_core.harness.baseline import HARNESS_PRESETS, resolve_baseline_config
 
 from baselines_toys import context
 from lvspc_baselines import curl, planet, random_policy

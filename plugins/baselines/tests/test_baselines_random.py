@@ -11,9 +11,9 @@ import pytest
 import torch
 from scipy import stats
 
-from lvspc_core.baseline import resolve_baseline_config, run_baseline
-from lvspc_core.plugins import load_plugins
-from lvspc_core.specs import BaselineContext
+from lvspc_core.contracts.registry import load_plugins
+from lvspc_core.contracts.specs import BaselineContext
+from lvspc_core.harness.baseline import resolve_baseline_config, run_baseline
 
 from baselines_toys import DotEnv, context, drive
 from lvspc_baselines.random_policy import PRESETS, RandomAgent

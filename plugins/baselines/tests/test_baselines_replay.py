@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from lvspc_core.safe_io import load_tree, save_tree
+from lvspc_core.contracts.safe_io import load_tree, save_tree
 
 from lvspc_baselines.replay import EpisodeReplay
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lvspc_core.specs import ImageSpec
+from lvspc_core.contracts.specs import ImageSpec
 
 #: Camera name shared with the tether env: a renderer and an env pair when camera and image spec agree.
 FRONT_CAMERA = "tether/front"

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from lvspc_core.specs import Parameter
+from lvspc_core.contracts.specs import Parameter
 
 #: Control period of the tether env (s).
 DT = 0.05

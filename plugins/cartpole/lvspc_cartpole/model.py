@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from lvspc_core.specs import SimpleModel
+from lvspc_core.contracts.specs import SimpleModel
 
 from lvspc_cartpole.dynamics import CONTROL_NAMES, DT, PARAMETERS, STATE_NAMES, cartpole_dynamics
 from lvspc_cartpole.sampling import sample_rollout_inputs, sample_states

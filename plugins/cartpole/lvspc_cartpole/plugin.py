@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from lvspc_core import hookimpl
-from lvspc_core.specs import RendererSpec, SimpleModel
+from lvspc_core.contracts.specs import RendererSpec, SimpleModel
 
 from lvspc_cartpole.camera import FRONT_CAMERA, FRONT_VIEW
 from lvspc_cartpole.model import CARTPOLE_MODEL

@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from lvspc_core.specs import ImageSpec
+from lvspc_core.contracts.specs import ImageSpec
 
 from lvspc_cartpole.camera import FRONT_VIEW, FrontView
 from lvspc_cartpole.dynamics import RAIL_Y

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from lvspc_core.specs import RendererSpec
+from lvspc_core.contracts.specs import RendererSpec
 from lvspc_core.testing import BoundCheck, Subject, check_plugin, parametrize_with_checks
 
 from lvspc_cartpole import plugin

@@ -15,7 +15,7 @@ from typing import Any
 
 import torch
 from lvspc_cartpole.dynamics import RAIL_Y
-from lvspc_core.specs import TaskTerms
+from lvspc_core.contracts.specs import TaskTerms
 
 #: The mass counts as swung up within this distance of the top of its circle (about 11° for a 1 m pole).
 TOP_TOLERANCE = 0.2

@@ -5,7 +5,7 @@ renderer (dm_control's own scene) and task cost."""
 from __future__ import annotations
 
 from lvspc_core import hookimpl
-from lvspc_core.specs import EnvSpec, LazyFactory, RendererSpec, TaskCostSpec
+from lvspc_core.contracts.specs import EnvSpec, LazyFactory, RendererSpec, TaskCostSpec
 
 from lvspc_dmc.cost import POSITION_ENTRIES
 from lvspc_dmc.suite import EPISODE_STEPS, TASKS, VARIANTS, image_spec

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from lvspc_core.specs import ImageSpec
+from lvspc_core.contracts.specs import ImageSpec
 
 #: DMC's episode: 1,000 control steps (10 s of cartpole at its 0.01 s control timestep); its return is the
 #: sum of the per-step rewards in [0, 1] over them, so at most 1,000.

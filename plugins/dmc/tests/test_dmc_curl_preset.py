@@ -9,10 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lvspc_core.baseline import resolve_baseline_config, run_baseline
-from lvspc_core.plugins import load_plugins
-from lvspc_core.results import read_jsonl
-from lvspc_core.runner import RunError
+from lvspc_core.contracts.registry import load_plugins
+from lvspc_core.harness.baseline import resolve_baseline_config, run_baseline
+from lvspc_core.harness.results import RunError, read_jsonl
 
 from lvspc_dmc.suite import CURL_ACTION_REPEAT
 

@@ -11,7 +11,7 @@ import pytest
 from dm_control import suite
 from gymnasium.utils.env_checker import check_env
 
-from lvspc_core.plugins import load_plugins
+from lvspc_core.contracts.registry import load_plugins
 
 from lvspc_dmc.env import DmcEnv
 from lvspc_dmc.suite import EPISODE_STEPS, TEST_SEEDS
@@ -109,7 +109,7 @@ def test_training_resets_draw_their_task_from_the_seed_and_never_a_test_task() -
 @pytest.mark.parametrize("name", ["dmc_cartpole_swingup_84", "dmc_cartpole_balance"])
 def test_the_gymnasium_bridge_shows_uint8_frames_and_dmcs_reward(name: str) -> None:
     spec = load_plugins(strict=False).env(name)
-    env = gymnasium.make(f"lvspc_core.gym:lvspc/{name}-v{spec.version}", reward_mode="env-v1")  # DMC's own reward
+    env = gymnasium.make(f"lvspc_core.bridges.gym_register:lvspc/{name}-v{spec.version}", reward_mode="env-v1")  # DMC's own reward
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error")

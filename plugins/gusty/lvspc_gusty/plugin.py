@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from lvspc_core import hookimpl
-from lvspc_core.specs import EnvSpec, TaskCostSpec
+from lvspc_core.contracts.specs import EnvSpec, TaskCostSpec
 from lvspc_tether import geometry as tether
 
 from lvspc_gusty import geometry as g

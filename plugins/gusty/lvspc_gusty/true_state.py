@@ -29,10 +29,10 @@ import numpy as np
 import torch
 
 from lvspc_core.config import MPPIConfig
+from lvspc_core.contracts.protocol import evaluation_seed
+from lvspc_core.contracts.registry import load_plugins
 from lvspc_core.control.cost import build_cost
 from lvspc_core.control.mppi import MPPI
-from lvspc_core.plugins import load_plugins
-from lvspc_core.protocol import evaluation_seed
 from lvspc_core.symbolic import SymbolicDynamics
 
 from lvspc_gusty import dynamics

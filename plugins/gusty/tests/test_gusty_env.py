@@ -8,7 +8,7 @@ import torch
 
 from lvspc_cartpole.model import CARTPOLE_MODEL
 from lvspc_cartpole.renderer import FLOAT_KEYS, AppearanceRanges
-from lvspc_core.plugins import load_plugins
+from lvspc_core.contracts.registry import load_plugins
 from lvspc_core.symbolic import SymbolicDynamics
 
 from lvspc_gusty import dynamics, tasks

@@ -13,7 +13,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from lvspc_core.specs import SimpleModel
+from lvspc_core.contracts.specs import SimpleModel
 
 DT = 0.1
 #: Largest gripper displacement per step (m) — the same bound as the rope env's actions (0.3 m/s).

@@ -9,7 +9,7 @@ pair lives in the rope env plugin.
 from __future__ import annotations
 
 from lvspc_core import hookimpl
-from lvspc_core.specs import ImageSpec, RendererSpec, SimpleModel
+from lvspc_core.contracts.specs import ImageSpec, RendererSpec, SimpleModel
 from lvspc_rigid_link import camera
 from lvspc_rigid_link.model import RIGID_LINK_MODEL
 from lvspc_rigid_link.renderer import RigidLinkRenderer

@@ -30,7 +30,7 @@ from collections.abc import Mapping
 import numpy as np
 import torch
 
-from lvspc_core.specs import ImageSpec
+from lvspc_core.contracts.specs import ImageSpec
 from lvspc_rigid_link import camera
 
 #: The rope env's layout, copied (centre, half extents): the two blocks forming the gap, and protrusions.

@@ -31,7 +31,7 @@ from typing import Any
 
 import torch
 
-from lvspc_core.specs import TaskTerms
+from lvspc_core.contracts.specs import TaskTerms
 from lvspc_rope import layout
 from lvspc_rope.collision import box_bounds, segment_collides
 from lvspc_rope.distance_field import rope_distance_field

@@ -31,7 +31,7 @@ import numpy as np
 import pybullet as pb
 import pybullet_data
 
-from lvspc_core.specs import ImageSpec
+from lvspc_core.contracts.specs import ImageSpec
 from lvspc_rope import layout
 from lvspc_rope.camera import Camera
 from lvspc_rope.distance_field import rope_distance_field

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from lvspc_core import hookimpl
-from lvspc_core.specs import EnvSpec, ImageSpec, LazyFactory, TaskCostSpec
+from lvspc_core.contracts.specs import EnvSpec, ImageSpec, LazyFactory, TaskCostSpec
 from lvspc_rope import layout
 from lvspc_rope.camera import Camera
 from lvspc_rope.cost import BETA_MAX, MPPI_TEMPERATURE, PAPER_BETA_MAX, PaperRopeCost, RopeRigidLinkCost

@@ -9,7 +9,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from lvspc_core.plugins import load_plugins
+from lvspc_core.contracts.registry import load_plugins
 from lvspc_core.testing import BoundCheck, Subject, parametrize_with_checks
 
 from lvspc_rope import layout, plugin

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from lvspc_core.plugins import load_plugins
+from lvspc_core.contracts.registry import load_plugins
 
 INSTALLED = load_plugins()
 

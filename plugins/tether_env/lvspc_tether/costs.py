@@ -55,7 +55,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from lvspc_core.specs import TaskTerms
+from lvspc_core.contracts.specs import TaskTerms
 from lvspc_tether import geometry as g
 from lvspc_tether import shapes
 from lvspc_tether.tasks import Task

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from lvspc_core.specs import ImageSpec
+from lvspc_core.contracts.specs import ImageSpec
 
 # ----------------------------------------------------------------------------------------- physics
 #: Control period (one env step) and the MuJoCo timestep inside it. FIELD-NOTES found 5 ms stable for a gently

@@ -7,7 +7,7 @@ from __future__ import annotations
 from typing import Any
 
 from lvspc_core import hookimpl
-from lvspc_core.specs import EnvSpec, LazyFactory, TaskCostSpec
+from lvspc_core.contracts.specs import EnvSpec, LazyFactory, TaskCostSpec
 
 from lvspc_tether import geometry as g
 from lvspc_tether.costs import POSITION_ENTRIES, CartpoleTetherCost, PaperTetherCost

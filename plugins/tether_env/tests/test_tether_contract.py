@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pytest
 
-from lvspc_core.plugins import load_plugins
+from lvspc_core.contracts.registry import load_plugins
 from lvspc_core.testing import BoundCheck, Subject, check_plugin, parametrize_with_checks
 
 from lvspc_tether import geometry as g

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lvspc_core.gym import LvspcEnv
-from lvspc_core.plugins import load_plugins
+from lvspc_core.bridges.gym_export import LvspcEnv
+from lvspc_core.contracts.registry import load_plugins
 
 from lvspc_tether import geometry as g
 from lvspc_tether.env import RunOnTetherEnv, TetherEnv

@@ -1,6 +1,6 @@
 """The RL reward of one env step, from the env's true cost ``info["env_cost"]``: a versioned choice, recorded.
 
-An RL baseline learns from a reward, LVSPC from a cost; the Gymnasium bridge (:mod:`lvspc_core.gym`) turns one
+An RL baseline learns from a reward, LVSPC from a cost; the Gymnasium bridge (:mod:`lvspc_core.bridges.gym_export`) turns one
 into the other by one of these modes. Each run records its mode (``reward_mode`` in config.json), so a run
 resumes and reproduces with the reward it was made with, whatever the default is by then.
 

@@ -3,7 +3,7 @@
 Kept apart from lvspc_core/algorithm.py so that Algorithm 1 reads in the paper's words, as mbrl-lib hands its
 loggers to the algorithm. The recorder knows no learner: what it records is handed to it as values
 (:class:`EpisodeRecord`, evaluation rows, the learner's state), so LVSPC and the baselines share it. Every file
-goes through :class:`~lvspc_core.results.RunDirectory` (atomic writes, safe formats). After each training
+goes through :class:`~lvspc_core.harness.results.RunDirectory` (atomic writes, safe formats). After each training
 episode the learner's whole state (for LVSPC: ρ, the GP, D), the RNG states and the records are checkpointed,
 so a resumed run continues after the last completed episode and every episode appears once.
 Wall-clock figures go to ``timings.jsonl`` and the summary only, so ``metrics.jsonl`` is reproducible for a seed.
@@ -28,10 +28,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from lvspc_core.faults import write_point
-from lvspc_core.live_view import LiveView
-from lvspc_core.results import RunDirectory, RunError, atomic_write_json, plot_success
-from lvspc_core.safe_io import ArtifactError
+from lvspc_core.contracts.safe_io import ArtifactError
+from lvspc_core.harness.faults import write_point
+from lvspc_core.harness.live_view import LiveView
+from lvspc_core.harness.results import RunDirectory, RunError, atomic_write_json, plot_success
 
 
 def seed_globals(seed: int) -> None:
@@ -82,19 +82,8 @@ def commit_episode(
     write_records(rundir, records, title)
     rundir.save_state(state)
     write_point("state")
-    if live is not None:  # a view of what is now committed (lvspc_core/live_view.py)
+    if live is not None:  # a view of what is now committed (lvspc_core/harness/live_view.py)
         live.write(records["metrics"], records["evaluations"])
-
-
-@dataclass(frozen=True)
-class EpisodeRecord:
-    """One training episode as a learner hands it to the recorder."""
-
-    metrics: dict[str, Any]  # its metrics.jsonl row, after "episode"
-    timings: dict[str, Any]  # its timings.jsonl row, after "episode"
-    totals: dict[str, float]  # seconds added to the run's timings, by stage key ("rollout_s", ...)
-    message: str  # the progress line
-    video: tuple[list[dict[str, Any]], dict[str, Any]] | None = None  # (frames, meta) of a recorded episode
 
 
 @dataclass

@@ -29,8 +29,8 @@ from typing import Any
 
 import numpy as np
 
+from lvspc_core.harness.results import RunDirectory, atomic_write_bytes, read_json, read_jsonl
 from lvspc_core.variants import VARIANT_NAMES
-from lvspc_core.results import RunDirectory, atomic_write_bytes, read_json, read_jsonl
 
 REPORT_FILE = "report.md"
 PLOT_FILE = "report-success.png"

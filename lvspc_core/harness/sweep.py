@@ -17,7 +17,7 @@ restarted sweep never write the same run at once. Several sweeps may share one `
 a slower variant): each run's status is checked again when it starts, so a run another sweep finished since
 the plan is left alone and one it started is resumed (or reported busy while it runs).
 
-Workers build their plugin registry with :func:`lvspc_core.plugins.load_plugins` unless a
+Workers build their plugin registry with :func:`lvspc_core.contracts.registry.load_plugins` unless a
 ``registry_factory`` (``"module:function"``, importable in the worker) is given — the hook tests use.
 """
 
@@ -46,17 +46,18 @@ from lvspc_core.config import (
     RESUME_FREE_FIELDS,
     ConfigError,
     PresetName,
+    PerceptionSource,
     RunConfig,
     config_to_dict,
     load_toml,
     resolve_config,
 )
-from lvspc_core.faults import armed, write_point
-from lvspc_core.results import RunBusyError, RunDirectory, atomic_write_json, read_json
-from lvspc_core.safe_io import append_file, own_folder
+from lvspc_core.contracts.safe_io import append_file, own_folder
+from lvspc_core.harness.faults import armed, write_point
+from lvspc_core.harness.results import RunBusyError, RunDirectory, atomic_write_json, read_json
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
-    from lvspc_core.baseline import BaselineRunConfig
+    from lvspc_core.harness.baseline import BaselineRunConfig
 from lvspc_core.variants import DEFAULT_SWEEP, VARIANT_NAMES
 
 Backend = Literal["local", "ray"]
@@ -202,8 +203,8 @@ def make_spec(file: str | Path | None = None, registry: Any = None, **options: A
     except ValidationError as exc:
         raise ConfigError(_format_validation(exc)) from None
     if _baseline_variants(spec):
-        from lvspc_core.baseline import split_variant
-        from lvspc_core.plugins import load_plugins
+        from lvspc_core.contracts.registry import load_plugins
+        from lvspc_core.harness.baseline import split_variant
 
         installed = (registry or load_plugins(strict=False)).names("baseline")
         missing = [v for v in _baseline_variants(spec) if split_variant(v)[0] not in installed]
@@ -261,7 +262,7 @@ def plan(spec: SweepSpec, out: Path, registry: Any = None) -> list[PlannedRun]:
 
 
 def _baseline_config(spec: SweepSpec, registry: Any, variant: str, model: str, env: str, seed: int) -> BaselineRunConfig:
-    from lvspc_core.baseline import HARNESS_KEYS, resolve_baseline_config, split_variant
+    from lvspc_core.harness.baseline import HARNESS_KEYS, resolve_baseline_config, split_variant
 
     if registry is None:
         raise SweepError(f"variant {variant!r} is a baseline: planning it needs the plugin registry")
@@ -289,7 +290,7 @@ def run_status(run: PlannedRun) -> Literal["done", "partial", "new"]:
     rundir = RunDirectory(run.out)
     if not rundir.exists():
         return "new"
-    from lvspc_core.baseline import is_baseline_config, with_recorded_reward_mode
+    from lvspc_core.harness.baseline import is_baseline_config, with_recorded_reward_mode
 
     stored = rundir.stored_config()
     stored = with_recorded_reward_mode(stored) if is_baseline_config(stored) else stored
@@ -312,7 +313,7 @@ def run_status(run: PlannedRun) -> Literal["done", "partial", "new"]:
 
 def _load_registry(registry_factory: str | None) -> Any:
     if registry_factory is None:
-        from lvspc_core.plugins import load_plugins
+        from lvspc_core.contracts.registry import load_plugins
 
         return load_plugins()
     module, _, attr = registry_factory.partition(":")
@@ -363,8 +364,8 @@ def execute_run(
     """
     import torch
 
-    from lvspc_core.baseline import BaselineRunConfig, is_baseline_config, run_baseline
-    from lvspc_core.runner import run
+    from lvspc_core.harness.baseline import BaselineRunConfig, is_baseline_config, run_baseline
+    from lvspc_core.harness.runner import run
 
     if _parent_gone():  # a queued run never starts once the sweep that queued it is gone
         os._exit(1)
@@ -392,18 +393,19 @@ def execute_run(
 def prepare_perception(runs: Sequence[PlannedRun], registry: Any, log: Callable[[str], None]) -> None:
     """Train (or find cached) every distinct ensemble the runs need, once, before any run starts."""
     from lvspc_core.devices import resolve_device
-    from lvspc_core.runner import ensure_perception, perception_key
+    from lvspc_core.harness.runner import ensure_perception, perception_key
 
-    seen: set[tuple[str, str, str | None]] = set()
+    seen: set[tuple[str, PerceptionSource]] = set()
     for r in runs:
         if not isinstance(r.config, RunConfig):  # a baseline learns from pixels: no ensemble to train
             continue
         pairing = registry.pairing(r.model, r.env)
-        key = (perception_key(pairing, r.config), str(r.config.cache_dir), r.config.perception_checkpoint)
+        source = PerceptionSource.of(r.config)
+        key = (perception_key(pairing, source.settings, source.seed), source)
         if key in seen:
             continue
         seen.add(key)
-        ensure_perception(pairing, r.config, resolve_device(r.config.device), progress=True, log=log)
+        ensure_perception(pairing, source, resolve_device(r.config.device), progress=True, log=log)
 
 
 @dataclass

@@ -1,13 +1,14 @@
 """The Gymnasium bridge: every installed complex env, and the simple system of a pairing, as ``gymnasium.Env``.
 
-Importing this module registers ``lvspc/<env>-v<version>`` for every installed env and
-``lvspc/simple-<model>-<env>-v0`` for every (env, model) pair with a task cost. Gymnasium 1.x imports the
-module named before a colon in an id, so a script that never imports lvspc can write::
+:func:`register_envs` registers ``lvspc/<env>-v<version>`` for every env of a registry and
+``lvspc/simple-<model>-<env>-v0`` for every (env, model) pair with a task cost. Importing this module
+discovers nothing; importing :mod:`lvspc_core.bridges.gym_register` registers the installed plugins' envs, and
+Gymnasium 1.x imports the module named before a colon in an id, so a script that never imports lvspc writes::
 
-    env = gymnasium.make("lvspc_core.gym:lvspc/tether-v2")
+    env = gymnasium.make("lvspc_core.bridges.gym_register:lvspc/tether-v2")
 
-Registration stores string entry points (``"lvspc_core.gym:make_env"``): it reads the plugins' specs but
-builds no simulator; ``gymnasium.make`` builds one.
+Registration stores string entry points (``"lvspc_core.bridges.gym_export:make_env"``): it reads the plugins'
+specs but builds no simulator; ``gymnasium.make`` builds one.
 
 What an agent sees (the paper's baselines get the same): the env's image as ``uint8 [C, H, W]`` (the rope's
 RGBD as 4 channels), a float32 action Box from the env's bounds, a reward from ``info["env_cost"]`` (the
@@ -15,7 +16,7 @@ env's true cost, δ_g memory included; below), ``terminated`` on the goal, a fai
 ``truncated`` at the time limit, the env's ``info`` unchanged. ``reset(seed=s, options={"task": t})`` starts test task ``t``
 exactly as :func:`lvspc_core.algorithm.evaluate` does.
 
-The reward follows ``reward_mode`` (:mod:`lvspc_core.rewards`): by default ``bounded-v1``, ``-c / (1 + |c|)``
+The reward follows ``reward_mode`` (:mod:`lvspc_core.bridges.rewards`): by default ``bounded-v1``, ``-c / (1 + |c|)``
 per step and ``-max_steps`` once at a failure. The paper's episodes end only at the goal or the time limit; an
 episode cut short at a collision and charged once would cost an RL agent less than one that keeps trying (on
 the tethered mass: 38 on average, against 40 for a success and 163 for a time limit), so a failure is charged
@@ -37,10 +38,10 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from lvspc_core.bridges.rewards import DEFAULT_REWARD_MODE, RewardMode, checked_reward_mode, reward
+from lvspc_core.contracts.registry import Registry, load_plugins
+from lvspc_core.contracts.specs import ComplexEnv, EnvSpec, ImageSpec, Pairing
 from lvspc_core.control.cost import build_cost
-from lvspc_core.plugins import Registry, load_plugins
-from lvspc_core.rewards import DEFAULT_REWARD_MODE, RewardMode, checked_reward_mode, reward
-from lvspc_core.specs import ComplexEnv, EnvSpec, ImageSpec, Pairing
 
 NAMESPACE = "lvspc"
 #: Redraws of a simple start state that is already inside the goal region before giving up.
@@ -101,7 +102,7 @@ class LvspcEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     """One lvspc complex env behind the Gymnasium API (see the module docstring for what it exposes).
 
     ``max_steps`` shortens the env's time limit (a harness preset's ``max_steps``); it never lengthens it.
-    ``reward_mode`` chooses the reward (:mod:`lvspc_core.rewards`).
+    ``reward_mode`` chooses the reward (:mod:`lvspc_core.bridges.rewards`).
     """
 
     metadata: dict[str, Any] = {"render_modes": []}
@@ -272,8 +273,8 @@ def make_simple_env(
 def register_envs(registry: Registry) -> list[str]:
     """Register every env of ``registry`` (and each env's simple systems) with Gymnasium; returns the new ids.
 
-    An id already registered is left as it is, so importing this module twice, or registering a registry
-    that shares envs with the installed one, changes nothing.
+    An id already registered is left as it is, so registering twice, or registering a registry that shares
+    envs with the installed one, changes nothing.
     """
     added = []
     for key in registry.names("env"):  # the registry's key: the env's name, or its versioned id
@@ -296,5 +297,3 @@ def register_envs(registry: Registry) -> list[str]:
             added.append(gym_id)
     return added
 
-
-register_envs(load_plugins(strict=False))

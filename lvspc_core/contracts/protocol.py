@@ -8,7 +8,8 @@ Pure functions of plain values: nothing here imports the rest of lvspc.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any, TypeVar
+from dataclasses import dataclass
+from typing import Any, Protocol, TypeVar
 
 T = TypeVar("T")
 
@@ -52,3 +53,42 @@ def beta_for_episode(episode: int, beta_max: float, ramp_episodes: int) -> float
     if ramp_episodes <= 1:
         return beta_max
     return beta_max * min(1.0, max(0, episode - 1) / (ramp_episodes - 1))
+
+
+@dataclass(frozen=True)
+class EpisodeRecord:
+    """One training episode as a learner hands it to the recorder."""
+
+    metrics: dict[str, Any]  # its metrics.jsonl row, after "episode"
+    timings: dict[str, Any]  # its timings.jsonl row, after "episode"
+    totals: dict[str, float]  # seconds added to the run's timings, by stage key ("rollout_s", ...)
+    message: str  # the progress line
+    video: tuple[list[dict[str, Any]], dict[str, Any]] | None = None  # (frames, meta) of a recorded episode
+
+
+R = TypeVar("R")
+
+
+class Learner(Protocol[R]):
+    """What Algorithm 1's loop needs of a learner: LVSPC (:class:`LvspcLearner`) and the RL baselines alike."""
+
+    #: The keys :meth:`state` returns (a saved state without them is not this learner's).
+    state_keys: tuple[str, ...]
+
+    def episode(self, episode: int) -> R:
+        """Training episode ``episode`` (1-based), reset with the protocol's seed for it."""
+        ...
+
+    def learn(self, episode: int, result: R) -> EpisodeRecord:
+        """Learn from the episode just run; what the recorder keeps of both."""
+        ...
+
+    def evaluate(self, after: int) -> dict[str, Any]:
+        """Evaluate on the fixed test tasks, learning nothing: ``success_rate`` and the per-task ``tasks``."""
+        ...
+
+    def state(self) -> dict[str, Any]: ...
+
+    def load_state(self, state: Mapping[str, Any]) -> None:
+        """Restore :meth:`state` (given the whole saved state); ValueError for one a run could not have written."""
+        ...

@@ -25,8 +25,8 @@ from typing import Any
 
 import pluggy
 
-from lvspc_core import hookspecs
-from lvspc_core.specs import (
+from lvspc_core.contracts import hookspecs
+from lvspc_core.contracts.specs import (
     REGISTRY_KINDS,
     REGISTRY_TYPES,
     BaselineSpec,
@@ -332,7 +332,7 @@ class Registry:
         for item in result:
             if not isinstance(item, REGISTRY_TYPES[kind]):
                 raise PluginLoadError(
-                    f"hook {hook_name} returned a {type(item).__name__}; expected lvspc_core.specs.{expected}"
+                    f"hook {hook_name} returned a {type(item).__name__}; expected lvspc_core.contracts.specs.{expected}"
                 )
             key = key_of(item)
             clash = next((c for c in (*earlier, *found) if c.kind == kind and c.key == key), None)

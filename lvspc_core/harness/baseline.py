@@ -1,20 +1,20 @@
-"""``lvspc baseline``: an RL baseline (a :class:`~lvspc_core.specs.BaselineSpec` plugin) as Algorithm 1's learner.
+"""``lvspc baseline``: an RL baseline (a :class:`~lvspc_core.contracts.specs.BaselineSpec` plugin) as Algorithm 1's learner.
 
-The baseline is trained on the complex env through the Gymnasium bridge (:mod:`lvspc_core.gym`) by the loop
-that trains LVSPC (:func:`lvspc_core.algorithm.train`), under the same protocol (:mod:`lvspc_core.protocol`)
-and recorder (:mod:`lvspc_core.recorder`), so the two compare like for like:
+The baseline is trained on the complex env through the Gymnasium bridge (:mod:`lvspc_core.bridges.gym_export`) by the loop
+that trains LVSPC (:func:`lvspc_core.harness.loop.train`), under the same protocol (:mod:`lvspc_core.contracts.protocol`)
+and recorder (:mod:`lvspc_core.harness.recorder`), so the two compare like for like:
 
 * training episode k resets the env with the seed LVSPC's episode k uses, so both see the same tasks;
 * every ``eval_every`` episodes (and before the first, and after the last) the agent acts without exploring
-  on the env's fixed test tasks, reset with :func:`lvspc_core.protocol.evaluation_seed`, and learns nothing;
+  on the env's fixed test tasks, reset with :func:`lvspc_core.contracts.protocol.evaluation_seed`, and learns nothing;
 * an episode succeeds when the goal is first reached; a failure, the env's own end or the time limit fails
-  it, with the same reasons (:func:`lvspc_core.protocol.outcome`);
-* the run directory is the one ``lvspc run`` writes (:class:`~lvspc_core.results.RunDirectory`): config.json
+  it, with the same reasons (:func:`lvspc_core.contracts.protocol.outcome`);
+* the run directory is the one ``lvspc run`` writes (:class:`~lvspc_core.harness.results.RunDirectory`): config.json
   (a :class:`BaselineRunConfig`), plugins.json, metrics.jsonl, evaluations.jsonl, timings.jsonl,
   summary.json with ``evaluations`` [{episode, env_steps, success_rate, mean_return}], success.png; plus pretrain.jsonl when the agent
-  was first trained on the simple system (``--pretrain-on MODEL``: :class:`~lvspc_core.gym.SimpleSystemEnv`).
+  was first trained on the simple system (``--pretrain-on MODEL``: :class:`~lvspc_core.bridges.gym_export.SimpleSystemEnv`).
 
-The reward is the run's ``reward_mode`` (:mod:`lvspc_core.rewards`, recorded in config.json and
+The reward is the run's ``reward_mode`` (:mod:`lvspc_core.bridges.rewards`, recorded in config.json and
 summary.json). A run whose random warm-up (the agent's ``BaselineSpec.warmup_steps``) would take more than
 :data:`WARMUP_SHARE` of its env-step budget (episodes × time limit) is refused before it starts: such a run
 measures the warm-up, not the algorithm.
@@ -22,7 +22,7 @@ measures the warm-up, not the algorithm.
 Each agent decision repeats its action ``agent.action_repeat`` env steps and passes the summed reward to
 ``agent.observe``. After every episode (pre-training ones too) the agent's ``state_dict()``, the count of
 pre-training episodes and the global RNG states are committed after the records they cover
-(:meth:`lvspc_core.recorder.RunRecorder.commit`: atomic, never a pickle), so ``resume=True`` continues after
+(:meth:`lvspc_core.harness.recorder.RunRecorder.commit`: atomic, never a pickle), so ``resume=True`` continues after
 the last saved episode and every episode appears once; with the same seed on the same machine, a resumed
 run's metrics equal an uninterrupted one's.
 """
@@ -42,18 +42,18 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 from tqdm.auto import tqdm
 
+from lvspc_core.bridges.gym_export import LvspcEnv, SimpleSystemEnv
+from lvspc_core.bridges.rewards import DEFAULT_REWARD_MODE, LEGACY_REWARD_MODE, RewardMode
 from lvspc_core.config import ConfigError, Device, config_to_dict
+from lvspc_core.contracts.protocol import EpisodeRecord, episode_seed, evaluation_seed, evaluation_tasks, outcome
+from lvspc_core.contracts.registry import Registry
+from lvspc_core.contracts.specs import BaselineAgent, BaselineContext, BaselineSpec, Pairing
 from lvspc_core.devices import resolve_device
-from lvspc_core.gym import LvspcEnv, SimpleSystemEnv
-from lvspc_core.live_view import LiveView
-from lvspc_core.plugins import Registry
-from lvspc_core.faults import armed, write_point
-from lvspc_core.results import RunDirectory, RunError, atomic_write_json
-from lvspc_core.algorithm import train
-from lvspc_core.protocol import episode_seed, evaluation_seed, evaluation_tasks, outcome
-from lvspc_core.recorder import EpisodeRecord, RunRecorder, seed_globals
-from lvspc_core.rewards import DEFAULT_REWARD_MODE, LEGACY_REWARD_MODE, RewardMode
-from lvspc_core.specs import BaselineAgent, BaselineContext, BaselineSpec, Pairing
+from lvspc_core.harness.faults import armed, write_point
+from lvspc_core.harness.live_view import LiveView
+from lvspc_core.harness.loop import train
+from lvspc_core.harness.recorder import RunRecorder, seed_globals
+from lvspc_core.harness.results import RunDirectory, RunError, atomic_write_json
 
 PRETRAINED = "-pretrained"
 #: Pre-training episode p resets the simple system with ``episode_seed(seed, p) + PRETRAIN_SEED_OFFSET``:
@@ -78,7 +78,7 @@ HARNESS_PRESETS: dict[str, dict[str, Any]] = {
         "dmc": {"episodes": 100, "eval_every": 10, "eval_tasks": None, "max_steps": None, "pretrain_episodes": 50, "finetune_lr": 1e-4, "reward_mode": "env-v1"},
     }.items()
 }
-#: The harness presets: every baseline's three (:data:`lvspc_core.specs.BASELINE_PRESETS`), and ``dmc``.
+#: The harness presets: every baseline's three (:data:`lvspc_core.contracts.specs.BASELINE_PRESETS`), and ``dmc``.
 BaselinePresetName = Literal["paper", "quick", "smoke", "dmc"]
 #: ``--set`` keys that configure the harness rather than the agent.
 HARNESS_KEYS: tuple[str, ...] = ("episodes", "eval_every", "eval_tasks", "max_steps", "pretrain_episodes", "finetune_lr", "reward_mode", "tensorboard")
@@ -122,9 +122,9 @@ class BaselineRunConfig(BaseModel):
     device: Device = "auto"
     reward_mode: RewardMode = Field(
         LEGACY_REWARD_MODE,
-        description="how c_env becomes the reward (lvspc_core.rewards); a config.json without it predates the modes",
+        description="how c_env becomes the reward (lvspc_core.bridges.rewards); a config.json without it predates the modes",
     )
-    tensorboard: bool = Field(True, description="TensorBoard scalars in OUT/tb/ when tensorboard is installed (lvspc_core/live_view.py)")
+    tensorboard: bool = Field(True, description="TensorBoard scalars in OUT/tb/ when tensorboard is installed (lvspc_core/harness/live_view.py)")
     hyperparameters: dict[str, Hyperparameter]
 
     @model_validator(mode="after")
@@ -159,7 +159,7 @@ def is_baseline_config(config: Mapping[str, Any]) -> bool:
 
 def with_recorded_reward_mode(stored: Mapping[str, Any]) -> dict[str, Any]:
     """A stored baseline config.json with the reward mode it was made with, also where it predates the field
-    (:data:`~lvspc_core.rewards.LEGACY_REWARD_MODE`), so it compares equal to the same run planned today."""
+    (:data:`~lvspc_core.bridges.rewards.LEGACY_REWARD_MODE`), so it compares equal to the same run planned today."""
     return {"reward_mode": LEGACY_REWARD_MODE, **stored}
 
 
@@ -206,7 +206,7 @@ def resolve_baseline_config(
 ) -> BaselineRunConfig:
     """The preset's harness and agent values, then ``overrides`` (``--set``), validated.
 
-    Unknown names (algo, env, model) raise :class:`~lvspc_core.plugins.LookupFailed` listing what is
+    Unknown names (algo, env, model) raise :class:`~lvspc_core.contracts.registry.LookupFailed` listing what is
     installed; an unknown ``--set`` key or a bad value raises :class:`~lvspc_core.config.ConfigError`.
     """
     spec: BaselineSpec = registry.baseline(algo)

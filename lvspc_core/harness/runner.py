@@ -1,8 +1,11 @@
 """``lvspc run``: build LVSPC's learner for a run — its plugins, its perception ensemble (cached), its
-controller — and hand it to Algorithm 1's loop (lvspc_core/algorithm.py ``train``).
+controller — and hand it to Algorithm 1's loop (lvspc_core/harness/loop.py ``train``).
 
-The protocol (seeds, β schedule, evaluation cadence) is lvspc_core/protocol.py's; the records, checkpoints and
-resume are lvspc_core/recorder.py's. ``lvspc baseline`` (lvspc_core/baseline.py) builds the other kind of learner.
+Each stage gets its own sections of the run's configuration: perception a :class:`PerceptionSource`, the
+controller its :class:`~lvspc_core.algorithm.Settings` (:func:`controller_settings`). The protocol (seeds, β
+schedule, evaluation cadence) is lvspc_core/contracts/protocol.py's; the records, checkpoints and resume are
+lvspc_core/harness/recorder.py's. ``lvspc baseline`` (lvspc_core/harness/baseline.py) builds the other kind of
+learner.
 """
 
 from __future__ import annotations
@@ -18,11 +21,26 @@ import torch
 from tqdm.auto import tqdm
 
 from lvspc_core import __version__
-from lvspc_core.algorithm import Controller, LvspcLearner, finite, train
-from lvspc_core.config import RESUME_FREE_FIELDS, ConfigError, RunConfig, config_to_dict, resolve_config
+from lvspc_core.algorithm import Controller, LvspcLearner, Settings, finite
+from lvspc_core.config import (
+    RESUME_FREE_FIELDS,
+    ConfigError,
+    PerceptionConfig,
+    PerceptionSource,
+    RunConfig,
+    config_to_dict,
+    resolve_config,
+)
+from lvspc_core.contracts.protocol import episode_seed, evaluation_tasks
+from lvspc_core.contracts.registry import Registry
+from lvspc_core.contracts.safe_io import ArtifactError, LockHeld, contained, exclusive_lock, sha256_file
+from lvspc_core.contracts.specs import ComplexEnv, Pairing
 from lvspc_core.devices import resolve_device, resolve_dtype
-from lvspc_core.faults import armed, write_point
-from lvspc_core.live_view import LiveView
+from lvspc_core.harness.faults import armed, write_point
+from lvspc_core.harness.live_view import LiveView
+from lvspc_core.harness.loop import train
+from lvspc_core.harness.recorder import RunRecorder, seed_globals
+from lvspc_core.harness.results import RunDirectory, RunError, atomic_write_json
 from lvspc_core.perception.cache import (
     ENTRY_FILE,
     TRAINING_LOCK,
@@ -34,18 +52,13 @@ from lvspc_core.perception.cache import (
 from lvspc_core.perception.data import collect_dataset
 from lvspc_core.perception.ensemble import Ensemble, load_ensemble
 from lvspc_core.perception.training import train_ensemble
-from lvspc_core.plugins import Registry
-from lvspc_core.protocol import episode_seed, evaluation_tasks
-from lvspc_core.recorder import RunRecorder, seed_globals
-from lvspc_core.results import RunDirectory, RunError, atomic_write_json
-from lvspc_core.safe_io import ArtifactError, LockHeld, contained, exclusive_lock, sha256_file
-from lvspc_core.specs import ComplexEnv, Pairing
+from lvspc_core.variants import VARIANTS
 
 
 # ------------------------------------------------------------------------------------------- perception
 
 
-def perception_key(pairing: Pairing, config: RunConfig) -> str:
+def perception_key(pairing: Pairing, perception: PerceptionConfig, seed: int) -> str:
     """Digest of everything that determines the trained ensemble; equal keys can share one checkpoint.
 
     The versions in it are lvspc-core's and those of the plugins that provide the model and the renderer (the
@@ -59,15 +72,15 @@ def perception_key(pairing: Pairing, config: RunConfig) -> str:
         "image": pairing.renderer.image_spec.to_dict(),
         "providers": {"lvspc-core": __version__, **{k: pairing.providers[k] for k in ("model", "renderer")}},
         "code": source_digest(data_modules(pairing)),
-        "perception": config.perception.model_dump(mode="json"),
-        "seed": config.perception_seed,
+        "perception": perception.model_dump(mode="json"),
+        "seed": seed,
     }
     return hashlib.sha256(json.dumps(material, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def ensure_perception(
     pairing: Pairing,
-    config: RunConfig,
+    source: PerceptionSource,
     device: torch.device,
     progress: bool,
     log: Callable[[str], None],
@@ -78,13 +91,12 @@ def ensure_perception(
     sweep workers) train it once: the others wait for it and then reuse it, instead of writing the same
     data chunks at the same time.
     """
-    if config.perception_checkpoint:
-        path = Path(config.perception_checkpoint)
-        if not path.exists():
-            raise RunError(f"perception_checkpoint {str(path)!r} does not exist")
-        return path
-    cache = Path(config.cache_dir) if config.cache_dir else default_cache_dir()
-    key = perception_key(pairing, config)
+    if source.checkpoint is not None:
+        if not source.checkpoint.exists():
+            raise RunError(f"perception_checkpoint {str(source.checkpoint)!r} does not exist")
+        return source.checkpoint
+    cache = source.cache_dir or default_cache_dir()
+    key = perception_key(pairing, source.settings, source.seed)
     folder = cache / "perception" / f"{pairing.model.name}-{pairing.renderer.name}-{key}"
     ready = folder / "ready.json"
     if ready.exists():  # written atomically after training: a trained entry needs no lock
@@ -99,18 +111,9 @@ def ensure_perception(
             return _reuse(folder, log)
         atomic_write_json(folder / ENTRY_FILE, entry_description(pairing, key))
         log(f"perception: collecting simple-model data and training the ensemble in {folder}")
-        data = collect_dataset(
-            pairing.model, pairing.renderer, config.perception, folder / "data", config.perception_seed, progress=progress
-        )
+        data = collect_dataset(pairing.model, pairing.renderer, source.settings, folder / "data", source.seed, progress=progress)
         checkpoint = train_ensemble(
-            data,
-            pairing.model,
-            pairing.renderer.image_spec,
-            config.perception,
-            folder,
-            config.perception_seed,
-            device,
-            progress=progress,
+            data, pairing.model, pairing.renderer.image_spec, source.settings, folder, source.seed, device, progress=progress
         )
         atomic_write_json(
             ready, {"checkpoint": Path(checkpoint).relative_to(folder).as_posix(), "sha256": sha256_file(checkpoint)}
@@ -145,6 +148,23 @@ def verified_checkpoint(folder: Path) -> Path:
     return checkpoint
 
 
+def controller_settings(config: RunConfig, pairing: Pairing) -> Settings:
+    """The sections of ``config`` the controller reads, with the task cost's β_max and MPPI temperature where
+    ``config`` leaves them unset."""
+    beta_max = config.beta_max if config.beta_max is not None else pairing.cost.beta_max
+    temperature = config.mppi.temperature if config.mppi.temperature is not None else pairing.cost.temperature
+    return Settings(
+        VARIANTS[config.variant],
+        config.filter,
+        config.mppi.model_copy(update={"temperature": float(temperature)}),
+        config.sysid,
+        config.gp,
+        float(beta_max),
+        config.seed,
+        config.compile_dynamics,
+    )
+
+
 def run(
     config: RunConfig,
     out: Path,
@@ -161,7 +181,7 @@ def run(
     override that would change any other field raises RunError naming it, rather than being dropped.
 
     The run directory's lock is held throughout, so a second process (say, an orphaned sweep worker still
-    running it) makes this raise :class:`~lvspc_core.results.RunBusyError` instead of interleaving writes.
+    running it) makes this raise :class:`~lvspc_core.harness.results.RunBusyError` instead of interleaving writes.
     """
     out = Path(out)
     armed()  # a malformed LVSPC_FAULT is refused before anything is written
@@ -252,10 +272,10 @@ def _run(
     recorder = RunRecorder(rundir, f"{config.model}/{config.env} {config.variant} seed {config.seed}", STAGES, log, live=live)
 
     with recorder.timed("perception"):
-        checkpoint = ensure_perception(pairing, config, device, progress, log)
+        checkpoint = ensure_perception(pairing, PerceptionSource.of(config), device, progress, log)
         ensemble = load_ensemble(checkpoint, pairing.model, pairing.renderer.image_spec, device)
     seed_globals(config.seed)  # training the ensemble (or finding it cached) must not change what follows
-    controller = Controller.from_config(pairing, config, ensemble, device, dtype)
+    controller = Controller(pairing, ensemble, controller_settings(config, pairing), device, dtype)
     env = pairing.env.factory()
     _check_first_image(ensemble, env, episode_seed(config.seed, 1), checkpoint)
     names = {"model": config.model, "env": config.env, "variant": config.variant, "seed": config.seed}

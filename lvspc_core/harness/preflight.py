@@ -10,7 +10,7 @@ CNN's image-size rule, and stops at the first problem with the check's own messa
 from __future__ import annotations
 
 from lvspc_core.config import RunConfig
-from lvspc_core.plugins import Registry
+from lvspc_core.contracts.registry import Registry
 
 
 class PreflightError(ValueError):

@@ -4,7 +4,7 @@ The paper controls each complex system with one hand-picked simple model and lea
 most appropriate" to future work. Here every installed simple model that has a renderer and a cost for the env
 is scored on one short log of the env (uniformly random actions within the env's bounds, a fixed seed, a budget
 of ``steps`` env steps; no task success needed), through the same perception ensemble ``lvspc run`` would use
-(:func:`lvspc_core.runner.ensure_perception`: the cache, or a given ``perception_checkpoint``).
+(:func:`lvspc_core.harness.runner.ensure_perception`: the cache, or a given ``perception_checkpoint``).
 
 Three measures per model, each computed on the same frames:
 
@@ -44,17 +44,18 @@ from typing import Any
 import numpy as np
 import torch
 
-from lvspc_core.algorithm import NUMERICAL_ERRORS, describe_error, episode_seed, evaluation_seed
-from lvspc_core.config import RunConfig
+from lvspc_core.algorithm import NUMERICAL_ERRORS, describe_error
+from lvspc_core.config import FilterConfig, PerceptionSource, RunConfig
+from lvspc_core.contracts.protocol import episode_seed, evaluation_seed
+from lvspc_core.contracts.registry import LookupFailed, Registry
+from lvspc_core.contracts.safe_io import atomic_write_bytes, own_folder
+from lvspc_core.contracts.specs import ComplexEnv, EnvSpec, Pairing
 from lvspc_core.devices import resolve_device
 from lvspc_core.filtering.gpukf import GPUKF
+from lvspc_core.harness.results import atomic_write_json
+from lvspc_core.harness.runner import ensure_perception
 from lvspc_core.learning.sysid import identify
 from lvspc_core.perception.ensemble import Ensemble, load_ensemble
-from lvspc_core.plugins import LookupFailed, Registry
-from lvspc_core.results import atomic_write_json
-from lvspc_core.runner import ensure_perception
-from lvspc_core.safe_io import atomic_write_bytes, own_folder
-from lvspc_core.specs import ComplexEnv, EnvSpec, Pairing
 from lvspc_core.symbolic import SymbolicDynamics
 from lvspc_core.trajectory import Trajectory
 
@@ -237,7 +238,7 @@ def _predict(ensemble: Ensemble, images: np.ndarray) -> tuple[np.ndarray, np.nda
 
 
 def one_step_log_likelihood(
-    pairing: Pairing, rho: np.ndarray, trajectories: Sequence[Trajectory], config: RunConfig, label_std: np.ndarray
+    pairing: Pairing, rho: np.ndarray, trajectories: Sequence[Trajectory], filter_config: FilterConfig, label_std: np.ndarray
 ) -> tuple[float, int]:
     """(nats per observed entry per transition with y in units of ``label_std``, transitions): the module
     docstring's ``log_likelihood``, through the GP-UKF of the online loop without a GP."""
@@ -245,7 +246,7 @@ def one_step_log_likelihood(
     m, n = model.observation_dim, model.state_dim
     dyn = SymbolicDynamics.from_model(model)
     rho_t = torch.as_tensor(rho, dtype=torch.float64)
-    ukf = GPUKF(lambda z, u: dyn(z, u, rho_t), m, config.filter, state_dim=n)
+    ukf = GPUKF(lambda z, u: dyn(z, u, rho_t), m, filter_config, state_dim=n)
     total, count = 0.0, 0
     for traj in trajectories:
         mu, var, u = (torch.as_tensor(a, dtype=torch.float64) for a in (traj.mu_y, traj.var_y, traj.u))
@@ -267,7 +268,7 @@ def score_model(
     """The three measures of one model on ``log`` and the test ``starts`` (module docstring)."""
     model = pairing.model
     device = resolve_device(config.device)
-    checkpoint = ensure_perception(pairing, config, device, progress, say)
+    checkpoint = ensure_perception(pairing, PerceptionSource.of(config), device, progress, say)
     ensemble = load_ensemble(checkpoint, model, pairing.renderer.image_spec, device)
     label_std = np.asarray(ensemble.normaliser.std, dtype=np.float64)
     predicted = [_predict(ensemble, images) for images in log.images]
@@ -284,7 +285,7 @@ def score_model(
         rho, reason = np.asarray(result.rho, dtype=np.float64), result.reason
     failure = None
     try:
-        likelihood, transitions = one_step_log_likelihood(pairing, rho, trajectories, config, label_std)
+        likelihood, transitions = one_step_log_likelihood(pairing, rho, trajectories, config.filter, label_std)
     except NUMERICAL_ERRORS as exc:  # a model whose prediction breaks the filter explains nothing
         likelihood, transitions, failure = -math.inf, 0, describe_error(exc)
     _, start_var = _predict(ensemble, starts)
@@ -327,7 +328,7 @@ def select(
 
     ``config`` supplies the perception, sysid and filter settings of every model (``model``/``env`` are
     replaced per candidate); ``checkpoints`` gives a model's ensemble checkpoint instead of the cache. The
-    output folder ``out``, if given, is claimed (:func:`~lvspc_core.safe_io.own_folder`) once the input is
+    output folder ``out``, if given, is claimed (:func:`~lvspc_core.contracts.safe_io.own_folder`) once the input is
     known to be valid and before anything is collected or trained, so a foreign folder is refused up front.
     """
     pairings, skipped = candidates(registry, env, models)

@@ -4,9 +4,9 @@ Most complex systems already exist as Gymnasium envs that render ``rgb_array`` f
 envs, classic control, third-party packages). What lvspc needs on top is task knowledge the simulator does
 not have: the fixed test tasks, how a task's episode starts, when its goal is reached or it fails, and the
 true-state cost. :class:`GymnasiumEnv` takes those as plain functions and supplies the rest of the
-:class:`~lvspc_core.specs.ComplexEnv` contract: frames converted to the declared image spec
+:class:`~lvspc_core.contracts.specs.ComplexEnv` contract: frames converted to the declared image spec
 (:func:`frames_to_images`), clipped actions, seeded resets, the time limit and every key of
-:data:`~lvspc_core.specs.REQUIRED_INFO_KEYS`.
+:data:`~lvspc_core.contracts.specs.REQUIRED_INFO_KEYS`.
 
 Gymnasium is not imported here: any object with Gymnasium's ``reset``/``step``/``render``/``close`` and a
 ``Box`` ``action_space`` works.
@@ -22,7 +22,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from lvspc_core.specs import ImageSpec
+from lvspc_core.contracts.specs import ImageSpec
 
 #: ITU-R BT.601 luma weights of R, G, B: the grayscale of an RGB frame.
 LUMA = (0.299, 0.587, 0.114)

@@ -9,7 +9,7 @@ Layout of ``OUT/``::
     timings.jsonl      one JSON line per training episode: wall-clock seconds per stage (never deterministic)
     summary.json       evaluations [{"episode": k, "success_rate": r}, ...], timings, final ρ
     state.safetensors  the learned state after the last completed episode (ρ, GP, data D, RNG states), through
-                       lvspc_core.safe_io: a non-executable format (an old pickle-based state.pt is refused)
+                       lvspc_core.contracts.safe_io: a non-executable format (an old pickle-based state.pt is refused)
     success.png        success rate on the test tasks versus training episodes
     episodes/          episode-NNNN.npz: recorded frames of the episodes in ``record_episodes`` (for videos)
     .lvspc             written first: marks the folder as a run lvspc made (any other non-empty --out is refused)
@@ -18,7 +18,7 @@ Layout of ``OUT/``::
     run.log            progress lines of a run executed by ``lvspc sweep`` (appended on every resume)
 
 Every file is replaced atomically (write to a temporary file in the same folder, fsync, rename; never through
-a link, lvspc_core/safe_io.py). The state is written after the JSON-lines files it covers and is the one record
+a link, lvspc_core/contracts/safe_io.py). The state is written after the JSON-lines files it covers and is the one record
 of how far a run got: a resume rewrites the JSON-lines files from it, so each episode appears exactly once.
 With the same seed on the same machine (CPU), ``metrics.jsonl`` and ``evaluations.jsonl`` are identical
 byte for byte: every wall-clock figure lives in ``timings.jsonl`` and ``summary.json`` instead.
@@ -34,12 +34,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from lvspc_core.safe_io import ArtifactError, LockHeld, atomic_write_bytes, exclusive_lock, load_tree, own_folder, save_tree
-from lvspc_core.specs import parse_env_id
+from lvspc_core.contracts.safe_io import ArtifactError, LockHeld, atomic_write_bytes, exclusive_lock, load_tree, own_folder, save_tree
+from lvspc_core.contracts.specs import parse_env_id
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from lvspc_core.config import RunConfig
-    from lvspc_core.plugins import Registry
+    from lvspc_core.contracts.registry import Registry
 
 
 class RunError(RuntimeError):
@@ -63,7 +63,7 @@ def _jsonable(value: Any) -> Any:
 
 
 def read_json(path: Path) -> Any:
-    """A JSON file lvspc wrote; one that does not parse is an :class:`~lvspc_core.safe_io.ArtifactError` naming it."""
+    """A JSON file lvspc wrote; one that does not parse is an :class:`~lvspc_core.contracts.safe_io.ArtifactError` naming it."""
     try:
         return json.loads(Path(path).read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
@@ -72,7 +72,7 @@ def read_json(path: Path) -> Any:
 
 def read_jsonl(path: Path) -> list[dict[str, Any]]:
     """The rows of a JSON-lines file lvspc wrote. Every such file is replaced atomically, so a line that does
-    not parse is damage, never a kill: an :class:`~lvspc_core.safe_io.ArtifactError` naming file and line."""
+    not parse is damage, never a kill: an :class:`~lvspc_core.contracts.safe_io.ArtifactError` naming file and line."""
     if not path.exists():
         return []
     rows = []
@@ -116,7 +116,7 @@ class RunDirectory:
         return self.config.exists()
 
     def claim(self) -> None:
-        """Make ``root`` a run folder, or refuse (:class:`~lvspc_core.safe_io.ForeignFolderError`) an existing
+        """Make ``root`` a run folder, or refuse (:class:`~lvspc_core.contracts.safe_io.ForeignFolderError`) an existing
         folder of someone else's files; a run of an older lvspc (no marker) is recognised by its state file."""
         own_folder(self.root, "run", made_before_marker=(self.state.name, self.legacy_state.name))
 
@@ -150,7 +150,7 @@ class RunDirectory:
         """Hold an exclusive lock on the run for the block; :class:`RunBusyError` if a live process has it.
 
         The kernel drops the lock when its holder dies, so a SIGKILL never leaves a stale lock behind; a link
-        as ``.lock`` is refused (:func:`~lvspc_core.safe_io.exclusive_lock`). The folder is claimed first.
+        as ``.lock`` is refused (:func:`~lvspc_core.contracts.safe_io.exclusive_lock`). The folder is claimed first.
         """
         self.claim()
         with contextlib.ExitStack() as held:
@@ -202,7 +202,7 @@ class RunDirectory:
 
     def completed_episodes(self) -> int:
         """How many training episodes the saved state covers (0 before the first): the one answer to "how far
-        is this run", since the state is written after the records it covers (lvspc_core/recorder.py)."""
+        is this run", since the state is written after the records it covers (lvspc_core/harness/recorder.py)."""
         if not self.state.exists():
             return 0
         state = load_tree(self.state, self.rerun_hint)
@@ -211,7 +211,7 @@ class RunDirectory:
         return state["episode"]
 
     def stored_config(self) -> dict[str, Any]:
-        """``config.json`` as stored (an :class:`~lvspc_core.safe_io.ArtifactError` if it is not JSON)."""
+        """``config.json`` as stored (an :class:`~lvspc_core.contracts.safe_io.ArtifactError` if it is not JSON)."""
         stored = read_json(self.config)
         if not isinstance(stored, dict):
             raise ArtifactError(f"{self.config} does not hold a configuration; {self.rerun_hint}")
@@ -251,7 +251,7 @@ class RunDirectory:
     def load_state(self, keys: Collection[str]) -> dict[str, Any] | None:
         """The last checkpoint (a dict holding at least ``keys``), or None before the first episode ended. Never
         unpickles anything: a ``state.pt`` of an older lvspc is refused with an
-        :class:`~lvspc_core.safe_io.ArtifactError`."""
+        :class:`~lvspc_core.contracts.safe_io.ArtifactError`."""
         if not self.state.exists():
             if self.legacy_state.exists():
                 raise ArtifactError(

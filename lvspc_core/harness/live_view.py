@@ -2,7 +2,7 @@
 
 ``metrics.jsonl`` and ``evaluations.jsonl`` stay the run's record (``lvspc report`` reads only them); the event
 files are a view of the same rows, written once an episode is committed (records, then state, then the view:
-:func:`lvspc_core.recorder.commit_episode`), so a kill can lose a view but never a record. Every numeric leaf of a row becomes a scalar at step = its episode: ``train/success``, ``train/rho/0``,
+:func:`lvspc_core.harness.recorder.commit_episode`), so a kill can lose a view but never a record. Every numeric leaf of a row becomes a scalar at step = its episode: ``train/success``, ``train/rho/0``,
 ``train/sysid/nll_after``, ``train/gp/loss_final``, ``eval/success_rate``, ... (booleans as 0/1; strings and
 per-task lists are left out).
 

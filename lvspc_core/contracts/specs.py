@@ -1,9 +1,9 @@
 """The typed values plugins hand to the framework.
 
-Registration hooks (see :mod:`lvspc_core.hookspecs`) return these objects. Each one validates itself in
+Registration hooks (see :mod:`lvspc_core.contracts.hookspecs`) return these objects. Each one validates itself in
 ``__post_init__`` so that a malformed registration fails *at registration*, with a message that says which
 field is wrong, instead of as a ``KeyError`` deep inside a run. The plugin manager adds the plugin's name to
-that message (:class:`lvspc_core.plugins.PluginLoadError`).
+that message (:class:`lvspc_core.contracts.registry.PluginLoadError`).
 
 Conventions shared by every component:
 
@@ -246,7 +246,7 @@ class SimpleModel:
             all(isinstance(p, Parameter) for p in self.parameters),
             "SimpleModel",
             self.name,
-            "parameters must be a tuple of lvspc_core.specs.Parameter",
+            "parameters must be a tuple of lvspc_core.contracts.specs.Parameter",
         )
         names = [p.name for p in self.parameters]
         _require(len(set(names)) == len(names), "SimpleModel", self.name, f"duplicate parameter names {names}")

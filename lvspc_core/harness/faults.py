@@ -75,7 +75,7 @@ _passes: Counter[str] = Counter()
 def write_point(name: str) -> None:
     """Mark that the write ``name`` (one of :data:`WRITE_POINTS`) has completed; act if a fault is armed there."""
     if name not in WRITE_POINTS:
-        raise ValueError(f"unknown write point {name!r}; add it to lvspc_core.faults.WRITE_POINTS")
+        raise ValueError(f"unknown write point {name!r}; add it to lvspc_core.harness.faults.WRITE_POINTS")
     fault = armed()
     if fault is None or fault.point != name:
         return
