@@ -463,15 +463,10 @@ def run_baseline(
     With ``resume`` the stored config is used and ``config`` may be None (``resume_overrides`` may change only
     :data:`BASELINE_RESUME_FREE_FIELDS`). The run directory's lock is held throughout, as ``lvspc run`` does.
     """
-    out = Path(out)
-    rundir = RunDirectory(out)
     armed()  # a malformed LVSPC_FAULT is refused before anything is written
-    if resume and not rundir.exists():
-        raise RunError(f"--resume: {out} holds no run (no config.json); start one without --resume")
     if config is None and not resume:
         raise RunError("a new baseline run needs its configuration")
-    with rundir.lock():
-        rundir.remove_temporaries()
+    with RunDirectory(Path(out)).held_for_run(resume, "start one without --resume") as rundir:
         return _run(config, rundir, registry, resume, progress, dict(resume_overrides or {}))
 
 

@@ -176,6 +176,12 @@ def _variant_order(names: Iterable[str]) -> list[str]:
     return [v for v in VARIANT_NAMES if v in names] + sorted(names - set(VARIANT_NAMES))
 
 
+def _table_head(title: str, lead: Sequence[str], variants: Sequence[str], variant_align: str) -> list[str]:
+    """A per-(model, env) table's title and header rows: the ``lead`` columns right-aligned, then one column
+    per variant aligned by ``variant_align`` (``"---|"`` or ``"---:|"``)."""
+    return [title, "| " + " | ".join([*lead, *variants]) + " |", "|" + "---:|" * len(lead) + variant_align * len(variants)]
+
+
 def aggregate(runs: Sequence[RunRecord]) -> dict[tuple[str, str], dict[str, Curve]]:
     """(model, env) → variant → :class:`Curve`."""
     groups: dict[tuple[str, str], dict[str, list[RunRecord]]] = {}
@@ -396,9 +402,8 @@ def _test_task_table(runs: Sequence[RunRecord]) -> str:
     out = []
     for (model, env), variants in sorted(groups.items()):
         names = _variant_order(variants)
-        out.append(f"**{model} / {env}** — failed / evaluated test episodes per test task, every evaluation of every seed\n")
-        out.append("| test task | " + " | ".join(names) + " |")
-        out.append("|---:|" + "---|" * len(names))
+        what = "failed / evaluated test episodes per test task, every evaluation of every seed"
+        out += _table_head(f"**{model} / {env}** — {what}\n", ["test task"], names, "---|")
         for index in sorted({i for v in variants.values() for i in v}):
             cells = []
             for name in names:
@@ -429,9 +434,8 @@ def returns_table(runs: Sequence[RunRecord]) -> str | None:
     out = []
     for (model, env), variants in sorted(groups.items()):
         names = _variant_order(variants)
-        out.append(f"**{model} / {env}** — mean return over the test tasks: mean ± std over seeds (seeds)\n")
-        out.append("| episode | env steps | " + " | ".join(names) + " |")
-        out.append("|---:|---:|" + "---:|" * len(names))
+        what = "mean return over the test tasks: mean ± std over seeds (seeds)"
+        out += _table_head(f"**{model} / {env}** — {what}\n", ["episode", "env steps"], names, "---:|")
         for episode in sorted({k for v in variants.values() for k in v}):
             points = [p for v in variants.values() for p in v.get(episode, [])]
             low, high = min(s for s, _ in points), max(s for s, _ in points)

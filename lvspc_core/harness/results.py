@@ -160,6 +160,16 @@ class RunDirectory:
                 raise RunBusyError(f"{self.root} is being run by {busy.holder or 'another process'}; wait for it or stop it first") from None
             yield
 
+    @contextlib.contextmanager
+    def held_for_run(self, resume: bool, how_to_start: str) -> Iterator[RunDirectory]:
+        """The directory locked (:meth:`lock`) for one run or resumed run, its temporaries removed; a resume of a
+        folder that holds no run is refused, naming ``how_to_start`` one instead."""
+        if resume and not self.exists():
+            raise RunError(f"--resume: {self.root} holds no run (no config.json); {how_to_start}")
+        with self.lock():
+            self.remove_temporaries()
+            yield self
+
     def save_episode(self, episode: int, frames: list[Mapping[str, Any]], meta: Mapping[str, Any]) -> Path:
         """Recorded frames of one episode as ``episodes/episode-NNNN.npz`` (stacked per key; missing plans NaN).
 

@@ -185,10 +185,7 @@ def run(
     """
     out = Path(out)
     armed()  # a malformed LVSPC_FAULT is refused before anything is written
-    if resume and not RunDirectory(out).exists():
-        raise RunError(f"--resume: {out} holds no run (no config.json); start one with --out {out}")
-    with RunDirectory(out).lock():
-        RunDirectory(out).remove_temporaries()
+    with RunDirectory(out).held_for_run(resume, f"start one with --out {out}"):
         return _run(config, out, registry, resume, progress, dict(resume_overrides or {}))
 
 
