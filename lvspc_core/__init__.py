@@ -19,7 +19,7 @@ __version__ = "0.1.0"
 PLUGIN_API: Mapping[str, str] = MappingProxyType(
     {
         "lvspc_core": "hookimpl, the marker of a plugin's hook functions",
-        "lvspc_core.contracts.specs": "the typed values a plugin's hooks return (SimpleModel, RendererSpec, EnvSpec, TaskCostSpec, BaselineSpec, ...)",
+        "lvspc_core.contracts.specs": "the typed values a plugin's hooks return (SimpleModel, RendererSpec, EnvSpec, ...)",
         "lvspc_core.contracts.registry": "load_plugins and Registry: the installed components, as the core sees them",
         "lvspc_core.contracts.protocol": "the seeds every learner's episodes and evaluations reset with",
         "lvspc_core.contracts.safe_io": "save_tree / load_tree: a learner's state on disk without pickle",

@@ -10,10 +10,11 @@ Numerical trouble is local: a NaN/inf or a failed factorisation in perception, f
 episode as a failure naming the stage and step (one guard, :func:`_stage`); one in system identification or the
 GP fit skips that learning step (``sysid_failure`` / ``gp_failure``) and keeps the previous ρ or GP.
 
-Algorithm 1's outer loop, :func:`train`, runs K training episodes of any :class:`Learner` — LVSPC's
-(:class:`LvspcLearner`: the controller and D) or an RL baseline's (lvspc_core/harness/baseline.py) — under the one
-protocol (lvspc_core/contracts/protocol.py), and hands what happened to the recorder (lvspc_core/harness/recorder.py) as values.
-Building a run (perception, plugins, resume checks) is lvspc_core/harness/runner.py's.
+:class:`LvspcLearner` is LVSPC as Algorithm 1's learner (the controller, D, the β schedule and seeds): it meets
+the :class:`~lvspc_core.contracts.protocol.Learner` contract that the outer loop over K episodes
+(lvspc_core/harness/loop.py ``train``) runs, as an RL baseline's learner does, and hands each episode over as an
+:class:`~lvspc_core.contracts.protocol.EpisodeRecord`. The controller takes its configuration sections as
+:class:`Settings`; building a run (perception, plugins, resume checks) is lvspc_core/harness/runner.py's.
 """
 
 from __future__ import annotations

@@ -75,7 +75,8 @@ def test_a_trained_entry_is_reused_while_another_process_holds_its_lock(tmp_path
     with exclusive_lock(folder / "training.lock"):
         logs: list[str] = []
         result: list[Path] = []
-        worker = threading.Thread(target=lambda: result.append(runner.ensure_perception(pairing, PerceptionSource.of(config), torch.device("cpu"), False, logs.append)))
+        source = PerceptionSource.of(config)
+        worker = threading.Thread(target=lambda: result.append(runner.ensure_perception(pairing, source, torch.device("cpu"), False, logs.append)))
         worker.start()
         worker.join(timeout=60)
         assert not worker.is_alive(), "reuse waited for the training lock"

@@ -143,7 +143,8 @@ def test_a_nan_poisoned_chunk_is_refused_by_name_and_nothing_is_marked_ready(tmp
     pairing = registry.pairing(config.model, config.env)
     from lvspc_core.harness.runner import perception_key
 
-    folder = tmp_path / "cache" / "perception" / f"{pairing.model.name}-{pairing.renderer.name}-{perception_key(pairing, config.perception, config.perception_seed)}"
+    key = perception_key(pairing, config.perception, config.perception_seed)
+    folder = tmp_path / "cache" / "perception" / f"{pairing.model.name}-{pairing.renderer.name}-{key}"
     data = collect_dataset(pairing.model, pairing.renderer, config.perception, folder / "data", config.perception_seed, progress=False)
     chunk = sorted(data.glob("chunk-*.npz"))[0]
     with np.load(chunk, allow_pickle=False) as z:
@@ -287,7 +288,8 @@ def _poison_first_chunk(tmp_path: Path, value: float) -> tuple[Any, Any, Path, P
 
     config = toy_config(tmp_path / "cache")
     pairing = toy_registry().pairing(config.model, config.env)
-    folder = tmp_path / "cache" / "perception" / f"{pairing.model.name}-{pairing.renderer.name}-{perception_key(pairing, config.perception, config.perception_seed)}"
+    key = perception_key(pairing, config.perception, config.perception_seed)
+    folder = tmp_path / "cache" / "perception" / f"{pairing.model.name}-{pairing.renderer.name}-{key}"
     data = collect_dataset(pairing.model, pairing.renderer, config.perception, folder / "data", config.perception_seed, progress=False)
     chunk = sorted(data.glob("chunk-*.npz"))[0]
     with np.load(chunk, allow_pickle=False) as z:

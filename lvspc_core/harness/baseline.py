@@ -413,7 +413,7 @@ def build_agent(spec: BaselineSpec, context: BaselineContext) -> BaselineAgent:
 
 
 class BaselineLearner:
-    """An RL baseline as Algorithm 1's learner (lvspc_core/algorithm.py ``train``): the agent learns online,
+    """An RL baseline as Algorithm 1's learner (lvspc_core/harness/loop.py ``train``): the agent learns online,
     during its training episodes, so :meth:`learn` only reports what the episode did."""
 
     state_keys = ("agent", "pretrained")
