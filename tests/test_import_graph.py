@@ -238,3 +238,22 @@ def test_a_private_import_is_found() -> None:
 def test_the_public_api_names_real_modules() -> None:
     known = modules()
     assert [name for name in lvspc_core.PLUGIN_API if name not in known] == []
+
+
+def run_config_readers() -> list[str]:
+    """The modules of the method (bar config.py itself) that import ``RunConfig``."""
+    readers = []
+    for name, path in modules().items():
+        if name == "lvspc_core.config" or layer_of(name) != 1:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module == "lvspc_core.config":
+                if any(alias.name == "RunConfig" for alias in node.names):
+                    readers.append(name)
+    return sorted(set(readers))
+
+
+def test_the_method_takes_its_sections_not_the_run_configuration() -> None:
+    """Each stage receives the configuration sections it reads (the controller its Settings, perception a
+    PerceptionSource); only the harness, which assembles them, sees the whole RunConfig."""
+    assert run_config_readers() == []
