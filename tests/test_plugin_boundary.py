@@ -173,7 +173,7 @@ def test_every_camera_name_is_written_in_one_place_at_most() -> None:
     package sources; a name built at run time (``f"rope/overhead{resolution}"``) appears in none, which is
     fine: what counts is that no second plugin writes it again.
     """
-    from lvspc_core.plugins import load_plugins
+    from lvspc_core.contracts.registry import load_plugins
 
     registry = load_plugins(strict=False)
     cameras = {c.spec.camera for kind in ("env", "renderer") for c in registry.components[kind].values()}

@@ -6,9 +6,9 @@ Paper (Sec. "Model Predictive Control" and "Cost Functions"): the cost of a pred
     c(z_t, σᶻ_t) = δ_g(t) · Σ gated task terms(z_t) + Σ other task terms(z_t) + β · ‖σᶻ_t[sigma_entries]‖₂
 
 where δ_g(t) is 0 if the goal was reached *before* t and 1 otherwise ("we only wish to hit the target"; the
-step that reaches the goal still pays its own terms). A plugin's :class:`~lvspc_core.specs.TaskCost` supplies
+step that reaches the goal still pays its own terms). A plugin's :class:`~lvspc_core.contracts.specs.TaskCost` supplies
 only its task terms, split into those δ_g gates and those it does not, and ``reached(z)``; its
-:class:`~lvspc_core.specs.TaskCostSpec` declares ``sigma_entries``. To change the rule, change this file.
+:class:`~lvspc_core.contracts.specs.TaskCostSpec` declares ``sigma_entries``. To change the rule, change this file.
 
 The sum is taken per step over the terms in order (the gated ones, the uncertainty term, the others), then
 over the horizon: the same float operations for every cost, so a cost's results do not depend on how its
@@ -23,7 +23,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from lvspc_core.specs import TaskCost, TaskCostSpec, TaskTerms
+from lvspc_core.contracts.specs import TaskCost, TaskCostSpec, TaskTerms
 
 #: The name of the β·‖σᶻ‖ term in :meth:`PlanningCost.terms` (a task term may not use it).
 UNCERTAINTY = "uncertainty"
@@ -46,7 +46,7 @@ def uncertainty_penalty(sigma: Tensor, entries: tuple[int, ...] | None) -> Tenso
 
 
 class PlanningCost:
-    """A task's terms under the paper's rule: the :class:`~lvspc_core.specs.TrajectoryCost` MPPI scores."""
+    """A task's terms under the paper's rule: the :class:`~lvspc_core.contracts.specs.TrajectoryCost` MPPI scores."""
 
     def __init__(self, task_cost: TaskCost, sigma_entries: tuple[int, ...] | None) -> None:
         self.task_cost = task_cost

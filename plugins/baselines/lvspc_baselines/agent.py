@@ -1,4 +1,4 @@
-"""What CURL and PlaNet share as :class:`~lvspc_core.specs.BaselineAgent` s: the decision loop's bookkeeping.
+"""What CURL and PlaNet share as :class:`~lvspc_core.contracts.specs.BaselineAgent` s: the decision loop's bookkeeping.
 
 Each observation enters an agent's running memory (CURL's frame stack, PlaNet's belief) exactly once:
 ``reset`` and ``observe`` enter theirs, and ``act`` enters its observation only when the previous call was
@@ -22,7 +22,7 @@ import torch
 from pydantic import BaseModel, ConfigDict, ValidationError
 from torch import nn
 
-from lvspc_core.specs import BaselineContext
+from lvspc_core.contracts.specs import BaselineContext
 
 from lvspc_baselines.encoder import CONV_CHANNELS
 from lvspc_baselines.replay import EpisodeReplay

@@ -59,7 +59,7 @@ import torch.nn.functional as F
 from pydantic import Field
 from torch import Tensor, nn
 
-from lvspc_core.specs import BaselineContext
+from lvspc_core.contracts.specs import BaselineContext
 
 from lvspc_baselines.agent import Hyperparameters, PixelAgent, soft_update, validated
 from lvspc_baselines.encoder import ENCODERS, ConvTrunk
@@ -241,7 +241,7 @@ def random_crop(images: Tensor, size: int, generator: torch.Generator) -> Tensor
 
 
 class CurlAgent(PixelAgent):
-    """CURL as a :class:`~lvspc_core.specs.BaselineAgent` (see the module docstring)."""
+    """CURL as a :class:`~lvspc_core.contracts.specs.BaselineAgent` (see the module docstring)."""
 
     algorithm = "curl"
     architecture_fields = ("frame_stack", "latent_dim", "hidden_dim", "encoder", "crop_size")

@@ -26,7 +26,7 @@ import torch
 from pydantic import Field, model_validator
 from torch import nn
 
-from lvspc_core.specs import BaselineContext
+from lvspc_core.contracts.specs import BaselineContext
 
 from lvspc_baselines.agent import Hyperparameters, PixelAgent, validated
 from lvspc_baselines.cem import CemSettings, plan
@@ -93,7 +93,7 @@ def warmup_steps(hyperparameters: Mapping[str, Any], time_limit: int) -> int:
 
 
 class PlanetAgent(PixelAgent):
-    """PlaNet as a :class:`~lvspc_core.specs.BaselineAgent` (see the module docstring)."""
+    """PlaNet as a :class:`~lvspc_core.contracts.specs.BaselineAgent` (see the module docstring)."""
 
     algorithm = "planet"
     architecture_fields = ("deter_dim", "stoch_dim", "hidden_dim")

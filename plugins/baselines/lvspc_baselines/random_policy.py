@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from pydantic import Field
 
-from lvspc_core.specs import BaselineContext
+from lvspc_core.contracts.specs import BaselineContext
 
 from lvspc_baselines.agent import Hyperparameters, action_bounds, validated
 
@@ -33,7 +33,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 
 class RandomAgent:
-    """A :class:`~lvspc_core.specs.BaselineAgent` drawing each action uniformly in the env's bounds."""
+    """A :class:`~lvspc_core.contracts.specs.BaselineAgent` drawing each action uniformly in the env's bounds."""
 
     algorithm = "random"
 

@@ -1,10 +1,10 @@
-"""The cart-pole :class:`~lvspc_core.specs.SimpleModel` of the tethered-mass experiment (paper, Sec. V-A)."""
+"""The cart-pole :class:`~lvspc_core.contracts.specs.SimpleModel` of the tethered-mass experiment (paper, Sec. V-A)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from lvspc_core.specs import SimpleModel
+from lvspc_core.contracts.specs import SimpleModel
 from lvspc_core.symbolic import SymbolicDynamics
 
 from lvspc_cartpole import sampling

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from lvspc_cartpole import CARTPOLE_MODEL, FLOAT_KEYS, AppearanceRanges
-from lvspc_core.plugins import load_plugins
+from lvspc_core.contracts.registry import load_plugins
 from lvspc_core.symbolic import SymbolicDynamics
 
 from lvspc_gusty import dynamics, tasks

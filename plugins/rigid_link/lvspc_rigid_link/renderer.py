@@ -30,7 +30,7 @@ from collections.abc import Mapping
 import numpy as np
 import torch
 
-from lvspc_core.specs import ImageSpec
+from lvspc_core.contracts.specs import ImageSpec
 from lvspc_rigid_link import camera
 from lvspc_rigid_link.geometry import ARM_COLOURS, BACK_BLOCK, FRONT_BLOCK, OBSTACLE_COLOUR, ROPE_COLOUR, TABLE_COLOUR
 

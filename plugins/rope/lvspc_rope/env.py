@@ -31,7 +31,7 @@ import numpy as np
 import pybullet as pb
 import pybullet_data
 
-from lvspc_core.specs import ImageSpec
+from lvspc_core.contracts.specs import ImageSpec
 from lvspc_rigid_link import geometry as scene
 from lvspc_rope import geometry
 from lvspc_rope.camera import Camera

@@ -1,6 +1,6 @@
 """The tethered-mass environment: a MuJoCo chain swung by a slider, seen by a fixed 64×64 grayscale camera.
 
-Gymnasium-style (``reset``/``step``/``close``), following :class:`lvspc_core.specs.ComplexEnv`. Task events
+Gymnasium-style (``reset``/``step``/``close``), following :class:`lvspc_core.contracts.specs.ComplexEnv`. Task events
 are checked after every MuJoCo substep, not only at the control rate: at 5 m/s the mass covers 25 cm in one
 50 ms step, more than the goal region's radius, so a once-per-step test would miss hits and touches.
 The first event ends the episode (a touch and a goal in the same substep count as a touch).

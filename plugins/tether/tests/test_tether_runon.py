@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lvspc_core.gym import LvspcEnv
-from lvspc_core.plugins import load_plugins
+from lvspc_core.bridges.gym_export import LvspcEnv
+from lvspc_core.contracts.registry import load_plugins
 
 from lvspc_tether import geometry as g
 from lvspc_tether.env import RunOnTetherEnv, TetherEnv
@@ -72,7 +72,7 @@ def test_the_goal_after_a_touch_ends_a_run_on_episode_as_a_success() -> None:
 
 @pytest.mark.parametrize("mode", ["absorbing-v0", "bounded-v1"])
 def test_the_bridge_charges_a_run_on_touch_per_step_not_as_a_failure(mode: str) -> None:
-    """The plain env's failure is charged as one (lvspc_core.rewards: the rest of the time limit at once, or
+    """The plain env's failure is charged as one (lvspc_core.bridges.rewards: the rest of the time limit at once, or
     -T); the run-on env has no failure, so every reward is that step's own c_env's."""
     registry = load_plugins()
     plain = LvspcEnv(registry.env("tether"), reward_mode=mode)  # type: ignore[arg-type]
