@@ -197,7 +197,8 @@ class MPPI:
             sigma = torch.lerp(sigma[:, left], sigma[:, left + 1], weight.reshape(1, -1, 1))
         return after, sigma
 
-    def _sample(self, nominal: Tensor) -> Tensor:
+    def sample(self, nominal: Tensor) -> Tensor:
+        """One iteration's K control sequences ``[K, T, k]`` around ``nominal [T, k]``, the nominal itself first."""
         k, t, c = self.cfg.samples, self.cfg.horizon, self.control_dim
         noise = torch.randn((k - 1, t, c), generator=self.generator, device=self.device, dtype=self.dtype)
         perturbed = torch.clamp(nominal.unsqueeze(0) + noise * self.noise_scale, self.lower, self.upper)
@@ -218,7 +219,7 @@ class MPPI:
             nominal = self.warm_start()
             entries = sigma_entries_of(cost, int(z0.shape[-1]))
             for _ in range(self.cfg.iterations):
-                u = self._sample(nominal)
+                u = self.sample(nominal)
                 z, sigma = self.rollout(z0, u, with_sigma=beta != 0, sigma_entries=entries)
                 with intra_op_threads(self.cfg.rollout_threads):
                     costs = cost(z, sigma, u, beta)

@@ -390,6 +390,13 @@ class TransitionGP(torch.nn.Module, TransitionModel):
         rank = min(rank, lowrank.eigenvalues.shape[-1])
         return self._chunked(lambda x: lowrank_variance(x, terms, lowrank, rank), z, u)
 
+    def prior_variance(self) -> Tensor:
+        """Per output, the GP's prior variance ``[n]`` (outputscale + jitter): the σᶻ² of a state far from the data,
+        the unit in which a normalised σᶻ compares entries of different units."""
+        if self._terms is None:
+            raise RuntimeError("TransitionGP: not fitted")
+        return self._terms.prior_var.clone()
+
     def lowrank_error_bound(self, rank: int) -> Tensor:
         """Per output, the bound ``(s + jitter) · max |λ_dropped|`` on the low-rank path's absolute error."""
         if self._terms is None or self._lowrank is None:
