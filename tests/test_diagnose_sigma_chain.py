@@ -36,10 +36,10 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory: pytest.TempPathFactory) -> FinishedRun:
-    """A finished 3-episode `full` toy run (it fits a GP)."""
+    """A finished 3-episode `full` toy run (it fits a GP), every episode's frames recorded."""
     torch.set_num_threads(1)
     root = tmp_path_factory.mktemp("chain")
-    runner.run(toy_config(root / "cache", variant="full"), root / "run", toy_registry(), progress=False)
+    runner.run(toy_config(root / "cache", variant="full", record_episodes=(1, 2, 3)), root / "run", toy_registry(), progress=False)
     return load_run(root / "run", toy_registry())
 
 
@@ -87,6 +87,18 @@ def test_the_replay_reproduces_the_runners_events_episode_by_episode(finished: F
     flags = _replay.labels(replayed, 2)
     assert set(flags) == {"before:goal_reached", "on:goal_reached", "before:off_screen", "on:off_screen"}
     assert all(f.shape == (sum(e.decisions for e in replayed),) for f in flags.values())
+
+
+def _recorded(run: FinishedRun, episode: int) -> dict[str, np.ndarray]:
+    with np.load(run.path / "episodes" / f"episode-{episode:04d}.npz", allow_pickle=False) as frames:
+        return {key: frames[key] for key in frames.files}
+
+
+def test_the_replayed_frames_are_the_frames_the_run_recorded(finished: FinishedRun) -> None:
+    for number, episode in enumerate(_replayed(finished), start=1):
+        recorded = _recorded(finished, number)["image"]
+        assert len(episode.observations) == episode.decisions + 1 == recorded.shape[0] + 1
+        np.testing.assert_array_equal(np.stack(episode.observations[:-1]), recorded)
 
 
 def test_a_replay_that_does_not_reproduce_d_is_refused_naming_the_episode(finished: FinishedRun) -> None:
@@ -146,6 +158,26 @@ def test_the_table_is_the_gps_sigma_at_the_filtered_states_of_d(finished: Finish
         assert float(rows[(name, sigma_chain.NORMALISED, "marginal (the run's)")][0]) == pytest.approx(np.median(normalised[flag]), rel=5e-3)
         sigma_y = np.concatenate([np.linalg.norm(t.sigma_y, axis=-1) for t in finished.data()])
         assert float(rows[(name, "‖σʸ‖", "the ensemble")][2]) == pytest.approx(auc(sigma_y[flag], sigma_y[~flag]), abs=0.006)
+
+
+def test_the_runs_own_ensemble_on_the_replayed_frames_reproduces_the_stored_sigma_y(
+    finished: FinishedRun, toy_cli: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    checkpoint = finished.summary["perception_checkpoint"]
+    mu, var = sigma_chain.perceive(finished, Path(checkpoint), _replayed(finished))
+    data = finished.data()
+    np.testing.assert_allclose(mu, np.concatenate([t.mu_y for t in data]), rtol=1e-5)
+    np.testing.assert_allclose(var, np.concatenate([t.var_y for t in data]), rtol=1e-5)
+    # exactly the ensemble on the frames each decision read, as the run recorded them
+    seen = np.concatenate([_recorded(finished, k)["image"] for k in range(1, len(data) + 1)])
+    reference = finished.ensemble.predict(torch.as_tensor(seen, dtype=torch.float32))
+    np.testing.assert_array_equal(mu, reference[0].numpy())
+    np.testing.assert_array_equal(var, reference[1].numpy())
+    assert main(["diagnose", "sigma_chain", toy_cli, "--before", "2", "--ensemble", checkpoint]) == 0
+    rows = [line.split("|") for line in capsys.readouterr().out.splitlines() if "| ‖σʸ‖ |" in line]
+    assert {r[1]: r[4:7] for r in rows if r[3].strip() == checkpoint} == {r[1]: r[4:7] for r in rows if r[3].strip() == "the ensemble"}
+    assert main(["diagnose", "sigma_chain", toy_cli, "--ensemble", checkpoint + ".missing"]) == 2
+    assert "no such file; give a checkpoint written by `lvspc train`" in capsys.readouterr().err
 
 
 def test_a_refit_uses_the_overrides_and_bad_input_is_one_line(toy_cli: str, capsys: pytest.CaptureFixture[str]) -> None:

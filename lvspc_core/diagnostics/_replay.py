@@ -1,8 +1,9 @@
 """A run's training episodes D replayed in its env, so every stored decision gets the env's own events.
 
 D keeps ``(μʸ_t, σʸ²_t, u_t)`` per decision, not what happened in the env. Replaying each episode from its reset
-seed with the stored actions gives, for every decision ``t``, the info of the frame it read (``infos[t]``) and
-of every later one, at the cost of the simulation alone (no perception, no MPPI). The replay must end where the
+seed with the stored actions gives, for every decision ``t``, the frame it read and its info (``infos[t]``), and
+every later one, at the cost of the simulation alone (no perception, no MPPI): enough to label decisions by
+the env's events, and to run another perception ensemble on the same frames. The replay must end where the
 episode ended; one that does not (another env version, a non-deterministic env) is refused, not mislabelled.
 
 Labels over decisions: ``before:E`` (E fires on one of the next ``horizon`` frames, so the action taken at ``t``
@@ -54,9 +55,11 @@ def parse_flag(text: str) -> Flag:
 
 @dataclass(frozen=True)
 class Replayed:
-    """One replayed episode: ``infos[t]`` came with the frame of decision ``t``; ``infos[-1]`` after the last."""
+    """One replayed episode: ``infos[t]`` and ``observations[t]`` came with the frame of decision ``t``; the last
+    of each after the last decision."""
 
     infos: list[dict[str, Any]]
+    observations: list[np.ndarray]
 
     @property
     def decisions(self) -> int:
@@ -88,18 +91,19 @@ def replay(make_env: Callable[[], Any], data: Sequence[Trajectory], seeds: Seque
     out = []
     try:
         for number, (traj, seed) in enumerate(zip(data, seeds), start=1):
-            _, info = env.reset(seed=seed)
-            infos = [info]
+            observation, info = env.reset(seed=seed)
+            infos, observations = [info], [observation]
             ended = False
             for t, action in enumerate(np.asarray(traj.u, dtype=np.float64)):
                 if ended:
                     raise ValueError(f"episode {number}: the replay ended at decision {t} of {len(traj)}; the env does not reproduce D")
-                _, _, terminated, truncated, info = env.step(action)
+                observation, _, terminated, truncated, info = env.step(action)
                 infos.append(info)
+                observations.append(observation)
                 ended = outcome(info, terminated, truncated) is not None
             if not ended and len(traj) < max_steps:
                 raise ValueError(f"episode {number}: the replay is still going after its {len(traj)} decisions; the env does not reproduce D")
-            out.append(Replayed(infos))
+            out.append(Replayed(infos, observations))
     finally:
         env.close()
     return out

@@ -9,7 +9,8 @@ labelled decisions and on the others, with the AUC (0.5: no sign; 1: every label
 and, with ``--against LABEL``, the AUC against that label's decisions alone (``before:tether_collision`` against
 ``before:goal_reached``: does σ tell an approach that ends in a touch from one that ends at the goal?):
 
-* ``‖σʸ‖``: the ensemble's, as stored in D;
+* ``‖σʸ‖``: the ensemble's, as stored in D, and with ``--ensemble CHECKPOINT`` another ensemble's on the
+  replayed frames (the run's own checkpoint reproduces the stored σʸ);
 * ``‖σᶻ‖ priced``: the one-step σᶻ over the entries the cost prices (``sigma_entries``; all when it names none);
 * ``‖σᶻ‖ observed``: over the entries the ensemble observes (y = C z, the first m);
 * ``‖σᶻ/σ₀‖ priced``: each entry over the GP's prior σ for it, so entries in m, m/s and rad/s weigh alike.
@@ -20,7 +21,7 @@ label minus off it. ``--refit`` fits another GP on the same D, at the run's fina
 (``--refit objective=elbo``), and measures it at the same states: two objectives compared on the same data.
 
     lvspc diagnose sigma_chain RUN_DIR [RUN_DIR ...] [--before 5] [--flag slack=tether_extension<0.97] \\
-        [--against before:goal_reached] [--refit objective=elbo ...]
+        [--against before:goal_reached] [--refit objective=elbo ...] [--ensemble CHECKPOINT]
 """
 
 from __future__ import annotations
@@ -87,6 +88,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--against", metavar="LABEL", help="also compare each label with this label's decisions, e.g. before:goal_reached")
     parser.add_argument("--refit", type=_overrides, action="append", default=[], metavar="KEY=VALUE[,KEY=VALUE]",
                         help="also fit a GP on the same D with these GPConfig overrides, e.g. objective=elbo (repeatable)")
+    parser.add_argument("--ensemble", type=Path, metavar="CHECKPOINT", help="also σʸ of this perception ensemble on the replayed frames")
     parser.add_argument("--fit-seed", type=int, default=0, help="seed of every --refit (default: 0)")
     parser.add_argument("--fraction", type=float, default=0.1, help="H3's rule: the share of the task cost the σ contrast should be worth (default: 0.1)")
 
@@ -124,6 +126,20 @@ def _sigma_of(gp: TransitionGP, label: str, z: np.ndarray, u: np.ndarray) -> GPS
     with torch.no_grad():
         var = gp.variance(torch.as_tensor(z), torch.as_tensor(u)).clamp_min(0)
         return GPSigma(label, var.sqrt().numpy(), gp.prior_variance().sqrt().numpy())
+
+
+def perceive(run: FinishedRun, checkpoint: Path, replayed: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
+    """``(μʸ, σʸ²)`` ``[N, m]`` of the ensemble at ``checkpoint`` on the frame each decision read."""
+    import torch
+
+    from lvspc_core.perception.ensemble import load_ensemble
+
+    if not checkpoint.exists():
+        raise ValueError(f"--ensemble {checkpoint}: no such file; give a checkpoint written by `lvspc train`")
+    ensemble = load_ensemble(checkpoint, run.pairing.model, run.pairing.renderer.image_spec, torch.device("cpu"))
+    frames = np.stack([o for e in replayed for o in e.observations[:-1]]).astype(np.float32)
+    outputs = [ensemble.predict(torch.as_tensor(chunk)) for chunk in np.array_split(frames, max(1, len(frames) // 256))]
+    return torch.cat([mu for mu, _ in outputs]).numpy(), torch.cat([var for _, var in outputs]).numpy()
 
 
 def _task_cost(run: FinishedRun, tasks: list[dict[str, Any]], z: np.ndarray, u: np.ndarray, lengths: list[int]) -> np.ndarray:
@@ -173,6 +189,9 @@ def study(run: FinishedRun, args: argparse.Namespace) -> list[str]:
     priced = sigma_entries_of(cost, model.state_dim) or tuple(range(model.state_dim))
     observed = tuple(range(model.observation_dim))
     sigma_y = np.concatenate([np.linalg.norm(t.sigma_y, axis=-1) for t in data])
+    sources = [("‖σʸ‖", "the ensemble", sigma_y)]
+    if args.ensemble is not None:
+        sources.append(("‖σʸ‖", str(args.ensemble), np.linalg.norm(np.sqrt(perceive(run, args.ensemble, replayed)[1]), axis=-1)))
     counts = ", ".join(f"{name} {int(flag.sum())}" for name, flag in flags.items() if flag.any())
     if args.against is not None and args.against not in flags:
         raise ValueError(f"--against {args.against!r} is no label of this run; its labels are {', '.join(flags)}")
@@ -180,7 +199,7 @@ def study(run: FinishedRun, args: argparse.Namespace) -> list[str]:
     lines = [f"### {run.label}: {len(data)} episodes, {sigma_y.size} decisions ({counts})", "",
              "| label | measure | σ of | on it: median | others: median | AUC |" + (f" AUC vs `{args.against}` |" if versus is not None else ""),
              "|---|---|---|---:|---:|---:|" + ("---:|" if versus is not None else "")]
-    rows = [("‖σʸ‖", "the ensemble", sigma_y)] + [(m, g.label, v) for g in gps for m, v in g.measures(priced, observed).items()]
+    rows = sources + [(m, g.label, v) for g in gps for m, v in g.measures(priced, observed).items()]
     for name, flag in flags.items():
         if not flag.any() or flag.all():
             continue
