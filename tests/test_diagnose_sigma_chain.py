@@ -126,6 +126,12 @@ def test_the_sigma_measures_are_the_norms_over_their_entries() -> None:
     assert g.unobserved_share((0,), (0,)) == 0.0
 
 
+def test_the_priced_entries_are_the_cost_specs(finished: FinishedRun) -> None:
+    assert sigma_chain.priced_entries(finished) == (0, 1)  # the toy cost names none: every entry
+    positions = replace(finished, pairing=replace(finished.pairing, cost=replace(finished.pairing.cost, sigma_entries=(0,))))
+    assert sigma_chain.priced_entries(positions) == (0,)
+
+
 def test_beta_needed_makes_the_contrast_worth_the_fraction_of_the_task_cost() -> None:
     delta, beta = sigma_chain.beta_needed(np.array([0.3, 0.5, 0.7]), np.array([0.1, 0.2, 0.3]), np.array([1.0, 2.0, 4.0]), 0.1)
     assert delta == pytest.approx(0.3) and beta == pytest.approx(0.1 * 2.0 / 0.3)

@@ -158,6 +158,12 @@ def _task_cost(run: FinishedRun, tasks: list[dict[str, Any]], z: np.ndarray, u: 
     return np.concatenate(out)
 
 
+def priced_entries(run: FinishedRun) -> tuple[int, ...]:
+    """The state entries the run's cost prices σᶻ on: its spec's ``sigma_entries``, every entry when it names none."""
+    entries = run.pairing.cost.sigma_entries
+    return tuple(entries) if entries is not None else tuple(range(run.pairing.model.state_dim))
+
+
 def study(run: FinishedRun, args: argparse.Namespace) -> list[str]:
     """The report of one run: labels, the σ table, the unobserved share and β* per GP."""
     import torch
@@ -166,8 +172,6 @@ def study(run: FinishedRun, args: argparse.Namespace) -> list[str]:
     from lvspc_core.diagnostics.regional_sigma import visited_states
     from lvspc_core.learning.gp import TransitionGP
     from lvspc_core.protocol import episode_seed
-    from lvspc_core.specs import sigma_entries_of
-
     data = run.data()
     seeds = [episode_seed(run.config.seed, k) for k in range(1, len(data) + 1)]
     replayed = replay(run.pairing.env.factory, data, seeds, run.max_steps)
@@ -185,8 +189,7 @@ def study(run: FinishedRun, args: argparse.Namespace) -> list[str]:
         gps.append(_sigma_of(gp, "refit " + ",".join(f"{k}={v}" for k, v in overrides.items()), z, u))
     tasks = [e.infos[0]["task"] for e in replayed]
     task_cost = _task_cost(run, tasks, z, u, [len(t) for t in data])
-    cost = run.pairing.cost.factory(tasks[0], "cpu", torch.float32)
-    priced = sigma_entries_of(cost, model.state_dim) or tuple(range(model.state_dim))
+    priced = priced_entries(run)
     observed = tuple(range(model.observation_dim))
     sigma_y = np.concatenate([np.linalg.norm(t.sigma_y, axis=-1) for t in data])
     sources = [("‖σʸ‖", "the ensemble", sigma_y)]
