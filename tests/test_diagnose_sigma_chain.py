@@ -27,9 +27,9 @@ from lvspc_core.diagnostics import _replay, plan_choice, sigma_chain
 from lvspc_core.diagnostics._load import FinishedRun, load_run
 from lvspc_core.diagnostics.events import auc
 from lvspc_core.diagnostics.regional_sigma import visited_states
-from lvspc_core.protocol import episode_seed
-from lvspc_core.results import read_jsonl
-from lvspc_core.specs import TaskTerms
+from lvspc_core.contracts.protocol import episode_seed
+from lvspc_core.harness.results import read_jsonl
+from lvspc_core.contracts.specs import TaskTerms
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -46,7 +46,7 @@ def finished(tmp_path_factory: pytest.TempPathFactory) -> FinishedRun:
 @pytest.fixture
 def toy_cli(finished: FinishedRun, monkeypatch: pytest.MonkeyPatch) -> str:
     registry = toy_registry()
-    monkeypatch.setattr("lvspc_core.plugins.load_plugins", lambda *args, **kwargs: registry)
+    monkeypatch.setattr("lvspc_core.contracts.registry.load_plugins", lambda *args, **kwargs: registry)
     return str(finished.path)
 
 

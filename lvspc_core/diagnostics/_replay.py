@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from lvspc_core.protocol import outcome
+from lvspc_core.contracts.protocol import outcome
 from lvspc_core.trajectory import Trajectory
 
 _COMPARE: dict[str, Callable[[float, float], bool]] = {"<": operator.lt, ">": operator.gt}
@@ -83,7 +83,7 @@ def before(fired: np.ndarray, horizon: int) -> np.ndarray:
 
 def replay(make_env: Callable[[], Any], data: Sequence[Trajectory], seeds: Sequence[int], max_steps: int) -> list[Replayed]:
     """Each trajectory's actions from its reset seed; :class:`ValueError` naming the episode that does not end
-    where it ended (by the runner's rule, :func:`~lvspc_core.protocol.outcome`: early, or still going although
+    where it ended (by the runner's rule, :func:`~lvspc_core.contracts.protocol.outcome`: early, or still going although
     D stopped before the time limit)."""
     if len(data) != len(seeds):
         raise ValueError(f"{len(data)} episodes in D but {len(seeds)} reset seeds")

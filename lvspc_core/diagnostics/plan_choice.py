@@ -54,7 +54,7 @@ def choice(mppi: MPPI, cost: PlanningCost, z0: torch.Tensor, nominal: torch.Tens
     import torch
 
     from lvspc_core.control.cost import UNCERTAINTY
-    from lvspc_core.specs import sigma_entries_of
+    from lvspc_core.contracts.specs import sigma_entries_of
 
     with torch.inference_mode():
         u = mppi.sample(nominal)
@@ -101,7 +101,7 @@ def choices(run: FinishedRun, args: argparse.Namespace) -> dict[str, list[Choice
     from lvspc_core.control.mppi import MPPI
     from lvspc_core.diagnostics._replay import labels, replay
     from lvspc_core.diagnostics.regional_sigma import visited_states
-    from lvspc_core.protocol import episode_seed
+    from lvspc_core.contracts.protocol import episode_seed
 
     if not run.has_gp:
         raise ValueError(f"no GP was learned (variant {run.config.variant}); pass a run of a variant with a GP")

@@ -171,7 +171,7 @@ def study(run: FinishedRun, args: argparse.Namespace) -> list[str]:
     from lvspc_core.diagnostics._replay import labels, replay
     from lvspc_core.diagnostics.regional_sigma import visited_states
     from lvspc_core.learning.gp import TransitionGP
-    from lvspc_core.protocol import episode_seed
+    from lvspc_core.contracts.protocol import episode_seed
     data = run.data()
     seeds = [episode_seed(run.config.seed, k) for k in range(1, len(data) + 1)]
     replayed = replay(run.pairing.env.factory, data, seeds, run.max_steps)
