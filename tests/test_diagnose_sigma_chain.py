@@ -18,7 +18,7 @@ import pytest
 import torch
 
 from _toy_run import toy_config, toy_registry
-from lvspc_core import runner
+from lvspc_core.harness import runner
 from lvspc_core.cli import main
 from lvspc_core.config import MPPIConfig
 from lvspc_core.control.cost import PlanningCost
