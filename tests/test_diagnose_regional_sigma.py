@@ -6,6 +6,7 @@ path on a tiny finished toy run, against gpytorch's own predictive variance at t
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +42,14 @@ def test_contrast_is_the_medians_and_the_mann_whitney_auc() -> None:
     assert c.auc == pytest.approx(u / (inside.size * outside.size), abs=1e-12)
     with pytest.raises(ValueError, match=r"need states inside and outside the region \(got 0 inside, 70 outside\)"):
         regional_sigma.contrast(np.array([]), outside)
+
+
+def test_the_priced_norm_is_over_the_entries_the_cost_spec_declares(finished: FinishedRun) -> None:
+    """The spec declares ``sigma_entries``; the task cost its factory returns need not carry them."""
+    positions = replace(finished, pairing=replace(finished.pairing, cost=replace(finished.pairing.cost, sigma_entries=(0,))))
+    rows = regional_sigma.contrasts(positions, _box(finished))
+    assert set(rows) == {"x", "v", "‖σᶻ‖ priced (x)"}
+    assert rows["‖σᶻ‖ priced (x)"].auc == rows["x"].auc  # the norm of one entry ranks states as that entry does
 
 
 def test_in_box_needs_every_named_entry_within_its_bounds() -> None:

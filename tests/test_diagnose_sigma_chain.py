@@ -127,9 +127,9 @@ def test_the_sigma_measures_are_the_norms_over_their_entries() -> None:
 
 
 def test_the_priced_entries_are_the_cost_specs(finished: FinishedRun) -> None:
-    assert sigma_chain.priced_entries(finished) == (0, 1)  # the toy cost names none: every entry
+    assert finished.priced_entries == (0, 1)  # the toy cost names none: every entry
     positions = replace(finished, pairing=replace(finished.pairing, cost=replace(finished.pairing.cost, sigma_entries=(0,))))
-    assert sigma_chain.priced_entries(positions) == (0,)
+    assert positions.priced_entries == (0,)
 
 
 def test_beta_needed_makes_the_contrast_worth_the_fraction_of_the_task_cost() -> None:

@@ -54,6 +54,13 @@ class FinishedRun:
         return float(self.summary["beta_max"])
 
     @property
+    def priced_entries(self) -> tuple[int, ...]:
+        """The state entries the run's cost prices σᶻ on: its spec's ``sigma_entries``, every entry when it names
+        none. The spec declares them; the task cost its factory returns need not carry them."""
+        entries = self.pairing.cost.sigma_entries
+        return tuple(entries) if entries is not None else tuple(range(self.pairing.model.state_dim))
+
+    @property
     def label(self) -> str:
         """``parent/name`` of the run folder: enough to tell a sweep's runs apart in a table."""
         return f"{self.path.parent.name}/{self.path.name}"

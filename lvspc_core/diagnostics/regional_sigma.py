@@ -114,8 +114,6 @@ def contrasts(run: FinishedRun, box: Box) -> dict[str, Contrast]:
     """Per state entry, and for ``‖σᶻ‖`` over the cost's priced entries, σ inside the box against outside."""
     import torch
 
-    from lvspc_core.contracts.specs import sigma_entries_of
-
     if not run.has_gp:
         raise ValueError(f"no GP was learned (variant {run.config.variant}); pass a run of a variant with a GP")
     model = run.pairing.model
@@ -126,13 +124,7 @@ def contrasts(run: FinishedRun, box: Box) -> dict[str, Contrast]:
     assert gp is not None  # has_gp
     with torch.no_grad():
         sigma = gp.variance(torch.as_tensor(z), torch.as_tensor(u)).clamp_min(0).sqrt().numpy()
-    env = run.pairing.env.factory()
-    try:
-        task = env.test_tasks()[0]
-    finally:
-        env.close()
-    cost = run.pairing.cost.factory(task, "cpu", torch.float32)
-    priced = sigma_entries_of(cost, model.state_dim) or tuple(range(model.state_dim))
+    priced = run.priced_entries
     out = {name: contrast(sigma[inside, i], sigma[~inside, i]) for i, name in enumerate(model.state_names)}
     norm = np.linalg.norm(sigma[:, list(priced)], axis=-1)
     label = f"‖σᶻ‖ priced ({', '.join(model.state_names[i] for i in priced)})"

@@ -158,12 +158,6 @@ def _task_cost(run: FinishedRun, tasks: list[dict[str, Any]], z: np.ndarray, u: 
     return np.concatenate(out)
 
 
-def priced_entries(run: FinishedRun) -> tuple[int, ...]:
-    """The state entries the run's cost prices σᶻ on: its spec's ``sigma_entries``, every entry when it names none."""
-    entries = run.pairing.cost.sigma_entries
-    return tuple(entries) if entries is not None else tuple(range(run.pairing.model.state_dim))
-
-
 def study(run: FinishedRun, args: argparse.Namespace) -> list[str]:
     """The report of one run: labels, the σ table, the unobserved share and β* per GP."""
     import torch
@@ -189,7 +183,7 @@ def study(run: FinishedRun, args: argparse.Namespace) -> list[str]:
         gps.append(_sigma_of(gp, "refit " + ",".join(f"{k}={v}" for k, v in overrides.items()), z, u))
     tasks = [e.infos[0]["task"] for e in replayed]
     task_cost = _task_cost(run, tasks, z, u, [len(t) for t in data])
-    priced = priced_entries(run)
+    priced = run.priced_entries
     observed = tuple(range(model.observation_dim))
     sigma_y = np.concatenate([np.linalg.norm(t.sigma_y, axis=-1) for t in data])
     sources = [("‖σʸ‖", "the ensemble", sigma_y)]
