@@ -11,7 +11,8 @@ import json
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import torch
 
@@ -150,3 +151,15 @@ class Observed:
         self.infos.append(info)
         return obs, reward, terminated, truncated, info
 
+
+R = TypeVar("R")
+
+
+def each_run(paths: Sequence[Path], measure: Callable[[FinishedRun], R]) -> Iterator[tuple[FinishedRun, R]]:
+    """Each finished run with its ``measure``; a ValueError the measure raises becomes one line naming the run."""
+    for path in paths:
+        finished = load_run(path)
+        try:
+            yield finished, measure(finished)
+        except ValueError as exc:
+            raise RunLoadError(f"{finished.path}: {exc}") from None

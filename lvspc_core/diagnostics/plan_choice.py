@@ -158,16 +158,11 @@ def table(label: str, groups: dict[str, list[Choice]]) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from lvspc_core.diagnostics._load import RunLoadError, load_run
+    from lvspc_core.diagnostics._load import each_run
 
     torch.set_num_threads(1)  # small ops: one thread is the fastest (docs/performance.md)
     print("| run | decisions | n | colliding share (median) | weight on colliding, β = 0 → β_max (mean) | TV(w₀, w_β) | ‖Δu₀‖ "
           "| β·σ gap, colliding − safe | task-cost gap |\n|---|---|---:|---:|---:|---:|---:|---:|---:|")
-    for path in args.runs:
-        finished = load_run(path)
-        try:
-            groups = choices(finished, args)
-        except ValueError as exc:
-            raise RunLoadError(f"{finished.path}: {exc}") from None
+    for finished, groups in each_run(args.runs, lambda run: choices(run, args)):
         print("\n".join(table(f"{finished.label} (β = {finished.beta_max:g})", groups)), flush=True)
     return 0

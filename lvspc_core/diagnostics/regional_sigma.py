@@ -135,17 +135,12 @@ def contrasts(run: FinishedRun, box: Box) -> dict[str, Contrast]:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from lvspc_core.diagnostics._load import RunLoadError, load_run
+    from lvspc_core.diagnostics._load import each_run
 
     torch.set_num_threads(1)  # small ops: one thread is the fastest (docs/performance.md)
     box = dict(args.box)
     print("| run | σᶻ of | inside: median | outside: median | ratio | AUC |\n|---|---|---:|---:|---:|---:|")
-    for path in args.runs:
-        finished = load_run(path)
-        try:
-            rows = contrasts(finished, box)
-        except ValueError as exc:
-            raise RunLoadError(f"{finished.path}: {exc}") from None
+    for finished, rows in each_run(args.runs, lambda run: contrasts(run, box)):
         for label, c in rows.items():
             print(f"| {finished.label} | {label} | {c.inside_median:.4g} | {c.outside_median:.4g} | {c.ratio:.2f} | {c.auc:.3f} |")
     return 0

@@ -223,13 +223,9 @@ def study(run: FinishedRun, args: argparse.Namespace) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from lvspc_core.diagnostics._load import RunLoadError, load_run
+    from lvspc_core.diagnostics._load import each_run
 
     torch.set_num_threads(1)  # small ops: one thread is the fastest (docs/performance.md)
-    for path in args.runs:
-        finished = load_run(path)
-        try:
-            print("\n".join(study(finished, args)) + "\n", flush=True)
-        except ValueError as exc:
-            raise RunLoadError(f"{finished.path}: {exc}") from None
+    for _, lines in each_run(args.runs, lambda run: study(run, args)):
+        print("\n".join(lines) + "\n", flush=True)
     return 0

@@ -32,6 +32,21 @@ def test_cem_finds_the_argmin_of_a_box_constrained_quadratic() -> None:
     torch.testing.assert_close(best, centre.clamp(-1.0, 1.0), rtol=0, atol=0.03)
 
 
+def _random_returns(env: DotEnv, episodes: int) -> list[float]:
+    """Returns of uniform random actions on ``env`` (seeded)."""
+    rng = np.random.default_rng(0)
+    returns = []
+    for _ in range(episodes):
+        env.reset()
+        total, done = 0.0, False
+        while not done:
+            _, reward, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 1))
+            total += reward
+            done = terminated or truncated
+        returns.append(total)
+    return returns
+
+
 def test_planner_with_the_true_model_beats_random_actions() -> None:
     env = DotEnv(start=-0.8, goal=0.6, max_steps=15)
     gen = torch.Generator().manual_seed(1)
@@ -42,16 +57,7 @@ def test_planner_with_the_true_model_beats_random_actions() -> None:
         obs, reward, terminated, truncated, _ = env.step(action.numpy())
         planned += reward
         done = terminated or truncated
-    rng = np.random.default_rng(0)
-    random_returns = []
-    for _ in range(20):
-        env.reset()
-        total, done = 0.0, False
-        while not done:
-            _, reward, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 1))
-            total += reward
-            done = terminated or truncated
-        random_returns.append(total)
+    random_returns = _random_returns(env, 20)
     # full speed to the goal, 1.4 away at 0.25 per step: rewards -1.15, -0.9, ..., -0.15 then the goal's -0.0
     optimal = -sum(1.4 - STEP * k for k in range(1, 6)) - 0.0
     assert planned >= optimal - 0.1
@@ -173,20 +179,6 @@ LEARNER = {
 TRAINING_EPISODES = 10
 
 
-def _random_returns(episodes: int) -> list[float]:
-    rng = np.random.default_rng(0)
-    env, returns = DotEnv(), []
-    for _ in range(episodes):
-        env.reset()
-        total, done = 0.0, False
-        while not done:
-            _, reward, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 1))
-            total += reward
-            done = terminated or truncated
-        returns.append(total)
-    return returns
-
-
 @pytest.fixture(scope="module")
 def trained_planet(one_thread: None) -> tuple[PlanetAgent, float]:
     agent = PlanetAgent(context(LEARNER))
@@ -200,7 +192,7 @@ def test_planet_learns_to_reach_the_goal_from_pixels(trained_planet: tuple[Plane
     # updates start after the last seed episode, as in the smoke run above
     assert agent.updates == (TRAINING_EPISODES - LEARNER["seed_episodes"] + 1) * LEARNER["collect_interval"]
     learned = float(np.mean(drive(agent, DotEnv(), episodes=3, train=False).returns))
-    random = float(np.mean(_random_returns(20)))
+    random = float(np.mean(_random_returns(DotEnv(), 20)))
     optimal = -sum(1.4 - STEP * k for k in range(1, 6))  # full speed to the goal: -3.25
     print(f"returns: optimal {optimal:.2f}, learned {learned:.2f}, untrained {untrained:.2f}, random {random:.2f}")
     # "well above random": at least two thirds of the way from random to optimal, and above the untrained planner
