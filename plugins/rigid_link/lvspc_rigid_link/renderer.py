@@ -37,7 +37,6 @@ from lvspc_rigid_link.geometry import ARM_COLOURS, BACK_BLOCK, FRONT_BLOCK, OBST
 BLOCKS = 3  # box slots 0-2: front block, back block, extra block
 BOXES = BLOCKS + 2  # slots 3-4: protrusions on the front and back blocks' inner faces
 LINK_SEGMENTS = 4  # capsules along the sagging link
-CAPSULES = LINK_SEGMENTS + 4  # the link's segments, then wrist and forearm of the left and right arm
 MAX_SAG = 0.12  # metres below the chord at the link's midpoint (the env's rope: up to ~0.13)
 MAX_SWING = 0.6  # radians the sag plane turns away from the vertical about the chord
 CHUNK = 256  # images per ray-casting pass (bounds memory: about a hundred MB at 64×64)
@@ -59,6 +58,9 @@ class RigidLinkRenderer:
     ``threads``: torch intra-op threads while rendering (None: leave torch's setting alone). ``arms``: draw the
     arm capsules (in 85 % of the images, per side); False for the env's views without the arms, where the
     grippers must be read from the link itself.
+
+    :meth:`rope_points` is the one hook for another rope model's renderer: override it to draw a different
+    curve between the grippers in the same scene, under the same randomization.
     """
 
     def __init__(self, resolution: int = 64, threads: int | None = 1, arms: bool = True) -> None:
@@ -163,6 +165,16 @@ class RigidLinkRenderer:
         }
 
     # ----------------------------------------------------------------------------------- rendering
+    def rope_points(self, left: torch.Tensor, right: torch.Tensor, appearance: Mapping[str, np.ndarray]) -> torch.Tensor:
+        """The points ``float32 [B, K + 1, 3]`` the rope's K capsules join, from the grippers ``left, right [B, 3]``.
+
+        Here the sagging link (:func:`sagging_link`); the capsules take the appearance's ``link_radius`` and
+        ``link_colour``, and the arms and boxes are drawn after them whatever K is.
+        """
+        sag = torch.as_tensor(appearance["link_sag"], dtype=left.dtype)
+        swing = torch.as_tensor(appearance["link_swing"], dtype=left.dtype)
+        return sagging_link(left, right, sag, swing, LINK_SEGMENTS)
+
     def render(self, states: np.ndarray, appearance: Mapping[str, np.ndarray]) -> np.ndarray:
         states = np.asarray(states, dtype=np.float64)
         out = np.empty((len(states), *self.image_spec.shape), dtype=np.float32)
@@ -238,8 +250,9 @@ class RigidLinkRenderer:
         up = torch.tensor([0.0, 1.0, 0.0], dtype=f32)
         arm_on = torch.as_tensor(app["arm_active"])
         always = torch.ones(b, dtype=torch.bool)
-        points = sagging_link(left, right, t("link_sag"), t("link_swing"), LINK_SEGMENTS)
-        capsules = [(points[:, i], points[:, i + 1], t("link_radius"), always) for i in range(LINK_SEGMENTS)]
+        points = self.rope_points(left, right, app)
+        segments = points.shape[1] - 1
+        capsules = [(points[:, i], points[:, i + 1], t("link_radius"), always) for i in range(segments)]
         for side, end in enumerate((left, right)):
             bottom = end + t("wrist_offset")[:, side, None] * up
             top = end + t("wrist_height")[:, side, None] * up
@@ -265,14 +278,14 @@ class RigidLinkRenderer:
                 hi,
                 box_on[:, j],
                 lambda bi, r, o, lt, lo=lo, hi=hi: _box(o, r, lo.index_select(0, bi), hi.index_select(0, bi), lt),
-                1 + CAPSULES + j,
+                1 + len(capsules) + j,
             )
 
         arm = t("arm_colour")
         colours = torch.cat(
             [
                 t("table_colour")[:, None],
-                t("link_colour")[:, None].expand(b, LINK_SEGMENTS, 3),
+                t("link_colour")[:, None].expand(b, segments, 3),
                 arm[:, 0:1].expand(b, 2, 3),
                 arm[:, 1:2].expand(b, 2, 3),
                 t("box_colour"),
