@@ -15,7 +15,7 @@ SIMULATORS = ("mujoco", "pybullet", "pybullet_data")
 def test_repository_plugins_load_strictly_and_pair() -> None:
     registry = load_plugins(strict=True)
     assert registry.failures == []
-    assert {"cartpole", "rigid_link"} <= set(registry.names("model"))
+    assert {"cartpole", "rigid_link", "free_ends"} <= set(registry.names("model"))
     assert {"tether-v2", "tether-v1", "rope-v0"} <= set(registry.names("env"))
     tether = registry.pairing("cartpole", "tether")
     assert tether.env.id == "tether-v2"  # the bare name is the latest version
@@ -28,8 +28,11 @@ def test_repository_plugins_load_strictly_and_pair() -> None:
     rope = registry.pairing("rigid_link", "rope-v0")
     assert rope.renderer.image_spec == rope.env.image_spec
     assert rope.model.parameter_dim == 0 and rope.cost.beta_max == 30.0  # the paper's 1000 in metres (lvspc_rope/cost.py)
+    free = registry.pairing("free_ends", "rope-v0")  # the rope's second model: the same cameras, the same costs
+    assert free.renderer.camera == rope.renderer.camera and free.cost.id == "rope-v0/free_ends"
+    assert (free.cost.beta_max, free.cost.temperature) == (rope.cost.beta_max, rope.cost.temperature)
     versions = registry.versions()
-    assert {"lvspc-cartpole", "lvspc-tether", "lvspc-rigid-link", "lvspc-rope"} <= set(versions)
+    assert {"lvspc-cartpole", "lvspc-tether", "lvspc-rigid-link", "lvspc-rope", "lvspc-free-ends"} <= set(versions)
 
 
 LIST_AND_REPORT = f"""
