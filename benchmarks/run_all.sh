@@ -12,4 +12,5 @@ python -m benchmarks.bench_control_step --steps 10 --threads 1 2 --write
 python -m benchmarks.bench_sysid --write
 python -m benchmarks.bench_frames --write
 python -m benchmarks.rope_timings --write
+python -m benchmarks.bench_rope_renderers --frames 1024 --repeats 3 --write
 if [ -f benchmarks/bench_baselines.py ]; then python -m benchmarks.bench_baselines --write; fi
