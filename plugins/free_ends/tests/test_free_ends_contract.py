@@ -4,8 +4,7 @@ from __future__ import annotations
 
 from lvspc_core.testing import BoundCheck, Subject, check_plugin, parametrize_with_checks
 
-from lvspc_free_ends import FREE_ENDS_MODEL
-from lvspc_free_ends import plugin
+from lvspc_free_ends import FREE_ENDS_MODEL, plugin
 from lvspc_rigid_link import camera
 
 RENDERER_64, RENDERER_128, RENDERER_ARMLESS = plugin.lvspc_register_renderers()
