@@ -15,9 +15,11 @@ import hashlib
 import importlib.util
 import json
 import os
+import re
 import shutil
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -78,11 +80,45 @@ def data_modules(pairing: Pairing) -> list[str]:
     return sorted({m for m in map(_module_of, sources) if m is not None})
 
 
+def with_plugin_dependencies(tops: Iterable[str]) -> set[str]:
+    """``tops`` and the top-level packages of every lvspc plugin distribution they require, transitively.
+
+    A model or renderer can be built from another plugin's code (a second model of a scene drawn with the
+    first model's renderer): an edit there changes the data too, so its files belong in the key. Only plugin
+    distributions (those with an ``lvspc`` entry point) are followed, never the core or third-party libraries.
+    """
+    distributions = metadata.packages_distributions()
+    plugins = {_normalised(ep.dist.name) for ep in metadata.entry_points(group="lvspc") if ep.dist is not None}
+    tops_of: dict[str, set[str]] = {}
+    for top, names in distributions.items():
+        for name in names:
+            tops_of.setdefault(_normalised(name), set()).add(top)
+    found = set(tops)
+    pending = [_normalised(name) for top in found for name in distributions.get(top, ())]
+    seen: set[str] = set()
+    while pending:
+        dist = pending.pop()
+        if dist in seen:
+            continue
+        seen.add(dist)
+        for requirement in metadata.requires(dist) or ():
+            name = _normalised(re.split(r"[\s;<>=!~\[(]", requirement, maxsplit=1)[0])
+            if name in plugins and "extra ==" not in requirement:
+                found |= tops_of.get(name, set())
+                pending.append(name)
+    return found
+
+
+def _normalised(distribution: str) -> str:
+    return re.sub(r"[-_.]+", "-", distribution).lower()
+
+
 def source_digest(modules: Iterable[str]) -> str:
-    """sha256 over the files of the top-level packages of ``modules`` (their paths relative to the package
-    and their bytes), so that any edit to the code that makes the data changes it."""
+    """sha256 over the files of the top-level packages of ``modules`` and of the plugins they build on
+    (:func:`with_plugin_dependencies`; their paths relative to the package and their bytes), so that any edit
+    to the code that makes the data changes it."""
     digest = hashlib.sha256()
-    for top in sorted({m.partition(".")[0] for m in modules}):
+    for top in sorted(with_plugin_dependencies(m.partition(".")[0] for m in modules)):
         for name, path in _package_files(top):
             digest.update(f"{name}\0".encode())
             digest.update(hashlib.sha256(path.read_bytes()).digest())
