@@ -14,18 +14,23 @@ Coverage comes from the initial states (cart anywhere on the slider, any angle a
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import torch
 
+from lvspc_core.contracts.specs import Parameter
+
 from lvspc_cartpole.camera import FRONT_VIEW
 from lvspc_cartpole.dynamics import PARAMETERS, RAIL_Y
 
-#: The batched torch dynamics the view check steps: ``(z [..., 5], u [..., 1], rho [..., 3]) → z' [..., 5]``
+#: The batched torch dynamics the view check steps: ``(z [..., n], u [..., 1], rho [..., p]) → z' [..., n]``
 #: (the model's :class:`~lvspc_core.symbolic.SymbolicDynamics`, handed in by :mod:`lvspc_cartpole.model`, which
 #: is built from this module and so cannot be imported by it).
 TorchDynamics = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
+#: A state sampler ``(rng, count) → z [count, n]`` whose first three entries are cart x, mass x, mass y: the
+#: hook another model of the same scene (same positions, other velocities) samples its rollouts through.
+StateSampler = Callable[[np.random.Generator, int], np.ndarray]
 
 #: Cart travel of the tether env's slider (joint limits).
 CART_RANGE = 1.2
@@ -72,24 +77,28 @@ def sample_states(rng: np.random.Generator, count: int) -> np.ndarray:
     )
 
 
-def sample_visible_states(rng: np.random.Generator, count: int, margin: float = 0.1) -> np.ndarray:
-    """Like :func:`sample_states`, redrawn until the mass is inside the camera's view."""
-    out = np.empty((0, 5))
-    while len(out) < count:
-        z = sample_states(rng, 2 * (count - len(out)) + 8)
-        out = np.concatenate([out, z[FRONT_VIEW.contains(z[:, 1], z[:, 2], margin)]])
+def sample_visible_states(
+    rng: np.random.Generator, count: int, margin: float = 0.1, sample: StateSampler = sample_states
+) -> np.ndarray:
+    """States of ``sample`` (:func:`sample_states` by default), redrawn until the mass is inside the camera's view."""
+    out: np.ndarray | None = None
+    while out is None or len(out) < count:
+        z = sample(rng, 2 * (count - (0 if out is None else len(out))) + 8)
+        z = z[FRONT_VIEW.contains(z[:, 1], z[:, 2], margin)]
+        out = z if out is None else np.concatenate([out, z])
     return out[:count]
 
 
-def check_parameters() -> np.ndarray:
-    """ρ ``[9, 3]`` at which candidate actions must keep the view: nominal, then the box's corners.
+def check_parameters(parameters: Sequence[Parameter] = PARAMETERS) -> np.ndarray:
+    """ρ ``[1 + 2^p, p]`` (``[9, 3]`` for the cart-pole) at which candidate actions must keep the view: nominal,
+    then the corners of the box of ``parameters``.
 
     The corners hold the extremes of the cart's travel under a force and a swing (its response to both scales
     with 1/(m_c + m_p sin²θ); damping only slows the swing): checked there, draws inside the box stay in view
     too (``tests/test_cartpole_sampling.py`` measures it under uniform ρ).
     """
-    nominal = np.array([p.nominal for p in PARAMETERS])
-    corners = np.array(list(itertools.product(*((p.lower, p.upper) for p in PARAMETERS))))
+    nominal = np.array([p.nominal for p in parameters])
+    corners = np.array(list(itertools.product(*((p.lower, p.upper) for p in parameters))))
     return np.vstack([nominal, corners])
 
 
@@ -100,11 +109,11 @@ def frames_in_view(states: np.ndarray) -> np.ndarray:
 
 
 def _candidates(
-    rng: np.random.Generator, count: int, steps: int, dynamics: TorchDynamics
+    rng: np.random.Generator, count: int, steps: int, dynamics: TorchDynamics, sample: StateSampler, rho: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Proposals ``z0 [count, 5]``, ``u [count, steps, 1]`` and, per proposal, how many of its first frames
-    stay in view at every ρ of :func:`check_parameters` (``steps`` when all do)."""
-    z0 = sample_visible_states(rng, count, MASS_MARGIN)
+    """Proposals ``z0 [count, n]``, ``u [count, steps, 1]`` and, per proposal, how many of its first frames
+    stay in view at every ρ of ``rho`` (``steps`` when all do)."""
+    z0 = sample_visible_states(rng, count, MASS_MARGIN, sample)
     sigma = rng.uniform(*FORCE_SIGMA, count)
     corr = rng.uniform(*FORCE_CORRELATION, count)
     noise = rng.standard_normal((steps, count))
@@ -114,11 +123,11 @@ def _candidates(
         xi[t] = corr * xi[t - 1] + np.sqrt(1.0 - corr**2) * sigma * noise[t]
     u = np.clip(xi.T, -1.0, 1.0)[..., None]
 
-    return z0, u, _frames_kept(z0, u, check_parameters(), dynamics)
+    return z0, u, _frames_kept(z0, u, rho, dynamics)
 
 
 def _frames_kept(z0: np.ndarray, u: np.ndarray, rho: np.ndarray, dynamics: TorchDynamics) -> np.ndarray:
-    """Per proposal, how many first frames stay in view at every ρ of ``rho [K, 3]``, stepped by ``dynamics``.
+    """Per proposal, how many first frames stay in view at every ρ of ``rho [K, p]``, stepped by ``dynamics``.
 
     One batch over (ρ, proposal), stepped exactly as collection rolls out (float64, frames z_0 … z_{steps−1});
     a proposal leaves the batch at its first frame out of view, so long horizons cost little more. The cost is
@@ -128,7 +137,8 @@ def _frames_kept(z0: np.ndarray, u: np.ndarray, rho: np.ndarray, dynamics: Torch
     rho_t = torch.from_numpy(rho)[:, None, :]
     kept = np.full(count, steps)
     alive = np.arange(count)
-    z = torch.from_numpy(z0).expand(len(rho), count, 5)
+    n, p = z0.shape[-1], rho.shape[-1]
+    z = torch.from_numpy(z0).expand(len(rho), count, n)
     with torch.no_grad():
         for t in range(steps):
             ok = frames_in_view(z.numpy()).all(0)
@@ -137,17 +147,26 @@ def _frames_kept(z0: np.ndarray, u: np.ndarray, rho: np.ndarray, dynamics: Torch
             if t + 1 == steps or len(alive) == 0:
                 break
             u_t = torch.from_numpy(u[alive, t]).expand(len(rho), len(alive), 1)
-            z = dynamics(z, u_t, rho_t.expand(len(rho), len(alive), 3))
+            z = dynamics(z, u_t, rho_t.expand(len(rho), len(alive), p))
     return kept
 
 
 def sample_rollout_inputs(
-    rng: np.random.Generator, count: int, steps: int, dynamics: TorchDynamics
+    rng: np.random.Generator,
+    count: int,
+    steps: int,
+    dynamics: TorchDynamics,
+    sample: StateSampler = sample_states,
+    parameters: Sequence[Parameter] = PARAMETERS,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Initial states ``[count, 5]`` and smooth random commands ``[count, steps, 1]`` in [−1, 1] whose rollouts
+    """Initial states ``[count, n]`` and smooth random commands ``[count, steps, 1]`` in [−1, 1] whose rollouts
     under ``dynamics`` keep cart and mass in view for ρ anywhere in the parameter box (checked at its corners
-    and nominal)."""
-    z0 = np.empty((count, 5))
+    and nominal).
+
+    ``sample`` and ``parameters`` default to the cart-pole's; another model of this scene (its state starting
+    with cart x, mass x, mass y) passes its own state sampler, parameter box and dynamics."""
+    rho = check_parameters(parameters)
+    z0 = np.empty((count, sample(rng, 0).shape[-1]))  # an empty draw: the width, no random numbers spent
     u = np.empty((count, steps, 1))
     filled = 0
     acceptance = 0.1  # a little under the 1 s rate (0.11): one generous round is cheaper than two
@@ -156,7 +175,7 @@ def sample_rollout_inputs(
         if need == 0:
             break
         batch = int(1.5 * need / max(acceptance, 0.05)) + 16
-        zc, uc, kept = _candidates(rng, batch, steps, dynamics)
+        zc, uc, kept = _candidates(rng, batch, steps, dynamics, sample, rho)
         accepted = np.flatnonzero(kept == steps)
         acceptance = len(accepted) / batch
         if round_ + 1 == MAX_ROUNDS and len(accepted) < need:

@@ -1,0 +1,180 @@
+"""Elastic-pendulum dynamics: a cart on a rail and a point mass on a one-sided spring, written once in CasADi.
+
+State ``z = [p_x_cart, p_x_mass, p_y_mass, v_x_cart, v_x_mass, v_y_mass]``, so ``y = z[:3]`` is the cart-pole's
+``y`` and the two models' likelihoods compare like for like. The generalised coordinates are
+``q = (p_x_cart, p_x_mass, p_y_mass)`` with the diagonal mass matrix ``M = diag(m_c, m_e, m_e)``; the cart
+slides frictionlessly on the rail at ``RAIL_Y`` under ``FORCE_SCALE · u`` (the cart-pole's force and rail),
+gravity pulls the mass down, and the tether pulls the mass towards the pivot (and the cart towards the mass)
+with the tension
+
+    T = k · stretch(s) + c · ṡ · gate(s),   s = |p_mass − p_pivot| − REST_LENGTH,   c = 2 ζ √(k m_e)
+
+along the unit vector ``n = ∂s/∂q``. The tether never pushes when slack: ``stretch`` is 0 for s ≤ 0, s − ε/2
+beyond ε, and a quartic in between; ``gate = stretch'`` is the smoothstep 3x² − 2x³ of x = s/ε. So the spring
+force is C² and the damper's C¹ in the state, system identification's and the filter's Jacobians stay finite,
+and a slack mass (s ≤ 0) feels gravity alone, exactly.
+
+Why a damping *ratio* ζ and not a coefficient: the rig's tether is a chain of rigid links that absorbs the
+snap when it pulls taut (it does not bounce), so what the damping must say is how much of the radial mode
+survives a snap, whatever the stiffness; a coefficient in N·s/m would mean critical damping at one end of the
+three-decade k box and 30× over-damping at the other.
+
+Integrator: ROS2, the two-stage, second-order, L-stable Rosenbrock-W method (Verwer, Spee, Blom & Hundsdorfer,
+SIAM J. Sci. Comput. 20, 1999), with the stiff part of the Jacobian only: ``∂(−M⁻¹ n T)/∂(q, v) ≈
+−M⁻¹ n nᵀ (k, c)`` from JACOBIAN_LEAD short of taut on. A W-method keeps order 2 for any Jacobian approximation, and this one is
+rank one, so each linear solve is a Sherman–Morrison update on the diagonal M (no matrix inverse, ~20
+elementwise ops). Explicit RK4 would need h < 2.8/ω with ω = √(k (1/m_e + 1/m_c)) up to 1.5e3 rad/s at the
+box's stiff corner: 28 substeps per control period; L-stability makes every step size stable and damps the
+stretch mode the real chain does not have. Measured numbers: docs/models.md.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+from lvspc_cartpole import CONTROL_NAMES, DT, FORCE_SCALE, GRAVITY, RAIL_Y
+from lvspc_core.contracts.specs import Parameter
+from lvspc_tether import geometry
+
+#: Rest length (m) of the spring: the rig's tether, pivot to mass centre.
+REST_LENGTH = geometry.TETHER_LENGTH
+#: Width (m) of the spring's C² onset: 1/50 of a 5 cm pixel; at k = 1e5 a 0.5 kg mass hangs 0.4 mm taut.
+ONSET_WIDTH = 1e-3
+#: How far (m) short of taut the integrator's Jacobian already counts the full stiffness k: about the radial
+#: travel of one substep (4 m/s × 12.5 ms). A Rosenbrock step is stable for the stiffness its Jacobian holds,
+#: and within one substep a slack mass can arrive at the stiff spring; past ONSET_WIDTH the local stiffness
+#: k·gate(s) is below k anyway, where over-counting it only damps the stretch mode harder. Slack by more than
+#: this, the step is exact free flight (the Jacobian is 0 and ROS2 is then Heun's method, exact for a parabola).
+JACOBIAN_LEAD = 0.05
+#: Below this distance the swing's 1/d (θ̈ = −(…)/d) is smoothly clipped: a slack mass can fly over the pivot.
+MIN_LEVER = 0.05
+LEVER_SMOOTHING = 1e-3
+#: Regulariser of |p_mass − p_pivot| so the direction n is finite when the mass is on the pivot (slack there).
+DIRECTION_EPS = 1e-6
+#: ROS2 substeps per control period: the slow swing, not the stiff spring, sets it (docs/models.md).
+SUBSTEPS = 6
+#: ROS2's γ = 1 + 1/√2 (the L-stable choice).
+ROS2_GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
+
+STATE_NAMES: tuple[str, ...] = ("p_x_cart", "p_x_mass", "p_y_mass", "v_x_cart", "v_x_mass", "v_y_mass")
+
+#: ρ = [mass_cart, mass_end, stiffness, damping_ratio]. The masses mean what the cart-pole's mass_cart and
+#: mass_pole mean, with the same nominal values and boxes (a 1 kg slider, a 0.5 kg end mass). The stiffness
+#: box is the one docs/results/select.md assumed; the rig's chain is inextensible, so its nominal sits high
+#: (1e4 N/m: the hanging mass stretches it 0.5 mm, 1/100 of a pixel). The damping ratio is at least 1 (critical):
+#: a chain pulled taut does not bounce back, and an under-damped bungee is also what data collection cannot
+#: keep in view: at the corner k = 1e2 N/m, 1.5 kg, ζ = 0 only 1.4% of the candidate rollouts stayed in view
+#: for 1 s, and 0.25% at every corner at once (ζ ≥ 0.3: 4%; ζ ≥ 1: 10.7%, the cart-pole's own rate is 11%).
+PARAMETERS: tuple[Parameter, ...] = (
+    Parameter("mass_cart", 1.0, 0.3, 5.0, "cart (slider) mass, kg"),
+    Parameter("mass_end", 0.5, 0.05, 1.5, "point mass at the tether's end, kg"),
+    Parameter("stiffness", 1e4, 1e2, 1e5, "spring constant of the taut tether, N/m"),
+    Parameter("damping_ratio", 1.0, 1.0, 2.0, "damping ratio of the taut tether's stretch mode, c = 2 zeta sqrt(k m_end)"),
+)
+
+__all__ = [
+    "CONTROL_NAMES",
+    "DT",
+    "ONSET_WIDTH",
+    "PARAMETERS",
+    "REST_LENGTH",
+    "STATE_NAMES",
+    "SUBSTEPS",
+    "elastic_pendulum_dynamics",
+    "stretch",
+    "stretch_energy",
+]
+
+
+def smooth_max(a: ca.SX, b: float, width: float) -> ca.SX:
+    """A C∞ max(a, b): ½(a + b + √((a − b)² + width²))."""
+    return 0.5 * (a + b + ca.sqrt((a - b) ** 2 + width**2))
+
+
+def _onset(s: ca.SX) -> ca.SX:
+    """x = s / ε clipped to [0, 1]: where the stretch is within the spring's smooth onset."""
+    return ca.fmin(ca.fmax(s / ONSET_WIDTH, 0.0), 1.0)
+
+
+def stretch(s: ca.SX) -> ca.SX:
+    """The spring's effective extension: 0 when slack, ε(x³ − x⁴/2) over the onset, s − ε/2 beyond it."""
+    x = _onset(s)
+    return ONSET_WIDTH * x**3 * (1.0 - 0.5 * x) + ca.fmax(s - ONSET_WIDTH, 0.0)
+
+
+def gate(s: ca.SX) -> ca.SX:
+    """``stretch'(s)``: the smoothstep from 0 (slack) to 1 (taut past the onset)."""
+    x = _onset(s)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def jacobian_gate(s: ca.SX) -> ca.SX:
+    """Share of k (and c) the integrator's Jacobian holds: a smoothstep from s = −JACOBIAN_LEAD to s = 0."""
+    x = ca.fmin(ca.fmax(s / JACOBIAN_LEAD + 1.0, 0.0), 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def stretch_energy(s: ca.SX) -> ca.SX:
+    """``∫₀ˢ stretch``: the spring's potential energy per unit stiffness (J per N/m)."""
+    x = _onset(s)
+    beyond = ca.fmax(s - ONSET_WIDTH, 0.0)
+    return ONSET_WIDTH**2 * (x**4 / 4.0 - x**5 / 10.0) + 0.5 * beyond**2 + 0.5 * ONSET_WIDTH * beyond
+
+
+def elastic_pendulum_dynamics(z: ca.SX, u: ca.SX, rho: ca.SX, substeps: int = SUBSTEPS, dt: float = DT) -> ca.SX:
+    """``z' = f̂_ρ(z, u)`` one control period later (``substeps`` ROS2 steps); SX or MX inputs."""
+    force = FORCE_SCALE * u[0]
+    m_cart, m_end, stiffness, zeta = rho[0], rho[1], rho[2], rho[3]
+    damping = 2.0 * zeta * ca.sqrt(stiffness * m_end)
+
+    # Polar coordinates about the pivot: the stiff spring then acts along one coordinate, d, whatever the swing
+    # does (Cartesian coordinates rotate the stiff direction within a step, which cost 96% of the swing's energy
+    # in 2 s at the stiff corner). θ = θ0 + φ from the downward vertical, θ0 never formed (as in the cart-pole).
+    dx, dy = z[1] - z[0], z[2] - RAIL_Y
+    radius = ca.sqrt(dx**2 + dy**2 + DIRECTION_EPS**2)
+    sin0, cos0 = dx / radius, -dy / radius
+    rel_vx, rel_vy = z[4] - z[3], z[5]
+
+    def direction(phi: ca.SX) -> tuple[ca.SX, ca.SX]:
+        cos_phi, sin_phi = ca.cos(phi), ca.sin(phi)
+        return sin0 * cos_phi + cos0 * sin_phi, cos0 * cos_phi - sin0 * sin_phi
+
+    def rhs(y: list[ca.SX]) -> tuple[list[ca.SX], list[ca.SX], ca.SX]:
+        """(ẏ, w = −∂(ẍ, θ̈, d̈)/∂T, the Jacobian's gate) for y = (x, φ, d, ẋ, θ̇, ḋ)."""
+        _, phi, d, v, w_ang, d_dot = y
+        s, c = direction(phi)
+        lever = smooth_max(d, MIN_LEVER, LEVER_SMOOTHING)
+        stretch_now = d - REST_LENGTH
+        tension = stiffness * stretch(stretch_now) + damping * d_dot * gate(stretch_now)
+        acc_cart = (force + tension * s) / m_cart
+        acc_theta = -(GRAVITY * s + acc_cart * c + 2.0 * d_dot * w_ang) / lever
+        acc_d = d * w_ang**2 + GRAVITY * c - tension / m_end - acc_cart * s
+        w = [-s / m_cart, s * c / (m_cart * lever), 1.0 / m_end + s * s / m_cart]
+        return [v, w_ang, d_dot, acc_cart, acc_theta, acc_d], w, jacobian_gate(stretch_now)
+
+    h = dt / substeps
+    gh = ROS2_GAMMA * h
+
+    def solve(w: list[ca.SX], on: ca.SX, f: list[ca.SX]) -> list[ca.SX]:
+        """(I − γhJ)⁻¹ f for the stiff Jacobian J = −w (k·∂T/∂d, c·∂T/∂ḋ) (rank one), by Sherman–Morrison."""
+        k_s, k_v = stiffness * on, damping * on
+        fq, fv = f[:3], f[3:]
+        r = [fv[i] - gh * k_s * fq[2] * w[i] for i in range(3)]
+        beta = gh * (gh * k_s + k_v)
+        kd = r[2] / (1.0 + beta * w[2])
+        kv = [r[i] - beta * w[i] * kd for i in range(3)]
+        return [fq[i] + gh * kv[i] for i in range(3)] + kv
+
+    y = [z[3] * 0.0 + z[0], 0.0 * z[0], radius, z[3], (cos0 * rel_vx + sin0 * rel_vy) / radius,
+         sin0 * rel_vx - cos0 * rel_vy]
+    for _ in range(substeps):
+        f1, w, on = rhs(y)
+        k1 = solve(w, on, f1)
+        f2, _, _ = rhs([y[i] + h * k1[i] for i in range(6)])
+        k2 = solve(w, on, [f2[i] - 2.0 * k1[i] for i in range(6)])
+        y = [y[i] + h * (1.5 * k1[i] + 0.5 * k2[i]) for i in range(6)]
+
+    x, phi, d, v, w_ang, d_dot = y
+    s, c = direction(phi)
+    return ca.vertcat(x, x + d * s, RAIL_Y - d * c, v, v + d_dot * s + d * w_ang * c, -d_dot * c + d * w_ang * s)
