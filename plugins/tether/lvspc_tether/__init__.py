@@ -6,9 +6,10 @@ The env is :class:`lvspc_tether.env.TetherEnv` (it imports MuJoCo), the cost
 so that listing plugins does not load it.
 
 ``__all__`` is what other plugins may import: the task's numbers, its shape tests, its tasks and its costs
-(the gusty cart-pole reuses all four).
+(the gusty cart-pole reuses all four), and its plugin module, whose env list the elastic pendulum's costs
+follow.
 """
 
-from lvspc_tether import cost, geometry, shapes, tasks
+from lvspc_tether import cost, geometry, plugin, shapes, tasks
 
-__all__ = ["cost", "geometry", "shapes", "tasks"]
+__all__ = ["cost", "geometry", "plugin", "shapes", "tasks"]

@@ -103,7 +103,13 @@ def _so_far(flags: torch.Tensor) -> torch.Tensor:
 class CartpoleTetherCost:
     """The designed tether task cost on cart-pole trajectories ``z [..., T, 5]``, not the paper's: it adds a
     collision margin, a touch memory, the ``slack`` and ``end_stop`` terms and δ_g on every term (each term and
-    why: the module docstring; the paper's cost is :class:`PaperTetherCost`)."""
+    why: the module docstring; the paper's cost is :class:`PaperTetherCost`).
+
+    Another model of this scene subclasses it: its states start with cart x, mass x, mass y (``state_dim``
+    entries in all), and it says where its tether is slack (:meth:`slack`)."""
+
+    #: Entries of the states this cost prices (the first three are cart x, mass x, mass y).
+    state_dim: int = CARTPOLE_STATE_DIM
 
     def __init__(
         self,
@@ -141,8 +147,10 @@ class CartpoleTetherCost:
 
     # ------------------------------------------------------------------------------------ geometry
     def _positions(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        if z.shape[-1] != CARTPOLE_STATE_DIM:
-            raise ValueError(f"cart-pole states have {CARTPOLE_STATE_DIM} entries, got z of shape {tuple(z.shape)}")
+        if z.shape[-1] != self.state_dim:
+            raise ValueError(
+                f"{type(self).__name__} prices states of {self.state_dim} entries, got z of shape {tuple(z.shape)}"
+            )
         cart = torch.stack([z[..., CART_X], torch.full_like(z[..., CART_X], g.RAIL_Y)], dim=-1)
         return cart, z[..., MASS_X : MASS_Y + 1]
 
@@ -174,6 +182,10 @@ class CartpoleTetherCost:
         accel = torch.cat([accel[..., :1], accel], dim=-1) if accel.shape[-1] else torch.zeros_like(v)
         return length * z[..., THETA_DOT].square() - (g.GRAVITY * dy + accel * dx) / length
 
+    def slack(self, z: torch.Tensor) -> torch.Tensor:
+        """Bool ``[..., T]``: the straight pole would have to push the mass (tension below SLACK_TENSION)."""
+        return self.tension(z) < self.slack_tension
+
     def off_screen(self, z: torch.Tensor) -> torch.Tensor:
         """Bool ``[..., T]``: the mass or the cart is outside the camera's view."""
         cart, mass = self._positions(z)
@@ -188,13 +200,13 @@ class CartpoleTetherCost:
                 "distance": shapes.distance_to_goal(mass, self.goal),
                 "off_screen": g.OFF_SCREEN_WEIGHT * self.off_screen(z).to(z.dtype),
                 "collision": g.COLLISION_WEIGHT * _so_far(self.collides(z)).to(z.dtype),
-                "slack": self.slack_weight * (self.tension(z) < self.slack_tension).to(z.dtype),
+                "slack": self.slack_weight * self.slack(z).to(z.dtype),
                 "end_stop": self.stop_weight * _so_far(self.beyond_stops(z)).to(z.dtype),
             }
         )
 
     def goal_state(self) -> torch.Tensor:
-        """A resting cart-pole state ``[5]`` whose mass overlaps the target while the pole stays clear of it.
+        """A resting state ``[state_dim]`` whose mass overlaps the target while the pole stays clear of it.
 
         The mass sits on the line from the cart pivot to the target centre, short of the centre by the middle
         of the distances that reach the goal (< radius + MASS_RADIUS) and keep the pole, which ends on the mass
@@ -210,7 +222,7 @@ class CartpoleTetherCost:
         goal = np.array([gx, gy])
         unit = (goal - cart) / np.linalg.norm(goal - cart)
         mass = goal - short * unit
-        z = [cart[0], mass[0], mass[1], 0.0, 0.0]
+        z = [cart[0], mass[0], mass[1]] + [0.0] * (self.state_dim - 3)
         return torch.tensor(z, device=self.device, dtype=self.dtype)
 
 
