@@ -21,7 +21,7 @@ three-decade k box and 30× over-damping at the other.
 
 Integrator: ROS2, the two-stage, second-order, L-stable Rosenbrock-W method (Verwer, Spee, Blom & Hundsdorfer,
 SIAM J. Sci. Comput. 20, 1999), with the stiff part of the Jacobian only: ``∂(−M⁻¹ n T)/∂(q, v) ≈
-−M⁻¹ n nᵀ (k, c)`` from JACOBIAN_LEAD short of taut on. A W-method keeps order 2 for any Jacobian approximation, and this one is
+−M⁻¹ n nᵀ (k, c)`` from just before the mass arrives at taut. A W-method keeps order 2 for any Jacobian approximation, and this one is
 rank one, so each linear solve is a Sherman–Morrison update on the diagonal M (no matrix inverse, ~20
 elementwise ops). Explicit RK4 would need h < 2.8/ω with ω = √(k (1/m_e + 1/m_c)) up to 1.5e3 rad/s at the
 box's stiff corner: 28 substeps per control period; L-stability makes every step size stable and damps the
@@ -41,14 +41,21 @@ from lvspc_tether import geometry
 REST_LENGTH = geometry.TETHER_LENGTH
 #: Width (m) of the spring's C² onset: 1/50 of a 5 cm pixel; at k = 1e5 a 0.5 kg mass hangs 0.4 mm taut.
 ONSET_WIDTH = 1e-3
-#: How far (m) short of taut the integrator's Jacobian already counts the full stiffness k: about the radial
-#: travel of one substep (4 m/s × 12.5 ms). A Rosenbrock step is stable for the stiffness its Jacobian holds,
-#: and within one substep a slack mass can arrive at the stiff spring; past ONSET_WIDTH the local stiffness
-#: k·gate(s) is below k anyway, where over-counting it only damps the stretch mode harder. Slack by more than
-#: this, the step is exact free flight (the Jacobian is 0 and ROS2 is then Heun's method, exact for a parabola).
-JACOBIAN_LEAD = 0.05
-#: Below this distance the swing's 1/d (θ̈ = −(…)/d) is smoothly clipped: a slack mass can fly over the pivot.
-MIN_LEVER = 0.05
+#: When the integrator's Jacobian holds the full stiffness k (and c): from JACOBIAN_LEAD short of taut, the
+#: stretch looked ahead over JACOBIAN_LOOKAHEAD substeps at the current outward speed. A Rosenbrock step is stable
+#: for the stiffness its Jacobian holds, and within one substep a slack mass can arrive at the stiff spring
+#: (a mass at 10 m/s covers 8 cm in a 8.3 ms substep); past ONSET_WIDTH the local stiffness k·gate(s) is below
+#: k, where over-counting it only damps the stretch mode harder.
+JACOBIAN_LEAD = 0.01
+JACOBIAN_LOOKAHEAD = 2.0
+#: Substeps that start slack by more than 2·POLAR_LEAD are exact free flight (the cart under its force, the
+#: mass under gravity), from POLAR_LEAD short of taut the polar ROS2 step, blended smoothly in between. Polar
+#: coordinates put the stiff spring along one coordinate whatever the swing does (Cartesian ones rotate the
+#: stiff direction within a step, which cost 96% of the swing's energy in 2 s at the stiff corner), but they
+#: are singular at the pivot, which a slack mass can fly past.
+POLAR_LEAD = 0.1
+#: Width of the smooth floor on the polar step's distance (m, around half the rest length) and of the
+#: smooth max(ḋ, 0) in the Jacobian's look-ahead (m/s).
 LEVER_SMOOTHING = 1e-3
 #: Regulariser of |p_mass − p_pivot| so the direction n is finite when the mass is on the pivot (slack there).
 DIRECTION_EPS = 1e-6
@@ -110,8 +117,15 @@ def gate(s: ca.SX) -> ca.SX:
 
 
 def jacobian_gate(s: ca.SX) -> ca.SX:
-    """Share of k (and c) the integrator's Jacobian holds: a smoothstep from s = −JACOBIAN_LEAD to s = 0."""
+    """Share of k (and c) the integrator's Jacobian holds at (looked-ahead) stretch s: a smoothstep from
+    s = −JACOBIAN_LEAD to s = 0."""
     x = ca.fmin(ca.fmax(s / JACOBIAN_LEAD + 1.0, 0.0), 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def polar_gate(s: ca.SX) -> ca.SX:
+    """Weight of the polar step against free flight: 0 for s ≤ −2·POLAR_LEAD, 1 from s = −POLAR_LEAD."""
+    x = ca.fmin(ca.fmax(s / POLAR_LEAD + 2.0, 0.0), 1.0)
     return x * x * (3.0 - 2.0 * x)
 
 
@@ -123,58 +137,69 @@ def stretch_energy(s: ca.SX) -> ca.SX:
 
 
 def elastic_pendulum_dynamics(z: ca.SX, u: ca.SX, rho: ca.SX, substeps: int = SUBSTEPS, dt: float = DT) -> ca.SX:
-    """``z' = f̂_ρ(z, u)`` one control period later (``substeps`` ROS2 steps); SX or MX inputs."""
+    """``z' = f̂_ρ(z, u)`` one control period later (``substeps`` steps); SX or MX inputs."""
     force = FORCE_SCALE * u[0]
     m_cart, m_end, stiffness, zeta = rho[0], rho[1], rho[2], rho[3]
     damping = 2.0 * zeta * ca.sqrt(stiffness * m_end)
-
-    # Polar coordinates about the pivot: the stiff spring then acts along one coordinate, d, whatever the swing
-    # does (Cartesian coordinates rotate the stiff direction within a step, which cost 96% of the swing's energy
-    # in 2 s at the stiff corner). θ = θ0 + φ from the downward vertical, θ0 never formed (as in the cart-pole).
-    dx, dy = z[1] - z[0], z[2] - RAIL_Y
-    radius = ca.sqrt(dx**2 + dy**2 + DIRECTION_EPS**2)
-    sin0, cos0 = dx / radius, -dy / radius
-    rel_vx, rel_vy = z[4] - z[3], z[5]
-
-    def direction(phi: ca.SX) -> tuple[ca.SX, ca.SX]:
-        cos_phi, sin_phi = ca.cos(phi), ca.sin(phi)
-        return sin0 * cos_phi + cos0 * sin_phi, cos0 * cos_phi - sin0 * sin_phi
-
-    def rhs(y: list[ca.SX]) -> tuple[list[ca.SX], list[ca.SX], ca.SX]:
-        """(ẏ, w = −∂(ẍ, θ̈, d̈)/∂T, the Jacobian's gate) for y = (x, φ, d, ẋ, θ̇, ḋ)."""
-        _, phi, d, v, w_ang, d_dot = y
-        s, c = direction(phi)
-        lever = smooth_max(d, MIN_LEVER, LEVER_SMOOTHING)
-        stretch_now = d - REST_LENGTH
-        tension = stiffness * stretch(stretch_now) + damping * d_dot * gate(stretch_now)
-        acc_cart = (force + tension * s) / m_cart
-        acc_theta = -(GRAVITY * s + acc_cart * c + 2.0 * d_dot * w_ang) / lever
-        acc_d = d * w_ang**2 + GRAVITY * c - tension / m_end - acc_cart * s
-        w = [-s / m_cart, s * c / (m_cart * lever), 1.0 / m_end + s * s / m_cart]
-        return [v, w_ang, d_dot, acc_cart, acc_theta, acc_d], w, jacobian_gate(stretch_now)
-
     h = dt / substeps
     gh = ROS2_GAMMA * h
+    free_acc = (force / m_cart, 0.0, -GRAVITY)
 
-    def solve(w: list[ca.SX], on: ca.SX, f: list[ca.SX]) -> list[ca.SX]:
-        """(I − γhJ)⁻¹ f for the stiff Jacobian J = −w (k·∂T/∂d, c·∂T/∂ḋ) (rank one), by Sherman–Morrison."""
-        k_s, k_v = stiffness * on, damping * on
-        fq, fv = f[:3], f[3:]
-        r = [fv[i] - gh * k_s * fq[2] * w[i] for i in range(3)]
-        beta = gh * (gh * k_s + k_v)
-        kd = r[2] / (1.0 + beta * w[2])
-        kv = [r[i] - beta * w[i] * kd for i in range(3)]
-        return [fq[i] + gh * kv[i] for i in range(3)] + kv
+    def free_flight(q: list[ca.SX], v: list[ca.SX]) -> tuple[list[ca.SX], list[ca.SX]]:
+        """The exact substep of a slack tether: the cart under its force, the mass under gravity."""
+        return [q[i] + h * v[i] + 0.5 * h * h * free_acc[i] for i in range(3)], [v[i] + h * free_acc[i] for i in range(3)]
 
-    y = [z[3] * 0.0 + z[0], 0.0 * z[0], radius, z[3], (cos0 * rel_vx + sin0 * rel_vy) / radius,
-         sin0 * rel_vx - cos0 * rel_vy]
-    for _ in range(substeps):
-        f1, w, on = rhs(y)
+    def polar_step(q: list[ca.SX], v: list[ca.SX]) -> tuple[list[ca.SX], list[ca.SX]]:
+        """One ROS2 substep in polar coordinates about the pivot, (x, φ, d, ẋ, θ̇, ḋ), θ = θ0 + φ from the
+        downward vertical (θ0 never formed, as in the cart-pole). The distance is floored at half the rest
+        length, where this step is never used (free flight is), so that it stays finite there."""
+        dx, dy = q[1] - q[0], q[2] - RAIL_Y
+        radius = smooth_max(ca.sqrt(dx**2 + dy**2 + DIRECTION_EPS**2), 0.5 * REST_LENGTH, LEVER_SMOOTHING)
+        sin0, cos0 = dx / radius, -dy / radius
+        rel_vx, rel_vy = v[1] - v[0], v[2]
+
+        def direction(phi: ca.SX) -> tuple[ca.SX, ca.SX]:
+            cos_phi, sin_phi = ca.cos(phi), ca.sin(phi)
+            return sin0 * cos_phi + cos0 * sin_phi, cos0 * cos_phi - sin0 * sin_phi
+
+        def rhs(y: list[ca.SX], s: ca.SX, c: ca.SX) -> tuple[list[ca.SX], list[ca.SX], ca.SX]:
+            """(ẏ, w = −∂(ẍ, θ̈, d̈)/∂T, the Jacobian's gate) at y, its direction (sin θ, cos θ) = (s, c)."""
+            _, _, d, v_cart, w_ang, d_dot = y
+            stretch_now = d - REST_LENGTH
+            tension = stiffness * stretch(stretch_now) + damping * d_dot * gate(stretch_now)
+            acc_cart = (force + tension * s) / m_cart
+            acc_theta = -(GRAVITY * s + acc_cart * c + 2.0 * d_dot * w_ang) / d
+            acc_d = d * w_ang**2 + GRAVITY * c - tension / m_end - acc_cart * s
+            w = [-s / m_cart, s * c / (m_cart * d), 1.0 / m_end + s * s / m_cart]
+            ahead = stretch_now + JACOBIAN_LOOKAHEAD * h * smooth_max(d_dot, 0.0, LEVER_SMOOTHING)
+            return [v_cart, w_ang, d_dot, acc_cart, acc_theta, acc_d], w, jacobian_gate(ahead)
+
+        def solve(w: list[ca.SX], on: ca.SX, f: list[ca.SX]) -> list[ca.SX]:
+            """(I − γhJ)⁻¹ f for the stiff Jacobian J = −w (k·∂T/∂d, c·∂T/∂ḋ) (rank one), by Sherman–Morrison."""
+            k_s, k_v = stiffness * on, damping * on
+            fq, fv = f[:3], f[3:]
+            r = [fv[i] - gh * k_s * fq[2] * w[i] for i in range(3)]
+            beta = gh * (gh * k_s + k_v)
+            kd = r[2] / (1.0 + beta * w[2])
+            kv = [r[i] - beta * w[i] * kd for i in range(3)]
+            return [fq[i] + gh * kv[i] for i in range(3)] + kv
+
+        y = [q[0], 0.0, radius, v[0], (cos0 * rel_vx + sin0 * rel_vy) / radius, sin0 * rel_vx - cos0 * rel_vy]
+        f1, w, on = rhs(y, sin0, cos0)
         k1 = solve(w, on, f1)
-        f2, _, _ = rhs([y[i] + h * k1[i] for i in range(6)])
+        f2, _, _ = rhs([y[i] + h * k1[i] for i in range(6)], *direction(h * k1[1]))
         k2 = solve(w, on, [f2[i] - 2.0 * k1[i] for i in range(6)])
-        y = [y[i] + h * (1.5 * k1[i] + 0.5 * k2[i]) for i in range(6)]
+        x, phi, d, v_cart, w_ang, d_dot = (y[i] + h * (1.5 * k1[i] + 0.5 * k2[i]) for i in range(6))
+        s, c = direction(phi)
+        return [x, x + d * s, RAIL_Y - d * c], [v_cart, v_cart + d_dot * s + d * w_ang * c, -d_dot * c + d * w_ang * s]
 
-    x, phi, d, v, w_ang, d_dot = y
-    s, c = direction(phi)
-    return ca.vertcat(x, x + d * s, RAIL_Y - d * c, v, v + d_dot * s + d * w_ang * c, -d_dot * c + d * w_ang * s)
+    q = [z[0], z[1], z[2]]
+    v = [z[3], z[4], z[5]]
+    for _ in range(substeps):
+        distance = ca.sqrt((q[1] - q[0]) ** 2 + (q[2] - RAIL_Y) ** 2 + DIRECTION_EPS**2)
+        taut = polar_gate(distance - REST_LENGTH)
+        q_free, v_free = free_flight(q, v)
+        q_polar, v_polar = polar_step(q, v)
+        q = [q_free[i] + taut * (q_polar[i] - q_free[i]) for i in range(3)]
+        v = [v_free[i] + taut * (v_polar[i] - v_free[i]) for i in range(3)]
+    return ca.vertcat(*q, *v)
