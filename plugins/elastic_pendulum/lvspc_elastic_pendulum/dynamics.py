@@ -48,6 +48,9 @@ ONSET_WIDTH = 1e-3
 #: k, where over-counting it only damps the stretch mode harder.
 JACOBIAN_LEAD = 0.01
 JACOBIAN_LOOKAHEAD = 2.0
+#: Implicit tension per unit end mass (m/s²) above which the Jacobian holds all of k; at or below 0 it holds
+#: none, and the tether lets go.
+TENSION_SCALE = 1.0
 #: Substeps that start slack by more than 2·POLAR_LEAD are exact free flight (the cart under its force, the
 #: mass under gravity), from POLAR_LEAD short of taut the polar ROS2 step, blended smoothly in between. Polar
 #: coordinates put the stiff spring along one coordinate whatever the swing does (Cartesian ones rotate the
@@ -123,6 +126,12 @@ def jacobian_gate(s: ca.SX) -> ca.SX:
     return x * x * (3.0 - 2.0 * x)
 
 
+def release_gate(x: ca.SX) -> ca.SX:
+    """Share of the Jacobian kept at implicit tension x (per unit mass, in TENSION_SCALE): 0 below 0, 1 above 1."""
+    x = ca.fmin(ca.fmax(x, 0.0), 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
 def polar_gate(s: ca.SX) -> ca.SX:
     """Weight of the polar step against free flight: 0 for s ≤ −2·POLAR_LEAD, 1 from s = −POLAR_LEAD."""
     x = ca.fmin(ca.fmax(s / POLAR_LEAD + 2.0, 0.0), 1.0)
@@ -162,8 +171,8 @@ def elastic_pendulum_dynamics(z: ca.SX, u: ca.SX, rho: ca.SX, substeps: int = SU
             cos_phi, sin_phi = ca.cos(phi), ca.sin(phi)
             return sin0 * cos_phi + cos0 * sin_phi, cos0 * cos_phi - sin0 * sin_phi
 
-        def rhs(y: list[ca.SX], s: ca.SX, c: ca.SX) -> tuple[list[ca.SX], list[ca.SX], ca.SX]:
-            """(ẏ, w = −∂(ẍ, θ̈, d̈)/∂T, the Jacobian's gate) at y, its direction (sin θ, cos θ) = (s, c)."""
+        def rhs(y: list[ca.SX], s: ca.SX, c: ca.SX) -> tuple[list[ca.SX], list[ca.SX], ca.SX, ca.SX]:
+            """(ẏ, w = −∂(ẍ, θ̈, d̈)/∂T, the Jacobian's gate, T) at y, its direction (sin θ, cos θ) = (s, c)."""
             _, _, d, v_cart, w_ang, d_dot = y
             stretch_now = d - REST_LENGTH
             tension = stiffness * stretch(stretch_now) + damping * d_dot * gate(stretch_now)
@@ -172,22 +181,34 @@ def elastic_pendulum_dynamics(z: ca.SX, u: ca.SX, rho: ca.SX, substeps: int = SU
             acc_d = d * w_ang**2 + GRAVITY * c - tension / m_end - acc_cart * s
             w = [-s / m_cart, s * c / (m_cart * d), 1.0 / m_end + s * s / m_cart]
             ahead = stretch_now + JACOBIAN_LOOKAHEAD * h * smooth_max(d_dot, 0.0, LEVER_SMOOTHING)
-            return [v_cart, w_ang, d_dot, acc_cart, acc_theta, acc_d], w, jacobian_gate(ahead)
+            return [v_cart, w_ang, d_dot, acc_cart, acc_theta, acc_d], w, jacobian_gate(ahead), tension
+
+        def implicit_tension(w: list[ca.SX], on: ca.SX, f: list[ca.SX]) -> tuple[ca.SX, ca.SX]:
+            """(ΔT, β): the tension the linear solve adds to the explicit one, kv = a(T + ΔT), and its β."""
+            k_s, k_v = stiffness * on, damping * on
+            beta = gh * (gh * k_s + k_v)
+            r_d = f[5] - gh * k_s * f[2] * w[2]
+            return gh * k_s * f[2] + beta * r_d / (1.0 + beta * w[2]), beta
 
         def solve(w: list[ca.SX], on: ca.SX, f: list[ca.SX]) -> list[ca.SX]:
-            """(I − γhJ)⁻¹ f for the stiff Jacobian J = −w (k·∂T/∂d, c·∂T/∂ḋ) (rank one), by Sherman–Morrison."""
-            k_s, k_v = stiffness * on, damping * on
-            fq, fv = f[:3], f[3:]
-            r = [fv[i] - gh * k_s * fq[2] * w[i] for i in range(3)]
-            beta = gh * (gh * k_s + k_v)
-            kd = r[2] / (1.0 + beta * w[2])
-            kv = [r[i] - beta * w[i] * kd for i in range(3)]
-            return [fq[i] + gh * kv[i] for i in range(3)] + kv
+            """(I − γhJ)⁻¹ f for the stiff Jacobian J = −w (k·∂T/∂d, c·∂T/∂ḋ) (rank one), by Sherman–Morrison:
+            the explicit velocity increments less w·ΔT."""
+            added, _ = implicit_tension(w, on, f)
+            kv = [f[3 + i] - w[i] * added for i in range(3)]
+            return [f[i] + gh * kv[i] for i in range(3)] + kv
 
         y = [q[0], 0.0, radius, v[0], (cos0 * rel_vx + sin0 * rel_vy) / radius, sin0 * rel_vx - cos0 * rel_vy]
-        f1, w, on = rhs(y, sin0, cos0)
+        f1, w, near, tension = rhs(y, sin0, cos0)
+        # The spring is one-sided, its linearisation is not: a Jacobian holding k holds a mass at the rest
+        # length that the swing or the cart's jerk is pulling inwards (a rigid pole). So near the rest length
+        # the Jacobian holds k only while the tension the implicit step would apply stays positive; stretched
+        # past the onset (gate(s) = 1) it always does, or a rebounding stiff spring would be explicit.
+        probe, _ = implicit_tension(w, near, f1)
+        pulling = release_gate((tension + probe) / (m_end * TENSION_SCALE))
+        stretched = gate(y[2] - REST_LENGTH)
+        on = near * (1.0 - (1.0 - pulling) * (1.0 - stretched))
         k1 = solve(w, on, f1)
-        f2, _, _ = rhs([y[i] + h * k1[i] for i in range(6)], *direction(h * k1[1]))
+        f2, _, _, _ = rhs([y[i] + h * k1[i] for i in range(6)], *direction(h * k1[1]))
         k2 = solve(w, on, [f2[i] - 2.0 * k1[i] for i in range(6)])
         x, phi, d, v_cart, w_ang, d_dot = (y[i] + h * (1.5 * k1[i] + 0.5 * k2[i]) for i in range(6))
         s, c = direction(phi)
