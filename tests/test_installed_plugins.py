@@ -15,7 +15,7 @@ SIMULATORS = ("mujoco", "pybullet", "pybullet_data")
 def test_repository_plugins_load_strictly_and_pair() -> None:
     registry = load_plugins(strict=True)
     assert registry.failures == []
-    assert {"cartpole", "rigid_link"} <= set(registry.names("model"))
+    assert {"cartpole", "elastic_pendulum", "rigid_link"} <= set(registry.names("model"))
     assert {"tether-v2", "tether-v1", "rope-v0"} <= set(registry.names("env"))
     tether = registry.pairing("cartpole", "tether")
     assert tether.env.id == "tether-v2"  # the bare name is the latest version
@@ -25,11 +25,13 @@ def test_repository_plugins_load_strictly_and_pair() -> None:
     assert registry.pairing("cartpole", "tether", cost="cartpole_paper").cost.id == "tether-v2/cartpole_paper"
     assert tether.renderer.camera == tether.env.camera == "tether/front"
     assert tether.cost.beta_max == 2.0
+    elastic = registry.pairing("elastic_pendulum", "tether")  # the tether's second simple model
+    assert (elastic.cost.id, elastic.renderer.camera) == ("tether-v2/elastic_pendulum", "tether/front")
     rope = registry.pairing("rigid_link", "rope-v0")
     assert rope.renderer.image_spec == rope.env.image_spec
     assert rope.model.parameter_dim == 0 and rope.cost.beta_max == 30.0  # the paper's 1000 in metres (lvspc_rope/cost.py)
     versions = registry.versions()
-    assert {"lvspc-cartpole", "lvspc-tether", "lvspc-rigid-link", "lvspc-rope"} <= set(versions)
+    assert {"lvspc-cartpole", "lvspc-elastic-pendulum", "lvspc-tether", "lvspc-rigid-link", "lvspc-rope"} <= set(versions)
 
 
 LIST_AND_REPORT = f"""
