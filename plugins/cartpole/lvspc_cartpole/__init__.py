@@ -11,7 +11,7 @@ the renderer's appearance keys, and the samplers another model of the same scene
 
 from lvspc_cartpole import plugin, sampling
 from lvspc_cartpole.camera import FRONT_CAMERA, FRONT_VIEW, FrontView
-from lvspc_cartpole.dynamics import CONTROL_NAMES, DT, FORCE_SCALE, GRAVITY, RAIL_Y, cartpole_dynamics
+from lvspc_cartpole.dynamics import CONTROL_NAMES, DT, FORCE_SCALE, GRAVITY, RAIL_Y, cartpole_dynamics, smooth_max
 from lvspc_cartpole.model import CARTPOLE_MODEL, make_model
 from lvspc_cartpole.renderer import FLOAT_KEYS, AppearanceRanges, CartPoleRenderer
 from lvspc_cartpole.sampling import states_from_angles
@@ -33,5 +33,6 @@ __all__ = [
     "make_model",
     "plugin",
     "sampling",
+    "smooth_max",
     "states_from_angles",
 ]

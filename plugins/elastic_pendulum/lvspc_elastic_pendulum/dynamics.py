@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 
 import casadi as ca
-from lvspc_cartpole import CONTROL_NAMES, DT, FORCE_SCALE, GRAVITY, RAIL_Y
+from lvspc_cartpole import CONTROL_NAMES, DT, FORCE_SCALE, GRAVITY, RAIL_Y, smooth_max
 from lvspc_core.contracts.specs import Parameter
 from lvspc_tether import geometry
 
@@ -74,8 +74,8 @@ STATE_NAMES: tuple[str, ...] = ("p_x_cart", "p_x_mass", "p_y_mass", "v_x_cart", 
 #: box is the one docs/results/select.md assumed; the rig's chain is inextensible, so its nominal sits high
 #: (1e4 N/m: the hanging mass stretches it 0.5 mm, 1/100 of a pixel). The damping ratio is at least 1 (critical):
 #: a chain pulled taut does not bounce back, and an under-damped bungee is also what data collection cannot
-#: keep in view: at the corner k = 1e2 N/m, 1.5 kg, ζ = 0 only 1.4% of the candidate rollouts stayed in view
-#: for 1 s, and 0.25% at every corner at once (ζ ≥ 0.3: 4%; ζ ≥ 1: 10.7%, the cart-pole's own rate is 11%).
+#: keep in view: at the corner 0.3 kg cart, 1.5 kg end, k = 1e2 N/m, ζ = 0 only 2.2% of the candidate rollouts
+#: stayed in view for 1 s, and 0.48% at every corner at once (ζ ≥ 0.3: 4.1%; ζ ≥ 1: 11.8%; the cart-pole: 11%).
 PARAMETERS: tuple[Parameter, ...] = (
     Parameter("mass_cart", 1.0, 0.3, 5.0, "cart (slider) mass, kg"),
     Parameter("mass_end", 0.5, 0.05, 1.5, "point mass at the tether's end, kg"),
@@ -92,57 +92,42 @@ __all__ = [
     "STATE_NAMES",
     "SUBSTEPS",
     "elastic_pendulum_dynamics",
+    "gate",
     "stretch",
-    "stretch_energy",
 ]
 
 
-def smooth_max(a: ca.SX, b: float, width: float) -> ca.SX:
-    """A C∞ max(a, b): ½(a + b + √((a − b)² + width²))."""
-    return 0.5 * (a + b + ca.sqrt((a - b) ** 2 + width**2))
-
-
-def _onset(s: ca.SX) -> ca.SX:
-    """x = s / ε clipped to [0, 1]: where the stretch is within the spring's smooth onset."""
-    return ca.fmin(ca.fmax(s / ONSET_WIDTH, 0.0), 1.0)
-
-
-def stretch(s: ca.SX) -> ca.SX:
-    """The spring's effective extension: 0 when slack, ε(x³ − x⁴/2) over the onset, s − ε/2 beyond it."""
-    x = _onset(s)
-    return ONSET_WIDTH * x**3 * (1.0 - 0.5 * x) + ca.fmax(s - ONSET_WIDTH, 0.0)
-
-
-def gate(s: ca.SX) -> ca.SX:
-    """``stretch'(s)``: the smoothstep from 0 (slack) to 1 (taut past the onset)."""
-    x = _onset(s)
-    return x * x * (3.0 - 2.0 * x)
-
-
-def jacobian_gate(s: ca.SX) -> ca.SX:
-    """Share of k (and c) the integrator's Jacobian holds at (looked-ahead) stretch s: a smoothstep from
-    s = −JACOBIAN_LEAD to s = 0."""
-    x = ca.fmin(ca.fmax(s / JACOBIAN_LEAD + 1.0, 0.0), 1.0)
-    return x * x * (3.0 - 2.0 * x)
-
-
-def release_gate(x: ca.SX) -> ca.SX:
-    """Share of the Jacobian kept at implicit tension x (per unit mass, in TENSION_SCALE): 0 below 0, 1 above 1."""
+def smoothstep(x: ca.SX) -> ca.SX:
+    """3x² − 2x³ of x clipped to [0, 1]: a C¹ switch from 0 to 1, flat at both ends."""
     x = ca.fmin(ca.fmax(x, 0.0), 1.0)
     return x * x * (3.0 - 2.0 * x)
 
 
+def stretch(s: ca.SX) -> ca.SX:
+    """The spring's effective extension: 0 when slack, ε(x³ − x⁴/2) over the onset (x = s/ε), s − ε/2 beyond it."""
+    x = ca.fmin(ca.fmax(s / ONSET_WIDTH, 0.0), 1.0)
+    return ONSET_WIDTH * x**3 * (1.0 - 0.5 * x) + ca.fmax(s - ONSET_WIDTH, 0.0)
+
+
+def gate(s: ca.SX) -> ca.SX:
+    """``stretch'(s)``: from 0 (slack) to 1 (taut past the onset)."""
+    return smoothstep(s / ONSET_WIDTH)
+
+
+def jacobian_gate(s: ca.SX) -> ca.SX:
+    """Share of k (and c) the integrator's Jacobian holds at (looked-ahead) stretch s: 0 up to
+    s = −JACOBIAN_LEAD, 1 from s = 0."""
+    return smoothstep(s / JACOBIAN_LEAD + 1.0)
+
+
+def release_gate(x: ca.SX) -> ca.SX:
+    """Share of the Jacobian kept at implicit tension x (per unit mass, in TENSION_SCALE): 0 below 0, 1 above 1."""
+    return smoothstep(x)
+
+
 def polar_gate(s: ca.SX) -> ca.SX:
     """Weight of the polar step against free flight: 0 for s ≤ −2·POLAR_LEAD, 1 from s = −POLAR_LEAD."""
-    x = ca.fmin(ca.fmax(s / POLAR_LEAD + 2.0, 0.0), 1.0)
-    return x * x * (3.0 - 2.0 * x)
-
-
-def stretch_energy(s: ca.SX) -> ca.SX:
-    """``∫₀ˢ stretch``: the spring's potential energy per unit stiffness (J per N/m)."""
-    x = _onset(s)
-    beyond = ca.fmax(s - ONSET_WIDTH, 0.0)
-    return ONSET_WIDTH**2 * (x**4 / 4.0 - x**5 / 10.0) + 0.5 * beyond**2 + 0.5 * ONSET_WIDTH * beyond
+    return smoothstep(s / POLAR_LEAD + 2.0)
 
 
 def elastic_pendulum_dynamics(z: ca.SX, u: ca.SX, rho: ca.SX, substeps: int = SUBSTEPS, dt: float = DT) -> ca.SX:
