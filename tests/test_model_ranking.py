@@ -161,3 +161,15 @@ def test_a_folder_of_other_files_is_refused_before_any_work(fake_dist, capsys, t
     assert code == 2 and len(err.splitlines()) == 1 and "choose another --out" in err, err
     assert (out / "selection.json").read_text() == "my own notes"
     assert not (tmp_path / "cache").exists()  # refused before any ensemble was trained
+
+
+def test_a_prediction_that_breaks_is_a_numerical_failure_not_a_crash(tmp_path) -> None:
+    """A model whose prediction goes NaN must reach ``score_model``'s ``likelihood_failure``, which catches only
+    numerical errors: torch's ValueError for a NaN covariance is one."""
+    from lvspc_core.algorithm import NUMERICAL_ERRORS
+
+    pairing = two_model_registry().pairing(TOY_MODEL, TOY_ENV)
+    rng = np.random.default_rng(3)
+    traj = Trajectory(rng.uniform(-1, 1, (5, 1)), rng.uniform(0.01, 0.05, (5, 1)), rng.uniform(-1, 1, (5, 1)))
+    with pytest.raises(NUMERICAL_ERRORS, match="transition 0 is no Gaussian"):
+        one_step_log_likelihood(pairing, np.array([np.nan, 0.3]), [traj], toy_config(tmp_path).filter, np.array([0.7]))

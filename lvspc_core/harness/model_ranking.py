@@ -253,7 +253,10 @@ def one_step_log_likelihood(
         belief = ukf.initial_belief(mu[0], var[0], model.unobserved_initial_std)
         for t in range(len(traj) - 1):
             ahead = ukf.predict(belief, u[t])
-            predictive = torch.distributions.MultivariateNormal(ahead.mean[:m], ahead.cov[:m, :m] + torch.diag(var[t + 1]))
+            try:
+                predictive = torch.distributions.MultivariateNormal(ahead.mean[:m], ahead.cov[:m, :m] + torch.diag(var[t + 1]))
+            except ValueError as exc:  # torch's check of the mean and covariance: NaN, inf or not positive definite
+                raise FloatingPointError(f"the one-step prediction at transition {t} is no Gaussian ({exc})") from exc
             total += float(predictive.log_prob(mu[t + 1]))
             count += 1
             belief = ukf.update(ahead, mu[t + 1], var[t + 1])
