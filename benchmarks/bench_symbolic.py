@@ -12,6 +12,7 @@ result in docs/performance.md (section "Symbolic dynamics").
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
