@@ -1,5 +1,5 @@
-"""The free ends are drawn with the rigid link's renderer: its code is part of what makes their training data,
-so an edit to it must give their ensembles a new cache key."""
+"""The cache key of a model drawn with another plugin's code covers that code: the installed free ends are drawn
+with the rigid link's renderer, so an edit to it must give their ensembles a new cache key."""
 
 from __future__ import annotations
 
