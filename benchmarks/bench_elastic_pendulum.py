@@ -13,12 +13,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
-import time
-from collections.abc import Callable
 
 import torch
 
+from benchmarks._timing import median_seconds, rollout
 from benchmarks._report import parse_args, publish
 from lvspc_core.contracts.registry import load_plugins
 from lvspc_core.symbolic import SymbolicDynamics
@@ -26,21 +24,6 @@ from lvspc_core.symbolic import SymbolicDynamics
 MODELS = ("cartpole", "elastic_pendulum")
 
 
-def rollout(step: Callable[..., torch.Tensor], z0: torch.Tensor, controls: torch.Tensor, rho: torch.Tensor) -> torch.Tensor:
-    z = z0
-    for t in range(controls.shape[1]):
-        z = step(z, controls[:, t], rho)
-    return z
-
-
-def median_time(fn: Callable[[], object], repeats: int) -> float:
-    fn()  # warm-up
-    samples = []
-    for _ in range(repeats):
-        tick = time.perf_counter()
-        fn()
-        samples.append(time.perf_counter() - tick)
-    return statistics.median(samples)
 
 
 def hanging_states(model_name: str, samples: int, generator: torch.Generator) -> torch.Tensor:
@@ -72,12 +55,12 @@ def main() -> None:
     rows = []
     with torch.inference_mode():
         # Every eager timing before any compilation: inductor's compile workers would load the CPU meanwhile.
-        eager = [median_time(lambda: rollout(dyn, z0, controls, rho), args.repeats) for _, dyn, z0, rho in cases]
+        eager = [median_seconds(lambda: rollout(dyn, z0, controls, rho), args.repeats) for _, dyn, z0, rho in cases]
         for (name, dyn, z0, rho), t_eager in zip(cases, eager, strict=True):
             fused, diff = None, None
             if args.fused:
                 diff = (rollout(dyn.fused, z0, controls, rho) - rollout(dyn, z0, controls, rho)).abs().max().item()
-                fused = median_time(lambda: rollout(dyn.fused, z0, controls, rho), args.repeats)
+                fused = median_seconds(lambda: rollout(dyn.fused, z0, controls, rho), args.repeats)
             rows.append((name, dyn.function.n_instructions(), t_eager, fused, diff))
             print(rows[-1], flush=True)
 

@@ -13,11 +13,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
-import time
 
 import torch
 
+from benchmarks._timing import median_seconds, rollout
 from benchmarks._report import publish
 from lvspc_core.contracts.registry import load_plugins
 from lvspc_core.symbolic import SymbolicDynamics
@@ -69,21 +68,6 @@ def cartpole_by_hand(z: torch.Tensor, u: torch.Tensor, rho: torch.Tensor) -> tor
     return torch.stack([x, x + dx * cp - dy * sp, dx * sp + dy * cp, v, w], -1)
 
 
-def rollout(step, z0, controls, rho) -> torch.Tensor:
-    z = z0
-    for t in range(controls.shape[1]):
-        z = step(z, controls[:, t], rho)
-    return z
-
-
-def time_it(fn, repeats: int) -> float:
-    fn()  # warm-up
-    samples = []
-    for _ in range(repeats):
-        tick = time.perf_counter()
-        fn()
-        samples.append(time.perf_counter() - tick)
-    return statistics.median(samples)
 
 
 def main() -> None:
@@ -115,13 +99,13 @@ def main() -> None:
                 raise SystemExit(f"generated and hand-written dynamics disagree by {err:g} in {dtype}")
             with torch.inference_mode():
                 fused_err = (rollout(dyn.fused, z0, controls, rho) - generated).abs().max().item()
-                t_gen = time_it(lambda: rollout(dyn, z0, controls, rho), args.repeats)
-                t_hand = time_it(lambda: rollout(cartpole_by_hand, z0, controls, rho), args.repeats)
-                t_fused = time_it(lambda: rollout(dyn.fused, z0, controls, rho), args.repeats)
+                t_gen = median_seconds(lambda: rollout(dyn, z0, controls, rho), args.repeats)
+                t_hand = median_seconds(lambda: rollout(cartpole_by_hand, z0, controls, rho), args.repeats)
+                t_fused = median_seconds(lambda: rollout(dyn.fused, z0, controls, rho), args.repeats)
             zg = z0.clone().requires_grad_(True)
             backward_repeats = max(5, args.repeats // 3)
-            t_grad = time_it(lambda: rollout(dyn, zg, controls, rho).sum().backward(), backward_repeats)
-            t_fused_grad = time_it(lambda: rollout(dyn.fused, zg, controls, rho).sum().backward(), backward_repeats)
+            t_grad = median_seconds(lambda: rollout(dyn, zg, controls, rho).sum().backward(), backward_repeats)
+            t_fused_grad = median_seconds(lambda: rollout(dyn.fused, zg, controls, rho).sum().backward(), backward_repeats)
             row = (threads, str(dtype).replace("torch.", ""), t_gen, t_hand, t_fused, t_grad, t_fused_grad, err, fused_err)
             rows.append(row)
             print(row, flush=True)
