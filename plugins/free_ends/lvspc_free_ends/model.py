@@ -16,17 +16,7 @@ import numpy as np
 
 from lvspc_core.contracts.specs import SimpleModel
 from lvspc_rigid_link import MAX_STEP
-from lvspc_rigid_link.model import (
-    CENTRE_LOWER,
-    CENTRE_UPPER,
-    CONTROL_NAMES,
-    DT,
-    EPS,
-    PITCH_RANGE,
-    STATE_NAMES,
-    YAW_RANGE,
-    link_endpoints,
-)
+from lvspc_rigid_link.model import CONTROL_NAMES, DT, EPS, STATE_NAMES, random_displacements, sample_links
 from lvspc_rope.geometry import MAX_GRIPPER_DISTANCE, ROPE_LENGTH
 
 #: Distance between the sampled ends, as fractions of the rope's length: from well slack to taut.
@@ -46,18 +36,13 @@ def free_ends_dynamics(z: ca.SX, u: ca.SX, rho: ca.SX) -> ca.SX:
 
 def sample_states(rng: np.random.Generator, count: int) -> np.ndarray:
     """Ends placed as the rigid link places its links (centre, yaw, pitch), ``SPAN_RANGE`` of the rope apart."""
-    centre = rng.uniform(CENTRE_LOWER, CENTRE_UPPER, size=(count, 3))
-    span = ROPE_LENGTH * rng.uniform(*SPAN_RANGE, size=count)
-    yaw = rng.uniform(-YAW_RANGE, YAW_RANGE, size=count)
-    pitch = rng.uniform(-PITCH_RANGE, PITCH_RANGE, size=count)
-    return link_endpoints(centre, span, yaw, pitch)
+    return sample_links(rng, count, SPAN_RANGE, scale=ROPE_LENGTH)
 
 
 def sample_rollout_inputs(rng: np.random.Generator, count: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """Initial ends spread over the workspace and i.i.d. uniform gripper displacements (random actions)."""
+    """Initial ends spread over the workspace and random actions."""
     z0 = sample_states(rng, count)
-    actions = rng.uniform(-MAX_STEP, MAX_STEP, size=(count, steps, 6))
-    return z0, actions
+    return z0, random_displacements(rng, count, steps)
 
 
 FREE_ENDS_MODEL = SimpleModel(

@@ -53,19 +53,31 @@ def link_endpoints(centre: np.ndarray, length: np.ndarray, yaw: np.ndarray, pitc
     return np.concatenate([centre - half, centre + half], axis=-1)
 
 
-def sample_states(rng: np.random.Generator, count: int) -> np.ndarray:
+def sample_links(
+    rng: np.random.Generator, count: int, length_range: tuple[float, float], scale: float = 1.0
+) -> np.ndarray:
+    """States ``[count, 6]`` of segments over the rope task's workspace: uniform centres and directions, lengths
+    ``scale`` × U(``length_range``). Any model whose state is the two rope ends samples through it."""
     centre = rng.uniform(CENTRE_LOWER, CENTRE_UPPER, size=(count, 3))
-    length = rng.uniform(*LENGTH_RANGE, size=count)
+    length = scale * rng.uniform(*length_range, size=count)
     yaw = rng.uniform(-YAW_RANGE, YAW_RANGE, size=count)
     pitch = rng.uniform(-PITCH_RANGE, PITCH_RANGE, size=count)
     return link_endpoints(centre, length, yaw, pitch)
 
 
+def random_displacements(rng: np.random.Generator, count: int, steps: int) -> np.ndarray:
+    """I.i.d. uniform gripper displacements ``[count, steps, 6]`` within the env's bound (random actions)."""
+    return rng.uniform(-MAX_STEP, MAX_STEP, size=(count, steps, 6))
+
+
+def sample_states(rng: np.random.Generator, count: int) -> np.ndarray:
+    return sample_links(rng, count, LENGTH_RANGE)
+
+
 def sample_rollout_inputs(rng: np.random.Generator, count: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """Initial links spread over the workspace and i.i.d. uniform gripper displacements (random actions)."""
+    """Initial links spread over the workspace and random actions."""
     z0 = sample_states(rng, count)
-    actions = rng.uniform(-MAX_STEP, MAX_STEP, size=(count, steps, 6))
-    return z0, actions
+    return z0, random_displacements(rng, count, steps)
 
 
 RIGID_LINK_MODEL = SimpleModel(
