@@ -11,12 +11,12 @@ There are no dynamic parameters (ρ is empty), so the runner skips system identi
 
 from __future__ import annotations
 
+import dataclasses
+
 import casadi as ca
 import numpy as np
 
-from lvspc_core.contracts.specs import SimpleModel
-from lvspc_rigid_link import MAX_STEP
-from lvspc_rigid_link.model import CONTROL_NAMES, DT, EPS, STATE_NAMES, random_displacements, sample_links
+from lvspc_rigid_link.model import EPS, RIGID_LINK_MODEL, random_displacements, sample_links
 from lvspc_rope.geometry import MAX_GRIPPER_DISTANCE, ROPE_LENGTH
 
 #: Distance between the sampled ends, as fractions of the rope's length: from well slack to taut.
@@ -45,15 +45,10 @@ def sample_rollout_inputs(rng: np.random.Generator, count: int, steps: int) -> t
     return z0, random_displacements(rng, count, steps)
 
 
-FREE_ENDS_MODEL = SimpleModel(
+#: The rigid link's state, observation and controls, with other dynamics and sampling.
+FREE_ENDS_MODEL = dataclasses.replace(
+    RIGID_LINK_MODEL,
     name="free_ends",
-    state_names=STATE_NAMES,
-    observation_dim=6,
-    control_names=CONTROL_NAMES,
-    control_lower=(-MAX_STEP,) * 6,
-    control_upper=(MAX_STEP,) * 6,
-    parameters=(),
-    dt=DT,
     dynamics=free_ends_dynamics,
     sample_states=sample_states,
     sample_rollout_inputs=sample_rollout_inputs,
