@@ -9,12 +9,12 @@ pendulum's spring says it directly, slack while the pivot-to-mass distance is be
 from __future__ import annotations
 
 import torch
-from lvspc_tether.cost import CartpoleTetherCost, PaperTetherCost
+from lvspc_tether.cost import POSITION_ENTRIES, CartpoleTetherCost, PaperTetherCost
 
 from lvspc_elastic_pendulum.dynamics import REST_LENGTH, STATE_NAMES
 
-#: Entries of σᶻ the designed cost's uncertainty term reads: cart x, mass x, mass y (metres).
-POSITION_ENTRIES = (0, 1, 2)
+#: POSITION_ENTRIES is the cart-pole cost's: both states start with cart x, mass x, mass y.
+__all__ = ["POSITION_ENTRIES", "ElasticPaperTetherCost", "ElasticTetherCost"]
 
 
 class ElasticTetherCost(CartpoleTetherCost):
