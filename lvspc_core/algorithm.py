@@ -25,7 +25,7 @@ import math
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Generic, Protocol, TypeVar
 
 import numpy as np
 import torch
@@ -113,11 +113,16 @@ class Settings:
     compile_dynamics: bool
 
 
-@dataclass
-class EpisodeResult:
-    """What one episode produced: the data for D and the numbers for the metrics."""
+#: What an episode adds to D: a :class:`Trajectory`, or one per simple model (lvspc_core/switching.py).
+DataT = TypeVar("DataT")
 
-    trajectory: Trajectory
+
+@dataclass
+class EpisodeResult(Generic[DataT]):
+    """What one episode produced: the data for D and the numbers for the metrics (``details``: the agent's own,
+    such as the steps each simple model decided)."""
+
+    trajectory: DataT
     success: bool
     steps: int
     env_cost: float
@@ -127,6 +132,7 @@ class EpisodeResult:
     step_time_s: float
     frames: list[dict[str, Any]] = field(default_factory=list)
     task: dict[str, Any] | None = None
+    details: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -140,6 +146,7 @@ class _Episode:
     belief: Belief | None = None
     u_prev: torch.Tensor | None = None
     step: int = 0
+    kept: list[Action] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -196,16 +203,24 @@ class Controller:
         mppi.reset()
         self._episode = _Episode(cost, beta, ukf, mppi)
 
-    def act(self, observation: np.ndarray) -> Action:
-        """Image → ensemble (μʸ, Σʸ) → y ~ N(μʸ, Σʸ) → GP-UKF belief over z → MPPI → u."""
-        e = self._episode
-        assert e is not None, "begin() an episode before act()"
+    def _current(self) -> _Episode:
+        assert self._episode is not None, "begin() an episode before acting in it"
+        return self._episode
+
+    def perceive(self, observation: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """A step's first stage: the ensemble's (μʸ, σʸ²) on the image."""
+        e = self._current()
         e.step += 1
         with _stage("perception", e.step):
             with torch.inference_mode():
                 mu, var = self.ensemble.predict(torch.as_tensor(observation, dtype=torch.float32, device=self.device)[None])
             mu, var = mu[0].to(self.dtype), var[0].to(self.dtype)
             _require_finite("ensemble output (perception)", e.step, mu, var)
+        return mu, var
+
+    def track(self, mu: torch.Tensor, var: torch.Tensor) -> Belief:
+        """y ~ N(μʸ, Σʸ) updates the GP-UKF belief over z, with the action applied since the last image."""
+        e = self._current()
         with _stage("filtering", e.step):
             y = mu
             if self.settings.filter.sample_observation:
@@ -215,62 +230,45 @@ class Controller:
             else:
                 e.belief = e.ukf.step(e.belief, e.u_prev, y, var)
             _require_finite("belief (filtering, GP-UKF)", e.step, e.belief.mean, e.belief.cov)
+        return e.belief
+
+    def plan(self) -> torch.Tensor:
+        """MPPI over p_z from the belief's mean, with the task cost and its β·σᶻ term: the action to apply."""
+        e = self._current()
+        assert e.belief is not None, "track() the step's image before planning"
         with _stage("control", e.step):
             # Only u: MPPI gives non-finite sample costs zero weight, and reading its cost would force a second rollout.
             u = e.mppi.command(e.belief.mean, e.cost, e.beta)
             _require_finite("control (control, MPPI)", e.step, u)
-        e.u_prev = u
-        return Action(u, mu, var, e.belief)
+        return u
 
-    def episode(self, env: ComplexEnv, task: Mapping[str, Any] | None, seed: int, beta: float, max_steps: int, record: bool = False) -> EpisodeResult:
-        """Algorithm 2: act until the goal, a failure, or the time limit; return the episode's data.
+    def take_over(self, previous: Controller) -> None:
+        """Plan on from ``previous``'s plan (a controller of another simple model with the same controls) when
+        it hands this one the decisions mid-episode (lvspc_core/switching.py)."""
+        self._current().mppi.continue_from(previous._current().mppi)
 
-        Success is the first step whose ``info["goal_reached"]`` is true; ``failed``, the env's own
-        ``terminated``/``truncated`` or ``max_steps`` end it as a failure (:func:`outcome`).
-        """
-        started = time.perf_counter()
-        observation, info = env.reset(seed=seed, options={"task": dict(task)} if task is not None else None)
-        episode_task = dict(info["task"]) if isinstance(info.get("task"), Mapping) else None
-        self.begin(info["task"], beta)
-        kept: list[Action] = []
-        frames: list[dict[str, Any]] = []
-        events: dict[str, int] = {}
-        env_cost, control_time = 0.0, 0.0
-        success, failure = False, "time limit"
-        for _ in range(max_steps):
-            tick = time.perf_counter()
-            try:
-                action = self.act(observation)
-            except EpisodeFailure as exc:
-                failure = str(exc)
-                break
-            finally:
-                control_time += time.perf_counter() - tick
-            kept.append(action)
-            if record:
-                frames.append(self._frame(observation, action))
-            observation, _, terminated, truncated, info = env.step(action.u.detach().cpu().numpy().astype(np.float64))
-            env_cost += float(info["env_cost"])
-            for name, happened in info["events"].items():
-                events[name] = events.get(name, 0) + int(bool(happened))
-            ended = outcome(info, terminated, truncated)
-            if ended is not None:
-                success, failure = ended
-                break
-        steps = self._episode.step if self._episode is not None else 0
-        self._episode = None
-        return EpisodeResult(
-            self._trajectory(kept),
-            success,
-            steps,
-            env_cost,
-            events,
-            None if success else failure,
-            time.perf_counter() - started,
-            control_time / max(1, len(kept)),
-            frames,
-            episode_task,
-        )
+    def applied(self, action: Action) -> None:
+        """The action the system received: the next filter step's u, and one row of D."""
+        e = self._current()
+        e.u_prev = action.u
+        e.kept.append(action)
+
+    def act(self, observation: np.ndarray) -> Action:
+        """Image → ensemble (μʸ, Σʸ) → y ~ N(μʸ, Σʸ) → GP-UKF belief over z → MPPI → u."""
+        mu, var = self.perceive(observation)
+        belief = self.track(mu, var)
+        action = Action(self.plan(), mu, var, belief)
+        self.applied(action)
+        return action
+
+    def finish(self) -> tuple[Trajectory, int, dict[str, Any]]:
+        """End the episode: its data for D, its steps, and nothing else to report."""
+        e, self._episode = self._current(), None
+        return self._trajectory(e.kept), e.step, {}
+
+    def episode(self, env: ComplexEnv, task: Mapping[str, Any] | None, seed: int, beta: float, max_steps: int, record: bool = False) -> EpisodeResult[Trajectory]:
+        """Algorithm 2 on ``env`` (:func:`play`)."""
+        return play(self, env, task, seed, beta, max_steps, record)
 
     def _trajectory(self, kept: list[Action]) -> Trajectory:
         """(μʸ_t, Σʸ_t, u_t) of every step that chose an action: what Algorithm 2 adds to D."""
@@ -278,7 +276,7 @@ class Controller:
         m, k = self.model.observation_dim, self.model.control_dim
         return Trajectory(as_rows([a.mu_y for a in kept], m), as_rows([a.var_y for a in kept], m), as_rows([a.u for a in kept], k))
 
-    def _frame(self, observation: np.ndarray, action: Action) -> dict[str, Any]:
+    def frame(self, observation: np.ndarray, action: Action) -> dict[str, Any]:
         """What a recorded episode's video shows of one step (lvspc_core/harness/results.py ``save_episode``)."""
         mppi = self._episode.mppi if self._episode is not None else None
         return {
@@ -370,13 +368,84 @@ class Controller:
         self.rho, self.gp = rho, gp
 
 
-def evaluate(controller: Controller, env: ComplexEnv, tasks: list[dict[str, Any]], beta: float, max_steps: int) -> dict[str, Any]:
+class Agent(Protocol[DataT]):
+    """What :func:`play` needs: LVSPC's :class:`Controller`, or a
+    :class:`~lvspc_core.switching.SwitchingController` over several of them."""
+
+    def begin(self, task: Mapping[str, Any], beta: float) -> None: ...
+
+    def act(self, observation: np.ndarray) -> Action: ...
+
+    def frame(self, observation: np.ndarray, action: Action) -> dict[str, Any]: ...
+
+    def finish(self) -> tuple[DataT, int, dict[str, Any]]: ...
+
+
+def play(
+    agent: Agent[DataT], env: ComplexEnv, task: Mapping[str, Any] | None, seed: int, beta: float, max_steps: int, record: bool = False
+) -> EpisodeResult[DataT]:
+    """Algorithm 2: act until the goal, a failure, or the time limit; return the episode's data.
+
+    Success is the first step whose ``info["goal_reached"]`` is true; ``failed``, the env's own
+    ``terminated``/``truncated`` or ``max_steps`` end it as a failure (:func:`outcome`).
+    """
+    started = time.perf_counter()
+    observation, info = env.reset(seed=seed, options={"task": dict(task)} if task is not None else None)
+    episode_task = dict(info["task"]) if isinstance(info.get("task"), Mapping) else None
+    agent.begin(info["task"], beta)
+    frames: list[dict[str, Any]] = []
+    events: dict[str, int] = {}
+    env_cost, control_time, decisions = 0.0, 0.0, 0
+    success, failure = False, "time limit"
+    for _ in range(max_steps):
+        tick = time.perf_counter()
+        try:
+            action = agent.act(observation)
+        except EpisodeFailure as exc:
+            failure = str(exc)
+            break
+        finally:
+            control_time += time.perf_counter() - tick
+        decisions += 1
+        if record:
+            frames.append(agent.frame(observation, action))
+        observation, _, terminated, truncated, info = env.step(action.u.detach().cpu().numpy().astype(np.float64))
+        env_cost += float(info["env_cost"])
+        for name, happened in info["events"].items():
+            events[name] = events.get(name, 0) + int(bool(happened))
+        ended = outcome(info, terminated, truncated)
+        if ended is not None:
+            success, failure = ended
+            break
+    data, steps, details = agent.finish()
+    return EpisodeResult(
+        data,
+        success,
+        steps,
+        env_cost,
+        events,
+        None if success else failure,
+        time.perf_counter() - started,
+        control_time / max(1, decisions),
+        frames,
+        episode_task,
+        details,
+    )
+
+
+class EpisodeRunner(Protocol):
+    """What :func:`evaluate` and :class:`LvspcLearner` run episodes with (:meth:`Controller.episode`)."""
+
+    def episode(self, env: ComplexEnv, task: Mapping[str, Any] | None, seed: int, beta: float, max_steps: int, record: bool = False) -> EpisodeResult[Any]: ...
+
+
+def evaluate(controller: EpisodeRunner, env: ComplexEnv, tasks: list[dict[str, Any]], beta: float, max_steps: int) -> dict[str, Any]:
     """Success rate of the current controller on the fixed test tasks (nothing is learned from them), and each
     task's outcome with its env events (steps on which each happened, e.g. the rope's snags)."""
     outcomes = []
     for i, task in enumerate(tasks):
         r = controller.episode(env, task, evaluation_seed(i), beta, max_steps)
-        outcomes.append({"task": i, "success": r.success, "steps": r.steps, "failure_reason": r.failure_reason, "events": r.events})
+        outcomes.append({"task": i, "success": r.success, "steps": r.steps, "failure_reason": r.failure_reason, "events": r.events, **r.details})
     return {"success_rate": sum(o["success"] for o in outcomes) / max(1, len(outcomes)), "tasks": outcomes}
 
 
@@ -414,13 +483,19 @@ class LvspcLearner:
         record = episode in self.record_episodes
         return self.controller.episode(self.env, None, episode_seed(self.seed, episode), self.beta(episode), self.max_steps, record=record)
 
-    def learn(self, episode: int, result: EpisodeResult) -> EpisodeRecord:
+    def learn(self, episode: int, result: EpisodeResult[Trajectory]) -> EpisodeRecord:
         """D += the episode; ρ and the GP from D (:meth:`Controller.learn`)."""
         if len(result.trajectory) > 0:
             self.data.append(result.trajectory)
         stats = self.controller.learn(self.data)
         sysid_s, gp_s = stats.pop("sysid_time_s"), stats.pop("gp_time_s")
-        beta, rho = self.beta(episode), self.controller.rho
+        rho = self.controller.rho
+        return self.record(episode, result, {"rho": rho.tolist(), **stats}, sysid_s, gp_s, f"ρ={np.array2string(rho, precision=3)}")
+
+    def record(self, episode: int, result: EpisodeResult[Any], learned: Mapping[str, Any], sysid_s: float, gp_s: float, state: str) -> EpisodeRecord:
+        """What the recorder keeps of an episode and the learning after it (``learned``; ``state``: its summary
+        in the progress line)."""
+        beta = self.beta(episode)
         metrics = {
             "success": result.success,
             "steps": result.steps,
@@ -428,13 +503,11 @@ class LvspcLearner:
             "events": result.events,
             "failure_reason": result.failure_reason,
             "beta": beta,
-            "rho": rho.tolist(),
-            **stats,
+            **learned,
         }
         message = (
             f"episode {episode:3d}: {'success' if result.success else 'fail   '} in {result.steps:3d} steps"
-            f" ({result.failure_reason or 'goal'}), β={beta:.2f}, ρ={np.array2string(rho, precision=3)}"
-            f", {1000 * result.step_time_s:.0f} ms/step"
+            f" ({result.failure_reason or 'goal'}), β={beta:.2f}, {state}, {1000 * result.step_time_s:.0f} ms/step"
         )
         return EpisodeRecord(
             metrics,

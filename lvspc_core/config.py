@@ -31,6 +31,7 @@ def _list_as_tuple(value: Any) -> Any:
 
 # Strict models (no "3" → 3 from a TOML file), but tuple fields still take the lists TOML, --set and config.json give.
 IntTuple = Annotated[tuple[int, ...], BeforeValidator(_list_as_tuple)]
+StrTuple = Annotated[tuple[str, ...], BeforeValidator(_list_as_tuple)]
 Channels = Annotated[int, Field(ge=1)]
 IntTuple4 = Annotated[tuple[Channels, Channels, Channels, Channels], BeforeValidator(_list_as_tuple)]
 #: Every model refuses NaN and ±infinity for its floats (``kappa=NaN``, ``lr=Infinity`` are input errors).
@@ -202,6 +203,13 @@ class RunConfig(BaseModel):
     record_episodes: IntTuple = Field(
         (), description="training episodes (1..episodes) whose frames (image, μʸ, σʸ, belief, MPPI plan) are saved for videos"
     )
+    switch_models: StrTuple = Field(
+        (),
+        description=(
+            "other simple models (NAME or NAME=ENSEMBLE_CHECKPOINT) to switch to online: each decision uses the model "
+            "whose ensemble is most confident on the image (docs/switching.md)"
+        ),
+    )
     tensorboard: bool = Field(
         True, description="write TensorBoard scalars of the records to OUT/tb/ when tensorboard is installed (a live view; the jsonl files stay the record)"
     )
@@ -211,10 +219,20 @@ class RunConfig(BaseModel):
     sysid: SysIdConfig = SysIdConfig()
     gp: GPConfig = GPConfig()
 
+    @property
+    def switch_entries(self) -> list[tuple[str, str | None]]:
+        """``switch_models`` as (model, its ensemble checkpoint or None for the cache)."""
+        return [(name, checkpoint or None) for name, _, checkpoint in (entry.partition("=") for entry in self.switch_models)]
+
     @model_validator(mode="after")
-    def _window_fits(self) -> RunConfig:
+    def _fields_agree(self) -> RunConfig:
         if self.max_steps is not None and self.sysid.window >= self.max_steps:
             raise ValueError(f"sysid.window ({self.sysid.window}) must be below max_steps ({self.max_steps})")
+        names = [name for name, _ in self.switch_entries]
+        if self.model in names or len(set(names)) != len(names) or not all(names):
+            raise ValueError(f"switch_models {list(self.switch_models)} must name other models than {self.model!r}, each once")
+        if self.switch_models and self.record_episodes:
+            raise ValueError("record_episodes is not available with switch_models (a video shows one model's belief); drop one of them")
         outside = [e for e in self.record_episodes if not 1 <= e <= self.episodes]
         if outside:
             raise ValueError(f"record_episodes {outside} lie outside the run's episodes 1..{self.episodes}")

@@ -138,6 +138,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "lvspc_core.config",
             "lvspc_core.devices",
             "lvspc_core.algorithm",
+            "lvspc_core.switching",
             "lvspc_core.perception",
             "lvspc_core.filtering",
             "lvspc_core.control",

@@ -152,6 +152,15 @@ class MPPI:
             return self.plan.clone()
         return torch.cat([self.plan[1:], self.default_action.unsqueeze(0)], dim=0)
 
+    def continue_from(self, other: MPPI) -> None:
+        """Plan on from ``other``'s plan (shifted as its next command would shift it): another simple model's
+        planner that made the last decision (lvspc_core/switching.py). Same horizon and controls only."""
+        plan = other.warm_start().to(device=self.device, dtype=self.dtype)
+        if plan.shape != self.plan.shape:
+            raise ValueError(f"cannot continue from a plan of shape {tuple(plan.shape)}: this planner's is {tuple(self.plan.shape)}")
+        self.plan = torch.clamp(plan, self.lower, self.upper)
+        self._last, self._evaluated, self._shift_pending = None, None, False
+
     def rollout(
         self, z0: Tensor, u: Tensor, with_sigma: bool = True, sigma_entries: tuple[int, ...] | None = None
     ) -> tuple[Tensor, Tensor]:

@@ -108,6 +108,8 @@ def load_run(run_dir: Path, registry: Registry | None = None) -> FinishedRun:
     rundir = RunDirectory(path)
     if not rundir.exists():
         raise RunLoadError(f"{path} holds no run (no config.json): pass a folder written by `lvspc run`")
+    if rundir.load_config().switch_models:
+        raise RunLoadError(f"{path} switches between simple models (switch_models): the diagnostics replay single-model runs only")
     from lvspc_core.algorithm import STATE_KEYS
 
     state = rundir.load_state(STATE_KEYS)

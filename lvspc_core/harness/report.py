@@ -79,8 +79,10 @@ class RunRecord:
 
     @property
     def task(self) -> tuple[str, str]:
-        """(model, env); a baseline run on an env with no single paired model has model "-"."""
-        return (str(self.config.get("model") or "-"), str(self.config["env"]))
+        """(model, env); a baseline run on an env with no single paired model has model "-", a run that switches
+        between models (``switch_models``) "first+second+..."."""
+        models = [str(self.config.get("model") or "-"), *(str(e).partition("=")[0] for e in self.config.get("switch_models", ()))]
+        return ("+".join(models), str(self.config["env"]))
 
     @property
     def variant(self) -> str:

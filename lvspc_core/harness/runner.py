@@ -11,6 +11,7 @@ learner.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import json
 from collections.abc import Callable, Mapping
@@ -52,6 +53,7 @@ from lvspc_core.perception.cache import (
 from lvspc_core.perception.data import collect_dataset
 from lvspc_core.perception.ensemble import Ensemble, load_ensemble
 from lvspc_core.perception.training import train_ensemble
+from lvspc_core.switching import SwitchingController, SwitchingLearner
 from lvspc_core.variants import VARIANTS
 
 
@@ -268,16 +270,26 @@ def _run(
     live = LiveView(rundir.root, config.tensorboard)
     recorder = RunRecorder(rundir, f"{config.model}/{config.env} {config.variant} seed {config.seed}", STAGES, log, live=live)
 
+    switching = [registry.pairing(name, pairing.env.id, None) for name, _ in config.switch_entries]
+    if switching:  # the other models' env pairing and cost, recorded beside the run's own
+        atomic_write_json(
+            rundir.plugins,
+            {**json.loads(rundir.plugins.read_text()), "switch_models": [{"model": p.model.name, "cost": p.cost.id, "provider": p.providers["model"]} for p in switching]},
+        )
     with recorder.timed("perception"):
-        checkpoint = ensure_perception(pairing, PerceptionSource.of(config), device, progress, log)
-        ensemble = load_ensemble(checkpoint, pairing.model, pairing.renderer.image_spec, device)
+        own = PerceptionSource.of(config)
+        sources = [own, *(dataclasses.replace(own, checkpoint=Path(c) if c else None) for _, c in config.switch_entries)]
+        checkpoints = [ensure_perception(p, source, device, progress, log) for p, source in zip([pairing, *switching], sources)]
+        ensembles = [load_ensemble(c, p.model, p.renderer.image_spec, device) for c, p in zip(checkpoints, [pairing, *switching])]
     seed_globals(config.seed)  # training the ensemble (or finding it cached) must not change what follows
-    controller = Controller(pairing, ensemble, controller_settings(config, pairing), device, dtype)
+    controllers = [Controller(p, e, controller_settings(config, p), device, dtype) for p, e in zip([pairing, *switching], ensembles)]
     env = pairing.env.factory()
-    _check_first_image(ensemble, env, episode_seed(config.seed, 1), checkpoint)
+    for ensemble, checkpoint in zip(ensembles, checkpoints):
+        _check_first_image(ensemble, env, episode_seed(config.seed, 1), checkpoint)
     names = {"model": config.model, "env": config.env, "variant": config.variant, "seed": config.seed}
-    learner = LvspcLearner(
-        controller,
+    controller: Controller | SwitchingController = SwitchingController(controllers) if switching else controllers[0]
+    learner = (SwitchingLearner if switching else LvspcLearner)(
+        controller,  # type: ignore[arg-type]
         env,
         evaluation_tasks(env.test_tasks(), config.eval_tasks),
         config.seed,
@@ -300,12 +312,13 @@ def _run(
             "episodes": len(recorder.metrics),
             "evaluations": [{"episode": e["episode"], "success_rate": e["success_rate"]} for e in recorder.evaluations],
             "training_success_rate": recorder.training_success_rate(),
-            "final_rho": controller.rho.tolist(),
+            "final_rho": {c.model.name: c.rho.tolist() for c in controllers} if switching else controllers[0].rho.tolist(),
             # The values a None in config.json resolved to (the task cost's), as this run used them.
             "beta_max": controller.beta_max,
-            "mppi_temperature": controller.settings.mppi.temperature,
+            "mppi_temperature": controllers[0].settings.mppi.temperature,
             "timings": recorder.timings,
-            "perception_checkpoint": str(checkpoint),
+            "perception_checkpoint": str(checkpoints[0]),
+            **({"switch_checkpoints": {c.model.name: str(k) for c, k in zip(controllers[1:], checkpoints[1:])}} if switching else {}),
         }
     )
 
