@@ -165,3 +165,14 @@ def test_a_saved_state_of_other_models_is_refused(tmp_path: Path) -> None:
     state["controllers"] = {TOY_MODEL: state["controllers"][TOY_MODEL]}
     with pytest.raises(ValueError, match="switches between"):
         learner.load_state(state)
+
+
+def test_each_model_plans_at_the_same_fraction_of_its_own_costs_beta_max(tmp_path: Path) -> None:
+    env = ToyTrackEnv()
+    a, b = pairings()
+    b = dataclasses.replace(b, cost=dataclasses.replace(b.cost, beta_max=4.0))
+    first, second = controller(a, env, 0.1, tmp_path), controller(b, env, 0.1, tmp_path)
+    assert (first.beta_max, second.beta_max) == (1.0, 4.0)
+    switching = SwitchingController([first, second])
+    switching.begin(TASK, 0.25)
+    assert (first._current().beta, second._current().beta) == (0.25, 1.0)
