@@ -247,6 +247,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     else:
         config = config_from_args(args)
         registry = _registry()
+        selection = None
+        if config.model == AUTO_MODEL:
+            config, selection = _choose_model(args, config, registry)
         _lookup(lambda: registry.pairing(config.model, config.env, config.cost))
         from lvspc_core.harness.preflight import PreflightError, preflight
 
@@ -255,6 +258,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         except PreflightError as exc:
             raise UsageError(str(exc)) from None
         out = _out(args, config, "{c.model}_{c.env}_{c.variant}_{c.preset}_seed{c.seed}")
+        if selection is not None:
+            from lvspc_core.harness.model_ranking import write
+
+            write(selection, out / AUTO_SELECTION)
     from lvspc_core.harness.results import RunBusyError
 
     try:
@@ -266,6 +273,29 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(json.dumps(summary, indent=2, default=str))
     print(f"run directory: {out}")
     return EXIT_OK
+
+
+#: ``lvspc run --model auto``: the model ``lvspc select`` ranks first, its ranking kept in OUT/selection/.
+AUTO_MODEL = "auto"
+AUTO_SELECTION = "selection"
+
+
+def _choose_model(args: argparse.Namespace, config: Any, registry: Any) -> tuple[Any, Any]:
+    """The configuration with the model ``lvspc select --env E`` ranks first (its defaults: 200 random steps at
+    the run's seed, every paired model with its cached ensemble), and the selection."""
+    from lvspc_core.harness.model_ranking import SelectionError, select, table
+
+    if config.perception_checkpoint or config.switch_models:
+        raise UsageError("--model auto ranks every paired model with its cached ensemble: drop perception_checkpoint and switch_models, or name the model")
+    say = (lambda _: None) if args.no_progress else (lambda msg: print(msg, file=sys.stderr))
+    try:
+        selection = select(registry, config, config.env, seed=config.seed, progress=not args.no_progress, say=say)
+    except SelectionError as exc:
+        raise UsageError(str(exc)) from None
+    say(table(selection))
+    chosen = selection.ranking[0].model
+    say(f"--model auto: running {chosen}, ranked first by `lvspc select --env {config.env}`")
+    return config.model_copy(update={"model": chosen}), selection
 
 
 def cmd_baseline(args: argparse.Namespace) -> int:
@@ -498,7 +528,7 @@ def _split_pair(item: str, option: str, shape: str) -> tuple[str, str]:
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("configuration (preset → --config → options → --set)")
-    g.add_argument("--model", help="simple model name (see `lvspc plugins`)")
+    g.add_argument("--model", help="simple model name (see `lvspc plugins`; `lvspc run` also takes auto: the model `lvspc select --env E` ranks first)")
     g.add_argument("--env", help="complex environment name")
     g.add_argument("--cost", metavar="NAME", help="task cost of the env and model, e.g. cartpole_paper (default: the model's own; see `lvspc plugins`)")
     g.add_argument("--variant", choices=VARIANT_NAMES, help="LVSPC variant (docs/experiments.md: what each learns)")

@@ -13,7 +13,7 @@ from typing import Any
 
 from lvspc_core.config import RunConfig, resolve_config
 from lvspc_core.contracts.registry import Provider, Registry, load_plugins
-from lvspc_core.testing.toys import TOY_ENV, TOY_MODEL, ToyPlugin
+from lvspc_core.testing.toys import TOY_ENV, TOY_MODEL, ToyPlugin, ToySpringPlugin
 
 TESTS_DIR = Path(__file__).resolve().parent
 REGISTRY_FACTORY = "_toy_run:toy_registry"
@@ -50,6 +50,18 @@ SWEEP_DRIVER_SPEC: dict[str, Any] = {"variants": ["no-gp"], "seeds": "0-1", "run
 
 def toy_registry() -> Registry:
     return load_plugins(strict=True, entry_points=[], extra=[(ToyPlugin(), Provider("toy", "lvspc-toy", "0.0", "toy"))])
+
+
+def two_model_registry() -> Registry:
+    """The toy env with its right simple model (``toy_integrator``) and a wrong one (``toy_spring``)."""
+    return load_plugins(
+        strict=True,
+        entry_points=[],
+        extra=[
+            (ToyPlugin(), Provider("toy", "lvspc-toy", "0.0", "toy")),
+            (ToySpringPlugin(), Provider("spring", "lvspc-toy-spring", "0.0", "spring")),
+        ],
+    )
 
 
 def toy_config(cache_dir: Path, **overrides: Any) -> RunConfig:

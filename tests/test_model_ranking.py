@@ -12,13 +12,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _toy_run import toy_config
+from _toy_run import toy_config, two_model_registry
 from scipy.stats import multivariate_normal
 
 from lvspc_core.cli import main
-from lvspc_core.contracts.registry import Provider, Registry, load_plugins
 from lvspc_core.harness.model_ranking import ModelScore, one_step_log_likelihood, rank, select
-from lvspc_core.testing.toys import TOY_DT, TOY_ENV, TOY_MODEL, TOY_SPRING_MODEL, ToyPlugin, ToySpringPlugin
+from lvspc_core.testing.toys import TOY_DT, TOY_ENV, TOY_MODEL, TOY_SPRING_MODEL
 from lvspc_core.trajectory import Trajectory
 
 #: Enough perception training that the ensemble reads the dot's position (σʸ ≈ 5-10% of the label spread; ~15 s of CPU).
@@ -33,16 +32,6 @@ TRAINING = {
     "sysid.uncertainty_threshold": 0.3,
 }
 
-
-def two_model_registry() -> Registry:
-    return load_plugins(
-        strict=True,
-        entry_points=[],
-        extra=[
-            (ToyPlugin(), Provider("toy", "lvspc-toy", "0.0", "toy")),
-            (ToySpringPlugin(), Provider("spring", "lvspc-toy-spring", "0.0", "spring")),
-        ],
-    )
 
 
 @pytest.fixture(scope="module")

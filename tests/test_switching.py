@@ -12,10 +12,9 @@ import numpy as np
 import pytest
 import torch
 
-from _toy_run import read_lines, toy_config
+from _toy_run import read_lines, toy_config, two_model_registry
 from lvspc_core.algorithm import Controller
 from lvspc_core.config import ConfigError, resolve_config
-from lvspc_core.contracts.registry import Provider, Registry, load_plugins
 from lvspc_core.contracts.specs import Pairing
 from lvspc_core.control.mppi import MPPI
 from lvspc_core.diagnostics._load import RunLoadError, load_run
@@ -23,15 +22,8 @@ from lvspc_core.harness.report import aggregate, find_runs, report
 from lvspc_core.harness.runner import controller_settings, run
 from lvspc_core.perception.ensemble import Normaliser
 from lvspc_core.switching import SwitchingController, SwitchingLearner, confidence
-from lvspc_core.testing.toys import TOY_ENV, TOY_MODEL, TOY_SPRING_MODEL, ToyPlugin, ToySpringPlugin, ToyTrackEnv
+from lvspc_core.testing.toys import TOY_ENV, TOY_MODEL, TOY_SPRING_MODEL, ToyTrackEnv
 
-
-def two_model_registry() -> Registry:
-    return load_plugins(
-        strict=True,
-        entry_points=[],
-        extra=[(ToyPlugin(), Provider("toy", "lvspc-toy", "0.0", "toy")), (ToySpringPlugin(), Provider("toy_spring", "lvspc-toy", "0.0", "toy"))],
-    )
 
 
 class OracleEnsemble:
