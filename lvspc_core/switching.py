@@ -9,23 +9,26 @@ for every step whoever decided it, and learns from it after each episode as Algo
 
 Confidence is the mean of σʸ / (the label std of the model's training data) over the observed entries: the
 ``sigma_ratio`` of ``lvspc select`` (lvspc_core/harness/model_ranking.py) on one image. It has no units, so
-models that observe different quantities compare; ties go to the model listed first. A numerical failure in any
-model's perception, filtering or (when it decides) control ends the episode, as it does for one model.
+models that observe different quantities compare; ties go to the model listed first. A model whose numbers go bad
+(perception, filtering, or its control when it decides) leaves the episode and the others go on; the episode
+fails, as it does for one model, only when none is left.
 """
 
 from __future__ import annotations
 
+import contextlib
 from collections import Counter
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import asdict
 from typing import Any
 
 import numpy as np
 import torch
 
-from lvspc_core.algorithm import Action, Controller, EpisodeResult, LvspcLearner, play
+from lvspc_core.algorithm import Action, Controller, EpisodeFailure, EpisodeResult, LvspcLearner, play
 from lvspc_core.contracts.protocol import EpisodeRecord
 from lvspc_core.contracts.specs import ComplexEnv
+from lvspc_core.filtering.gpukf import Belief
 from lvspc_core.trajectory import Trajectory
 
 
@@ -57,6 +60,7 @@ class SwitchingController:
         }
         self._deciding: str | None = None
         self._decisions: Counter[str] = Counter()
+        self._dropped: dict[str, str] = {}
 
     @property
     def primary(self) -> Controller:
@@ -72,7 +76,7 @@ class SwitchingController:
         fraction = beta / self.beta_max if self.beta_max > 0 else 0.0
         for c in self.controllers.values():
             c.begin(task, fraction * c.beta_max)
-        self._deciding, self._decisions = None, Counter()
+        self._deciding, self._decisions, self._dropped = None, Counter(), {}
 
     def choose(self, seen: Mapping[str, tuple[torch.Tensor, torch.Tensor]]) -> str:
         """The model whose ensemble is most confident on this image (the first listed on a tie)."""
@@ -80,28 +84,53 @@ class SwitchingController:
         return min(scores, key=lambda name: scores[name])
 
     def act(self, observation: np.ndarray) -> Action:
-        """Every model perceives and filters; the most confident plans; every model records the action."""
-        seen = {name: c.perceive(observation) for name, c in self.controllers.items()}
-        beliefs = {name: c.track(*seen[name]) for name, c in self.controllers.items()}
-        chosen = self.choose(seen)
-        decider = self.controllers[chosen]
-        if self._deciding is not None and chosen != self._deciding:
-            decider.take_over(self.controllers[self._deciding])
-        u = decider.plan()
-        for name, c in self.controllers.items():
-            c.applied(Action(u, *seen[name], beliefs[name]))
+        """Every model perceives and filters; the most confident plans; every model records the action.
+
+        A model whose perception, filtering or control fails numerically leaves the episode (``dropped``, with
+        the reason) and the others go on; the episode fails only when none is left."""
+        seen: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
+        beliefs: dict[str, Belief] = {}
+        for name in self._active():
+            with self._dropping(name):
+                seen[name] = self.controllers[name].perceive(observation)
+                beliefs[name] = self.controllers[name].track(*seen[name])
+        u = None
+        while u is None:
+            chosen = self.choose({name: seen[name] for name in self._active()})
+            decider = self.controllers[chosen]
+            with self._dropping(chosen):
+                if self._deciding is not None and chosen != self._deciding:
+                    decider.take_over(self.controllers[self._deciding])
+                u = decider.plan()
+        for name in self._active():
+            self.controllers[name].applied(Action(u, *seen[name], beliefs[name]))
         self._deciding = chosen
         self._decisions[chosen] += 1
         return Action(u, *seen[chosen], beliefs[chosen])
+
+    def _active(self) -> list[str]:
+        return [name for name in self.controllers if name not in self._dropped]
+
+    @contextlib.contextmanager
+    def _dropping(self, name: str) -> Iterator[None]:
+        """Drop ``name`` from the episode on a numerical failure; re-raise it when it was the last model."""
+        try:
+            yield
+        except EpisodeFailure as exc:
+            self._dropped[name] = str(exc)
+            if not self._active():
+                raise
 
     def frame(self, observation: np.ndarray, action: Action) -> dict[str, Any]:
         return {**self.controllers[self._deciding or self.primary.model.name].frame(observation, action), "model": self._deciding}
 
     def finish(self) -> tuple[dict[str, Trajectory], int, dict[str, Any]]:
-        """Each model's data for its D, the steps, and how many decisions each model made."""
+        """Each model's data for its D, the steps, how many decisions each model made, and which models left
+        the episode on a numerical failure (with the reason)."""
         finished = {name: c.finish() for name, c in self.controllers.items()}
-        steps = next(iter(finished.values()))[1]
-        return {name: f[0] for name, f in finished.items()}, steps, {"decisions": {name: self._decisions[name] for name in self.controllers}}
+        steps = max(f[1] for f in finished.values())  # a model that left the episode stopped counting
+        decisions = {name: self._decisions[name] for name in self.controllers}
+        return {name: f[0] for name, f in finished.items()}, steps, {"decisions": decisions, "dropped": dict(self._dropped)}
 
     def episode(
         self, env: ComplexEnv, task: Mapping[str, Any] | None, seed: int, beta: float, max_steps: int, record: bool = False
@@ -128,7 +157,8 @@ class SwitchingLearner(LvspcLearner):
                 self.datasets[name].append(result.trajectory[name])
             stats = c.learn(self.datasets[name])
             sysid_s, gp_s = sysid_s + stats.pop("sysid_time_s"), gp_s + stats.pop("gp_time_s")
-            learned[name] = {"decisions": decisions[name], "rho": c.rho.tolist(), **stats}
+            dropped = {"dropped": result.details["dropped"][name]} if name in result.details["dropped"] else {}
+            learned[name] = {"decisions": decisions[name], **dropped, "rho": c.rho.tolist(), **stats}
         state = "decisions " + ", ".join(f"{name} {n}" for name, n in decisions.items())
         return self.record(episode, result, {"models": learned}, sysid_s, gp_s, state)
 

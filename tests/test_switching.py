@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from _toy_run import read_lines, toy_config, two_model_registry
-from lvspc_core.algorithm import Controller
+from lvspc_core.algorithm import Controller, EpisodeFailure
 from lvspc_core.config import ConfigError, resolve_config
 from lvspc_core.contracts.specs import Pairing
 from lvspc_core.control.mppi import MPPI
@@ -168,3 +168,26 @@ def test_each_model_plans_at_the_same_fraction_of_its_own_costs_beta_max(tmp_pat
     switching = SwitchingController([first, second])
     switching.begin(TASK, 0.25)
     assert (first._current().beta, second._current().beta) == (0.25, 1.0)
+
+
+def test_a_model_whose_numbers_go_bad_leaves_the_episode_and_the_other_goes_on(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    env = ToyTrackEnv()
+    a, b = pairings()
+    confident, other = controller(a, env, 0.05, tmp_path), controller(b, env, 0.2, tmp_path)
+    track = Controller.track
+
+    def breaks_at_step_3(self: Controller, mu: torch.Tensor, var: torch.Tensor) -> Any:
+        if self is confident and self._current().step == 3:
+            raise EpisodeFailure("non-finite belief (filtering, GP-UKF) at step 3")
+        return track(self, mu, var)
+
+    monkeypatch.setattr(Controller, "track", breaks_at_step_3)
+    result = SwitchingController([confident, other]).episode(env, TASK, 0, 0.0, 8)
+    assert result.failure_reason == "time limit" and result.steps == 8
+    assert result.details["dropped"] == {TOY_MODEL: "non-finite belief (filtering, GP-UKF) at step 3"}
+    assert result.details["decisions"] == {TOY_MODEL: 2, TOY_SPRING_MODEL: 6}
+    assert {name: len(t) for name, t in result.trajectory.items()} == {TOY_MODEL: 2, TOY_SPRING_MODEL: 8}
+    # with no model left, the episode fails as it does with one
+    monkeypatch.setattr(Controller, "track", lambda self, mu, var: (_ for _ in ()).throw(EpisodeFailure("non-finite belief at step 1")))
+    alone = SwitchingController([controller(a, env, 0.05, tmp_path), controller(b, env, 0.2, tmp_path)]).episode(env, TASK, 0, 0.0, 8)
+    assert alone.failure_reason == "non-finite belief at step 1" and not alone.success and alone.steps == 1
