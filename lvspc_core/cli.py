@@ -251,6 +251,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         if config.model == AUTO_MODEL:
             config, selection = _choose_model(args, config, registry)
         _lookup(lambda: registry.pairing(config.model, config.env, config.cost))
+        for name, _ in config.switch_entries:
+            _lookup(lambda: registry.pairing(name, config.env, None))  # noqa: B023 (called at once)
         from lvspc_core.harness.preflight import PreflightError, preflight
 
         try:  # the contract checks of everything the run wires, before any data or training

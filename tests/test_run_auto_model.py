@@ -1,4 +1,5 @@
-"""``lvspc run --model auto``: the model ``lvspc select`` ranks first is the one run, and its ranking is kept."""
+"""`lvspc run --model auto` runs the model `lvspc select` ranks first and keeps its ranking; a bad model for
+`--model auto` or `switch_models` is refused in one line before anything is written."""
 
 from __future__ import annotations
 
@@ -34,4 +35,13 @@ def test_auto_with_a_named_ensemble_is_refused_in_one_line(tmp_path: Path, monke
     assert cli.main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "drop perception_checkpoint" in err
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_switch_model_with_no_cost_for_the_env_is_refused_in_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setattr(cli, "_registry", lambda strict=False: two_model_registry())
+    argv = ["run", "--model", TOY_MODEL, "--env", TOY_ENV, "--preset", "smoke", "--out", str(tmp_path / "run"), "--set", 'switch_models=["no_such_model"]']
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no_such_model" in err, err
     assert not (tmp_path / "run").exists()

@@ -251,6 +251,7 @@ def _run(
     device = resolve_device(config.device)
     dtype = resolve_dtype(config.dtype)
     pairing = registry.pairing(config.model, rundir.env_id(config.env, registry, resume), config.cost)
+    switching = [registry.pairing(name, pairing.env.id, None) for name, _ in config.switch_entries]
     recorded_cost = rundir.recorded_cost() if resume else None
     if recorded_cost is not None and recorded_cost != pairing.cost.id:
         raise RunError(
@@ -270,7 +271,6 @@ def _run(
     live = LiveView(rundir.root, config.tensorboard)
     recorder = RunRecorder(rundir, f"{config.model}/{config.env} {config.variant} seed {config.seed}", STAGES, log, live=live)
 
-    switching = [registry.pairing(name, pairing.env.id, None) for name, _ in config.switch_entries]
     if switching:  # the other models' env pairing and cost, recorded beside the run's own
         atomic_write_json(
             rundir.plugins,
