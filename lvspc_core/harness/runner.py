@@ -265,17 +265,19 @@ def _run(
     # own cost): which task this run measured, and with which cost it planned.
     atomic_write_json(
         rundir.plugins,
-        {"env": pairing.env.id, "cost": pairing.cost.id, "providers": dict(pairing.providers), "versions": registry.versions()},
+        {
+            "env": pairing.env.id,
+            "cost": pairing.cost.id,
+            "providers": dict(pairing.providers),
+            "versions": registry.versions(),
+            # the other models' cost and provider, when the run switches between models
+            **({"switch_models": [{"model": p.model.name, "cost": p.cost.id, "provider": p.providers["model"]} for p in switching]} if switching else {}),
+        },
     )
     write_point("config")
     live = LiveView(rundir.root, config.tensorboard)
     recorder = RunRecorder(rundir, f"{config.model}/{config.env} {config.variant} seed {config.seed}", STAGES, log, live=live)
 
-    if switching:  # the other models' env pairing and cost, recorded beside the run's own
-        atomic_write_json(
-            rundir.plugins,
-            {**json.loads(rundir.plugins.read_text()), "switch_models": [{"model": p.model.name, "cost": p.cost.id, "provider": p.providers["model"]} for p in switching]},
-        )
     with recorder.timed("perception"):
         own = PerceptionSource.of(config)
         sources = [own, *(dataclasses.replace(own, checkpoint=Path(c) if c else None) for _, c in config.switch_entries)]
