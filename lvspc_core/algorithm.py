@@ -440,13 +440,21 @@ class EpisodeRunner(Protocol):
 
 
 def evaluate(controller: EpisodeRunner, env: ComplexEnv, tasks: list[dict[str, Any]], beta: float, max_steps: int) -> dict[str, Any]:
-    """Success rate of the current controller on the fixed test tasks (nothing is learned from them), and each
-    task's outcome with its env events (steps on which each happened, e.g. the rope's snags)."""
+    """Success rate of the current controller on the fixed test tasks (nothing is learned from them), each
+    task's outcome with its env events (steps on which each happened, e.g. the rope's snags), and the mean
+    return: the env's own, −Σ ``info["env_cost"]`` (a baseline's under reward mode ``env-v1``; a DeepMind
+    Control task's return, its only score)."""
     outcomes = []
     for i, task in enumerate(tasks):
         r = controller.episode(env, task, evaluation_seed(i), beta, max_steps)
-        outcomes.append({"task": i, "success": r.success, "steps": r.steps, "failure_reason": r.failure_reason, "events": r.events, **r.details})
-    return {"success_rate": sum(o["success"] for o in outcomes) / max(1, len(outcomes)), "tasks": outcomes}
+        outcomes.append(
+            {"task": i, "success": r.success, "steps": r.steps, "return": -r.env_cost, "failure_reason": r.failure_reason, "events": r.events, **r.details}
+        )
+    return {
+        "success_rate": sum(o["success"] for o in outcomes) / max(1, len(outcomes)),
+        "mean_return": float(np.mean([o["return"] for o in outcomes])) if outcomes else math.nan,
+        "tasks": outcomes,
+    }
 
 
 # Algorithm 1's learner ----------------------------------------------------------------------------

@@ -13,6 +13,7 @@ from typing import Any
 
 import pytest
 
+from lvspc_core.algorithm import EpisodeResult, evaluate
 from lvspc_core.contracts.protocol import (
     EpisodeRecord,
     beta_for_episode,
@@ -77,7 +78,7 @@ class CountingLearner:
 
     def learn(self, episode: int, result: int) -> EpisodeRecord:
         self.skill += 1
-        return EpisodeRecord({"seed": result, "skill": self.skill}, {"steps": 1}, {"work_s": 1.0}, f"episode {episode}")
+        return EpisodeRecord({"seed": result, "skill": self.skill, "steps": episode}, {"steps": 1}, {"work_s": 1.0}, f"episode {episode}")
 
     def evaluate(self, after: int) -> dict[str, Any]:
         self.calls.append(("evaluate", after))
@@ -101,8 +102,11 @@ def test_the_loop_evaluates_records_and_commits_each_episode_once(tmp_path: Path
     assert learner.calls == [("evaluate", 0), ("episode", 1), ("episode", 2), ("evaluate", 2), ("episode", 3),
                              ("episode", 4), ("evaluate", 4), ("episode", 5), ("evaluate", 5)]  # fmt: skip
     metrics = read_jsonl(tmp_path / "metrics.jsonl")
-    assert metrics == [{"episode": k, "seed": 100_003 + k, "skill": k} for k in range(1, 6)]
-    assert [(e["episode"], e["success_rate"]) for e in read_jsonl(tmp_path / "evaluations.jsonl")] == [(0, 0.0), (2, 0.2), (4, 0.4), (5, 0.5)]
+    assert metrics == [{"episode": k, "seed": 100_003 + k, "skill": k, "steps": k} for k in range(1, 6)]
+    evaluations = read_jsonl(tmp_path / "evaluations.jsonl")
+    assert [(e["episode"], e["success_rate"]) for e in evaluations] == [(0, 0.0), (2, 0.2), (4, 0.4), (5, 0.5)]
+    # each evaluation is kept with the training env steps before it (episode k took k steps)
+    assert [e["env_steps"] for e in evaluations] == [0, 1 + 2, 1 + 2 + 3 + 4, 15]
     timings = read_jsonl(tmp_path / "timings.jsonl")
     assert [("evaluation_s" in t) for t in timings] == [False, True, False, True, True]
     assert recorder.timings["work_s"] == 5.0
@@ -122,3 +126,24 @@ def test_a_resumed_loop_continues_after_the_last_commit(tmp_path: Path) -> None:
     assert read_jsonl(cut / "metrics.jsonl") == read_jsonl(whole / "metrics.jsonl")
     # the evaluation after episode 3 was the last one of the shorter run: it stays, as a resumed run keeps it
     assert [e["episode"] for e in read_jsonl(cut / "evaluations.jsonl")] == [0, 2, 3, 4, 5]
+
+
+class FixedCostRunner:
+    """Runs every test task as an episode of a known summed env cost (task i: cost 2i + 1) and seed."""
+
+    def __init__(self) -> None:
+        self.seeds: list[int] = []
+
+    def episode(self, env: Any, task: Mapping[str, Any] | None, seed: int, beta: float, max_steps: int, record: bool = False) -> EpisodeResult[None]:
+        self.seeds.append(seed)
+        i = int(task["i"]) if task is not None else -1
+        return EpisodeResult(None, i == 0, 3, 2.0 * i + 1.0, {}, None if i == 0 else "time limit", 0.0, 0.0)
+
+
+def test_an_lvspc_evaluation_scores_success_and_the_envs_return_minus_its_summed_cost() -> None:
+    runner = FixedCostRunner()
+    result = evaluate(runner, env=None, tasks=[{"i": 0}, {"i": 1}, {"i": 2}], beta=0.5, max_steps=10)  # type: ignore[arg-type]
+    assert runner.seeds == [evaluation_seed(i) for i in range(3)]
+    assert result["success_rate"] == pytest.approx(1 / 3)
+    assert [t["return"] for t in result["tasks"]] == [-1.0, -3.0, -5.0]
+    assert result["mean_return"] == pytest.approx(-3.0)

@@ -59,7 +59,7 @@ def beta_for_episode(episode: int, beta_max: float, ramp_episodes: int) -> float
 class EpisodeRecord:
     """One training episode as a learner hands it to the recorder."""
 
-    metrics: dict[str, Any]  # its metrics.jsonl row, after "episode"
+    metrics: dict[str, Any]  # its metrics.jsonl row, after "episode"; "steps" (env steps) among its keys
     timings: dict[str, Any]  # its timings.jsonl row, after "episode"
     totals: dict[str, float]  # seconds added to the run's timings, by stage key ("rollout_s", ...)
     message: str  # the progress line

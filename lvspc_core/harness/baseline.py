@@ -421,13 +421,11 @@ class BaselineLearner:
     def __init__(self, agent: BaselineAgent, env: LvspcEnv, tasks: list[dict[str, Any]], seed: int) -> None:
         self.agent, self.env, self.tasks, self.seed = agent, env, tasks, seed
         self.pretrained = 0  # pre-training episodes done
-        self.env_steps = 0  # training env steps done
 
     def episode(self, episode: int) -> EpisodeOutcome:
         return play_episode(self.agent, self.env, episode_seed(self.seed, episode), None, learn=True)
 
     def learn(self, episode: int, result: EpisodeOutcome) -> EpisodeRecord:
-        self.env_steps += result.steps
         return EpisodeRecord(
             _row(result),
             {"env_s": result.env_s, "agent_s": result.agent_s, "steps": result.steps},
@@ -436,7 +434,7 @@ class BaselineLearner:
         )
 
     def evaluate(self, after: int) -> dict[str, Any]:
-        return {"env_steps": self.env_steps, **evaluate_agent(self.agent, self.env, self.tasks)}
+        return evaluate_agent(self.agent, self.env, self.tasks)
 
     def state(self) -> dict[str, Any]:
         return {"agent": _plain(self.agent.state_dict()), "pretrained": self.pretrained}
@@ -444,7 +442,6 @@ class BaselineLearner:
     def load_state(self, state: Mapping[str, Any]) -> None:
         self.agent.load_state_dict(state["agent"])
         self.pretrained = int(state["pretrained"])
-        self.env_steps = sum(int(m["steps"]) for m in state["metrics"])
 
 
 # --------------------------------------------------------------------------------------------- the run
@@ -567,11 +564,9 @@ def _write_summary(recorder: RunRecorder, config: BaselineRunConfig) -> dict[str
             "seed": config.seed,
             "reward_mode": config.reward_mode,
             "episodes": len(metrics),
-            "evaluations": [
-                {k: e[k] for k in ("episode", "env_steps", "success_rate", "mean_return") if k in e} for e in recorder.evaluations
-            ],
+            "evaluations": recorder.evaluation_scores(),
             "training_success_rate": recorder.training_success_rate(),
-            "env_steps": sum(m["steps"] for m in metrics),
+            "env_steps": recorder.env_steps(),
             "pretrain_on": config.pretrain_on,
             "pretrain_episodes": len(pretrain),
             "pretrain_success_rate": (sum(m["success"] for m in pretrain) / len(pretrain)) if pretrain else None,

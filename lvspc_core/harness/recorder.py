@@ -147,11 +147,12 @@ class RunRecorder:
 
     def record_evaluation(self, episode: int, result: Mapping[str, Any], seconds: float) -> None:
         """The evaluation after training episode ``episode`` (0: before the first); ``result`` holds at least
-        ``success_rate`` and the per-task ``tasks``."""
+        ``success_rate`` and the per-task ``tasks``. It is kept with ``env_steps``, the training env steps
+        before it, the x axis RL papers plot their returns against."""
         self.timings["evaluation_s"] += seconds
         if self.episode_timings and self.episode_timings[-1]["episode"] == episode:
             self.episode_timings[-1]["evaluation_s"] = seconds
-        self.evaluations.append({"episode": episode, **result})
+        self.evaluations.append({"episode": episode, "env_steps": self.env_steps(), **result})
         when = "before training" if episode == 0 else f"after {episode} episodes"
         score = f", mean return {result['mean_return']:.1f}" if "mean_return" in result else ""
         self.log(f"evaluation {when}: success {result['success_rate']:.0%}{score} on {len(result['tasks'])} test tasks")
@@ -190,6 +191,14 @@ class RunRecorder:
             commit_episode(self.rundir, self._records(), self.title, state, self.live)
         except TypeError as exc:  # only a plugin's state can hold what save_tree refuses
             raise RunError(f"{self.title}: the learner's state cannot be saved: {exc}") from None
+
+    def env_steps(self) -> int:
+        """Training env steps so far."""
+        return sum(int(m["steps"]) for m in self.metrics)
+
+    def evaluation_scores(self) -> list[dict[str, Any]]:
+        """Each evaluation's scores without its per-task outcomes: what summary.json keeps."""
+        return [{k: e[k] for k in ("episode", "env_steps", "success_rate", "mean_return") if k in e} for e in self.evaluations]
 
     def training_success_rate(self) -> float:
         return (sum(m["success"] for m in self.metrics) / len(self.metrics)) if self.metrics else math.nan

@@ -7,7 +7,7 @@ Layout of ``OUT/``::
     metrics.jsonl      one JSON line per training episode (success, steps, cost, events, failure reason, ρ, …)
     evaluations.jsonl  one JSON line per evaluation on the env's fixed test tasks
     timings.jsonl      one JSON line per training episode: wall-clock seconds per stage (never deterministic)
-    summary.json       evaluations [{"episode": k, "success_rate": r}, ...], timings, final ρ
+    summary.json       evaluations [{"episode", "env_steps", "success_rate", "mean_return"}, ...], timings, final ρ
     state.safetensors  the learned state after the last completed episode (ρ, GP, data D, RNG states), through
                        lvspc_core.contracts.safe_io: a non-executable format (an old pickle-based state.pt is refused)
     success.png        success rate on the test tasks versus training episodes

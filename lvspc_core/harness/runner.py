@@ -312,8 +312,9 @@ def _run(
         {
             **names,
             "episodes": len(recorder.metrics),
-            "evaluations": [{"episode": e["episode"], "success_rate": e["success_rate"]} for e in recorder.evaluations],
+            "evaluations": recorder.evaluation_scores(),
             "training_success_rate": recorder.training_success_rate(),
+            "env_steps": recorder.env_steps(),
             "final_rho": {c.model.name: c.rho.tolist() for c in controllers} if switching else controllers[0].rho.tolist(),
             # The values a None in config.json resolved to (the task cost's), as this run used them.
             "beta_max": controller.beta_max,
