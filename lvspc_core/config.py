@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import copy
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -220,6 +220,11 @@ class RunConfig(BaseModel):
     gp: GPConfig = GPConfig()
 
     @property
+    def models_label(self) -> str:
+        """The model, or with ``switch_models`` "first+second+..." (how progress lines and reports name the run)."""
+        return models_label(self.model, self.switch_models)
+
+    @property
     def switch_entries(self) -> list[tuple[str, str | None]]:
         """``switch_models`` as (model, its ensemble checkpoint or None for the cache)."""
         return [(name, checkpoint or None) for name, _, checkpoint in (entry.partition("=") for entry in self.switch_models)]
@@ -257,6 +262,11 @@ class PerceptionSource:
             Path(config.cache_dir) if config.cache_dir else None,
             Path(config.perception_checkpoint) if config.perception_checkpoint else None,
         )
+
+
+def models_label(model: str, switch_models: Iterable[str]) -> str:
+    """``model``, or "model+other+..." for a run that switches between models (entries NAME or NAME=CHECKPOINT)."""
+    return "+".join([model, *(str(entry).partition("=")[0] for entry in switch_models)])
 
 
 #: Preset overrides of the defaults above (the defaults are the paper's values where the paper gives one).

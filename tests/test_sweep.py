@@ -68,6 +68,10 @@ def test_sweep_file_and_options_plan_the_grid(tmp_path: Path) -> None:
     assert {(r.variant, r.seed) for r in runs if r.model == "rigid_link"} == {("full", 4), ("full", 7), ("no-gp", 4), ("no-gp", 7)}
     single = plan(make_spec(model="cartpole", env="tether", variants=["gp-mean"], seeds="1"), tmp_path / "o")
     assert single[0].out == tmp_path / "o" / "gp-mean" / "seed-1"
+    assert single[0].name == "cartpole/tether gp-mean seed 1"
+    # a run that switches between models is named by all of them, as its report labels it
+    (switching,) = plan(make_spec(model="cartpole", env="tether", variants=["full"], seeds="0", run={"switch_models": ["elastic_pendulum=e.safetensors"]}), tmp_path / "s")
+    assert switching.name == "cartpole+elastic_pendulum/tether full seed 0"
     with pytest.raises(ConfigError, match="set by the sweep grid"):
         make_spec(run={"seed": 3})
     with pytest.raises(ConfigError, match="variants"):

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from lvspc_core.config import models_label
 from lvspc_core.harness.results import RunDirectory, atomic_write_bytes, read_json, read_jsonl
 from lvspc_core.variants import VARIANT_NAMES
 
@@ -81,8 +82,7 @@ class RunRecord:
     def task(self) -> tuple[str, str]:
         """(model, env); a baseline run on an env with no single paired model has model "-", a run that switches
         between models (``switch_models``) "first+second+..."."""
-        models = [str(self.config.get("model") or "-"), *(str(e).partition("=")[0] for e in self.config.get("switch_models", ()))]
-        return ("+".join(models), str(self.config["env"]))
+        return (models_label(str(self.config.get("model") or "-"), self.config.get("switch_models", ())), str(self.config["env"]))
 
     @property
     def variant(self) -> str:

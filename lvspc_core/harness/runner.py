@@ -304,7 +304,7 @@ def _run(
     if resume:
         atomic_write_json(rundir.config, config_to_dict(config))
     try:
-        desc = f"{config.model}/{config.env} {config.variant}"
+        desc = f"{config.models_label}/{config.env} {config.variant}"
         train(learner, recorder, first, config.episodes, config.eval_every, desc, progress)
     finally:
         env.close()

@@ -236,7 +236,8 @@ class PlannedRun:
 
     @property
     def name(self) -> str:
-        return f"{self.model}/{self.env} {self.variant} seed {self.seed}"
+        models = self.config.models_label if isinstance(self.config, RunConfig) else self.model
+        return f"{models}/{self.env} {self.variant} seed {self.seed}"
 
 
 def plan(spec: SweepSpec, out: Path, registry: Any = None) -> list[PlannedRun]:
