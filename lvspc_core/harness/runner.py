@@ -276,7 +276,7 @@ def _run(
     )
     write_point("config")
     live = LiveView(rundir.root, config.tensorboard)
-    recorder = RunRecorder(rundir, f"{config.model}/{config.env} {config.variant} seed {config.seed}", STAGES, log, live=live)
+    recorder = RunRecorder(rundir, f"{config.models_label}/{config.env} {config.variant} seed {config.seed}", STAGES, log, live=live)
 
     with recorder.timed("perception"):
         own = PerceptionSource.of(config)
