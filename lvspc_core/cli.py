@@ -321,6 +321,7 @@ def cmd_baseline(args: argparse.Namespace) -> int:
             env=args.env,
             model=args.model,
             pretrain_on=args.pretrain_on,
+            pretrain_cost=args.pretrain_cost,
             preset=args.preset or "quick",
             seed=args.seed if args.seed is not None else 0,
             device=args.device or "auto",
@@ -340,7 +341,7 @@ def cmd_baseline(args: argparse.Namespace) -> int:
                 details = ", ".join(f"{k}: {stored.get(k)!r} (stored) vs {wanted.get(k)!r} (given)" for k in differ)
                 raise UsageError(f"{out} holds another baseline run ({details}); drop those options or choose another --out")
         elif planned is None:  # nothing to check them against: options that would change the run are refused, not dropped
-            given = [f"--{k.replace('_', '-')}" for k in ("set", "seed", "preset", "pretrain_on", "pretrain_episodes", "model") if getattr(args, k) not in (None, [])]
+            given = [f"--{k.replace('_', '-')}" for k in ("set", "seed", "preset", "pretrain_on", "pretrain_cost", "pretrain_episodes", "model") if getattr(args, k) not in (None, [])]
             if given:
                 raise UsageError(f"--resume keeps the stored run's configuration: drop {', '.join(given)} (only --episodes, to extend it, and --device may change)")
         overrides = {**({"device": args.device} if args.device else {}), **({"episodes": args.episodes} if args.episodes is not None else {})} or None
@@ -587,6 +588,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env", help="complex environment name")
     p.add_argument("--model", help="the simple model paired with --env (default: the env's only paired model)")
     p.add_argument("--pretrain-on", metavar="MODEL", help="first train on this simple model's dynamics and renderer (the paper's pre-trained baselines)")
+    p.add_argument("--pretrain-cost", metavar="NAME", help="the simple system's task cost, whose -c is the pre-training reward (default: the model's own; e.g. cartpole_paper)")
     p.add_argument("--pretrain-episodes", type=int, help="episodes on the simple system (default: the preset's)")
     p.add_argument("--seed", type=int, help="random seed (default 0)")
     p.add_argument("--episodes", type=int, help="training episodes on --env (default: the preset's)")

@@ -25,7 +25,7 @@ from lvspc_core.config import ConfigError, config_to_dict
 from lvspc_core.contracts.hookspecs import hookimpl
 from lvspc_core.contracts.protocol import episode_seed, evaluation_seed
 from lvspc_core.contracts.registry import LookupFailed, Provider, Registry, load_plugins
-from lvspc_core.contracts.specs import BaselineContext, BaselineSpec
+from lvspc_core.contracts.specs import BaselineContext, BaselineSpec, TaskCostSpec, TaskTerms
 from lvspc_core.harness import faults
 from lvspc_core.harness.baseline import (
     PRETRAIN_FILE,
@@ -37,7 +37,7 @@ from lvspc_core.harness.baseline import (
 )
 from lvspc_core.harness.results import RunDirectory
 from lvspc_core.harness.runner import RunError
-from lvspc_core.testing.toys import TOY_ENV, TOY_MODEL, ToyPlugin, ToyTrackEnv, toy_env_spec
+from lvspc_core.testing.toys import TOY_ENV, TOY_MODEL, ToyPlugin, ToyTrackCost, ToyTrackEnv, toy_env_spec
 
 TINY = "tiny"
 _PRESET = {"lr": 0.05, "batch": 8, "updates": 2, "action_repeat": 2, "noise": 0.5, "constant_action": None}
@@ -139,10 +139,21 @@ class TinyAgent:
         self.episodes = int(state["episodes"])
 
 
+class DoubledToyCost(ToyTrackCost):
+    """The toy cost twice over: a second cost of the toy pairing, to pre-train with by name."""
+
+    def task_terms(self, z: torch.Tensor) -> TaskTerms:
+        return TaskTerms(gated={"goal": 2 * (z[..., 0] - self.goal).abs()})
+
+
 class TinyBaselinePlugin:
     @hookimpl
     def lvspc_register_baselines(self) -> list[BaselineSpec]:
         return [BaselineSpec(TINY, TinyAgent, PRESETS, "a linear actor-critic (test)")]
+
+    @hookimpl
+    def lvspc_register_costs(self) -> list[TaskCostSpec]:
+        return [TaskCostSpec(env=TOY_ENV, model=TOY_MODEL, factory=DoubledToyCost, beta_max=1.0, name="toy_doubled", description="twice the toy cost (test)")]
 
 
 def baseline_registry() -> Registry:
@@ -201,6 +212,27 @@ def test_config_takes_the_preset_then_set_values_and_names_allowed_keys(registry
         resolve_baseline_config(registry, algo="curly", env=TOY_ENV)
     with pytest.raises(ConfigError, match=r"baseline 'tiny' has no such preset; choose one of \['paper', 'quick', 'smoke'\]"):
         resolve_baseline_config(registry, algo=TINY, env=TOY_ENV, preset="dmc")
+
+
+def test_pretraining_takes_its_reward_from_the_chosen_cost_and_the_env_keeps_its_own(registry: Registry, tmp_path: Path) -> None:
+    """--pretrain-cost NAME: the simple system's c (and so its reward) is that cost's; the complex env's is its own."""
+    costs = {}
+    for name in (None, "toy_doubled"):
+        config = resolve_baseline_config(
+            registry, algo=TINY, env=TOY_ENV, pretrain_on=TOY_MODEL, pretrain_cost=name, preset="smoke", seed=3, device="cpu",
+            overrides={"episodes": 2, "eval_every": 2, "eval_tasks": 1, "max_steps": 12, "pretrain_episodes": 2, "constant_action": 0.3},
+        )
+        out = tmp_path / str(name)
+        run_baseline(config, out, registry, progress=False)
+        assert json.loads((out / "config.json").read_text())["pretrain_cost"] == name
+        costs[name] = [[row["env_cost"] for row in read_lines(out / f)] for f in (PRETRAIN_FILE, "metrics.jsonl")]
+    (pretrain, train), (pretrain_doubled, train_doubled) = costs[None], costs["toy_doubled"]
+    assert min(pretrain) > 0 and pretrain_doubled == pytest.approx([2 * c for c in pretrain], rel=1e-12)
+    assert train_doubled == train
+    with pytest.raises(ConfigError, match="pretrain_cost = 'toy_doubled': a cost to pre-train with needs .*--pretrain-on MODEL"):
+        resolve_baseline_config(registry, algo=TINY, env=TOY_ENV, pretrain_cost="toy_doubled", preset="smoke")
+    with pytest.raises(LookupFailed, match=r"no cost named 'toy_track/toy_halved'.*its costs: toy_doubled, toy_integrator \(choose one with --pretrain-cost NAME\)"):
+        resolve_baseline_config(registry, algo=TINY, env=TOY_ENV, pretrain_on=TOY_MODEL, pretrain_cost="toy_halved", preset="smoke")
 
 
 def test_the_reward_mode_is_bounded_by_default_selectable_and_recorded(registry: Registry, tmp_path: Path) -> None:
@@ -510,6 +542,10 @@ def test_a_sweep_mixes_lvspc_and_baselines_and_the_report_draws_them_on_a_log_ax
     assert planned[TINY].episodes == planned["no-gp"].episodes == 2  # [run] values the harness shares
     assert (planned[TINY].eval_tasks, planned[TINY].max_steps) == (1, TOY_RUN["max_steps"])
     assert (planned[f"{TINY}-pretrained"].pretrain_on, planned[f"{TINY}-pretrained"].pretrain_episodes) == (TOY_MODEL, 1)
+    assert planned[f"{TINY}-pretrained"].pretrain_cost is None
+    costed = spec.model_copy(update={"run": {**spec.run, "cost": "toy_doubled"}})  # LVSPC plans with it, so pre-training does
+    planned_costed = {r.variant: r.config for r in plan(costed, out, baseline_registry())}
+    assert (planned_costed[f"{TINY}-pretrained"].pretrain_cost, planned_costed[TINY].pretrain_cost) == ("toy_doubled", None)
 
     result = run_sweep(spec, out, registry_factory="test_baseline_harness:baseline_registry", log=lambda _: None)
     assert result.ok, [o.error for o in result.outcomes]

@@ -204,9 +204,10 @@ class Registry:
     def renderer(self, name: str) -> RendererSpec:
         return self.get("renderer", name).spec
 
-    def cost(self, env: str, model: str, name: str | None = None) -> TaskCostSpec:
+    def cost(self, env: str, model: str, name: str | None = None, option: str = "--cost") -> TaskCostSpec:
         """The cost ``name`` (None: the model's own, its default cost) of ``env`` (a versioned id, or a bare name:
-        the latest version) for ``model``; LookupFailed, in one line naming the costs there are, if none."""
+        the latest version) for ``model``; LookupFailed, in one line naming the costs there are and the command
+        line ``option`` that chooses one, if none."""
         env_spec = self.env(env)
         wanted = name or model
         found = self.components["cost"].get(cost_id(env_spec.name, env_spec.version, wanted))
@@ -217,7 +218,7 @@ class Registry:
         )
         raise LookupFailed(
             f"no cost named '{env_spec.name}/{wanted}' is installed for env {env_spec.id} and model {model!r}; "
-            f"its costs: {', '.join(there) or 'none'} (choose one with --cost NAME)"
+            f"its costs: {', '.join(there) or 'none'} (choose one with {option} NAME)"
         )
 
     def baseline(self, name: str) -> BaselineSpec:
@@ -239,7 +240,7 @@ class Registry:
             f"{env_spec.image_spec.shape}). Renderers of {model!r}: {seen}."
         )
 
-    def pairing(self, model: str, env: str, cost: str | None = None) -> Pairing:
+    def pairing(self, model: str, env: str, cost: str | None = None, cost_option: str = "--cost") -> Pairing:
         """Everything ``--model M --env E [--cost C]`` needs, or a LookupFailed that says what is missing.
 
         ``env`` is a versioned id or a bare name (the latest version); ``Pairing.env.id`` says which it was and
@@ -248,7 +249,7 @@ class Registry:
         model_spec = self.model(model)
         env_spec = self.env(env)
         renderer = self.renderer_for(model, env_spec.id)
-        cost_spec = self.cost(env_spec.id, model, cost)
+        cost_spec = self.cost(env_spec.id, model, cost, cost_option)
         if env_spec.control_dim != model_spec.control_dim:
             raise LookupFailed(
                 f"env {env!r} takes {env_spec.control_dim} controls but model {model!r} has "

@@ -117,6 +117,9 @@ class BaselineRunConfig(BaseModel):
     eval_tasks: int | None = Field(None, ge=1, description="first N test tasks per evaluation (None: all)")
     max_steps: int | None = Field(None, ge=1, description="episode time limit (None: the env's)")
     pretrain_on: str | None = Field(None, description="simple model trained on first (its dynamics + renderer)")
+    pretrain_cost: str | None = Field(
+        None, description="the simple system's task cost, whose -c is the pre-training reward (None: the model's own; `lvspc plugins` lists them)"
+    )
     pretrain_episodes: int = Field(0, ge=0)
     finetune_lr: float | None = Field(None, gt=0, description="every optimiser's learning rate after pre-training (the paper: 1e-4)")
     device: Device = "auto"
@@ -135,6 +138,8 @@ class BaselineRunConfig(BaseModel):
             raise ValueError("pretrain_episodes must be >= 1 with pretrain_on, and 0 without it")
         if (self.pretrain_on is None) != (self.finetune_lr is None):
             raise ValueError("finetune_lr is set with pretrain_on, and None without it")
+        if self.pretrain_on is None and self.pretrain_cost is not None:
+            raise ValueError("pretrain_cost is set only with pretrain_on")
         if self.pretrain_on is not None and self.model != self.pretrain_on:
             raise ValueError(f"model {self.model!r} must be the pretrain_on model {self.pretrain_on!r}")
         return self
@@ -199,6 +204,7 @@ def resolve_baseline_config(
     env: str,
     model: str | None = None,
     pretrain_on: str | None = None,
+    pretrain_cost: str | None = None,
     preset: str = "quick",
     seed: int = 0,
     device: str = "auto",
@@ -215,10 +221,12 @@ def resolve_baseline_config(
         raise ConfigError(f"  preset = {preset!r}: unknown preset; choose one of {sorted(HARNESS_PRESETS)}")
     if preset not in spec.presets:
         raise ConfigError(f"  preset = {preset!r}: baseline {algo!r} has no such preset; choose one of {sorted(spec.presets)}")
+    if pretrain_on is None and pretrain_cost is not None:
+        raise ConfigError(f"  pretrain_cost = {pretrain_cost!r}: a cost to pre-train with needs a simple model to pre-train on (--pretrain-on MODEL)")
     if pretrain_on is not None:
         if model is not None and model != pretrain_on:
             raise ConfigError(f"  model = {model!r}: a pre-trained baseline's model is the one it pre-trains on ({pretrain_on!r})")
-        registry.pairing(pretrain_on, env)
+        registry.pairing(pretrain_on, env, pretrain_cost, "--pretrain-cost")
         model = pretrain_on
     elif model is not None:
         registry.model(model)
@@ -254,6 +262,7 @@ def resolve_baseline_config(
         "seed": seed,
         "device": device,
         "pretrain_on": pretrain_on,
+        "pretrain_cost": pretrain_cost,
         "hyperparameters": hyperparameters,
         **harness,
     }
@@ -515,7 +524,7 @@ def _run(
     first = recorder.resume(learner.load_state, learner.state_keys) if resume else 1
     try:
         if config.pretrain_on is not None and learner.pretrained < config.pretrain_episodes:
-            _pretrain(learner, recorder, config, registry.pairing(config.pretrain_on, env_spec.id), first - 1)
+            _pretrain(learner, recorder, config, registry.pairing(config.pretrain_on, env_spec.id, config.pretrain_cost), first - 1)
         if config.finetune_lr is not None:
             agent.fine_tune(config.finetune_lr)
         train(learner, recorder, first, config.episodes, config.eval_every, f"{config.variant}/{config.env}", progress)

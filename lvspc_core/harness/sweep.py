@@ -244,8 +244,8 @@ def plan(spec: SweepSpec, out: Path, registry: Any = None) -> list[PlannedRun]:
     """Every run of the grid, in task → variant → seed order, each with its resolved config.
 
     A baseline's cell (``registry`` has it) runs ``lvspc baseline`` with the sweep's preset, the task's env (and
-    model, pre-trained on with ``-pretrained``), and the ``[run]`` values the harness shares with LVSPC
-    (episodes, eval_every, eval_tasks, max_steps, device); the rest of ``[run]`` configures LVSPC only.
+    model, pre-trained on with ``-pretrained`` under the sweep's ``cost``), and the ``[run]`` values the harness
+    shares with LVSPC (episodes, eval_every, eval_tasks, max_steps, device); the rest of ``[run]`` configures LVSPC only.
     """
     runs = []
     for model, env in spec.tasks:
@@ -274,6 +274,7 @@ def _baseline_config(spec: SweepSpec, registry: Any, variant: str, model: str, e
         env=env,
         model=model,
         pretrain_on=model if pretrained else None,
+        pretrain_cost=spec.run.get("cost") if pretrained else None,  # pre-trains on the cost LVSPC plans with
         preset=spec.preset,
         seed=seed,
         device=spec.run.get("device", "auto"),
