@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import threading
-import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -35,26 +35,36 @@ def test_concurrent_runs_with_one_key_collect_and_train_it_once(tmp_path: Path, 
     config = toy_config(tmp_path)
     collected: list[str] = []
     original = runner.collect_dataset
+    first_collecting, second_waiting = threading.Event(), threading.Event()
 
-    def slow_collect(*args, **kwargs):
+    def held_collect(*args, **kwargs):
         collected.append(threading.current_thread().name)
-        time.sleep(0.5)  # the second run arrives while the first is still collecting
+        first_collecting.set()
+        second_waiting.wait(timeout=30)  # hold the lock until the second run has found it held: no race on load
         return original(*args, **kwargs)
 
-    monkeypatch.setattr(runner, "collect_dataset", slow_collect)
+    monkeypatch.setattr(runner, "collect_dataset", held_collect)
     logs: dict[str, list[str]] = {"a": [], "b": []}
     found: dict[str, Path] = {}
     errors: list[BaseException] = []
 
+    def log_to(name: str) -> Callable[[str], None]:
+        def log(line: str) -> None:
+            logs[name].append(line)
+            if "another process is training" in line:
+                second_waiting.set()
+
+        return log
+
     def ensure(name: str) -> None:
         try:
-            found[name] = runner.ensure_perception(pairing, PerceptionSource.of(config), torch.device("cpu"), False, logs[name].append)
+            found[name] = runner.ensure_perception(pairing, PerceptionSource.of(config), torch.device("cpu"), False, log_to(name))
         except BaseException as exc:  # surfaced below, in the test's thread
             errors.append(exc)
 
     threads = [threading.Thread(target=ensure, args=(name,), name=name) for name in ("a", "b")]
     threads[0].start()
-    time.sleep(0.1)
+    assert first_collecting.wait(timeout=60), "the first run never started collecting"
     threads[1].start()
     for t in threads:
         t.join(timeout=300)
