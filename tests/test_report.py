@@ -17,7 +17,7 @@ from lvspc_core.harness.results import RunDirectory, atomic_write_json
 EPISODES = [0, 5, 10]
 
 
-def _fake_run(root: Path, variant: str, seed: int, rates: list[float], finished: bool = True, model: str = "cartpole", env: str = "tether") -> Path:
+def _fake_run(root: Path, variant: str, seed: int, rates: list[float], finished: bool = True, model: str | None = "cartpole", env: str = "tether") -> Path:
     """A run directory as the runner leaves it, with chosen success rates (no run needed)."""
     rd = RunDirectory(root)
     config = {"model": model, "env": env, "variant": variant, "seed": seed, "episodes": EPISODES[-1], "mppi": {"samples": 10}}
@@ -183,6 +183,22 @@ def test_one_panel_and_one_table_per_task(tmp_path: Path) -> None:
     assert "| 10 | 0.20 [0.20, 0.20] |" in text and "| 10 | 1.00 [1.00, 1.00] |" in text
     both = iio.imread(files.plot)
     assert both.shape[1] > 1.8 * one.shape[1]  # two panels side by side
+
+
+def test_a_baseline_without_a_model_joins_its_envs_one_model_and_no_other(tmp_path: Path) -> None:
+    """A from-scratch baseline on an env two models pair with has model "-": it reports beside the runs of the
+    one model the report holds on that env (its pre-trained twin), and keeps a panel of its own beside two."""
+    _fake_run(tmp_path / "rope" / "planet", "planet", 0, [0.0, 0.4, 0.9], model=None, env="rope")
+    _fake_run(tmp_path / "rope" / "planet-pretrained", "planet-pretrained", 0, [0.0, 0.0, 0.1], model="rigid_link", env="rope")
+    _fake_run(tmp_path / "tether" / "curl", "curl", 0, [0.0, 0.1, 0.2], model=None)
+    text = report(tmp_path).markdown.read_text()
+    assert "**rigid_link / rope**" in text and "**- / rope**" not in text
+    assert "| episodes | planet-pretrained | planet |" in text or "| episodes | planet | planet-pretrained |" in text
+    assert "**- / tether**" in text  # no model on its env to join
+
+    _fake_run(tmp_path / "rope" / "free", "full", 0, [0.5, 0.5, 0.5], model="free_ends", env="rope")
+    text = report(tmp_path).markdown.read_text()
+    assert "**- / rope**" in text and "**rigid_link / rope**" in text and "**free_ends / rope**" in text
 
 
 def test_test_task_table_counts_failures_per_task_and_variant(tmp_path: Path) -> None:

@@ -77,12 +77,16 @@ class RunRecord:
     metrics: list[dict[str, Any]]
     timings: list[dict[str, Any]]
     plugins: dict[str, Any]
+    panel_model: str | None = None  # set by :func:`find_runs` for a baseline without a model: see ``task``
 
     @property
     def task(self) -> tuple[str, str]:
-        """(model, env); a baseline run on an env with no single paired model has model "-", a run that switches
-        between models (``switch_models``) "first+second+..."."""
-        return (models_label(str(self.config.get("model") or "-"), self.config.get("switch_models", ())), str(self.config["env"]))
+        """(model, env); a run that switches between models (``switch_models``) has model "first+second+...".
+        A baseline run on an env with no single paired model has model "-", unless the report holds one model
+        on its env: then it reports beside that model's runs (a from-scratch baseline beside its pre-trained
+        twin, or beside LVSPC)."""
+        model = self.panel_model or models_label(str(self.config.get("model") or "-"), self.config.get("switch_models", ()))
+        return (model, str(self.config["env"]))
 
     @property
     def variant(self) -> str:
@@ -131,6 +135,13 @@ def find_runs(path: Path) -> list[RunRecord]:
     runs = [load_run(d) for d in dirs if RunDirectory(d).exists()]
     if not runs:
         raise ReportError(f"{path} holds no run (no config.json in it or below it); point it at a run or sweep directory")
+    models_on: dict[str, set[str]] = {}
+    for r in runs:
+        if r.task[0] != "-":
+            models_on.setdefault(r.task[1], set()).add(r.task[0])
+    for r in runs:
+        if r.task[0] == "-" and len(models_on.get(r.task[1], ())) == 1:
+            (r.panel_model,) = models_on[r.task[1]]
     return runs
 
 
