@@ -193,7 +193,7 @@ def test_a_baseline_without_a_model_joins_its_envs_one_model_and_no_other(tmp_pa
     _fake_run(tmp_path / "tether" / "curl", "curl", 0, [0.0, 0.1, 0.2], model=None)
     text = report(tmp_path).markdown.read_text()
     assert "**rigid_link / rope**" in text and "**- / rope**" not in text
-    assert "| episodes | planet-pretrained | planet |" in text or "| episodes | planet | planet-pretrained |" in text
+    assert "| episodes | planet | planet-pretrained |" in text and "| 10 | 0.90 [0.90, 0.90] | 0.10 [0.10, 0.10] |" in text
     assert "**- / tether**" in text  # no model on its env to join
 
     _fake_run(tmp_path / "rope" / "free", "full", 0, [0.5, 0.5, 0.5], model="free_ends", env="rope")
