@@ -397,15 +397,18 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from lvspc_core.harness.report import ReportError, report
+    from lvspc_core.harness.report import PublishedReturn, ReportError, report
 
     episodes = [int(e) for e in args.episodes.split(",")] if args.episodes else None
     try:
-        files = report(Path(args.path), video=not args.no_video, episodes=episodes, fps=args.fps)
+        published = [PublishedReturn.parse(text) for text in args.published]
+        files = report(Path(args.path), video=not args.no_video, episodes=episodes, fps=args.fps, published=published)
     except ReportError as exc:
         raise UsageError(str(exc)) from None
     print(f"report: {files.markdown}")
     print(f"figure: {files.plot}")
+    if files.returns_plot:
+        print(f"figure: {files.returns_plot}")
     for v in files.videos:
         print(f"video:  {v}")
     return EXIT_OK
@@ -619,11 +622,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--report", action="store_true", help="write the report when the sweep ends")
     p.set_defaults(func=cmd_sweep)
 
-    p = sub.add_parser("report", help="plots, tables and episode videos of a run or sweep directory", description="Write report.md (success table, plugin versions, config, time per stage), report-success.png (mean and min/max band over seeds per variant) and GIFs of recorded episodes.")
+    p = sub.add_parser("report", help="plots, tables and episode videos of a run or sweep directory", description="Write report.md (success table, plugin versions, config, time per stage), report-success.png (mean and min/max band over seeds per variant), report-returns.png where evaluations recorded returns (against env steps, with any --published returns beside them) and GIFs of recorded episodes.")
     p.add_argument("path", metavar="DIR", help="a run directory (`lvspc run`) or a sweep directory (`lvspc sweep`)")
     p.add_argument("--no-video", action="store_true", help="skip the episode GIFs")
     p.add_argument("--episodes", help="comma-separated episode numbers to render (default: every recorded one)")
     p.add_argument("--fps", type=float, default=10.0, help="frames per second of the GIFs")
+    p.add_argument("--published", action="append", default=[], metavar="LABEL@STEPS=MEAN[±SPREAD]", help="a published return to draw beside the measured returns (report-returns.png), e.g. CURL@100000=582±146; repeatable")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("config", help="print a resolved run configuration, or the reference of every setting", description="Print the configuration that preset → --config → --set resolve to, as TOML that --config reads back (or --json), or with --markdown the settings reference (docs/settings.md).")

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lvspc_core.harness.report import ReportError, aggregate, find_runs, position_pairs, render_episode_video, report
+from lvspc_core.harness.report import PublishedReturn, ReportError, aggregate, find_runs, position_pairs, render_episode_video, report
 from lvspc_core.harness.results import RunDirectory, atomic_write_json
 
 EPISODES = [0, 5, 10]
@@ -144,6 +144,50 @@ def test_returns_table_is_each_variants_mean_and_std_over_seeds_by_episode_and_e
     assert "## Returns" not in report(_fake_run(tmp_path / "lvspc", "full", 0, [0.5, 0.5, 0.5])).markdown.read_text()
 
 
+def test_returns_figure_draws_each_variant_at_its_env_steps_and_the_published_returns_with_their_bars(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import matplotlib.axes
+
+    from lvspc_core.harness.report import plot_returns, return_curves
+
+    steps = {0: [0, 900, 2100], 1: [0, 1100, 1900]}  # seed -> env steps at evaluations 0, 1, 2
+    returns = {0: [8.0, 100.0, 400.0], 1: [10.0, 300.0, 600.0]}
+    for seed in steps:
+        rd = RunDirectory(_fake_run(tmp_path / "curl" / f"seed-{seed}", "curl", seed, [0.0] * 3, env="dmc_cartpole_swingup"))
+        evaluations = [{"episode": k, "env_steps": s, "success_rate": 0.0, "mean_return": v, "tasks": []} for k, s, v in zip(EPISODES, steps[seed], returns[seed])]
+        rd.write_lines(rd.evaluations, evaluations[: 3 - seed])  # seed 1 is still going: no third evaluation yet
+    published = [PublishedReturn.parse(t) for t in ("CURL@100000=582±146", "CURL @ 500_000 = 841 +- 45", "pixel SAC@100000=419")]
+    files = report(tmp_path, video=False, published=published)
+    assert files.returns_plot == tmp_path / "report-returns.png" and iio.imread(files.returns_plot).shape[1] > 400
+    assert "(report-returns.png)" in files.markdown.read_text()
+    lines: list[tuple[list[float], list[float], object]] = []
+    bars: list[tuple[list[float], list[float], list[float], str]] = []
+    real_plot, real_errorbar = matplotlib.axes.Axes.plot, matplotlib.axes.Axes.errorbar
+    monkeypatch.setattr(matplotlib.axes.Axes, "plot", lambda ax, x, y, **kw: (lines.append((list(x), list(y), kw.get("mfc"))), real_plot(ax, x, y, **kw))[1])
+    monkeypatch.setattr(matplotlib.axes.Axes, "errorbar", lambda ax, x, y, yerr, **kw: (bars.append((list(x), list(y), list(yerr), kw["label"])), real_errorbar(ax, x, y, yerr=yerr, **kw))[1])
+    plot_returns(return_curves(find_runs(tmp_path)), tmp_path / "f.png", published)
+    # the mean over seeds at the mean of their env steps; the third evaluation only seed 0 has: hollow
+    assert lines == [([0.0, 1000.0], [9.0, 200.0], None), ([2100.0], [400.0], "none")]
+    assert bars == [([100000, 500000], [582.0, 841.0], [146.0, 45.0], "CURL (published)"), ([100000], [419.0], [0.0], "pixel SAC (published)")]
+    assert report(_fake_run(tmp_path / "lvspc", "full", 0, [0.5, 0.5, 0.5])).returns_plot is None
+
+
+@given(
+    label=st.text(st.characters(categories=("L", "N", "Zs"), exclude_characters="@="), min_size=1, max_size=12).filter(str.strip),
+    steps=st.integers(0, 10**7),
+    mean=st.floats(-1e4, 1e4, allow_nan=False).map(lambda v: round(v, 2)),
+    spread=st.none() | st.floats(0, 1e3, allow_nan=False).map(lambda v: round(v, 2)),
+)
+def test_a_published_return_reads_back_what_was_written(label: str, steps: int, mean: float, spread: float | None) -> None:
+    text = f"{label}@{steps}={mean}" + ("" if spread is None else f"±{spread}")
+    assert PublishedReturn.parse(text) == PublishedReturn(label.strip(), steps, mean, spread)
+
+
+@pytest.mark.parametrize("text", ["CURL@100k=582", "CURL=582", "@100000=582", "CURL@100000=", "CURL@100000=582±", "CURL@1e5=582"])
+def test_a_malformed_published_return_names_the_format(text: str) -> None:
+    with pytest.raises(ReportError, match="LABEL@ENV_STEPS=MEAN or LABEL@ENV_STEPS=MEAN±SPREAD"):
+        PublishedReturn.parse(text)
+
+
 def test_position_pairs_match_x_y_tokens() -> None:
     assert position_pairs(["p_x_cart", "p_x_mass", "p_y_mass", "v_x_cart"]) == [(1, 2)]
     assert position_pairs(["p_L_x", "p_L_y", "p_L_z", "p_R_x", "p_R_y", "p_R_z"]) == [(0, 1), (3, 4)]
@@ -248,3 +292,14 @@ def test_learning_table_means_event_steps_per_variant_and_shows_each_runs_rho(tm
     assert "| full seed 0 | (1.00, 0.50) | (2.00, 1.00) | 2 |" in section
     assert "| full seed 1 | (1.50, 0.50) | (1.50, 0.50) | 1 |" in section
     assert "curl seed" not in section
+
+
+def test_lvspc_report_refuses_a_malformed_published_return_in_one_line_and_writes_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from lvspc_core import cli
+
+    _fake_run(tmp_path / "curl" / "seed-0", "curl", 0, [0.0] * 3)
+    assert cli.main(["report", str(tmp_path), "--no-video", "--published", "CURL@100k=582"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'CURL@100k=582'" in err[0] and "e.g. CURL@100000=582±146" in err[0]
+    assert not (tmp_path / "report.md").exists()
+    assert cli.main(["report", str(tmp_path), "--no-video", "--published", "CURL@100000=582±146"]) == 0

@@ -4,6 +4,8 @@ For a sweep (``sweep.json``) or any folder of run directories, and for a single 
 
 * ``report-success.png`` — success rate on the test tasks versus training episodes, one panel per task and
   one line per variant: the mean over seeds with a min/max band (the paper's Figure 3);
+* ``report-returns.png`` — where evaluations recorded returns (baselines, DeepMind Control tasks): the mean
+  test return versus training env steps, as RL papers plot it, with any published returns beside it;
 * ``report.md`` — the same numbers as a Markdown table, then plugin versions, the configuration, time spent
   per stage, why episodes failed, and how often each test task failed (a hard task shows there);
 * ``videos/…/episode-NNNN.gif`` — for every recorded episode (``record_episodes``): the observation, the
@@ -35,6 +37,7 @@ from lvspc_core.variants import VARIANT_NAMES
 
 REPORT_FILE = "report.md"
 PLOT_FILE = "report-success.png"
+RETURNS_PLOT_FILE = "report-returns.png"
 VIDEO_DIR = "videos"
 #: One colour per variant, the same in every figure (baselines too; a pre-trained one shares its colour, dotted).
 VARIANT_COLOURS = {
@@ -159,6 +162,23 @@ class Curve:
     count: np.ndarray
     seeds: tuple[int, ...]
     baseline: bool = False
+    #: training env steps before each evaluation, mean over the seeds at it (return curves only)
+    env_steps: np.ndarray | None = None
+
+
+def _over_seeds(by_episode: Mapping[int, Sequence[float]], seeds: Iterable[int], baseline: bool, env_steps: Mapping[int, Sequence[int]] | None = None) -> Curve:
+    episodes = sorted(by_episode)
+    values = [np.asarray(by_episode[k], dtype=float) for k in episodes]
+    return Curve(
+        episodes=np.asarray(episodes, dtype=int),
+        mean=np.asarray([v.mean() for v in values]),
+        low=np.asarray([v.min() for v in values]),
+        high=np.asarray([v.max() for v in values]),
+        count=np.asarray([v.size for v in values], dtype=int),
+        seeds=tuple(sorted(seeds)),
+        baseline=baseline,
+        env_steps=None if env_steps is None else np.asarray([np.mean(env_steps[k]) for k in episodes]),
+    )
 
 
 def curve(runs: Sequence[RunRecord]) -> Curve:
@@ -171,17 +191,7 @@ def curve(runs: Sequence[RunRecord]) -> Curve:
             by_episode.setdefault(int(e["episode"]), []).append(float(e["success_rate"]))
         if evaluations:
             evaluated.append(r.seed)
-    episodes = sorted(by_episode)
-    rates = [np.asarray(by_episode[k]) for k in episodes]
-    return Curve(
-        episodes=np.asarray(episodes, dtype=int),
-        mean=np.asarray([v.mean() for v in rates]),
-        low=np.asarray([v.min() for v in rates]),
-        high=np.asarray([v.max() for v in rates]),
-        count=np.asarray([v.size for v in rates], dtype=int),
-        seeds=tuple(sorted(evaluated)),
-        baseline=any(r.baseline for r in runs),
-    )
+    return _over_seeds(by_episode, evaluated, any(r.baseline for r in runs))
 
 
 def _variant_order(names: Iterable[str]) -> list[str]:
@@ -217,15 +227,7 @@ def plot_curves(curves: Mapping[tuple[str, str], Mapping[str, Curve]], path: Pat
     fig, axes = plt.subplots(1, len(tasks), figsize=(5.2 * len(tasks), 3.6), squeeze=False)
     for ax, task in zip(axes[0], tasks):
         for variant, c in curves[task].items():
-            colour = variant_colour(variant)
-            style = (":" if variant.endswith("-pretrained") else "--") if c.baseline else "-"
-            label = f"{variant} ({len(c.seeds)} seed{'s' if len(c.seeds) != 1 else ''})"
-            every = c.count == len(c.seeds)
-            ax.plot(c.episodes[every], c.mean[every], marker="o", ms=3, color=colour, ls=style, label=label)
-            if len(c.seeds) > 1:
-                ax.fill_between(c.episodes[every], c.low[every], c.high[every], color=colour, alpha=0.2, linewidth=0)
-            if not every.all():  # points only some seeds have reached: hollow, unjoined, so the mean's seeds show
-                ax.plot(c.episodes[~every], c.mean[~every], marker="o", ms=4, mfc="none", color=colour, ls="none")
+            _draw_curve(ax, c.episodes, c, variant)
         ax.set_title(f"{task[0]} / {task[1]}")
         if any(c.baseline for c in curves[task].values()):
             # Baselines take 10-100x the episodes (the paper's Fig. 3b/3d): a log axis, linear below 1 to show 0.
@@ -238,6 +240,26 @@ def plot_curves(curves: Mapping[tuple[str, str], Mapping[str, Curve]], path: Pat
         ax.set_ylim(-0.03, 1.03)
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=8)
+    return _save_figure(fig, path)
+
+
+def _draw_curve(ax: Any, x: np.ndarray, c: Curve, variant: str) -> None:
+    """One variant's mean line over the points every seed has reached, its min/max band, and hollow unjoined
+    markers for points only some seeds have reached yet (runs still going), so the mean's seeds show."""
+    colour = variant_colour(variant)
+    style = (":" if variant.endswith("-pretrained") else "--") if c.baseline else "-"
+    label = f"{variant} ({len(c.seeds)} seed{'s' if len(c.seeds) != 1 else ''})"
+    every = c.count == len(c.seeds)
+    ax.plot(x[every], c.mean[every], marker="o", ms=3, color=colour, ls=style, label=label)
+    if len(c.seeds) > 1:
+        ax.fill_between(x[every], c.low[every], c.high[every], color=colour, alpha=0.2, linewidth=0)
+    if not every.all():
+        ax.plot(x[~every], c.mean[~every], marker="o", ms=4, mfc="none", color=colour, ls="none")
+
+
+def _save_figure(fig: Any, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=120)
@@ -429,6 +451,21 @@ def _test_task_table(runs: Sequence[RunRecord]) -> str:
     return "\n".join(out)
 
 
+#: (model, env) → variant → evaluation episode → one (seed, training env steps, mean test return) per seed.
+Returns = dict[tuple[str, str], dict[str, dict[int, list[tuple[int, int, float]]]]]
+
+
+def _returns(runs: Sequence[RunRecord]) -> Returns:
+    """Every evaluation that recorded a return (a baseline's or an env scored by its return), by task and variant."""
+    groups: Returns = {}
+    for r in runs:
+        for e in r.evaluations:
+            if "mean_return" in e:
+                per_variant = groups.setdefault(r.task, {}).setdefault(r.variant, {})
+                per_variant.setdefault(int(e["episode"]), []).append((r.seed, int(e["env_steps"]), float(e["mean_return"])))
+    return {task: {v: variants[v] for v in _variant_order(variants)} for task, variants in sorted(groups.items())}
+
+
 def returns_table(runs: Sequence[RunRecord]) -> str | None:
     """Per (model, env), each variant's mean test-episode return at each evaluation, as mean ± std over the seeds
     that reached it, with the training env steps before it; None when no evaluation recorded a return.
@@ -436,30 +473,86 @@ def returns_table(runs: Sequence[RunRecord]) -> str | None:
     Why: an env without a goal (a DeepMind Control task) is scored by its return alone, and RL papers report
     their baselines' returns against env steps, so this is the number to hold against theirs.
     """
-    groups: dict[tuple[str, str], dict[str, dict[int, list[tuple[int, float]]]]] = {}
-    for r in runs:
-        for e in r.evaluations:
-            if "mean_return" in e:
-                per_variant = groups.setdefault(r.task, {}).setdefault(r.variant, {})
-                per_variant.setdefault(int(e["episode"]), []).append((int(e["env_steps"]), float(e["mean_return"])))
+    groups = _returns(runs)
     if not groups:
         return None
     out = []
-    for (model, env), variants in sorted(groups.items()):
-        names = _variant_order(variants)
+    for (model, env), variants in groups.items():
         what = "mean return over the test tasks: mean ± std over seeds (seeds)"
-        out += _table_head(f"**{model} / {env}** — {what}\n", ["episode", "env steps"], names, "---:|")
+        out += _table_head(f"**{model} / {env}** — {what}\n", ["episode", "env steps"], list(variants), "---:|")
         for episode in sorted({k for v in variants.values() for k in v}):
-            points = [p for v in variants.values() for p in v.get(episode, [])]
-            low, high = min(s for s, _ in points), max(s for s, _ in points)
-            steps = f"{low}" if low == high else f"{low}–{high}"
+            steps = {s for v in variants.values() for _, s, _ in v.get(episode, [])}
+            span = f"{min(steps)}" if len(steps) == 1 else f"{min(steps)}–{max(steps)}"
             cells = []
-            for name in names:
-                values = [ret for _, ret in variants[name].get(episode, [])]
+            for points in variants.values():
+                values = [ret for _, _, ret in points.get(episode, [])]
                 cells.append(f"{np.mean(values):.1f} ± {np.std(values):.1f} ({len(values)})" if values else "—")
-            out.append(f"| {episode} | {steps} | " + " | ".join(cells) + " |")
+            out.append(f"| {episode} | {span} | " + " | ".join(cells) + " |")
         out.append("")
     return "\n".join(out)
+
+
+def return_curves(runs: Sequence[RunRecord]) -> dict[tuple[str, str], dict[str, Curve]]:
+    """(model, env) → variant → the mean test return per evaluation over seeds, with its env steps."""
+    baseline = {(r.task, r.variant): r.baseline for r in runs}
+    curves: dict[tuple[str, str], dict[str, Curve]] = {}
+    for task, variants in _returns(runs).items():
+        for variant, points in variants.items():
+            seeds = {seed for p in points.values() for seed, _, _ in p}
+            by_episode = {k: [ret for _, _, ret in p] for k, p in points.items()}
+            steps = {k: [s for _, s, _ in p] for k, p in points.items()}
+            curves.setdefault(task, {})[variant] = _over_seeds(by_episode, seeds, baseline[(task, variant)], steps)
+    return curves
+
+
+@dataclass(frozen=True)
+class PublishedReturn:
+    """A return a paper reports for a method at a number of env steps (its mean, and the ± it gives), drawn
+    beside the measured curves so a reader sees where a reimplementation lands against the original."""
+
+    label: str
+    env_steps: int
+    mean: float
+    spread: float | None = None
+
+    FORMAT = "LABEL@ENV_STEPS=MEAN or LABEL@ENV_STEPS=MEAN±SPREAD (+- for ±), e.g. CURL@100000=582±146"
+    _PATTERN = re.compile(r"(?P<label>[^@=]*[^@=\s])\s*@\s*(?P<steps>\d[\d_]*)\s*=\s*(?P<mean>-?\d+(?:\.\d*)?)\s*(?:(?:±|\+-)\s*(?P<spread>\d+(?:\.\d*)?))?")
+
+    @classmethod
+    def parse(cls, text: str) -> PublishedReturn:
+        match = cls._PATTERN.fullmatch(text.strip())
+        if match is None:
+            raise ReportError(f"published return {text!r} is not {cls.FORMAT}")
+        spread = match["spread"]
+        return cls(match["label"].strip(), int(match["steps"]), float(match["mean"]), None if spread is None else float(spread))
+
+
+def plot_returns(curves: Mapping[tuple[str, str], Mapping[str, Curve]], path: Path, published: Sequence[PublishedReturn] = ()) -> Path:
+    """Mean test return against training env steps, one panel per task, as RL papers plot it: mean line and
+    min/max band per variant (hollow markers: points not every seed has reached), and ``published`` returns as
+    black markers with their ± bars in every panel (PNG, atomic)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = list(curves)
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5.2 * len(tasks), 3.6), squeeze=False)
+    markers = {label: m for label, m in zip(dict.fromkeys(p.label for p in published), "sD^vP*X")}
+    for ax, task in zip(axes[0], tasks):
+        for variant, c in curves[task].items():
+            assert c.env_steps is not None
+            _draw_curve(ax, c.env_steps, c, variant)
+        for label, marker in markers.items():
+            points = [p for p in published if p.label == label]
+            ax.errorbar([p.env_steps for p in points], [p.mean for p in points], yerr=[p.spread or 0.0 for p in points],
+                        color="black", marker=marker, ms=6, mfc="none", ls="none", capsize=3, label=f"{label} (published)")  # fmt: skip
+        ax.set_title(f"{task[0]} / {task[1]}")
+        ax.set_xlabel("training env steps")
+        ax.set_ylabel("mean return on test tasks")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    return _save_figure(fig, path)
 
 
 def _versions(runs: Sequence[RunRecord]) -> str:
@@ -653,10 +746,19 @@ class ReportFiles:
     markdown: Path
     plot: Path
     videos: list[Path] = field(default_factory=list)
+    returns_plot: Path | None = None  # when an evaluation recorded a return
 
 
-def report(path: str | Path, video: bool = True, episodes: Sequence[int] | None = None, fps: float = 10.0, stride: int = 1) -> ReportFiles:
-    """Write ``report.md``, ``report-success.png`` and (``video``) GIFs of recorded episodes under ``path``.
+def report(
+    path: str | Path,
+    video: bool = True,
+    episodes: Sequence[int] | None = None,
+    fps: float = 10.0,
+    stride: int = 1,
+    published: Sequence[PublishedReturn] = (),
+) -> ReportFiles:
+    """Write ``report.md``, ``report-success.png``, ``report-returns.png`` (when evaluations recorded returns;
+    with the ``published`` returns beside them) and (``video``) GIFs of recorded episodes under ``path``.
 
     ``episodes`` limits the videos to those episode numbers (default: every recorded one).
     """
@@ -664,6 +766,8 @@ def report(path: str | Path, video: bool = True, episodes: Sequence[int] | None 
     runs = find_runs(root)
     curves = aggregate(runs)
     plot = plot_curves(curves, root / PLOT_FILE)
+    returned = return_curves(runs)
+    returns_plot = plot_returns(returned, root / RETURNS_PLOT_FILE, published) if returned else None
     videos: list[Path] = []
     if video:
         for r in runs:
@@ -681,7 +785,7 @@ def report(path: str | Path, video: bool = True, episodes: Sequence[int] | None 
         f"# {title}\n",
         f"![success rate versus episodes]({PLOT_FILE})\n",
         curves_table(curves),
-        *(["## Returns\n", returns] if returns else []),
+        *(["## Returns\n", f"![mean test return versus training env steps]({RETURNS_PLOT_FILE})\n", returns] if returns else []),
         "## Runs\n",
         _runs_table(runs, root),
         "## Why episodes failed\n",
@@ -701,4 +805,4 @@ def report(path: str | Path, video: bool = True, episodes: Sequence[int] | None 
         parts += ["## Episode videos\n"] + [f"- [{v.relative_to(root).as_posix()}]({v.relative_to(root).as_posix()})" for v in videos] + [""]
     markdown = root / REPORT_FILE
     atomic_write_bytes(markdown, "\n".join(parts).encode())
-    return ReportFiles(markdown, plot, videos)
+    return ReportFiles(markdown, plot, videos, returns_plot)
