@@ -1,7 +1,7 @@
 """One recorded episode as a GIF: what the controller saw, believed and planned (the paper's Figure 2 b–c).
 
-Reads the ``episodes/episode-XXXX.npz`` a run records (``record_episodes``) and draws, per step, the
-observation, the ensemble's μʸ ± σʸ over time with the GP-UKF belief and the MPPI plan for the next steps,
+Reads the file a run records for an episode (``record_episodes``; episode 7's is ``episodes/episode-0007.npz``)
+and draws, per step, the observation, the ensemble's μʸ ± σʸ over time with the GP-UKF belief and the MPPI plan for the next steps,
 and a world-frame panel for observed coordinates that come as x/y pairs, with σ ellipses and the planned path.
 """
 
